@@ -3,3 +3,6 @@
 //! Everything here allocates in `new()` and never in `step()`; the loop
 //! modules prove it with a counting allocator.
 #![deny(missing_docs)]
+
+pub mod alloc_count;
+pub mod mpc;

@@ -222,8 +222,7 @@ impl EncoderFrame {
         if self.header.version != PROTOCOL_VERSION {
             return Err(MsgError::Version);
         }
-        if self.n_axes as usize != expected_axes || expected_axes == 0 || expected_axes > MAX_AXES
-        {
+        if self.n_axes as usize != expected_axes || expected_axes == 0 || expected_axes > MAX_AXES {
             return Err(MsgError::AxisCount);
         }
         for axis in self.axes() {
@@ -306,8 +305,7 @@ impl ActuatorCommand {
         if self.header.version != PROTOCOL_VERSION {
             return Err(MsgError::Version);
         }
-        if self.n_axes as usize != expected_axes || expected_axes == 0 || expected_axes > MAX_AXES
-        {
+        if self.n_axes as usize != expected_axes || expected_axes == 0 || expected_axes > MAX_AXES {
             return Err(MsgError::AxisCount);
         }
         if self.voltage().iter().any(|v| !v.is_finite()) {
@@ -531,11 +529,26 @@ mod tests {
 
     #[test]
     fn valid_frame_passes_and_bad_ones_are_named() {
-        assert_eq!(frame_with_edges(&[(10, 1), (20, 2), (30, 1)], 40).validate(1), Ok(()));
-        assert_eq!(frame_with_edges(&[(10, 1)], 40).validate(2), Err(MsgError::AxisCount));
-        assert_eq!(frame_with_edges(&[(20, 1), (10, 2)], 40).validate(1), Err(MsgError::EdgeTime));
-        assert_eq!(frame_with_edges(&[(10, 1)], 5).validate(1), Err(MsgError::EdgeTime));
-        assert_eq!(frame_with_edges(&[(10, 1), (20, 3)], 40).validate(1), Err(MsgError::CountJump));
+        assert_eq!(
+            frame_with_edges(&[(10, 1), (20, 2), (30, 1)], 40).validate(1),
+            Ok(())
+        );
+        assert_eq!(
+            frame_with_edges(&[(10, 1)], 40).validate(2),
+            Err(MsgError::AxisCount)
+        );
+        assert_eq!(
+            frame_with_edges(&[(20, 1), (10, 2)], 40).validate(1),
+            Err(MsgError::EdgeTime)
+        );
+        assert_eq!(
+            frame_with_edges(&[(10, 1)], 5).validate(1),
+            Err(MsgError::EdgeTime)
+        );
+        assert_eq!(
+            frame_with_edges(&[(10, 1), (20, 3)], 40).validate(1),
+            Err(MsgError::CountJump)
+        );
         let mut f = frame_with_edges(&[(10, 1)], 40);
         f.axes[0].count = 7;
         assert_eq!(f.validate(1), Err(MsgError::CountJump));
@@ -547,7 +560,10 @@ mod tests {
     fn overflow_keeps_newest_edges_and_exact_count() {
         let mut a = AxisFrame::default();
         for i in 0..(MAX_EDGES as i64 + 5) {
-            a.push_edge(Edge { t_ns: i as u64, count: i + 1 });
+            a.push_edge(Edge {
+                t_ns: i as u64,
+                count: i + 1,
+            });
         }
         assert_eq!(a.overflow, 1);
         assert_eq!(a.n_edges as usize, MAX_EDGES);
@@ -576,7 +592,10 @@ mod tests {
         let mut s = SequenceTracker::default();
         assert_eq!(s.accept(&Header::new(Source::SimPlant, 5, 100)), Ok(0));
         assert_eq!(s.accept(&Header::new(Source::SimPlant, 8, 200)), Ok(2));
-        assert_eq!(s.accept(&Header::new(Source::SimPlant, 8, 300)), Err(MsgError::Sequence));
+        assert_eq!(
+            s.accept(&Header::new(Source::SimPlant, 8, 300)),
+            Err(MsgError::Sequence)
+        );
         assert_eq!(
             s.accept(&Header::new(Source::SimPlant, 9, 150)),
             Err(MsgError::TimeBackwards)

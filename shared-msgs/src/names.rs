@@ -142,9 +142,14 @@ mod tests {
     #[test]
     fn names_live_under_the_domain() {
         let d = Domain::new("run-7").unwrap();
-        assert_eq!(d.service_name(ServiceKind::Encoder).as_str(), "run-7/plant/encoder");
         assert_eq!(
-            Domain::default().service_name(ServiceKind::Command).as_str(),
+            d.service_name(ServiceKind::Encoder).as_str(),
+            "run-7/plant/encoder"
+        );
+        assert_eq!(
+            Domain::default()
+                .service_name(ServiceKind::Command)
+                .as_str(),
             "motion/controller/command"
         );
         let long = [b'a'; MAX_DOMAIN_LEN];
@@ -159,6 +164,9 @@ mod tests {
         assert_eq!(Domain::new(""), Err(DomainError::Empty));
         assert_eq!(Domain::new("a/b"), Err(DomainError::BadCharacter('/')));
         let long = [b'a'; MAX_DOMAIN_LEN + 1];
-        assert_eq!(Domain::new(core::str::from_utf8(&long).unwrap()), Err(DomainError::TooLong));
+        assert_eq!(
+            Domain::new(core::str::from_utf8(&long).unwrap()),
+            Err(DomainError::TooLong)
+        );
     }
 }

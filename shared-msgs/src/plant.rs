@@ -206,39 +206,84 @@ impl PlantDescription {
     pub fn validate(&self) -> Result<(), PlantError> {
         let (n, m, p) = self.dims();
         if n == 0 || n > MAX_STATES {
-            return Err(invalid("model.a", alloc::format!("{n} x {n}"), alloc::format!("1 to {MAX_STATES} states (square)")));
+            return Err(invalid(
+                "model.a",
+                alloc::format!("{n} x {n}"),
+                alloc::format!("1 to {MAX_STATES} states (square)"),
+            ));
         }
         if self.model.a.ncols() != n {
-            return Err(invalid("model.a", alloc::format!("{} x {}", n, self.model.a.ncols()), "a square matrix"));
+            return Err(invalid(
+                "model.a",
+                alloc::format!("{} x {}", n, self.model.a.ncols()),
+                "a square matrix",
+            ));
         }
         if self.model.b.nrows() != n || m == 0 || m > MAX_AXES {
-            return Err(invalid("model.b", alloc::format!("{} x {}", self.model.b.nrows(), m), alloc::format!("{n} rows (one per state) and 1 to {MAX_AXES} columns")));
+            return Err(invalid(
+                "model.b",
+                alloc::format!("{} x {}", self.model.b.nrows(), m),
+                alloc::format!("{n} rows (one per state) and 1 to {MAX_AXES} columns"),
+            ));
         }
         if self.model.c.ncols() != n || p == 0 || p > MAX_AXES {
-            return Err(invalid("model.c", alloc::format!("{} x {}", p, self.model.c.ncols()), alloc::format!("1 to {MAX_AXES} rows and {n} columns (one per state)")));
+            return Err(invalid(
+                "model.c",
+                alloc::format!("{} x {}", p, self.model.c.ncols()),
+                alloc::format!("1 to {MAX_AXES} rows and {n} columns (one per state)"),
+            ));
         }
         if self.model.d.nrows() != p || self.model.d.ncols() != m {
-            return Err(invalid("model.d", alloc::format!("{} x {}", self.model.d.nrows(), self.model.d.ncols()), alloc::format!("{p} x {m} (outputs x inputs)")));
+            return Err(invalid(
+                "model.d",
+                alloc::format!("{} x {}", self.model.d.nrows(), self.model.d.ncols()),
+                alloc::format!("{p} x {m} (outputs x inputs)"),
+            ));
         }
-        for (key, mat) in [("model.a", &self.model.a), ("model.b", &self.model.b), ("model.c", &self.model.c), ("model.d", &self.model.d)] {
+        for (key, mat) in [
+            ("model.a", &self.model.a),
+            ("model.b", &self.model.b),
+            ("model.c", &self.model.c),
+            ("model.d", &self.model.d),
+        ] {
             if let Some((i, v)) = mat.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-                return Err(invalid(alloc::format!("{key} (entry {i}, column-major)"), v, "finite numbers"));
+                return Err(invalid(
+                    alloc::format!("{key} (entry {i}, column-major)"),
+                    v,
+                    "finite numbers",
+                ));
             }
         }
         if self.inputs.len() != m {
-            return Err(invalid("input", alloc::format!("{} tables", self.inputs.len()), alloc::format!("one [[input]] per column of model.b ({m})")));
+            return Err(invalid(
+                "input",
+                alloc::format!("{} tables", self.inputs.len()),
+                alloc::format!("one [[input]] per column of model.b ({m})"),
+            ));
         }
         if self.outputs.len() != p {
-            return Err(invalid("output", alloc::format!("{} tables", self.outputs.len()), alloc::format!("one [[output]] per row of model.c ({p})")));
+            return Err(invalid(
+                "output",
+                alloc::format!("{} tables", self.outputs.len()),
+                alloc::format!("one [[output]] per row of model.c ({p})"),
+            ));
         }
         for (i, inp) in self.inputs.iter().enumerate() {
             if !(inp.limit.is_finite() && inp.limit > 0.0) {
-                return Err(invalid(alloc::format!("input[{i}].limit"), inp.limit, "a finite number > 0"));
+                return Err(invalid(
+                    alloc::format!("input[{i}].limit"),
+                    inp.limit,
+                    "a finite number > 0",
+                ));
             }
         }
         for (i, out) in self.outputs.iter().enumerate() {
             if !(out.resolution.is_finite() && out.resolution > 0.0) {
-                return Err(invalid(alloc::format!("output[{i}].resolution"), out.resolution, "a finite number > 0"));
+                return Err(invalid(
+                    alloc::format!("output[{i}].resolution"),
+                    out.resolution,
+                    "a finite number > 0",
+                ));
             }
         }
         let s = &self.sim;
@@ -246,19 +291,39 @@ impl PlantDescription {
             return Err(invalid("sim.frame-rate-hz", s.frame_rate_hz, "10 to 1e6"));
         }
         if !(s.position_noise.is_finite() && s.position_noise >= 0.0) {
-            return Err(invalid("sim.position-noise", s.position_noise, "a finite number >= 0"));
+            return Err(invalid(
+                "sim.position-noise",
+                s.position_noise,
+                "a finite number >= 0",
+            ));
         }
         if !(s.noise_correlation_s.is_finite() && s.noise_correlation_s > 0.0) {
-            return Err(invalid("sim.noise-correlation-s", s.noise_correlation_s, "a finite number > 0"));
+            return Err(invalid(
+                "sim.noise-correlation-s",
+                s.noise_correlation_s,
+                "a finite number > 0",
+            ));
         }
         if !(s.timestamp_jitter_ns.is_finite() && s.timestamp_jitter_ns >= 0.0) {
-            return Err(invalid("sim.timestamp-jitter-ns", s.timestamp_jitter_ns, "a finite number >= 0"));
+            return Err(invalid(
+                "sim.timestamp-jitter-ns",
+                s.timestamp_jitter_ns,
+                "a finite number >= 0",
+            ));
         }
         if !(s.watchdog_ms.is_finite() && s.watchdog_ms > 0.0) {
-            return Err(invalid("sim.watchdog-ms", s.watchdog_ms, "a finite number > 0"));
+            return Err(invalid(
+                "sim.watchdog-ms",
+                s.watchdog_ms,
+                "a finite number > 0",
+            ));
         }
         if !(s.initial_state.is_empty() || s.initial_state.len() == n) {
-            return Err(invalid("sim.initial-state", alloc::format!("{} entries", s.initial_state.len()), alloc::format!("absent or {n} entries")));
+            return Err(invalid(
+                "sim.initial-state",
+                alloc::format!("{} entries", s.initial_state.len()),
+                alloc::format!("absent or {n} entries"),
+            ));
         }
         if let Some(v) = s.initial_state.iter().find(|v| !v.is_finite()) {
             return Err(invalid("sim.initial-state", v, "finite numbers"));
@@ -356,7 +421,11 @@ mod file {
         }
     }
 
-    fn matrix(key: &str, rows: &[Vec<f64>], cols_if_empty: usize) -> Result<DMatrix<f64>, PlantError> {
+    fn matrix(
+        key: &str,
+        rows: &[Vec<f64>],
+        cols_if_empty: usize,
+    ) -> Result<DMatrix<f64>, PlantError> {
         let ncols = rows.first().map_or(cols_if_empty, Vec::len);
         for (i, r) in rows.iter().enumerate() {
             if r.len() != ncols {
@@ -373,7 +442,8 @@ mod file {
     impl PlantDescription {
         /// Parse and validate a plant description.
         pub fn from_toml_str(text: &str) -> Result<Self, PlantError> {
-            let f: PlantFile = toml::from_str(text).map_err(|e| PlantError::Syntax(e.to_string()))?;
+            let f: PlantFile =
+                toml::from_str(text).map_err(|e| PlantError::Syntax(e.to_string()))?;
             let a = matrix("model.a", &f.model.a, 0)?;
             let b = matrix("model.b", &f.model.b, 0)?;
             let c = matrix("model.c", &f.model.c, a.nrows())?;
@@ -386,11 +456,21 @@ mod file {
                 length_unit: f.length_unit,
                 input_unit: f.input_unit,
                 model: StateSpace { a, b, c, d },
-                inputs: f.input.into_iter().map(|i| InputSpec { name: i.name, limit: i.limit }).collect(),
+                inputs: f
+                    .input
+                    .into_iter()
+                    .map(|i| InputSpec {
+                        name: i.name,
+                        limit: i.limit,
+                    })
+                    .collect(),
                 outputs: f
                     .output
                     .into_iter()
-                    .map(|o| OutputSpec { name: o.name, resolution: o.resolution })
+                    .map(|o| OutputSpec {
+                        name: o.name,
+                        resolution: o.resolution,
+                    })
                     .collect(),
                 sim: SimSettings {
                     frame_rate_hz: f.sim.frame_rate_hz,
@@ -409,9 +489,14 @@ mod file {
         /// Read, parse and validate a plant description file. Errors name
         /// the file.
         pub fn from_file(path: &std::path::Path) -> Result<Self, PlantFileError> {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| PlantFileError::Io { path: path.display().to_string(), reason: e.to_string() })?;
-            Self::from_toml_str(&text).map_err(|e| PlantFileError::Plant { path: path.display().to_string(), source: e })
+            let text = std::fs::read_to_string(path).map_err(|e| PlantFileError::Io {
+                path: path.display().to_string(),
+                reason: e.to_string(),
+            })?;
+            Self::from_toml_str(&text).map_err(|e| PlantFileError::Plant {
+                path: path.display().to_string(),
+                source: e,
+            })
         }
     }
 
@@ -472,14 +557,24 @@ mod tests {
 
     #[test]
     fn errors_name_the_key_value_and_range() {
-        let e = PlantDescription::from_toml_str(&MASS.replace("limit = 1.0", "limit = -1.0")).unwrap_err();
+        let e = PlantDescription::from_toml_str(&MASS.replace("limit = 1.0", "limit = -1.0"))
+            .unwrap_err();
         let msg = std::format!("{e}");
-        assert!(msg.contains("input[0].limit") && msg.contains("-1") && msg.contains("> 0"), "{msg}");
-        let e = PlantDescription::from_toml_str(&MASS.replace("c = [[1.0, 0.0]]", "c = [[1.0]]")).unwrap_err();
+        assert!(
+            msg.contains("input[0].limit") && msg.contains("-1") && msg.contains("> 0"),
+            "{msg}"
+        );
+        let e = PlantDescription::from_toml_str(&MASS.replace("c = [[1.0, 0.0]]", "c = [[1.0]]"))
+            .unwrap_err();
         assert!(std::format!("{e}").contains("model.c"), "{e}");
-        let e = PlantDescription::from_toml_str(&MASS.replace("name = \"mass\"", "name = \"mass\"\nbogus = 1")).unwrap_err();
+        let e = PlantDescription::from_toml_str(
+            &MASS.replace("name = \"mass\"", "name = \"mass\"\nbogus = 1"),
+        )
+        .unwrap_err();
         assert!(std::format!("{e}").contains("bogus"), "{e}");
-        let e = PlantDescription::from_toml_str(&std::format!("{MASS}\n[sim]\nframe-rate-hz = 1.0\n")).unwrap_err();
+        let e =
+            PlantDescription::from_toml_str(&std::format!("{MASS}\n[sim]\nframe-rate-hz = 1.0\n"))
+                .unwrap_err();
         assert!(std::format!("{e}").contains("sim.frame-rate-hz"), "{e}");
     }
 }

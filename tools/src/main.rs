@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "tools", version, about = "Launch, measure and study the motion controller")]
+#[command(
+    name = "tools",
+    version,
+    about = "Launch, measure and study the motion controller"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -5,4 +5,6 @@
 #![deny(missing_docs)]
 
 pub mod alloc_count;
+pub mod estimator;
+pub mod governor;
 pub mod mpc;

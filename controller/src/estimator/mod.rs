@@ -1,0 +1,204 @@
+//! Position and velocity estimation from encoder edges (chapter 2).
+//!
+//! The loop gathers, per tick, every edge received since the previous tick
+//! into an [`EdgeBatch`] and calls [`Estimator::update`]; after it has chosen
+//! the command it calls [`Estimator::apply_input`] so model-based estimators
+//! know the input held from then on. Implementations allocate in their
+//! constructor only.
+
+use shared_msgs::{Edge, MAX_AXES};
+
+/// Edges one axis can carry in one tick's batch. More set
+/// [`EdgeBatch::overflow`] for that axis (the newest are kept).
+pub const MAX_TICK_EDGES: usize = 256;
+
+/// Everything the encoders said since the previous tick.
+#[derive(Clone, Debug, Default)]
+pub struct EdgeBatch {
+    /// Axes in use.
+    pub n_axes: usize,
+    /// Per axis, oldest first, timestamps in ns on the loop's clock.
+    pub edges: [heapless::Vec<Edge, MAX_TICK_EDGES>; MAX_AXES],
+    /// Per axis, true if edges were dropped (frame or batch overflow, lost
+    /// frames): the count is still right, some timestamps are missing.
+    pub overflow: [bool; MAX_AXES],
+    /// Per axis, the count at `frame_t_ns`.
+    pub counts: [i64; MAX_AXES],
+    /// Latch time of the newest frame, ns.
+    pub frame_t_ns: u64,
+}
+
+impl EdgeBatch {
+    /// Empty the batch for the next tick; counts and frame time are kept.
+    pub fn clear(&mut self) {
+        for e in &mut self.edges {
+            e.clear();
+        }
+        self.overflow = [false; MAX_AXES];
+    }
+
+    /// Append an edge to `axis`, dropping the oldest when full.
+    pub fn push(&mut self, axis: usize, edge: Edge) {
+        let v = &mut self.edges[axis];
+        if let Err(edge) = v.push(edge) {
+            v.remove(0);
+            // Cannot fail: one slot was just freed.
+            let _ = v.push(edge);
+            self.overflow[axis] = true;
+        }
+        self.counts[axis] = edge.count;
+    }
+}
+
+/// An estimate at a tick, in the plant's length unit (and per second).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Estimate {
+    /// Position per output.
+    pub position: [f64; MAX_AXES],
+    /// Velocity per output.
+    pub velocity: [f64; MAX_AXES],
+    /// Estimator-specific status word, 0 when nominal; see each estimator.
+    pub status: u32,
+}
+
+/// A feedback source: turns encoder edges into position and velocity.
+pub trait Estimator: Send {
+    /// Short stable name, as used in configs and reports.
+    fn name(&self) -> &'static str;
+
+    /// Start (or restart after a fault) at `t_ns` with the given counts, at
+    /// rest.
+    fn reset(&mut self, t_ns: u64, counts: &[i64]);
+
+    /// Process the batch and write the estimate at the tick time `t_ns`
+    /// (>= every edge time in the batch).
+    fn update(&mut self, t_ns: u64, batch: &EdgeBatch, out: &mut Estimate);
+
+    /// The input `u` (one per plant input) is held from `t_ns` on.
+    fn apply_input(&mut self, t_ns: u64, u: &[f64]);
+}
+
+/// Count times resolution; velocity by backward difference over the tick.
+/// The baseline every other estimator is compared with.
+#[derive(Clone, Debug)]
+pub struct Quantized {
+    resolution: [f64; MAX_AXES],
+    n_axes: usize,
+    last_pos: [f64; MAX_AXES],
+    last_t_ns: Option<u64>,
+}
+
+impl Quantized {
+    /// One resolution (length per count) per axis.
+    ///
+    /// # Panics
+    /// If more than [`MAX_AXES`] resolutions are given.
+    pub fn new(resolution: &[f64]) -> Self {
+        assert!(resolution.len() <= MAX_AXES, "at most {MAX_AXES} axes");
+        let mut r = [0.0; MAX_AXES];
+        r[..resolution.len()].copy_from_slice(resolution);
+        Self {
+            resolution: r,
+            n_axes: resolution.len(),
+            last_pos: [0.0; MAX_AXES],
+            last_t_ns: None,
+        }
+    }
+}
+
+impl Estimator for Quantized {
+    fn name(&self) -> &'static str {
+        "quantized"
+    }
+
+    fn reset(&mut self, t_ns: u64, counts: &[i64]) {
+        for i in 0..self.n_axes {
+            self.last_pos[i] = counts[i] as f64 * self.resolution[i];
+        }
+        self.last_t_ns = Some(t_ns);
+    }
+
+    fn update(&mut self, t_ns: u64, batch: &EdgeBatch, out: &mut Estimate) {
+        let dt = self
+            .last_t_ns
+            .map(|t0| t_ns.saturating_sub(t0) as f64 * 1e-9);
+        for i in 0..self.n_axes {
+            let pos = batch.counts[i] as f64 * self.resolution[i];
+            out.position[i] = pos;
+            out.velocity[i] = match dt {
+                Some(dt) if dt > 0.0 => (pos - self.last_pos[i]) / dt,
+                _ => 0.0,
+            };
+            self.last_pos[i] = pos;
+        }
+        self.last_t_ns = Some(t_ns);
+        out.status = 0;
+    }
+
+    fn apply_input(&mut self, _t_ns: u64, _u: &[f64]) {}
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantized_is_count_times_resolution_with_backward_difference() {
+        let mut q = Quantized::new(&[5e-9, 1e-6]);
+        q.reset(0, &[0, 0]);
+        let mut b = EdgeBatch {
+            n_axes: 2,
+            ..Default::default()
+        };
+        b.push(
+            0,
+            Edge {
+                t_ns: 100,
+                count: 1,
+            },
+        );
+        b.push(
+            0,
+            Edge {
+                t_ns: 200,
+                count: 2,
+            },
+        );
+        b.push(
+            1,
+            Edge {
+                t_ns: 300,
+                count: -1,
+            },
+        );
+        let mut e = Estimate::default();
+        q.update(1_000_000, &b, &mut e);
+        assert_eq!(e.position[0], 2.0 * 5e-9);
+        assert_eq!(e.position[1], -1e-6);
+        assert!((e.velocity[0] - 1e-5).abs() < 1e-18);
+        assert!((e.velocity[1] + 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn batch_overflow_keeps_the_newest_edges() {
+        let mut b = EdgeBatch {
+            n_axes: 1,
+            ..Default::default()
+        };
+        for i in 0..(MAX_TICK_EDGES as i64 + 3) {
+            b.push(
+                0,
+                Edge {
+                    t_ns: i as u64,
+                    count: i + 1,
+                },
+            );
+        }
+        assert!(b.overflow[0]);
+        assert_eq!(b.edges[0].len(), MAX_TICK_EDGES);
+        assert_eq!(b.edges[0][0].count, 4);
+        assert_eq!(b.counts[0], MAX_TICK_EDGES as i64 + 3);
+        b.clear();
+        assert!(!b.overflow[0] && b.edges[0].is_empty());
+    }
+}

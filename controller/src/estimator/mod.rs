@@ -176,7 +176,7 @@ mod tests {
         assert_eq!(e.position[0], 2.0 * 5e-9);
         assert_eq!(e.position[1], -1e-6);
         assert!((e.velocity[0] - 1e-5).abs() < 1e-18);
-        assert!((e.velocity[1] + 1.0).abs() < 1e-12);
+        assert!((e.velocity[1] + 1e-3).abs() < 1e-15);
     }
 
     #[test]

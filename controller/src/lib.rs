@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 pub mod alloc_count;
+pub mod contour;
 pub mod estimator;
 pub mod governor;
 pub mod mpc;

@@ -1,0 +1,839 @@
+//! The time-optimal contour-tracking QP of sections 4.3-4.6.
+//!
+//! # Prediction
+//!
+//! The loop (plant under the daemon's own feedback, [`ClosedLoop`]) is
+//! predicted over `n` samples `t_j ... t_j + (n - 1) dt` with the condensed
+//! matrices of section 4.4, `y = H1 r + X1 x0`, `u = H2 r - R2`. The
+//! reference is down-sampled (section 4.6): it is the linear interpolation
+//! `r = S_d r~` of `nd` nodes `alpha` samples apart
+//! ([`qp::downsample`](crate::qp::downsample)); `alpha = 1` is the full
+//! horizon.
+//!
+//! # Decision variables: `[delta_tau; r]`
+//!
+//! `delta_tau` is the parameter step from the nodal point `tau_bar` to the
+//! foot point of the predicted position on the linearised contour (eq. 4.8):
+//! `delta_tau_j = g_j . (y_j - S(tau_bar_j))` with `g = S' / |S'|^2`. As
+//! printed, eq. 4.9 constrains `Q_p (K_tau + K_v delta_tau - y)`, but the
+//! projection `Q_p` onto the normal annihilates `K_v = S'`, so nothing
+//! would tie `tau` to the stage. Defining `delta_tau` as the foot point
+//! makes the monotonic-feed constraint (4.10) say the stage's projected
+//! progress never goes backwards and `tau <= tau_max` bound how far it gets.
+//! Being affine in `r`, `delta_tau` is substituted out: the QP's variables
+//! are the reference nodes (scaled, see below) and three slacks, and
+//! `delta_tau` is recovered from the solution (the nodal points of the next
+//! tick, figure 4.3).
+//!
+//! # QP
+//!
+//! Variables `z = [z_r (2 nd); s_f, s_c, s_v]`, `r~_j = origin + eps z_r,j`
+//! (lengths in units of the contour bound `eps` so the solver's tolerances
+//! mean something). Objective (eq. 4.11 plus regularisation):
+//!
+//! ```text
+//! w_end |y_(n-1) - S(tau_max)|^2 / eps^2                   eq. 4.11: end position to S(tau_max)
+//! + w_smooth sum_j |z_r,j+1 - z_r,j|^2                     unique, smooth plans (eq. 4.11 alone
+//! + w_anchor |z_r,0 - (r_hint - origin) / eps|^2            fixes only the end position)
+//! + rho_1 (s_f + s_c + s_v) + rho_2 / 2 |s|^2              exact penalty on state-constraint slack
+//! ```
+//!
+//! Constraints, every row divided by its bound (so `h` is about 1):
+//!
+//! ```text
+//! sigma_j (tau_(j-1) - tau_j) <= s_f,  j >= 1                 eq. 4.10 monotonic feed
+//! sigma (tau_(nd-1) - tau_max) <= s_f                          eq. 4.10 tau_max
+//! |n_j . (S(tau_bar_j) - y_j)| <= eps / k_c + s_c eps, j >= 1 eq. 4.9 contour error band
+//! |D_p y|_j,axis <= v_max / k_v + s_v v_max,  j >= 1          eq. 4.7 axis velocity
+//! |u|_j,input <= u_max / k_u,  all nodes (hard)               eq. 4.6 drive
+//! s >= 0
+//! ```
+//!
+//! `sigma_j = |S'(tau_bar_j)| / eps` turns parameter steps into arc length
+//! in units of `eps`. The state constraints (feed, contour, velocity) get
+//! slacks because with model error or noise the first samples of the
+//! horizon are not controllable: a hard bound there makes the QP infeasible
+//! exactly when correction is needed. The drive is always reachable (the
+//! feedback's `Dc` is invertible), so it stays hard. Node 0 (the present:
+//! `y_0` is measured, not chosen) carries only drive rows.
+//!
+//! `k_c, k_v, k_u` are the inter-sample tightenings of eqs. 4.12-4.14:
+//! with constraints checked only at the nodes, a node bound of
+//! `h / (K_s + beta_dt / beta_DT)`, `K_s = 1 - dt / DT`, keeps the samples
+//! between nodes within `h` (`beta` from the loop's step response of each
+//! constrained output; factors below 1 mean no tightening is needed).
+//!
+//! Only the feed and contour rows of `G` change from tick to tick (they
+//! depend on the nodal points); `Q`, the velocity, drive and slack rows are
+//! constant and written once.
+
+#![allow(non_snake_case)]
+
+use nalgebra::{DMatrix, DVector, Dim, Matrix, StorageMut, U1};
+
+use super::prediction::{ClosedLoop, ClosedLoopLifted, lift};
+use crate::contour::{Linearised, Point, Spline};
+
+/// Limits of section 4.5 (table 4.2 for the MAPS preset).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContourLimits {
+    /// Contour error bound `eps` (length).
+    pub contour: f64,
+    /// Axis velocity bound `v_max` (length / s), per contour axis.
+    pub velocity: f64,
+    /// Drive bound `u_max` per plant input (input unit).
+    pub drive: Vec<f64>,
+}
+
+/// Objective weights (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContourWeights {
+    /// `w_end`: eq. 4.11's distance of the end position to `S(tau_max)`.
+    pub end: f64,
+    /// `w_smooth`: squared differences of consecutive reference nodes.
+    pub smooth: f64,
+    /// `w_anchor`: first node to the previous plan's next reference.
+    pub anchor: f64,
+    /// `rho_1`: linear slack penalty (exact penalty when large enough).
+    pub slack_linear: f64,
+    /// `rho_2`: quadratic slack penalty.
+    pub slack_quadratic: f64,
+}
+
+impl Default for ContourWeights {
+    fn default() -> Self {
+        Self {
+            end: 1.0,
+            smooth: 1e-2,
+            anchor: 1e-2,
+            slack_linear: 1e3,
+            slack_quadratic: 1e2,
+        }
+    }
+}
+
+/// What the contour QP is built from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContourQpSpec {
+    /// Sample period, s.
+    pub dt: f64,
+    /// Steps the horizon spans: `n = steps + 1` samples, the first being
+    /// the present.
+    pub horizon_steps: usize,
+    /// Down-sampling ratio `alpha` (1: every sample is a node).
+    pub alpha: usize,
+    /// Limits.
+    pub limits: ContourLimits,
+    /// Objective weights.
+    pub weights: ContourWeights,
+    /// Apply the inter-sample tightening of eqs. 4.12-4.14.
+    pub tighten: bool,
+    /// The plant outputs that span the contour plane (x, y).
+    pub axes: [usize; 2],
+}
+
+/// The three slack variables.
+pub const SLACKS: usize = 3;
+
+/// Per-family tightening factors `max(1, K_s + beta_dt / beta_DT)`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Tightening {
+    /// Contour error (position output).
+    pub contour: f64,
+    /// Axis velocity.
+    pub velocity: f64,
+    /// Drive.
+    pub drive: f64,
+}
+
+/// The data of one tick that the QP depends on.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TickInput {
+    /// Nodal points `tau_bar_j`, one per node; entry 0 is the foot point of
+    /// the measured position.
+    pub nodal: Vec<f64>,
+    /// `tau_max` (eq. 4.10).
+    pub tau_max: f64,
+    /// The reference the previous plan had for this tick (anchor).
+    pub r_hint: Point,
+}
+
+/// The contour QP: set-up data and per-tick assembly. Assembly writes into
+/// caller-owned matrices of any nalgebra storage and allocates nothing.
+#[derive(Clone, Debug)]
+pub struct ContourQp {
+    spec: ContourQpSpec,
+    spline: Spline,
+    /// Samples `n`.
+    n: usize,
+    /// Nodes `nd`.
+    nd: usize,
+    /// Sample index of each node.
+    steps: Vec<usize>,
+    /// Plant outputs, inputs, loop states.
+    p: usize,
+    m_in: usize,
+    nx: usize,
+    /// Contour-axis positions at the nodes: row `2 j + a` (scaled by eps).
+    ypos: DMatrix<f64>,
+    xpos: DMatrix<f64>,
+    /// Contour-axis velocities at the nodes: row `2 j + a`.
+    yvel: DMatrix<f64>,
+    xvel: DMatrix<f64>,
+    /// Drive at the nodes: row `m j + i`.
+    ydrv: DMatrix<f64>,
+    xdrv: DMatrix<f64>,
+    /// Contributions of the origin and of the held (non-contour) references.
+    fix_pos: DVector<f64>,
+    fix_vel: DVector<f64>,
+    fix_drv: DVector<f64>,
+    /// Full-horizon responses to the reference of every output (for
+    /// `set_origin`): positions, velocities and drives at the nodes per
+    /// unit reference of each output held constant over the horizon.
+    unit_pos: DMatrix<f64>,
+    unit_vel: DMatrix<f64>,
+    unit_drv: DMatrix<f64>,
+    tightening: Tightening,
+    origin: Point,
+    // Per-tick state.
+    lin: Vec<Linearised>,
+    pos_free: DVector<f64>,
+    vel_free: DVector<f64>,
+    drv_free: DVector<f64>,
+    /// `c_j = tau_bar_j + g_j . (P_j - S_j)`: the foot parameter of the free
+    /// response.
+    c: Vec<f64>,
+    s_max: Point,
+}
+
+/// Row offsets of the constraint families.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RowLayout {
+    /// Monotonic feed rows (`nd - 1`) then the `tau_max` row.
+    pub feed: usize,
+    /// Contour rows, `2 (nd - 1)`: upper then lower bound per node.
+    pub contour: usize,
+    /// Velocity rows, `4 (nd - 1)`.
+    pub velocity: usize,
+    /// Drive rows, `2 m nd`.
+    pub drive: usize,
+    /// Slack sign rows, 3.
+    pub slack: usize,
+    /// Total rows `m`.
+    pub total: usize,
+}
+
+/// Why a contour QP cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ContourQpError {
+    /// A setting is out of range.
+    #[error("contour MPC `{key}` = {value}: {allowed}")]
+    Invalid {
+        /// The setting.
+        key: &'static str,
+        /// Its value.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+}
+
+fn invalid(key: &'static str, value: impl ToString, allowed: impl ToString) -> ContourQpError {
+    ContourQpError::Invalid {
+        key,
+        value: value.to_string(),
+        allowed: allowed.to_string(),
+    }
+}
+
+/// `S_d (x) I_channels` (time-major), the down-sampling operator.
+fn interpolation(n: usize, alpha: usize, channels: usize) -> DMatrix<f64> {
+    sd::interpolation_matrix_channels(n, alpha, channels)
+}
+
+/// Stand-in for `qp::downsample` until the QP solver lands on main (same
+/// convention: knots at samples `0, alpha, 2 alpha, ...`).
+mod sd {
+    use nalgebra::DMatrix;
+    pub fn coarse_len(n_full: usize, alpha: usize) -> usize {
+        if n_full <= 1 || alpha <= 1 {
+            return n_full;
+        }
+        (n_full - 1).div_ceil(alpha) + 1
+    }
+    pub fn interpolation_matrix_channels(n: usize, alpha: usize, c: usize) -> DMatrix<f64> {
+        let nc = coarse_len(n, alpha);
+        let mut s = DMatrix::zeros(n * c, nc * c);
+        for i in 0..n {
+            let k = (i / alpha).min(nc - 1);
+            let t = (i - k * alpha) as f64 / alpha as f64;
+            for ch in 0..c {
+                if t == 0.0 || k + 1 >= nc {
+                    s[(i * c + ch, k * c + ch)] = 1.0;
+                } else {
+                    s[(i * c + ch, k * c + ch)] = 1.0 - t;
+                    s[(i * c + ch, (k + 1) * c + ch)] = t;
+                }
+            }
+        }
+        s
+    }
+}
+
+impl ContourQp {
+    /// Build the QP for `lp` (the loop) with its feedback and `spline`.
+    pub fn new(
+        spec: ContourQpSpec,
+        lp: &ClosedLoop,
+        feedback: (&DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>),
+        spline: &Spline,
+    ) -> Result<Self, ContourQpError> {
+        let p = lp.c.nrows();
+        let m_in = lp.cu.nrows();
+        let nx = lp.n();
+        let eps = spec.limits.contour;
+        if !(spec.dt.is_finite() && spec.dt > 0.0) {
+            return Err(invalid("dt", spec.dt, "a period > 0 s"));
+        }
+        if !(1..=2000).contains(&spec.horizon_steps) {
+            return Err(invalid("horizon", spec.horizon_steps, "1 to 2000 steps"));
+        }
+        if spec.alpha == 0 || spec.alpha > spec.horizon_steps {
+            return Err(invalid(
+                "downsample",
+                spec.alpha,
+                format!("1 to the horizon's {} steps", spec.horizon_steps),
+            ));
+        }
+        if !(eps.is_finite() && eps > 0.0) {
+            return Err(invalid("contour-bound", eps, "a length > 0"));
+        }
+        let v = spec.limits.velocity;
+        if !(v.is_finite() && v > 0.0) {
+            return Err(invalid("velocity-bound", v, "a velocity > 0"));
+        }
+        if spec.limits.drive.len() != m_in
+            || spec
+                .limits
+                .drive
+                .iter()
+                .any(|u| !(u.is_finite() && *u > 0.0))
+        {
+            return Err(invalid(
+                "drive-bound",
+                format!("{:?}", spec.limits.drive),
+                format!("{m_in} drive bounds > 0, one per plant input"),
+            ));
+        }
+        if spec.axes[0] == spec.axes[1] || spec.axes.iter().any(|&a| a >= p) {
+            return Err(invalid(
+                "axes",
+                format!("{:?}", spec.axes),
+                format!("two different plant outputs below {p}"),
+            ));
+        }
+        let w = spec.weights;
+        for (k, val) in [
+            ("weights.end", w.end),
+            ("weights.smooth", w.smooth),
+            ("weights.anchor", w.anchor),
+            ("weights.slack-linear", w.slack_linear),
+            ("weights.slack-quadratic", w.slack_quadratic),
+        ] {
+            if !(val.is_finite() && val > 0.0) {
+                return Err(invalid(k, val, "a weight > 0"));
+            }
+        }
+
+        let n = spec.horizon_steps + 1;
+        let alpha = spec.alpha;
+        let nd = sd::coarse_len(n, alpha);
+        let steps: Vec<usize> = (0..nd).map(|j| (j * alpha).min(n - 1)).collect();
+        let lifted = ClosedLoopLifted::new(lp, feedback, n);
+        let drive = lift(&lp.a, &lp.b, &lp.cu, &lp.du, n);
+        // Contour-axis references of the nodes -> every output's reference
+        // at every sample (other outputs: 0 here, their held value enters
+        // through set_origin).
+        let sd = interpolation(n, alpha, 1);
+        let mut s_r = DMatrix::zeros(n * p, 2 * nd);
+        for i in 0..n {
+            for j in 0..nd {
+                for (a, &ax) in spec.axes.iter().enumerate() {
+                    s_r[(i * p + ax, 2 * j + a)] = sd[(i, j)];
+                }
+            }
+        }
+        let y_full = &lifted.h1 * &s_r; // (n p) x (2 nd)
+        let u_full = &drive.h * &s_r; // (n m) x (2 nd)
+        // Unit responses of each output's reference held over the horizon.
+        let mut hold = DMatrix::zeros(n * p, p);
+        for i in 0..n {
+            for o in 0..p {
+                hold[(i * p + o, o)] = 1.0;
+            }
+        }
+        let y_hold = &lifted.h1 * &hold;
+        let u_hold = &drive.h * &hold;
+
+        let mut ypos = DMatrix::zeros(2 * nd, 2 * nd);
+        let mut xpos = DMatrix::zeros(2 * nd, nx);
+        let mut yvel = DMatrix::zeros(2 * nd, 2 * nd);
+        let mut xvel = DMatrix::zeros(2 * nd, nx);
+        let mut ydrv = DMatrix::zeros(m_in * nd, 2 * nd);
+        let mut xdrv = DMatrix::zeros(m_in * nd, nx);
+        let mut unit_pos = DMatrix::zeros(2 * nd, p);
+        let mut unit_vel = DMatrix::zeros(2 * nd, p);
+        let mut unit_drv = DMatrix::zeros(m_in * nd, p);
+        for (j, &k) in steps.iter().enumerate() {
+            // Velocity by forward difference from the node, backward at the end.
+            let (k0, k1) = if k + 1 < n { (k, k + 1) } else { (k - 1, k) };
+            for (a, &ax) in spec.axes.iter().enumerate() {
+                let row = 2 * j + a;
+                let (r, r0, r1) = (k * p + ax, k0 * p + ax, k1 * p + ax);
+                ypos.row_mut(row).copy_from(&(y_full.row(r) * eps));
+                xpos.row_mut(row).copy_from(&lifted.x1.row(r));
+                unit_pos.row_mut(row).copy_from(&y_hold.row(r));
+                yvel.row_mut(row)
+                    .copy_from(&((y_full.row(r1) - y_full.row(r0)) * (eps / spec.dt)));
+                xvel.row_mut(row)
+                    .copy_from(&((lifted.x1.row(r1) - lifted.x1.row(r0)) / spec.dt));
+                unit_vel
+                    .row_mut(row)
+                    .copy_from(&((y_hold.row(r1) - y_hold.row(r0)) / spec.dt));
+            }
+            for i in 0..m_in {
+                let (row, r) = (m_in * j + i, k * m_in + i);
+                ydrv.row_mut(row).copy_from(&(u_full.row(r) * eps));
+                xdrv.row_mut(row).copy_from(&drive.x.row(r));
+                unit_drv.row_mut(row).copy_from(&u_hold.row(r));
+            }
+        }
+        let tightening = if spec.tighten {
+            Self::tightening(lp, &spec)
+        } else {
+            Tightening {
+                contour: 1.0,
+                velocity: 1.0,
+                drive: 1.0,
+            }
+        };
+        let mut qp = Self {
+            spline: spline.clone(),
+            n,
+            nd,
+            steps,
+            p,
+            m_in,
+            nx,
+            ypos,
+            xpos,
+            yvel,
+            xvel,
+            ydrv,
+            xdrv,
+            fix_pos: DVector::zeros(2 * nd),
+            fix_vel: DVector::zeros(2 * nd),
+            fix_drv: DVector::zeros(m_in * nd),
+            unit_pos,
+            unit_vel,
+            unit_drv,
+            tightening,
+            origin: Point::zeros(),
+            lin: vec![Linearised::default(); nd],
+            pos_free: DVector::zeros(2 * nd),
+            vel_free: DVector::zeros(2 * nd),
+            drv_free: DVector::zeros(m_in * nd),
+            c: vec![0.0; nd],
+            s_max: Point::zeros(),
+            spec,
+        };
+        let zero = [0.0; shared_msgs::MAX_AXES];
+        qp.set_origin(spline.point(0.0), &zero[..p]);
+        Ok(qp)
+    }
+
+    /// Eqs. 4.12-4.14: `max(1, K_s + beta_dt / beta_DT)` per family from the
+    /// loop's step responses (per channel, worst channel).
+    fn tightening(lp: &ClosedLoop, spec: &ContourQpSpec) -> Tightening {
+        let alpha = spec.alpha;
+        if alpha <= 1 {
+            return Tightening {
+                contour: 1.0,
+                velocity: 1.0,
+                drive: 1.0,
+            };
+        }
+        // Step responses s(k) = D + sum_{i<k} C A^i B for k = 0..=alpha+1.
+        let steps = alpha + 2;
+        let n = lp.n();
+        let mut ai_b = lp.b.clone(); // A^i B
+        let mut sum = DMatrix::<f64>::zeros(n, lp.b.ncols()); // sum_{i<k} A^i B
+        let mut sy = Vec::with_capacity(steps);
+        let mut su = Vec::with_capacity(steps);
+        for _ in 0..steps {
+            sy.push(&lp.c * &sum);
+            su.push(&lp.du + &lp.cu * &sum);
+            sum += &ai_b;
+            ai_b = &lp.a * &ai_b;
+        }
+        let ks = 1.0 - 1.0 / alpha as f64;
+        let factor = |b_dt: f64, b_dT: f64| {
+            if b_dT.abs() > 0.0 {
+                (ks + (b_dt / b_dT).abs()).max(1.0)
+            } else {
+                1.0
+            }
+        };
+        let mut t = Tightening {
+            contour: 1.0,
+            velocity: 1.0,
+            drive: 1.0,
+        };
+        for &ax in &spec.axes {
+            t.contour = t.contour.max(factor(sy[1][(ax, ax)], sy[alpha][(ax, ax)]));
+            let v = |k: usize| (sy[k + 1][(ax, ax)] - sy[k][(ax, ax)]) / spec.dt;
+            t.velocity = t.velocity.max(factor(v(1), v(alpha)));
+        }
+        for i in 0..lp.cu.nrows() {
+            let row = |k: usize| su[k].row(i).abs().max();
+            t.drive = t.drive.max(factor(row(1), row(alpha)));
+        }
+        t
+    }
+
+    /// Set the origin of the scaled reference and the value the non-contour
+    /// outputs' references hold (`held[o]` for every output `o`; the contour
+    /// axes' entries are ignored). Called at reset; allocates nothing.
+    pub fn set_origin(&mut self, origin: Point, held: &[f64]) {
+        self.origin = origin;
+        let mut r = [0.0; shared_msgs::MAX_AXES];
+        r[..self.p].copy_from_slice(&held[..self.p]);
+        r[self.spec.axes[0]] = origin.x;
+        r[self.spec.axes[1]] = origin.y;
+        self.fix_pos.fill(0.0);
+        self.fix_vel.fill(0.0);
+        self.fix_drv.fill(0.0);
+        for (o, &ro) in r.iter().enumerate().take(self.p) {
+            self.fix_pos.axpy(ro, &self.unit_pos.column(o), 1.0);
+            self.fix_vel.axpy(ro, &self.unit_vel.column(o), 1.0);
+            self.fix_drv.axpy(ro, &self.unit_drv.column(o), 1.0);
+        }
+    }
+
+    /// `(variables, inequality rows)`.
+    pub fn dims(&self) -> (usize, usize) {
+        (2 * self.nd + SLACKS, self.layout().total)
+    }
+
+    /// Row offsets.
+    pub fn layout(&self) -> RowLayout {
+        let nd = self.nd;
+        let feed = 0;
+        let contour = feed + nd;
+        let velocity = contour + 2 * (nd - 1);
+        let drive = velocity + 4 * (nd - 1);
+        let slack = drive + 2 * self.m_in * nd;
+        RowLayout {
+            feed,
+            contour,
+            velocity,
+            drive,
+            slack,
+            total: slack + SLACKS,
+        }
+    }
+
+    /// Samples `n` and nodes `nd`.
+    pub fn samples_and_nodes(&self) -> (usize, usize) {
+        (self.n, self.nd)
+    }
+
+    /// Sample index of every node.
+    pub fn node_steps(&self) -> &[usize] {
+        &self.steps
+    }
+
+    /// The spec it was built from.
+    pub fn spec(&self) -> &ContourQpSpec {
+        &self.spec
+    }
+
+    /// The contour.
+    pub fn spline(&self) -> &Spline {
+        &self.spline
+    }
+
+    /// Tightening factors in use.
+    pub fn tightening_factors(&self) -> Tightening {
+        self.tightening
+    }
+
+    /// Loop states expected in `x0`.
+    pub fn loop_states(&self) -> usize {
+        self.nx
+    }
+
+    /// Index of the first slack variable.
+    fn slack0(&self) -> usize {
+        2 * self.nd
+    }
+
+    /// Write the constant parts: all of `Q`, and the velocity, drive and
+    /// slack rows of `G`. Call once after building the problem.
+    pub fn fill_constant<N: Dim, M: Dim, SQ, SG>(
+        &self,
+        Q: &mut Matrix<f64, N, N, SQ>,
+        G: &mut Matrix<f64, M, N, SG>,
+    ) where
+        SQ: StorageMut<f64, N, N>,
+        SG: StorageMut<f64, M, N>,
+    {
+        let (nz, _) = self.dims();
+        let nd = self.nd;
+        let w = self.spec.weights;
+        Q.fill(0.0);
+        // eq. 4.11: 2 w_end Ypos_last' Ypos_last (Ypos already carries eps,
+        // the objective is in units of eps^2).
+        let last = 2 * (nd - 1);
+        for a in 0..2 {
+            let row = self.ypos.row(last + a);
+            for i in 0..2 * nd {
+                for k in 0..2 * nd {
+                    Q[(i, k)] += 2.0 * w.end * row[i] * row[k] / (self.eps() * self.eps());
+                }
+            }
+        }
+        // Smoothness: 2 w_smooth D'D on each axis.
+        for j in 0..nd - 1 {
+            for a in 0..2 {
+                let (i0, i1) = (2 * j + a, 2 * (j + 1) + a);
+                Q[(i0, i0)] += 2.0 * w.smooth;
+                Q[(i1, i1)] += 2.0 * w.smooth;
+                Q[(i0, i1)] -= 2.0 * w.smooth;
+                Q[(i1, i0)] -= 2.0 * w.smooth;
+            }
+        }
+        // Anchor on node 0.
+        for a in 0..2 {
+            Q[(a, a)] += 2.0 * w.anchor;
+        }
+        let s0 = self.slack0();
+        for k in 0..SLACKS {
+            Q[(s0 + k, s0 + k)] = w.slack_quadratic;
+        }
+
+        let lay = self.layout();
+        for r in lay.velocity..lay.total {
+            for c in 0..nz {
+                G[(r, c)] = 0.0;
+            }
+        }
+        let vb = self.spec.limits.velocity / self.tightening.velocity;
+        let vs = self.spec.limits.velocity;
+        let mut row = lay.velocity;
+        for j in 1..nd {
+            for a in 0..2 {
+                for sign in [1.0, -1.0] {
+                    for c in 0..2 * nd {
+                        G[(row, c)] = sign * self.yvel[(2 * j + a, c)] / vb;
+                    }
+                    // Slack in units of the untightened bound.
+                    G[(row, s0 + 2)] = -vs / vb;
+                    row += 1;
+                }
+            }
+        }
+        for j in 0..nd {
+            for i in 0..self.m_in {
+                let ub = self.spec.limits.drive[i] / self.tightening.drive;
+                for sign in [1.0, -1.0] {
+                    for c in 0..2 * nd {
+                        G[(row, c)] = sign * self.ydrv[(self.m_in * j + i, c)] / ub;
+                    }
+                    row += 1;
+                }
+            }
+        }
+        for k in 0..SLACKS {
+            G[(lay.slack + k, s0 + k)] = -1.0;
+        }
+    }
+
+    fn eps(&self) -> f64 {
+        self.spec.limits.contour
+    }
+
+    /// Write this tick's `q`, the feed and contour rows of `G`, and `h`,
+    /// for loop state `x0` and `input`. Allocates nothing.
+    pub fn fill_tick<N: Dim, M: Dim, Sq, SG, Sh>(
+        &mut self,
+        x0: &DVector<f64>,
+        input: &TickInput,
+        q: &mut Matrix<f64, N, U1, Sq>,
+        G: &mut Matrix<f64, M, N, SG>,
+        h: &mut Matrix<f64, M, U1, Sh>,
+    ) where
+        Sq: StorageMut<f64, N, U1>,
+        SG: StorageMut<f64, M, N>,
+        Sh: StorageMut<f64, M, U1>,
+    {
+        let nd = self.nd;
+        let eps = self.eps();
+        let w = self.spec.weights;
+        let lay = self.layout();
+        let s0 = self.slack0();
+        let (nz, _) = self.dims();
+        // Free responses (zero reference nodes relative to the origin).
+        self.pos_free.copy_from(&self.fix_pos);
+        self.pos_free.gemv(1.0, &self.xpos, x0, 1.0);
+        self.vel_free.copy_from(&self.fix_vel);
+        self.vel_free.gemv(1.0, &self.xvel, x0, 1.0);
+        self.drv_free.copy_from(&self.fix_drv);
+        self.drv_free.gemv(1.0, &self.xdrv, x0, 1.0);
+        for j in 0..nd {
+            self.lin[j] = Linearised::at(&self.spline, input.nodal[j]);
+            let l = &self.lin[j];
+            let pj = Point::new(self.pos_free[2 * j], self.pos_free[2 * j + 1]);
+            self.c[j] = l.tau + l.delta_tau(&pj);
+        }
+        self.s_max = self.spline.point(input.tau_max);
+
+        // q: eq. 4.11 end term, anchor, slack.
+        q.fill(0.0);
+        let last = 2 * (nd - 1);
+        let e = [
+            (self.pos_free[last] - self.s_max.x) / eps,
+            (self.pos_free[last + 1] - self.s_max.y) / eps,
+        ];
+        for a in 0..2 {
+            for c in 0..2 * nd {
+                q[c] += 2.0 * w.end * self.ypos[(last + a, c)] / eps * e[a];
+            }
+        }
+        let hint = (input.r_hint - self.origin) / eps;
+        q[0] -= 2.0 * w.anchor * hint.x;
+        q[1] -= 2.0 * w.anchor * hint.y;
+        for k in 0..SLACKS {
+            q[s0 + k] = w.slack_linear;
+        }
+
+        // Feed rows: sigma_j (tau_(j-1) - tau_j) - s_f <= 0, tau_j = c_j + g_j' Ypos_j z.
+        for r in lay.feed..lay.velocity {
+            for c in 0..nz {
+                G[(r, c)] = 0.0;
+            }
+        }
+        for j in 1..nd {
+            let sigma = self.lin[j].ds.norm() / eps;
+            let row = lay.feed + j - 1;
+            for (jj, sign) in [(j - 1, sigma), (j, -sigma)] {
+                let g = self.lin[jj].g;
+                for c in 0..2 * nd {
+                    G[(row, c)] +=
+                        sign * (g.x * self.ypos[(2 * jj, c)] + g.y * self.ypos[(2 * jj + 1, c)]);
+                }
+            }
+            G[(row, s0)] = -1.0;
+            h[row] = sigma * (self.c[j] - self.c[j - 1]);
+        }
+        {
+            let j = nd - 1;
+            let sigma = self.lin[j].ds.norm() / eps;
+            let row = lay.feed + nd - 1;
+            let g = self.lin[j].g;
+            for c in 0..2 * nd {
+                G[(row, c)] =
+                    sigma * (g.x * self.ypos[(2 * j, c)] + g.y * self.ypos[(2 * j + 1, c)]);
+            }
+            G[(row, s0)] = -1.0;
+            h[row] = sigma * (input.tau_max - self.c[j]);
+        }
+        // Contour rows: eps_j = n_j . (S_j - P_j) - n_j' Ypos_j z.
+        let cb = eps / self.tightening.contour;
+        for j in 1..nd {
+            let l = &self.lin[j];
+            let pj = Point::new(self.pos_free[2 * j], self.pos_free[2 * j + 1]);
+            let e0 = l.error(&pj);
+            let row = lay.contour + 2 * (j - 1);
+            for c in 0..2 * nd {
+                let nv =
+                    l.normal.x * self.ypos[(2 * j, c)] + l.normal.y * self.ypos[(2 * j + 1, c)];
+                G[(row, c)] = -nv / cb;
+                G[(row + 1, c)] = nv / cb;
+            }
+            G[(row, s0 + 1)] = -eps / cb;
+            G[(row + 1, s0 + 1)] = -eps / cb;
+            h[row] = 1.0 - e0 / cb;
+            h[row + 1] = 1.0 + e0 / cb;
+        }
+        // Velocity rows: constant G; h = 1 -/+ free / bound.
+        let vb = self.spec.limits.velocity / self.tightening.velocity;
+        let mut row = lay.velocity;
+        for j in 1..nd {
+            for a in 0..2 {
+                let v0 = self.vel_free[2 * j + a] / vb;
+                h[row] = 1.0 - v0;
+                h[row + 1] = 1.0 + v0;
+                row += 2;
+            }
+        }
+        for j in 0..nd {
+            for i in 0..self.m_in {
+                let ub = self.spec.limits.drive[i] / self.tightening.drive;
+                let u0 = self.drv_free[self.m_in * j + i] / ub;
+                h[row] = 1.0 - u0;
+                h[row + 1] = 1.0 + u0;
+                row += 2;
+            }
+        }
+        for k in 0..SLACKS {
+            h[lay.slack + k] = 0.0;
+        }
+    }
+
+    /// The reference of node `j` for solution `z`.
+    pub fn node_reference<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, j: usize) -> Point
+    where
+        S: nalgebra::Storage<f64, N, U1>,
+    {
+        self.origin + Point::new(z[2 * j], z[2 * j + 1]) * self.eps()
+    }
+
+    /// Predicted position at node `j` for solution `z` (after `fill_tick`).
+    pub fn node_position<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, j: usize) -> Point
+    where
+        S: nalgebra::Storage<f64, N, U1>,
+    {
+        let mut p = Point::new(self.pos_free[2 * j], self.pos_free[2 * j + 1]);
+        for c in 0..2 * self.nd {
+            p.x += self.ypos[(2 * j, c)] * z[c];
+            p.y += self.ypos[(2 * j + 1, c)] * z[c];
+        }
+        p
+    }
+
+    /// Predicted `tau` (foot point) at node `j` for solution `z`.
+    pub fn node_tau<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, j: usize) -> f64
+    where
+        S: nalgebra::Storage<f64, N, U1>,
+    {
+        let l = &self.lin[j];
+        l.tau + l.delta_tau(&self.node_position(z, j))
+    }
+
+    /// Predicted linearised contour error at node `j` (eq. 4.9).
+    pub fn node_contour_error<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, j: usize) -> f64
+    where
+        S: nalgebra::Storage<f64, N, U1>,
+    {
+        self.lin[j].error(&self.node_position(z, j))
+    }
+
+    /// `S(tau_max)` of the last `fill_tick`.
+    pub fn target(&self) -> Point {
+        self.s_max
+    }
+}
+
+#[cfg(test)]
+mod tests;

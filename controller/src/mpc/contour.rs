@@ -195,6 +195,8 @@ pub struct ContourQp {
     unit_drv: DMatrix<f64>,
     tightening: Tightening,
     origin: Point,
+    /// Translation of the contour (a contour relative to the start).
+    shift: Point,
     // Per-tick state.
     lin: Vec<Linearised>,
     pos_free: DVector<f64>,
@@ -439,6 +441,7 @@ impl ContourQp {
             unit_drv,
             tightening,
             origin: Point::zeros(),
+            shift: Point::zeros(),
             lin: vec![Linearised::default(); nd],
             pos_free: DVector::zeros(2 * nd),
             vel_free: DVector::zeros(2 * nd),
@@ -520,6 +523,29 @@ impl ContourQp {
         }
     }
 
+    /// Translate the contour by `shift` (allocation-free; call
+    /// [`ContourQp::set_origin`] afterwards).
+    pub fn set_shift(&mut self, shift: Point) {
+        self.shift = shift;
+    }
+
+    /// The translation in use.
+    pub fn shift(&self) -> Point {
+        self.shift
+    }
+
+    /// The (translated) contour point `S(tau)`.
+    pub fn point(&self, tau: f64) -> Point {
+        self.spline.point(tau) + self.shift
+    }
+
+    /// The (translated) contour linearised at `tau_bar` (eq. 4.8).
+    pub fn linearise(&self, tau_bar: f64) -> Linearised {
+        let mut l = Linearised::at(&self.spline, tau_bar);
+        l.s += self.shift;
+        l
+    }
+
     /// `(variables, inequality rows)`.
     pub fn dims(&self) -> (usize, usize) {
         (2 * self.nd + SLACKS, self.layout().total)
@@ -558,7 +584,7 @@ impl ContourQp {
         &self.spec
     }
 
-    /// The contour.
+    /// The contour (untranslated; see [`ContourQp::point`]).
     pub fn spline(&self) -> &Spline {
         &self.spline
     }
@@ -691,12 +717,12 @@ impl ContourQp {
         self.drv_free.copy_from(&self.fix_drv);
         self.drv_free.gemv(1.0, &self.xdrv, x0, 1.0);
         for j in 0..nd {
-            self.lin[j] = Linearised::at(&self.spline, input.nodal[j]);
+            self.lin[j] = self.linearise(input.nodal[j]);
             let l = &self.lin[j];
             let pj = Point::new(self.pos_free[2 * j], self.pos_free[2 * j + 1]);
             self.c[j] = l.tau + l.delta_tau(&pj);
         }
-        self.s_max = self.spline.point(input.tau_max);
+        self.s_max = self.point(input.tau_max);
 
         // q: eq. 4.11 end term, anchor, slack.
         q.fill(0.0);
@@ -836,4 +862,4 @@ impl ContourQp {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

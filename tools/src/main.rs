@@ -1,6 +1,10 @@
 //! `tools`: the command line people use to run, measure and study the controller.
+//!
+//! Each subcommand's code lives in the `tools` library (one module each);
+//! this file only parses the command line and dispatches.
 
 use clap::{Parser, Subcommand};
+use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -14,9 +18,42 @@ struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-enum Command {}
+enum Command {
+    /// Write a demo figure (PNG and SVG) to check plotting works here.
+    PlotDemo {
+        /// Output directory.
+        #[arg(long, default_value = "out/plot-demo")]
+        dir: std::path::PathBuf,
+    },
+}
 
-fn main() -> std::process::ExitCode {
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {}
+    let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
+        Command::PlotDemo { dir } => plot_demo(&dir),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn plot_demo(dir: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {
+    let t: Vec<f64> = (0..500).map(|i| i as f64 * 1e-3).collect();
+    let y: Vec<f64> = t.iter().map(|t| 8.0 * (t * 20.0).sin()).collect();
+    let q: Vec<f64> = y.iter().map(|y| (y / 2.0).floor() * 2.0).collect();
+    let paths = tools::plot::Figure::new("Quantised sine")
+        .x_label("time [s]")
+        .y_label("position [um]")
+        .line("true", &t, &y)
+        .step("quantised (2 um)", &t, &q)
+        .limits_pm("stroke", 10.0)
+        .save(dir, "demo")?;
+    for p in paths {
+        println!("{}", p.display());
+    }
+    Ok(())
 }

@@ -50,7 +50,7 @@ pub(crate) const MAX_NU: f64 = 0.5e9;
 impl Dynamics {
     pub fn new(model: &StateSpace) -> Result<Self, DynamicsError> {
         let nu = balanced_norm(&model.a);
-        if !(nu <= MAX_NU) {
+        if nu.is_nan() || nu > MAX_NU {
             return Err(DynamicsError::TooFast(nu));
         }
         let mut log2_piece = MAX_LOG2_PIECE;

@@ -44,7 +44,7 @@
 //! sigma_j (tau_(j-1) - tau_j) <= s_f,  j >= 1                 eq. 4.10 monotonic feed
 //! sigma (tau_(nd-1) - tau_max) <= s_f                          eq. 4.10 tau_max
 //! |n_j . (S(tau_bar_j) - y_j)| <= eps / k_c + s_c eps, j >= 1 eq. 4.9 contour error band
-//! |D_p y|_j,axis <= v_max / k_v + s_v v_max,  j >= 1          eq. 4.7 axis velocity
+//! |D_p y|_j,axis <= v_max / k_v + s_v v_max                  eq. 4.7 axis velocity
 //! |u|_j,input <= u_max / k_u,  all nodes (hard)               eq. 4.6 drive
 //! s >= 0
 //! ```
@@ -160,36 +160,41 @@ pub struct TickInput {
 
 /// The contour QP: set-up data and per-tick assembly. Assembly writes into
 /// caller-owned matrices of any nalgebra storage and allocates nothing.
+///
+/// State constraints are imposed at the *constraint points*: every sample
+/// of the first node interval (`1 .. alpha`, the samples the loop executes
+/// before the next plan; without them the plan keeps its first samples
+/// fast and "brakes" only on paper at the first node, re-planned every
+/// tick) and every node after it. Point 0 is the present.
 #[derive(Clone, Debug)]
 pub struct ContourQp {
     spec: ContourQpSpec,
     spline: Spline,
     /// Samples `n`.
     n: usize,
-    /// Nodes `nd`.
+    /// Nodes `nd` (reference variables per axis).
     nd: usize,
-    /// Sample index of each node.
-    steps: Vec<usize>,
+    /// Sample index of every constraint point.
+    points: Vec<usize>,
     /// Plant outputs, inputs, loop states.
     p: usize,
     m_in: usize,
     nx: usize,
-    /// Contour-axis positions at the nodes: row `2 j + a` (scaled by eps).
+    /// Contour-axis positions at the points: row `2 i + a` (times eps).
     ypos: DMatrix<f64>,
     xpos: DMatrix<f64>,
-    /// Contour-axis velocities at the nodes: row `2 j + a`.
+    /// Contour-axis velocities at the points: row `2 i + a`.
     yvel: DMatrix<f64>,
     xvel: DMatrix<f64>,
-    /// Drive at the nodes: row `m j + i`.
+    /// Drive at the points: row `m i + k`.
     ydrv: DMatrix<f64>,
     xdrv: DMatrix<f64>,
     /// Contributions of the origin and of the held (non-contour) references.
     fix_pos: DVector<f64>,
     fix_vel: DVector<f64>,
     fix_drv: DVector<f64>,
-    /// Full-horizon responses to the reference of every output (for
-    /// `set_origin`): positions, velocities and drives at the nodes per
-    /// unit reference of each output held constant over the horizon.
+    /// Responses at the points to each output's reference held constant
+    /// over the horizon (for `set_origin`).
     unit_pos: DMatrix<f64>,
     unit_vel: DMatrix<f64>,
     unit_drv: DMatrix<f64>,
@@ -202,22 +207,25 @@ pub struct ContourQp {
     pos_free: DVector<f64>,
     vel_free: DVector<f64>,
     drv_free: DVector<f64>,
-    /// `c_j = tau_bar_j + g_j . (P_j - S_j)`: the foot parameter of the free
-    /// response.
+    /// `c_i = tau_bar_i + g_i . (P_i - S_i)`: the foot parameter of the free
+    /// response at point `i`.
     c: Vec<f64>,
     s_max: Point,
 }
 
-/// Row offsets of the constraint families.
+/// Row offsets of the constraint families (`np` constraint points).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RowLayout {
-    /// Monotonic feed rows (`nd - 1`) then the `tau_max` row.
+    /// Monotonic feed rows (`np - 1`) then the `tau_max` row.
     pub feed: usize,
-    /// Contour rows, `2 (nd - 1)`: upper then lower bound per node.
+    /// Contour rows, `2 (np - 1)`: upper then lower bound per point.
     pub contour: usize,
-    /// Velocity rows, `4 (nd - 1)`.
+    /// Velocity rows, `4 np`: the velocity over `[k, k + 1]` at every point
+    /// (point 0 included: with a derivative term the feedback moves `y_1`
+    /// with this tick's reference, so the executed velocity is partly
+    /// chosen now).
     pub velocity: usize,
-    /// Drive rows, `2 m nd`.
+    /// Drive rows, `2 m np`.
     pub drive: usize,
     /// Slack sign rows, 3.
     pub slack: usize,
@@ -246,11 +254,6 @@ fn invalid(key: &'static str, value: impl ToString, allowed: impl ToString) -> C
         value: value.to_string(),
         allowed: allowed.to_string(),
     }
-}
-
-/// `S_d (x) I_channels` (time-major), the down-sampling operator.
-fn interpolation(n: usize, alpha: usize, channels: usize) -> DMatrix<f64> {
-    sd::interpolation_matrix_channels(n, alpha, channels)
 }
 
 /// Stand-in for `qp::downsample` until the QP solver lands on main (same
@@ -282,6 +285,19 @@ mod sd {
     }
 }
 
+/// `S_d (x) I_channels` (time-major), the down-sampling operator.
+pub(crate) fn interpolation(n: usize, alpha: usize, channels: usize) -> DMatrix<f64> {
+    sd::interpolation_matrix_channels(n, alpha, channels)
+}
+
+fn no_tightening() -> Tightening {
+    Tightening {
+        contour: 1.0,
+        velocity: 1.0,
+        drive: 1.0,
+    }
+}
+
 impl ContourQp {
     /// Build the QP for `lp` (the loop) with its feedback and `spline`.
     pub fn new(
@@ -293,6 +309,116 @@ impl ContourQp {
         let p = lp.c.nrows();
         let m_in = lp.cu.nrows();
         let nx = lp.n();
+        Self::validate(&spec, p, m_in)?;
+        let eps = spec.limits.contour;
+        let n = spec.horizon_steps + 1;
+        let alpha = spec.alpha;
+        let nd = sd::coarse_len(n, alpha);
+        let mut points: Vec<usize> = (0..alpha.min(n)).collect();
+        points.extend((1..nd).map(|j| (j * alpha).min(n - 1)));
+        points.dedup();
+        let npts = points.len();
+        let lifted = ClosedLoopLifted::new(lp, feedback, n);
+        let drive = lift(&lp.a, &lp.b, &lp.cu, &lp.du, n);
+        // Contour-axis references of the nodes -> every output's reference
+        // at every sample (other outputs: 0 here, their held value enters
+        // through set_origin).
+        let sd = interpolation(n, alpha, 1);
+        let mut s_r = DMatrix::zeros(n * p, 2 * nd);
+        for i in 0..n {
+            for j in 0..nd {
+                for (a, &ax) in spec.axes.iter().enumerate() {
+                    s_r[(i * p + ax, 2 * j + a)] = sd[(i, j)];
+                }
+            }
+        }
+        let y_full = &lifted.h1 * &s_r; // (n p) x (2 nd)
+        let u_full = &drive.h * &s_r; // (n m) x (2 nd)
+        // Unit responses of each output's reference held over the horizon.
+        let mut hold = DMatrix::zeros(n * p, p);
+        for i in 0..n {
+            for o in 0..p {
+                hold[(i * p + o, o)] = 1.0;
+            }
+        }
+        let y_hold = &lifted.h1 * &hold;
+        let u_hold = &drive.h * &hold;
+
+        let mut ypos = DMatrix::zeros(2 * npts, 2 * nd);
+        let mut xpos = DMatrix::zeros(2 * npts, nx);
+        let mut yvel = DMatrix::zeros(2 * npts, 2 * nd);
+        let mut xvel = DMatrix::zeros(2 * npts, nx);
+        let mut ydrv = DMatrix::zeros(m_in * npts, 2 * nd);
+        let mut xdrv = DMatrix::zeros(m_in * npts, nx);
+        let mut unit_pos = DMatrix::zeros(2 * npts, p);
+        let mut unit_vel = DMatrix::zeros(2 * npts, p);
+        let mut unit_drv = DMatrix::zeros(m_in * npts, p);
+        for (i, &k) in points.iter().enumerate() {
+            // Velocity by forward difference from the point, backward at the end.
+            let (k0, k1) = if k + 1 < n { (k, k + 1) } else { (k - 1, k) };
+            for (a, &ax) in spec.axes.iter().enumerate() {
+                let row = 2 * i + a;
+                let (r, r0, r1) = (k * p + ax, k0 * p + ax, k1 * p + ax);
+                ypos.row_mut(row).copy_from(&(y_full.row(r) * eps));
+                xpos.row_mut(row).copy_from(&lifted.x1.row(r));
+                unit_pos.row_mut(row).copy_from(&y_hold.row(r));
+                yvel.row_mut(row)
+                    .copy_from(&((y_full.row(r1) - y_full.row(r0)) * (eps / spec.dt)));
+                xvel.row_mut(row)
+                    .copy_from(&((lifted.x1.row(r1) - lifted.x1.row(r0)) / spec.dt));
+                unit_vel
+                    .row_mut(row)
+                    .copy_from(&((y_hold.row(r1) - y_hold.row(r0)) / spec.dt));
+            }
+            for k_in in 0..m_in {
+                let (row, r) = (m_in * i + k_in, k * m_in + k_in);
+                ydrv.row_mut(row).copy_from(&(u_full.row(r) * eps));
+                xdrv.row_mut(row).copy_from(&drive.x.row(r));
+                unit_drv.row_mut(row).copy_from(&u_hold.row(r));
+            }
+        }
+        let tightening = if spec.tighten {
+            Self::tightening(lp, &spec)
+        } else {
+            no_tightening()
+        };
+        let mut qp = Self {
+            spline: spline.clone(),
+            n,
+            nd,
+            points,
+            p,
+            m_in,
+            nx,
+            ypos,
+            xpos,
+            yvel,
+            xvel,
+            ydrv,
+            xdrv,
+            fix_pos: DVector::zeros(2 * npts),
+            fix_vel: DVector::zeros(2 * npts),
+            fix_drv: DVector::zeros(m_in * npts),
+            unit_pos,
+            unit_vel,
+            unit_drv,
+            tightening,
+            origin: Point::zeros(),
+            shift: Point::zeros(),
+            lin: vec![Linearised::default(); npts],
+            pos_free: DVector::zeros(2 * npts),
+            vel_free: DVector::zeros(2 * npts),
+            drv_free: DVector::zeros(m_in * npts),
+            c: vec![0.0; npts],
+            s_max: Point::zeros(),
+            spec,
+        };
+        let zero = [0.0; shared_msgs::MAX_AXES];
+        qp.set_origin(spline.point(0.0), &zero[..p]);
+        Ok(qp)
+    }
+
+    fn validate(spec: &ContourQpSpec, p: usize, m_in: usize) -> Result<(), ContourQpError> {
         let eps = spec.limits.contour;
         if !(spec.dt.is_finite() && spec.dt > 0.0) {
             return Err(invalid("dt", spec.dt, "a period > 0 s"));
@@ -346,125 +472,16 @@ impl ContourQp {
                 return Err(invalid(k, val, "a weight > 0"));
             }
         }
-
-        let n = spec.horizon_steps + 1;
-        let alpha = spec.alpha;
-        let nd = sd::coarse_len(n, alpha);
-        let steps: Vec<usize> = (0..nd).map(|j| (j * alpha).min(n - 1)).collect();
-        let lifted = ClosedLoopLifted::new(lp, feedback, n);
-        let drive = lift(&lp.a, &lp.b, &lp.cu, &lp.du, n);
-        // Contour-axis references of the nodes -> every output's reference
-        // at every sample (other outputs: 0 here, their held value enters
-        // through set_origin).
-        let sd = interpolation(n, alpha, 1);
-        let mut s_r = DMatrix::zeros(n * p, 2 * nd);
-        for i in 0..n {
-            for j in 0..nd {
-                for (a, &ax) in spec.axes.iter().enumerate() {
-                    s_r[(i * p + ax, 2 * j + a)] = sd[(i, j)];
-                }
-            }
-        }
-        let y_full = &lifted.h1 * &s_r; // (n p) x (2 nd)
-        let u_full = &drive.h * &s_r; // (n m) x (2 nd)
-        // Unit responses of each output's reference held over the horizon.
-        let mut hold = DMatrix::zeros(n * p, p);
-        for i in 0..n {
-            for o in 0..p {
-                hold[(i * p + o, o)] = 1.0;
-            }
-        }
-        let y_hold = &lifted.h1 * &hold;
-        let u_hold = &drive.h * &hold;
-
-        let mut ypos = DMatrix::zeros(2 * nd, 2 * nd);
-        let mut xpos = DMatrix::zeros(2 * nd, nx);
-        let mut yvel = DMatrix::zeros(2 * nd, 2 * nd);
-        let mut xvel = DMatrix::zeros(2 * nd, nx);
-        let mut ydrv = DMatrix::zeros(m_in * nd, 2 * nd);
-        let mut xdrv = DMatrix::zeros(m_in * nd, nx);
-        let mut unit_pos = DMatrix::zeros(2 * nd, p);
-        let mut unit_vel = DMatrix::zeros(2 * nd, p);
-        let mut unit_drv = DMatrix::zeros(m_in * nd, p);
-        for (j, &k) in steps.iter().enumerate() {
-            // Velocity by forward difference from the node, backward at the end.
-            let (k0, k1) = if k + 1 < n { (k, k + 1) } else { (k - 1, k) };
-            for (a, &ax) in spec.axes.iter().enumerate() {
-                let row = 2 * j + a;
-                let (r, r0, r1) = (k * p + ax, k0 * p + ax, k1 * p + ax);
-                ypos.row_mut(row).copy_from(&(y_full.row(r) * eps));
-                xpos.row_mut(row).copy_from(&lifted.x1.row(r));
-                unit_pos.row_mut(row).copy_from(&y_hold.row(r));
-                yvel.row_mut(row)
-                    .copy_from(&((y_full.row(r1) - y_full.row(r0)) * (eps / spec.dt)));
-                xvel.row_mut(row)
-                    .copy_from(&((lifted.x1.row(r1) - lifted.x1.row(r0)) / spec.dt));
-                unit_vel
-                    .row_mut(row)
-                    .copy_from(&((y_hold.row(r1) - y_hold.row(r0)) / spec.dt));
-            }
-            for i in 0..m_in {
-                let (row, r) = (m_in * j + i, k * m_in + i);
-                ydrv.row_mut(row).copy_from(&(u_full.row(r) * eps));
-                xdrv.row_mut(row).copy_from(&drive.x.row(r));
-                unit_drv.row_mut(row).copy_from(&u_hold.row(r));
-            }
-        }
-        let tightening = if spec.tighten {
-            Self::tightening(lp, &spec)
-        } else {
-            Tightening {
-                contour: 1.0,
-                velocity: 1.0,
-                drive: 1.0,
-            }
-        };
-        let mut qp = Self {
-            spline: spline.clone(),
-            n,
-            nd,
-            steps,
-            p,
-            m_in,
-            nx,
-            ypos,
-            xpos,
-            yvel,
-            xvel,
-            ydrv,
-            xdrv,
-            fix_pos: DVector::zeros(2 * nd),
-            fix_vel: DVector::zeros(2 * nd),
-            fix_drv: DVector::zeros(m_in * nd),
-            unit_pos,
-            unit_vel,
-            unit_drv,
-            tightening,
-            origin: Point::zeros(),
-            shift: Point::zeros(),
-            lin: vec![Linearised::default(); nd],
-            pos_free: DVector::zeros(2 * nd),
-            vel_free: DVector::zeros(2 * nd),
-            drv_free: DVector::zeros(m_in * nd),
-            c: vec![0.0; nd],
-            s_max: Point::zeros(),
-            spec,
-        };
-        let zero = [0.0; shared_msgs::MAX_AXES];
-        qp.set_origin(spline.point(0.0), &zero[..p]);
-        Ok(qp)
+        Ok(())
     }
 
-    /// Eqs. 4.12-4.14: `max(1, K_s + beta_dt / beta_DT)` per family from the
-    /// loop's step responses (per channel, worst channel).
+    /// Eqs. 4.12-4.14: `max(1, K_s + beta_dt / beta_DT)`, `K_s = 1 - dt / DT`,
+    /// per family from the loop's step responses `beta(t)` (per channel,
+    /// worst channel).
     fn tightening(lp: &ClosedLoop, spec: &ContourQpSpec) -> Tightening {
         let alpha = spec.alpha;
         if alpha <= 1 {
-            return Tightening {
-                contour: 1.0,
-                velocity: 1.0,
-                drive: 1.0,
-            };
+            return no_tightening();
         }
         // Step responses s(k) = D + sum_{i<k} C A^i B for k = 0..=alpha+1.
         let steps = alpha + 2;
@@ -480,18 +497,14 @@ impl ContourQp {
             ai_b = &lp.a * &ai_b;
         }
         let ks = 1.0 - 1.0 / alpha as f64;
-        let factor = |b_dt: f64, b_dT: f64| {
-            if b_dT.abs() > 0.0 {
-                (ks + (b_dt / b_dT).abs()).max(1.0)
+        let factor = |b_dt: f64, b_big: f64| {
+            if b_big.abs() > 0.0 {
+                (ks + (b_dt / b_big).abs()).max(1.0)
             } else {
                 1.0
             }
         };
-        let mut t = Tightening {
-            contour: 1.0,
-            velocity: 1.0,
-            drive: 1.0,
-        };
+        let mut t = no_tightening();
         for &ax in &spec.axes {
             t.contour = t.contour.max(factor(sy[1][(ax, ax)], sy[alpha][(ax, ax)]));
             let v = |k: usize| (sy[k + 1][(ax, ax)] - sy[k][(ax, ax)]) / spec.dt;
@@ -553,12 +566,12 @@ impl ContourQp {
 
     /// Row offsets.
     pub fn layout(&self) -> RowLayout {
-        let nd = self.nd;
+        let np = self.points.len();
         let feed = 0;
-        let contour = feed + nd;
-        let velocity = contour + 2 * (nd - 1);
-        let drive = velocity + 4 * (nd - 1);
-        let slack = drive + 2 * self.m_in * nd;
+        let contour = feed + np;
+        let velocity = contour + 2 * (np - 1);
+        let drive = velocity + 4 * np;
+        let slack = drive + 2 * self.m_in * np;
         RowLayout {
             feed,
             contour,
@@ -574,9 +587,10 @@ impl ContourQp {
         (self.n, self.nd)
     }
 
-    /// Sample index of every node.
-    pub fn node_steps(&self) -> &[usize] {
-        &self.steps
+    /// Sample index of every constraint point (the first is 0, the last
+    /// `n - 1`).
+    pub fn points(&self) -> &[usize] {
+        &self.points
     }
 
     /// The spec it was built from.
@@ -604,6 +618,21 @@ impl ContourQp {
         2 * self.nd
     }
 
+    fn eps(&self) -> f64 {
+        self.spec.limits.contour
+    }
+
+    /// Tightening of point `i`: the samples of the first interval are
+    /// constrained themselves, the nodes after it stand for the samples
+    /// around them (eq. 4.14).
+    fn factor(&self, i: usize, family: f64) -> f64 {
+        if self.points[i] < self.spec.alpha {
+            1.0
+        } else {
+            family
+        }
+    }
+
     /// Write the constant parts: all of `Q`, and the velocity, drive and
     /// slack rows of `G`. Call once after building the problem.
     pub fn fill_constant<N: Dim, M: Dim, SQ, SG>(
@@ -616,16 +645,18 @@ impl ContourQp {
     {
         let (nz, _) = self.dims();
         let nd = self.nd;
+        let np = self.points.len();
         let w = self.spec.weights;
+        let eps = self.eps();
         Q.fill(0.0);
-        // eq. 4.11: 2 w_end Ypos_last' Ypos_last (Ypos already carries eps,
-        // the objective is in units of eps^2).
-        let last = 2 * (nd - 1);
+        // eq. 4.11: 2 w_end Ypos_last' Ypos_last (Ypos carries eps, the
+        // objective is in units of eps^2).
+        let last = 2 * (np - 1);
         for a in 0..2 {
             let row = self.ypos.row(last + a);
             for i in 0..2 * nd {
                 for k in 0..2 * nd {
-                    Q[(i, k)] += 2.0 * w.end * row[i] * row[k] / (self.eps() * self.eps());
+                    Q[(i, k)] += 2.0 * w.end * row[i] * row[k] / (eps * eps);
                 }
             }
         }
@@ -654,14 +685,14 @@ impl ContourQp {
                 G[(r, c)] = 0.0;
             }
         }
-        let vb = self.spec.limits.velocity / self.tightening.velocity;
         let vs = self.spec.limits.velocity;
         let mut row = lay.velocity;
-        for j in 1..nd {
+        for i in 0..np {
+            let vb = vs / self.factor(i, self.tightening.velocity);
             for a in 0..2 {
                 for sign in [1.0, -1.0] {
                     for c in 0..2 * nd {
-                        G[(row, c)] = sign * self.yvel[(2 * j + a, c)] / vb;
+                        G[(row, c)] = sign * self.yvel[(2 * i + a, c)] / vb;
                     }
                     // Slack in units of the untightened bound.
                     G[(row, s0 + 2)] = -vs / vb;
@@ -669,12 +700,12 @@ impl ContourQp {
                 }
             }
         }
-        for j in 0..nd {
-            for i in 0..self.m_in {
-                let ub = self.spec.limits.drive[i] / self.tightening.drive;
+        for i in 0..np {
+            for k in 0..self.m_in {
+                let ub = self.spec.limits.drive[k] / self.factor(i, self.tightening.drive);
                 for sign in [1.0, -1.0] {
                     for c in 0..2 * nd {
-                        G[(row, c)] = sign * self.ydrv[(self.m_in * j + i, c)] / ub;
+                        G[(row, c)] = sign * self.ydrv[(self.m_in * i + k, c)] / ub;
                     }
                     row += 1;
                 }
@@ -685,12 +716,9 @@ impl ContourQp {
         }
     }
 
-    fn eps(&self) -> f64 {
-        self.spec.limits.contour
-    }
-
     /// Write this tick's `q`, the feed and contour rows of `G`, and `h`,
-    /// for loop state `x0` and `input`. Allocates nothing.
+    /// for loop state `x0` and `input` (one nodal point per constraint
+    /// point). Allocates nothing.
     pub fn fill_tick<N: Dim, M: Dim, Sq, SG, Sh>(
         &mut self,
         x0: &DVector<f64>,
@@ -704,6 +732,7 @@ impl ContourQp {
         Sh: StorageMut<f64, M, U1>,
     {
         let nd = self.nd;
+        let np = self.points.len();
         let eps = self.eps();
         let w = self.spec.weights;
         let lay = self.layout();
@@ -716,17 +745,17 @@ impl ContourQp {
         self.vel_free.gemv(1.0, &self.xvel, x0, 1.0);
         self.drv_free.copy_from(&self.fix_drv);
         self.drv_free.gemv(1.0, &self.xdrv, x0, 1.0);
-        for j in 0..nd {
-            self.lin[j] = self.linearise(input.nodal[j]);
-            let l = &self.lin[j];
-            let pj = Point::new(self.pos_free[2 * j], self.pos_free[2 * j + 1]);
-            self.c[j] = l.tau + l.delta_tau(&pj);
+        for i in 0..np {
+            self.lin[i] = self.linearise(input.nodal[i]);
+            let l = &self.lin[i];
+            let pi = Point::new(self.pos_free[2 * i], self.pos_free[2 * i + 1]);
+            self.c[i] = l.tau + l.delta_tau(&pi);
         }
         self.s_max = self.point(input.tau_max);
 
         // q: eq. 4.11 end term, anchor, slack.
         q.fill(0.0);
-        let last = 2 * (nd - 1);
+        let last = 2 * (np - 1);
         let e = [
             (self.pos_free[last] - self.s_max.x) / eps,
             (self.pos_free[last + 1] - self.s_max.y) / eps,
@@ -743,47 +772,47 @@ impl ContourQp {
             q[s0 + k] = w.slack_linear;
         }
 
-        // Feed rows: sigma_j (tau_(j-1) - tau_j) - s_f <= 0, tau_j = c_j + g_j' Ypos_j z.
+        // Feed rows: sigma_i (tau_(i-1) - tau_i) - s_f <= 0, tau_i = c_i + g_i' Ypos_i z.
         for r in lay.feed..lay.velocity {
             for c in 0..nz {
                 G[(r, c)] = 0.0;
             }
         }
-        for j in 1..nd {
-            let sigma = self.lin[j].ds.norm() / eps;
-            let row = lay.feed + j - 1;
-            for (jj, sign) in [(j - 1, sigma), (j, -sigma)] {
-                let g = self.lin[jj].g;
+        for i in 1..np {
+            let sigma = self.lin[i].ds.norm() / eps;
+            let row = lay.feed + i - 1;
+            for (ii, sign) in [(i - 1, sigma), (i, -sigma)] {
+                let g = self.lin[ii].g;
                 for c in 0..2 * nd {
                     G[(row, c)] +=
-                        sign * (g.x * self.ypos[(2 * jj, c)] + g.y * self.ypos[(2 * jj + 1, c)]);
+                        sign * (g.x * self.ypos[(2 * ii, c)] + g.y * self.ypos[(2 * ii + 1, c)]);
                 }
             }
             G[(row, s0)] = -1.0;
-            h[row] = sigma * (self.c[j] - self.c[j - 1]);
+            h[row] = sigma * (self.c[i] - self.c[i - 1]);
         }
         {
-            let j = nd - 1;
-            let sigma = self.lin[j].ds.norm() / eps;
-            let row = lay.feed + nd - 1;
-            let g = self.lin[j].g;
+            let i = np - 1;
+            let sigma = self.lin[i].ds.norm() / eps;
+            let row = lay.feed + np - 1;
+            let g = self.lin[i].g;
             for c in 0..2 * nd {
                 G[(row, c)] =
-                    sigma * (g.x * self.ypos[(2 * j, c)] + g.y * self.ypos[(2 * j + 1, c)]);
+                    sigma * (g.x * self.ypos[(2 * i, c)] + g.y * self.ypos[(2 * i + 1, c)]);
             }
             G[(row, s0)] = -1.0;
-            h[row] = sigma * (input.tau_max - self.c[j]);
+            h[row] = sigma * (input.tau_max - self.c[i]);
         }
-        // Contour rows: eps_j = n_j . (S_j - P_j) - n_j' Ypos_j z.
-        let cb = eps / self.tightening.contour;
-        for j in 1..nd {
-            let l = &self.lin[j];
-            let pj = Point::new(self.pos_free[2 * j], self.pos_free[2 * j + 1]);
-            let e0 = l.error(&pj);
-            let row = lay.contour + 2 * (j - 1);
+        // Contour rows: eps_i = n_i . (S_i - P_i) - n_i' Ypos_i z.
+        for i in 1..np {
+            let cb = eps / self.factor(i, self.tightening.contour);
+            let l = &self.lin[i];
+            let pi = Point::new(self.pos_free[2 * i], self.pos_free[2 * i + 1]);
+            let e0 = l.error(&pi);
+            let row = lay.contour + 2 * (i - 1);
             for c in 0..2 * nd {
                 let nv =
-                    l.normal.x * self.ypos[(2 * j, c)] + l.normal.y * self.ypos[(2 * j + 1, c)];
+                    l.normal.x * self.ypos[(2 * i, c)] + l.normal.y * self.ypos[(2 * i + 1, c)];
                 G[(row, c)] = -nv / cb;
                 G[(row + 1, c)] = nv / cb;
             }
@@ -792,21 +821,21 @@ impl ContourQp {
             h[row] = 1.0 - e0 / cb;
             h[row + 1] = 1.0 + e0 / cb;
         }
-        // Velocity rows: constant G; h = 1 -/+ free / bound.
-        let vb = self.spec.limits.velocity / self.tightening.velocity;
+        // Velocity and drive rows: constant G; h = 1 -/+ free / bound.
         let mut row = lay.velocity;
-        for j in 1..nd {
+        for i in 0..np {
+            let vb = self.spec.limits.velocity / self.factor(i, self.tightening.velocity);
             for a in 0..2 {
-                let v0 = self.vel_free[2 * j + a] / vb;
+                let v0 = self.vel_free[2 * i + a] / vb;
                 h[row] = 1.0 - v0;
                 h[row + 1] = 1.0 + v0;
                 row += 2;
             }
         }
-        for j in 0..nd {
-            for i in 0..self.m_in {
-                let ub = self.spec.limits.drive[i] / self.tightening.drive;
-                let u0 = self.drv_free[self.m_in * j + i] / ub;
+        for i in 0..np {
+            for k in 0..self.m_in {
+                let ub = self.spec.limits.drive[k] / self.factor(i, self.tightening.drive);
+                let u0 = self.drv_free[self.m_in * i + k] / ub;
                 h[row] = 1.0 - u0;
                 h[row + 1] = 1.0 + u0;
                 row += 2;
@@ -825,34 +854,35 @@ impl ContourQp {
         self.origin + Point::new(z[2 * j], z[2 * j + 1]) * self.eps()
     }
 
-    /// Predicted position at node `j` for solution `z` (after `fill_tick`).
-    pub fn node_position<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, j: usize) -> Point
+    /// Predicted position at constraint point `i` for solution `z` (after
+    /// `fill_tick`).
+    pub fn point_position<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, i: usize) -> Point
     where
         S: nalgebra::Storage<f64, N, U1>,
     {
-        let mut p = Point::new(self.pos_free[2 * j], self.pos_free[2 * j + 1]);
+        let mut p = Point::new(self.pos_free[2 * i], self.pos_free[2 * i + 1]);
         for c in 0..2 * self.nd {
-            p.x += self.ypos[(2 * j, c)] * z[c];
-            p.y += self.ypos[(2 * j + 1, c)] * z[c];
+            p.x += self.ypos[(2 * i, c)] * z[c];
+            p.y += self.ypos[(2 * i + 1, c)] * z[c];
         }
         p
     }
 
-    /// Predicted `tau` (foot point) at node `j` for solution `z`.
-    pub fn node_tau<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, j: usize) -> f64
+    /// Predicted `tau` (foot point) at constraint point `i` for solution `z`.
+    pub fn point_tau<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, i: usize) -> f64
     where
         S: nalgebra::Storage<f64, N, U1>,
     {
-        let l = &self.lin[j];
-        l.tau + l.delta_tau(&self.node_position(z, j))
+        let l = &self.lin[i];
+        l.tau + l.delta_tau(&self.point_position(z, i))
     }
 
-    /// Predicted linearised contour error at node `j` (eq. 4.9).
-    pub fn node_contour_error<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, j: usize) -> f64
+    /// Predicted linearised contour error at constraint point `i` (eq. 4.9).
+    pub fn point_contour_error<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, i: usize) -> f64
     where
         S: nalgebra::Storage<f64, N, U1>,
     {
-        self.lin[j].error(&self.node_position(z, j))
+        self.lin[i].error(&self.point_position(z, i))
     }
 
     /// `S(tau_max)` of the last `fill_tick`.

@@ -109,7 +109,8 @@ impl ContourPlanner {
         let rest = pinv.columns(np, p).into_owned();
         let vmax = qp.spec().limits.velocity;
         let feed = f_max.unwrap_or(vmax * 2f64.sqrt());
-        let (n, nd) = qp.samples_and_nodes();
+        let (n, _) = qp.samples_and_nodes();
+        let npts = qp.points().len();
         let start = qp.spline().point(0.0);
         Self {
             observer,
@@ -127,7 +128,7 @@ impl ContourPlanner {
             plan_tau: vec![0.0; n],
             offset: 0,
             input: TickInput {
-                nodal: vec![0.0; nd],
+                nodal: vec![0.0; npts],
                 tau_max: 0.0,
                 r_hint: start,
             },
@@ -264,12 +265,13 @@ impl ContourPlanner {
             tau = (tau + lin.delta_tau(&pos)).clamp(0.0, tau_end);
         }
         self.tau0 = tau;
-        let steps = self.qp.node_steps();
-        let nd = steps.len();
+        let npts = self.qp.points().len();
         self.input.nodal[0] = tau;
-        for j in 1..nd {
-            let t = self.plan_tau_at(self.offset - 1 + steps[j]);
-            self.input.nodal[j] = t.max(self.input.nodal[j - 1]).min(tau_end);
+        for i in 1..npts {
+            let k = self.qp.points()[i];
+            let t = self.plan_tau_at(self.offset - 1 + k);
+            let prev = self.input.nodal[i - 1];
+            self.input.nodal[i] = t.max(prev).min(tau_end);
         }
         // tau_max: one step of the feed bound past the previous plan's end
         // per tick since it was made.
@@ -298,19 +300,25 @@ impl ContourPlanner {
         let (n, nd) = self.qp.samples_and_nodes();
         let mut fallback = true;
         if let Some(z) = z {
-            let steps = self.qp.node_steps();
-            for j in 0..nd - 1 {
-                let (k0, k1) = (steps[j], steps[j + 1].min(n - 1));
-                let (r0, r1) = (
-                    self.qp.node_reference(z, j),
-                    self.qp.node_reference(z, j + 1),
-                );
-                let (t0, t1) = (self.qp.node_tau(z, j), self.qp.node_tau(z, j + 1));
-                // Interpolate between nodes (the last node may lie past the end).
-                let span = (steps[j + 1] - steps[j]).max(1) as f64;
+            let alpha = self.qp.spec().alpha;
+            // Reference: the linear interpolation of the nodes (S_d).
+            for i in 0..n {
+                let j = (i / alpha).min(nd - 1);
+                let w = (i - j * alpha) as f64 / alpha as f64;
+                let r0 = self.qp.node_reference(z, j);
+                self.plan_r[i] = if w == 0.0 || j + 1 >= nd {
+                    r0
+                } else {
+                    r0 + (self.qp.node_reference(z, j + 1) - r0) * w
+                };
+            }
+            // tau: linear between the constraint points.
+            let npts = self.qp.points().len();
+            for c in 0..npts - 1 {
+                let (k0, k1) = (self.qp.points()[c], self.qp.points()[c + 1]);
+                let (t0, t1) = (self.qp.point_tau(z, c), self.qp.point_tau(z, c + 1));
                 for i in k0..=k1 {
-                    let w = (i - k0) as f64 / span;
-                    self.plan_r[i] = r0 + (r1 - r0) * w;
+                    let w = (i - k0) as f64 / (k1 - k0) as f64;
                     self.plan_tau[i] = t0 + (t1 - t0) * w;
                 }
             }
@@ -371,16 +379,40 @@ mod tests {
     use crate::mpc::contour::tests::{clarabel_solve, test_loop, test_spec};
     use crate::mpc::prediction::ClosedLoop;
 
+    type Loop = (
+        DMatrix<f64>,
+        DMatrix<f64>,
+        DMatrix<f64>,
+        (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>),
+    );
+
+    /// The maps preset plant at 1 kHz with its documented PID
+    /// (kp 1.2e6, ki 2.4e7, kd 1e4, no derivative filter).
+    pub(crate) fn maps_loop() -> Loop {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/maps.toml");
+        let desc =
+            shared_msgs::plant::PlantDescription::from_file(std::path::Path::new(path)).unwrap();
+        let d = desc.model.zoh(1e-3);
+        let fb = crate::mpc::contour::tests::pid_backbone(
+            &[1.2e6, 1.2e6],
+            &[2.4e7, 2.4e7],
+            &[1e4, 1e4],
+            1e-3,
+        );
+        (d.ad, d.bd, d.c, fb)
+    }
+
     /// Closed loop with Clarabel as the solver, exact model, no noise.
     /// Returns (ticks to done, max contour error, max |v|, max |u|, fallbacks).
     pub(crate) fn run(
+        lp_parts: &Loop,
         spec: ContourQpSpec,
         size: f64,
         ticks: usize,
     ) -> (Option<usize>, f64, f64, f64, u64) {
-        let (ap, bp, cp, fb) = test_loop();
+        let (ap, bp, cp, fb) = lp_parts;
         let fbr = (&fb.0, &fb.1, &fb.2, &fb.3);
-        let lp = ClosedLoop::new((&ap, &bp, &cp), fbr);
+        let lp = ClosedLoop::new((ap, bp, cp), fbr);
         let spline = preset::diamond(size);
         let qp = ContourQp::new(spec, &lp, fbr, &spline).unwrap();
         let (nz, m) = qp.dims();
@@ -393,24 +425,29 @@ mod tests {
             input: 0.01,
             position: 1e-9,
         };
-        let mut pl = ContourPlanner::new(qp, (&ap, &bp, &cp), fbr, noise, None, true);
+        let mut pl = ContourPlanner::new(qp, (ap, bp, cp), fbr, noise, None, true);
         // True plant starts at rest at the origin.
-        let mut xp = DVector::zeros(4);
-        let mut xc = DVector::zeros(6);
+        let mut xp = DVector::zeros(ap.nrows());
+        let mut xc = DVector::zeros(fb.0.nrows());
         let (mut emax, mut vmax, mut umax) = (0.0f64, 0.0f64, 0.0f64);
         let mut done = None;
-        let mut prev_y = &cp * &xp;
+        let mut smax = [0.0f64; 3];
+        let mut prev_y = cp * &xp;
         for k in 0..ticks {
-            let y = &cp * &xp;
+            let y = cp * &xp;
             pl.begin(y.as_slice(), &mut q, &mut G, &mut h);
             let (status, z) = clarabel_solve(&Q, &q, &G, &h);
             let ok = status == clarabel::solver::SolverStatus::Solved;
+            let ns = z.len();
+            smax[0] = smax[0].max(z[ns - 3]);
+            smax[1] = smax[1].max(z[ns - 2]);
+            smax[2] = smax[2].max(z[ns - 1]);
             let out = pl.finish(if ok { Some(&z) } else { None });
             let r = DVector::from_column_slice(&out.reference[..2]);
             let e = &r - &y;
             let u = &fb.2 * &xc + &fb.3 * &e;
             xc = &fb.0 * &xc + &fb.1 * &e;
-            xp = &ap * &xp + &bp * &u;
+            xp = ap * &xp + bp * &u;
             let shift = pl.qp().shift();
             let pos = Point::new(y[0], y[1]) - shift;
             emax = emax.max(nearest(pl.qp().spline(), &pos).distance);
@@ -418,18 +455,64 @@ mod tests {
                 .max(((y[0] - prev_y[0]) / 1e-3).abs())
                 .max(((y[1] - prev_y[1]) / 1e-3).abs());
             umax = umax.max(u.abs().max());
+            if std::env::var("CONTOUR_TRACE2").is_ok() && (k < 120 || (k > 440 && k < 620)) {
+                eprintln!(
+                    "k {k} vx {:.4e} vy {:.4e} u {:.3e} tau {:.4} eps {:.2e}",
+                    (y[0] - prev_y[0]) / 1e-3,
+                    (y[1] - prev_y[1]) / 1e-3,
+                    u.abs().max(),
+                    out.tau,
+                    out.contour_error
+                );
+            }
+            if std::env::var("CONTOUR_TRACE").is_ok() && k % 50 == 0 {
+                eprintln!(
+                    "k {k} tau {:.4} eps {:.2e} v {:.3e} u {:.3e} tmax {:.4} fb {}",
+                    out.tau,
+                    out.contour_error,
+                    vmax,
+                    u.abs().max(),
+                    pl.tick_input().tau_max,
+                    out.fallback
+                );
+            }
             prev_y = y;
             if out.done && done.is_none() {
                 done = Some(k);
                 break;
             }
         }
+        eprintln!("max slacks {smax:?}");
         (done, emax, vmax, umax, pl.fallbacks())
     }
 
     #[test]
+    fn explore_maps() {
+        let lp = maps_loop();
+        {
+            let (ap, bp, cp, fb) = &lp;
+            let fbr = (&fb.0, &fb.1, &fb.2, &fb.3);
+            let l = ClosedLoop::new((ap, bp, cp), fbr);
+            let qp = ContourQp::new(test_spec(5), &l, fbr, &preset::diamond(5e-7)).unwrap();
+            eprintln!("tightening {:?}", qp.tightening_factors());
+        }
+        let mut spec = test_spec(5);
+        if let Ok(t) = std::env::var("TIGHTEN") {
+            spec.tighten = t == "1";
+        }
+        if let Ok(t) = std::env::var("RHO") {
+            spec.weights.slack_linear = t.parse().unwrap();
+        }
+        if let Ok(t) = std::env::var("ALPHA") {
+            spec.alpha = t.parse().unwrap();
+        }
+        let (done, e, v, u, fb) = run(&lp, spec, 0.5e-6, 8000);
+        eprintln!("maps: done {done:?} e {e:e} v {v:e} u {u} fallbacks {fb}");
+    }
+
+    #[test]
     fn short_closed_loop_run_respects_the_bounds() {
-        let (done, e, v, u, fb) = run(test_spec(5), 0.1e-6, 3000);
+        let (done, e, v, u, fb) = run(&test_loop(), test_spec(5), 0.1e-6, 3000);
         eprintln!("done {done:?} e {e:e} v {v:e} u {u} fallbacks {fb}");
         assert!(done.is_some());
     }

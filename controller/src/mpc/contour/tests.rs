@@ -73,6 +73,34 @@ pub(crate) fn pid2(
     (ac, bc, cc, dc)
 }
 
+/// The backbone's PID law in state-space form (`feedback::pid`): per axis
+/// states `[i, d, e_prev]`, no derivative filter.
+pub(crate) fn pid_backbone(
+    kp: &[f64],
+    ki: &[f64],
+    kd: &[f64],
+    t: f64,
+) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+    let n = kp.len();
+    let mut ac = DMatrix::zeros(3 * n, 3 * n);
+    let mut bc = DMatrix::zeros(3 * n, n);
+    let mut cc = DMatrix::zeros(n, 3 * n);
+    let mut dc = DMatrix::zeros(n, n);
+    for k in 0..n {
+        let s = 3 * k;
+        let b = kd[k] / t;
+        ac[(s, s)] = 1.0;
+        ac[(s + 1, s + 2)] = -b;
+        bc[(s, k)] = t;
+        bc[(s + 1, k)] = b;
+        bc[(s + 2, k)] = 1.0;
+        cc[(k, s)] = ki[k];
+        cc[(k, s + 2)] = -b;
+        dc[(k, k)] = kp[k] + ki[k] * t + b;
+    }
+    (ac, bc, cc, dc)
+}
+
 pub(crate) fn test_spec(alpha: usize) -> ContourQpSpec {
     ContourQpSpec {
         dt: 1e-3,
@@ -181,18 +209,19 @@ fn sizes_and_row_layout() {
     let (n, nd) = s.qp.samples_and_nodes();
     assert_eq!((n, nd), (51, 11));
     assert_eq!(
-        s.qp.node_steps(),
-        &[0, 5, 10, 15, 20, 25, 30, 35, 40, 45, 50]
+        s.qp.points(),
+        &[0, 1, 2, 3, 4, 5, 10, 15, 20, 25, 30, 35, 40, 45, 50]
     );
     let (nz, m) = s.qp.dims();
     assert_eq!(nz, 2 * 11 + 3);
-    // feed 11, contour 20, velocity 40, drive 44, slack 3
-    assert_eq!(m, 11 + 20 + 40 + 44 + 3);
+    // 15 points: feed 15, contour 28, velocity 60, drive 60, slack 3
+    assert_eq!(m, 15 + 28 + 60 + 60 + 3);
     // Q symmetric positive definite.
     assert!((&s.Q - s.Q.transpose()).abs().max() == 0.0);
     assert!(s.Q.clone().cholesky().is_some());
     let full = setup(1);
-    assert_eq!(full.qp.dims(), (2 * 51 + 3, 51 + 100 + 200 + 204 + 3));
+    assert_eq!(full.qp.points().len(), 51);
+    assert_eq!(full.qp.dims(), (2 * 51 + 3, 51 + 100 + 204 + 204 + 3));
 }
 
 #[test]
@@ -219,7 +248,7 @@ fn clarabel_plan_keeps_every_bound_in_direct_simulation() {
         // after some ticks) and tau_max further ahead.
         let x0 = at_rest(spline.point(0.0));
         let input = TickInput {
-            nodal: (0..nd).map(|j| 0.002 * j as f64).collect(),
+            nodal: s.qp.points().iter().map(|&k| 0.0004 * k as f64).collect(),
             tau_max: 0.05,
             r_hint: spline.point(0.0),
         };
@@ -251,10 +280,11 @@ fn clarabel_plan_keeps_every_bound_in_direct_simulation() {
             x = &s.lp.a * &x + &s.lp.b * &rv;
         }
         let lim = &s.qp.spec().limits;
-        for (j, &k) in s.qp.node_steps().iter().enumerate() {
+        let npts = s.qp.points().len();
+        for (j, &k) in s.qp.points().iter().enumerate() {
             let y = Point::new(ys[k][0], ys[k][1]);
             assert!(
-                (y - s.qp.node_position(&z, j)).norm() < 1e-15,
+                (y - s.qp.point_position(&z, j)).norm() < 1e-15,
                 "prediction at node {j}"
             );
             for i in 0..2 {
@@ -264,7 +294,7 @@ fn clarabel_plan_keeps_every_bound_in_direct_simulation() {
                 );
             }
             if j > 0 {
-                let e = s.qp.node_contour_error(&z, j);
+                let e = s.qp.point_contour_error(&z, j);
                 assert!(
                     e.abs() <= lim.contour * (1.0 + 1e-6),
                     "contour node {j}: {e}"
@@ -278,13 +308,13 @@ fn clarabel_plan_keeps_every_bound_in_direct_simulation() {
                     );
                 }
                 assert!(
-                    s.qp.node_tau(&z, j) >= s.qp.node_tau(&z, j - 1) - 1e-9,
+                    s.qp.point_tau(&z, j) >= s.qp.point_tau(&z, j - 1) - 1e-9,
                     "monotonic"
                 );
             }
         }
         // Progress: the plan moves the stage forward along the contour.
-        let tau_end = s.qp.node_tau(&z, nd - 1);
+        let tau_end = s.qp.point_tau(&z, npts - 1);
         assert!(
             tau_end > 0.005 && tau_end <= 0.05 + 1e-9,
             "tau at the end {tau_end}"

@@ -299,7 +299,16 @@ impl ContourPlanner {
         let eps = self.qp.spec().limits.contour;
         let (n, nd) = self.qp.samples_and_nodes();
         let mut fallback = true;
-        if let Some(z) = z {
+        let was_done = self.done;
+        if was_done {
+            // Finished: hold the end point.
+            let tau_end = self.tau_end();
+            let end = self.qp.point(tau_end);
+            self.plan_r.fill(end);
+            self.plan_tau.fill(tau_end);
+            self.offset = 0;
+            fallback = false;
+        } else if let Some(z) = z {
             let alpha = self.qp.spec().alpha;
             // Reference: the linear interpolation of the nodes (S_d).
             for i in 0..n {
@@ -353,6 +362,11 @@ impl ContourPlanner {
         };
         out.reference[..self.p].copy_from_slice(self.r.as_slice());
         out
+    }
+
+    /// [`ContourPlanner::finish`] when there is no solution this tick.
+    pub fn finish_without_solution(&mut self) -> PlanOutput {
+        self.finish(None::<&DVector<f64>>)
     }
 
     /// The contour is finished.

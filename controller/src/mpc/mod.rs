@@ -6,9 +6,11 @@
 //! * [`contour`]: the time-optimal contour-tracking QP (sections 4.3-4.6);
 //! * [`contour_plan`]: its tick-to-tick logic (nodal points, `tau_max`, plan
 //!   and fallback);
+//! * [`contour_governor`]: the contour MPC as the daemon's reference governor;
 //! * [`observer`]: the loop-state observer of eq. 4.5.
 
 pub mod contour;
+pub mod contour_governor;
 pub mod contour_plan;
 pub mod ffmpc;
 pub mod fts;

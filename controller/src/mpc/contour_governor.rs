@@ -1,0 +1,468 @@
+//! The time-optimal contour MPC as the daemon's reference governor
+//! (chapter 4): every tick it builds the QP of section 4.6 from the
+//! observer's state (eq. 4.5) and the nodal points of the previous solution
+//! (figure 4.3), solves it under an iteration cap and a deadline, checks the
+//! solution, and either follows the new plan or, if the solve failed or was
+//! refused, the last feasible plan shifted by one step (`fallback` in the
+//! setpoint, `QP_FALLBACK` in the telemetry). It never waits for anything
+//! and never commands an unchecked reference.
+//!
+//! The QP solver is a [`ContourBackend`]: the daemon uses the fixed-size
+//! interior-point solver of [`crate::qp`] warm-started by residual
+//! regulation; tools can plug in an offline reference solver.
+//!
+//! # Configuration (`[governor.contour-mpc]`)
+//!
+//! ```toml
+//! [governor.contour-mpc]
+//! contour = "diamond"          # preset (see contour::preset), or
+//! contour-file = ""            # a CSV of knots (x, y per line); overrides `contour`
+//! size = 5.0e-7                # preset scale: the diamond's half diagonal, length unit
+//! relative = true              # start the contour where the stage is
+//! contour-bound = 1.0e-8       # eps, length unit (table 4.2: 10 nm)
+//! velocity-bound = 5.0e-7      # v_max per axis, length unit / s (table 4.2: 0.5 um/s)
+//! drive-bound = []             # u_max per input; [] = the plant's input limits
+//! f-max = 0.0                  # maximum feed, length unit / s; 0 = bounded by the velocity only
+//! horizon-s = 0.05             # prediction horizon (section 4.8: 0.05 s)
+//! downsample = 5               # alpha (section 4.7: 5 points)
+//! tighten = true               # inter-sample tightening, eqs. 4.12-4.14
+//! axes = [0, 1]                # the plant outputs spanning the contour plane
+//! [governor.contour-mpc.weights]
+//! end = 1.0                    # eq. 4.11
+//! smooth = 0.01
+//! anchor = 0.01
+//! slack-linear = 1000.0
+//! slack-quadratic = 100.0
+//! [governor.contour-mpc.observer]
+//! input-noise = 0.01           # input unit
+//! position-noise = 1.0e-9      # length unit
+//! [governor.contour-mpc.solver]
+//! max-iterations = 30
+//! deadline-us = 500            # per solve; 0 = none
+//! accept-tolerance = 1.0e-6    # largest violation of a (normalised) row to accept
+//! ```
+
+use std::path::PathBuf;
+
+use nalgebra::{DMatrix, DVectorView};
+use serde::Deserialize;
+use shared_msgs::MAX_AXES;
+use shared_msgs::plant::PlantDescription;
+
+use super::contour::{ContourLimits, ContourQp, ContourQpSpec, ContourWeights};
+use super::contour_plan::{ContourPlanner, ObserverNoise, PlanOutput};
+use super::prediction::ClosedLoop;
+use crate::contour::{ContourError, Spline, file, preset};
+use crate::estimator::Estimate;
+use crate::governor::{Governor, QpStats, Setpoint};
+
+/// `[governor.contour-mpc.weights]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct WeightsConfig {
+    /// Eq. 4.11's end-position term.
+    pub end: f64,
+    /// Reference smoothness.
+    pub smooth: f64,
+    /// First node to the previous plan.
+    pub anchor: f64,
+    /// Linear slack penalty.
+    pub slack_linear: f64,
+    /// Quadratic slack penalty.
+    pub slack_quadratic: f64,
+}
+
+impl Default for WeightsConfig {
+    fn default() -> Self {
+        let w = ContourWeights::default();
+        Self {
+            end: w.end,
+            smooth: w.smooth,
+            anchor: w.anchor,
+            slack_linear: w.slack_linear,
+            slack_quadratic: w.slack_quadratic,
+        }
+    }
+}
+
+/// `[governor.contour-mpc.observer]`: noise levels the observer is designed for.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ObserverConfig {
+    /// Input disturbance, input unit.
+    pub input_noise: f64,
+    /// Position measurement noise, length unit.
+    pub position_noise: f64,
+}
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        Self {
+            input_noise: 0.01,
+            position_noise: 1e-9,
+        }
+    }
+}
+
+/// `[governor.contour-mpc.solver]`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct SolverConfig {
+    /// Interior-point iteration cap per tick.
+    pub max_iterations: u32,
+    /// Time budget per solve, microseconds; 0 = none.
+    pub deadline_us: u64,
+    /// Largest violation of a normalised constraint row (1 = the bound)
+    /// for a solution to be followed.
+    pub accept_tolerance: f64,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        Self {
+            max_iterations: 30,
+            deadline_us: 500,
+            accept_tolerance: 1e-6,
+        }
+    }
+}
+
+/// `[governor.contour-mpc]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ContourMpcConfig {
+    /// Preset contour name.
+    pub contour: String,
+    /// CSV of knots; overrides `contour` when not empty.
+    pub contour_file: PathBuf,
+    /// Preset scale (the diamond's half diagonal), length unit.
+    pub size: f64,
+    /// Start the contour where the stage is.
+    pub relative: bool,
+    /// Contour error bound, length unit.
+    pub contour_bound: f64,
+    /// Axis velocity bound, length unit / s.
+    pub velocity_bound: f64,
+    /// Drive bound per input; empty: the plant's input limits.
+    pub drive_bound: Vec<f64>,
+    /// Maximum feed, length unit / s; 0: bounded by the velocity only.
+    pub f_max: f64,
+    /// Prediction horizon, s.
+    pub horizon_s: f64,
+    /// Down-sampling ratio alpha.
+    pub downsample: usize,
+    /// Inter-sample tightening (eqs. 4.12-4.14).
+    pub tighten: bool,
+    /// Plant outputs spanning the contour plane.
+    pub axes: [usize; 2],
+    /// Objective weights.
+    pub weights: WeightsConfig,
+    /// Observer design.
+    pub observer: ObserverConfig,
+    /// Solver limits.
+    pub solver: SolverConfig,
+}
+
+impl Default for ContourMpcConfig {
+    fn default() -> Self {
+        Self {
+            contour: "diamond".into(),
+            contour_file: PathBuf::new(),
+            size: 5e-7,
+            relative: true,
+            contour_bound: 1e-8,
+            velocity_bound: 5e-7,
+            drive_bound: Vec::new(),
+            f_max: 0.0,
+            horizon_s: 0.05,
+            downsample: 5,
+            tighten: true,
+            axes: [0, 1],
+            weights: WeightsConfig::default(),
+            observer: ObserverConfig::default(),
+            solver: SolverConfig::default(),
+        }
+    }
+}
+
+/// A contour MPC configuration cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ContourMpcError {
+    /// A key holds a value outside its range.
+    #[error("`governor.contour-mpc.{key}` = {value}: {allowed}")]
+    Invalid {
+        /// Key below `governor.contour-mpc`.
+        key: String,
+        /// The value.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// The contour could not be built.
+    #[error("`governor.contour-mpc` contour: {0}")]
+    Contour(#[from] ContourError),
+}
+
+fn bad(key: &str, value: impl ToString, allowed: impl ToString) -> ContourMpcError {
+    ContourMpcError::Invalid {
+        key: key.to_string(),
+        value: value.to_string(),
+        allowed: allowed.to_string(),
+    }
+}
+
+impl ContourMpcConfig {
+    /// The contour it names.
+    pub fn spline(&self) -> Result<Spline, ContourMpcError> {
+        if !self.contour_file.as_os_str().is_empty() {
+            return Ok(file::from_csv_file(&self.contour_file)?);
+        }
+        if !(self.size.is_finite() && self.size > 0.0) {
+            return Err(bad("size", self.size, "a length > 0"));
+        }
+        Ok(preset::by_name(&self.contour, self.size)?)
+    }
+
+    /// The QP spec for a plant at period `dt`.
+    pub fn spec(&self, plant: &PlantDescription, dt: f64) -> Result<ContourQpSpec, ContourMpcError> {
+        let m = plant.model.m();
+        let drive = if self.drive_bound.is_empty() {
+            plant.inputs.iter().map(|i| i.limit).collect()
+        } else if self.drive_bound.len() == m {
+            self.drive_bound.clone()
+        } else {
+            return Err(bad(
+                "drive-bound",
+                format!("{:?}", self.drive_bound),
+                format!("[] or {m} bounds, one per input of plant {:?}", plant.name),
+            ));
+        };
+        let steps = (self.horizon_s / dt).round();
+        if !(self.horizon_s.is_finite() && steps >= 1.0 && steps <= 2000.0) {
+            return Err(bad(
+                "horizon-s",
+                self.horizon_s,
+                format!("1 to 2000 periods of {dt} s"),
+            ));
+        }
+        if !(self.f_max.is_finite() && self.f_max >= 0.0) {
+            return Err(bad("f-max", self.f_max, "0 (none) or a feed > 0"));
+        }
+        for (k, v) in [
+            ("observer.input-noise", self.observer.input_noise),
+            ("observer.position-noise", self.observer.position_noise),
+            ("solver.accept-tolerance", self.solver.accept_tolerance),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(k, v, "a finite number > 0"));
+            }
+        }
+        if !(1..=1000).contains(&self.solver.max_iterations) {
+            return Err(bad("solver.max-iterations", self.solver.max_iterations, "1 to 1000"));
+        }
+        let w = self.weights;
+        Ok(ContourQpSpec {
+            dt,
+            horizon_steps: steps as usize,
+            alpha: self.downsample,
+            limits: ContourLimits {
+                contour: self.contour_bound,
+                velocity: self.velocity_bound,
+                drive,
+            },
+            weights: ContourWeights {
+                end: w.end,
+                smooth: w.smooth,
+                anchor: w.anchor,
+                slack_linear: w.slack_linear,
+                slack_quadratic: w.slack_quadratic,
+            },
+            tighten: self.tighten,
+            axes: self.axes,
+        })
+    }
+
+    /// The maximum feed, if any.
+    pub fn f_max(&self) -> Option<f64> {
+        (self.f_max > 0.0).then_some(self.f_max)
+    }
+
+    /// Build the planner for `plant` under `feedback` `(Ac, Bc, Cc, Dc)` at
+    /// period `dt`.
+    pub fn planner(
+        &self,
+        plant: &PlantDescription,
+        feedback: (&DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>),
+        dt: f64,
+    ) -> Result<ContourPlanner, ContourMpcError> {
+        let spec = self.spec(plant, dt)?;
+        let spline = self.spline()?;
+        let d = plant.model.zoh(dt);
+        if d.d.abs().max() != 0.0 {
+            return Err(bad(
+                "(plant)",
+                format!("{:?} has D != 0", plant.name),
+                "a strictly proper plant (the position must not see this tick's drive)",
+            ));
+        }
+        let lp = ClosedLoop::new((&d.ad, &d.bd, &d.c), feedback);
+        let qp = ContourQp::new(spec, &lp, feedback, &spline).map_err(|e| match e {
+            super::contour::ContourQpError::Invalid {
+                key,
+                value,
+                allowed,
+            } => bad(key, value, allowed),
+        })?;
+        let noise = ObserverNoise {
+            input: self.observer.input_noise,
+            position: self.observer.position_noise,
+        };
+        Ok(ContourPlanner::new(
+            qp,
+            (&d.ad, &d.bd, &d.c),
+            feedback,
+            noise,
+            self.f_max(),
+            self.relative,
+        ))
+    }
+}
+
+/// What a backend's solve produced.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolveReport {
+    /// Status code for the telemetry (see the backend; 0 = none).
+    pub status: u32,
+    /// The solver converged (not just stopped).
+    pub solved: bool,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Active inequality rows at the returned point.
+    pub active: u32,
+    /// Solve time, ns.
+    pub solve_ns: u64,
+    /// Largest violation of `G z <= h` at the returned point.
+    pub violation: f64,
+}
+
+/// A QP solver for the contour MPC: owns the problem storage, lets the
+/// planner fill it, solves it. Real-time backends allocate in their
+/// constructor only.
+pub trait ContourBackend: Send {
+    /// Short name for reports.
+    fn name(&self) -> &'static str;
+    /// Write `Q` and the constant rows of `G` (once, after construction).
+    fn init(&mut self, planner: &ContourPlanner);
+    /// Let the planner correct its observer with `y` and fill this tick's data.
+    fn begin(&mut self, planner: &mut ContourPlanner, y: &[f64]);
+    /// Solve this tick's problem.
+    fn solve(&mut self) -> SolveReport;
+    /// The solution of the last solve.
+    fn solution(&self) -> &[f64];
+    /// Forget the previous solution (the next solve starts cold).
+    fn forget(&mut self);
+}
+
+/// The contour MPC governor over a QP backend.
+#[derive(Debug)]
+pub struct ContourMpc<B> {
+    planner: ContourPlanner,
+    backend: B,
+    accept_tolerance: f64,
+    p: usize,
+    y: [f64; MAX_AXES],
+    last: PlanOutput,
+    last_report: SolveReport,
+}
+
+impl<B: ContourBackend> ContourMpc<B> {
+    /// Governor with `planner` solving on `backend`; solutions violating a
+    /// normalised row by more than `accept_tolerance` are refused.
+    pub fn new(planner: ContourPlanner, mut backend: B, accept_tolerance: f64) -> Self {
+        backend.init(&planner);
+        let p = planner.qp().spec().axes.iter().max().map_or(2, |a| a + 1);
+        Self {
+            planner,
+            backend,
+            accept_tolerance,
+            p,
+            y: [0.0; MAX_AXES],
+            last: PlanOutput::default(),
+            last_report: SolveReport::default(),
+        }
+    }
+
+    /// The planner (QP formulation, plan, counters).
+    pub fn planner(&self) -> &ContourPlanner {
+        &self.planner
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// Report of the last solve.
+    pub fn last_report(&self) -> &SolveReport {
+        &self.last_report
+    }
+
+    /// What the planner decided last tick.
+    pub fn last_output(&self) -> &PlanOutput {
+        &self.last
+    }
+
+    /// Set how many plant outputs the estimate carries (default: up to the
+    /// highest contour axis).
+    pub fn set_outputs(&mut self, p: usize) {
+        self.p = p.clamp(1, MAX_AXES);
+    }
+}
+
+impl<B: ContourBackend> Governor for ContourMpc<B> {
+    fn name(&self) -> &'static str {
+        "contour-mpc"
+    }
+
+    fn reset(&mut self, _t_ns: u64, _estimate: &Estimate) {
+        self.planner.reset();
+        self.backend.forget();
+        self.last = PlanOutput::default();
+    }
+
+    fn step(&mut self, _tick: u64, _t_ns: u64, estimate: &Estimate, out: &mut Setpoint) {
+        let p = self.p;
+        self.y[..p].copy_from_slice(&estimate.position[..p]);
+        self.backend.begin(&mut self.planner, &self.y[..p]);
+        let report = if self.planner.is_done() {
+            // Finished: the plan holds the end point; nothing to optimise.
+            SolveReport::default()
+        } else {
+            self.backend.solve()
+        };
+        let accept = report.status != 0
+            && report.violation.is_finite()
+            && report.violation <= self.accept_tolerance
+            && self.backend.solution().iter().all(|v| v.is_finite());
+        self.last = if accept {
+            let z = self.backend.solution();
+            let view = DVectorView::from_slice(z, z.len());
+            self.planner.finish(Some(&view))
+        } else {
+            self.planner.finish_without_solution()
+        };
+        self.last_report = report;
+        out.position = self.last.reference;
+        out.feedforward = [0.0; MAX_AXES];
+        out.path_param = self.last.tau;
+        out.contour_error = self.last.contour_error;
+        out.qp = QpStats {
+            status: report.status,
+            iterations: report.iterations,
+            active: report.active,
+            solve_ns: report.solve_ns,
+        };
+        out.fallback = self.last.fallback && !self.planner.is_done();
+        out.done = self.last.done;
+    }
+}

@@ -33,6 +33,10 @@
 //! anchor = 0.01
 //! slack-linear = 1000.0
 //! slack-quadratic = 100.0
+//! [governor.contour-mpc.margin]    # back-off, fraction of each bound
+//! contour = 0.0
+//! velocity = 0.08
+//! drive = 0.0
 //! [governor.contour-mpc.observer]
 //! input-noise = 0.01           # input unit
 //! position-noise = 1.0e-9      # length unit
@@ -104,6 +108,34 @@ impl Default for ObserverConfig {
     }
 }
 
+/// `[governor.contour-mpc.margin]`: back-off from each bound, as a fraction
+/// of it, for what the model does not predict. The QP plans to
+/// `bound (1 - margin)`; runs are judged against the bound itself.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct MarginConfig {
+    /// Contour error.
+    pub contour: f64,
+    /// Axis velocity.
+    pub velocity: f64,
+    /// Drive.
+    pub drive: f64,
+}
+
+impl Default for MarginConfig {
+    fn default() -> Self {
+        // Velocity: with a derivative gain of 1e7 V/m per tick (the MAPS
+        // PID), every 0.31 nm count the estimate moves kicks the drive by
+        // 3 mV, which moves the stage by up to 5 % of 0.5 um/s within the
+        // tick; the model cannot predict quantisation.
+        Self {
+            contour: 0.0,
+            velocity: 0.08,
+            drive: 0.0,
+        }
+    }
+}
+
 /// `[governor.contour-mpc.solver]`.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
@@ -157,6 +189,8 @@ pub struct ContourMpcConfig {
     pub axes: [usize; 2],
     /// Objective weights.
     pub weights: WeightsConfig,
+    /// Back-off from the bounds.
+    pub margin: MarginConfig,
     /// Observer design.
     pub observer: ObserverConfig,
     /// Solver limits.
@@ -179,6 +213,7 @@ impl Default for ContourMpcConfig {
             tighten: true,
             axes: [0, 1],
             weights: WeightsConfig::default(),
+            margin: MarginConfig::default(),
             observer: ObserverConfig::default(),
             solver: SolverConfig::default(),
         }
@@ -224,7 +259,11 @@ impl ContourMpcConfig {
     }
 
     /// The QP spec for a plant at period `dt`.
-    pub fn spec(&self, plant: &PlantDescription, dt: f64) -> Result<ContourQpSpec, ContourMpcError> {
+    pub fn spec(
+        &self,
+        plant: &PlantDescription,
+        dt: f64,
+    ) -> Result<ContourQpSpec, ContourMpcError> {
         let m = plant.model.m();
         let drive = if self.drive_bound.is_empty() {
             plant.inputs.iter().map(|i| i.limit).collect()
@@ -258,17 +297,31 @@ impl ContourMpcConfig {
             }
         }
         if !(1..=1000).contains(&self.solver.max_iterations) {
-            return Err(bad("solver.max-iterations", self.solver.max_iterations, "1 to 1000"));
+            return Err(bad(
+                "solver.max-iterations",
+                self.solver.max_iterations,
+                "1 to 1000",
+            ));
+        }
+        for (k, v) in [
+            ("margin.contour", self.margin.contour),
+            ("margin.velocity", self.margin.velocity),
+            ("margin.drive", self.margin.drive),
+        ] {
+            if !(v.is_finite() && (0.0..0.9).contains(&v)) {
+                return Err(bad(k, v, "a fraction of the bound, 0 <= margin < 0.9"));
+            }
         }
         let w = self.weights;
+        let m = self.margin;
         Ok(ContourQpSpec {
             dt,
             horizon_steps: steps as usize,
             alpha: self.downsample,
             limits: ContourLimits {
-                contour: self.contour_bound,
-                velocity: self.velocity_bound,
-                drive,
+                contour: self.contour_bound * (1.0 - m.contour),
+                velocity: self.velocity_bound * (1.0 - m.velocity),
+                drive: drive.iter().map(|u| u * (1.0 - m.drive)).collect(),
             },
             weights: ContourWeights {
                 end: w.end,
@@ -295,8 +348,19 @@ impl ContourMpcConfig {
         feedback: (&DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>),
         dt: f64,
     ) -> Result<ContourPlanner, ContourMpcError> {
+        self.planner_for(&self.spline()?, plant, feedback, dt)
+    }
+
+    /// [`ContourMpcConfig::planner`] for a given contour (instead of the
+    /// one the configuration names).
+    pub fn planner_for(
+        &self,
+        spline: &Spline,
+        plant: &PlantDescription,
+        feedback: (&DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>),
+        dt: f64,
+    ) -> Result<ContourPlanner, ContourMpcError> {
         let spec = self.spec(plant, dt)?;
-        let spline = self.spline()?;
         let d = plant.model.zoh(dt);
         if d.d.abs().max() != 0.0 {
             return Err(bad(
@@ -306,7 +370,7 @@ impl ContourMpcConfig {
             ));
         }
         let lp = ClosedLoop::new((&d.ad, &d.bd, &d.c), feedback);
-        let qp = ContourQp::new(spec, &lp, feedback, &spline).map_err(|e| match e {
+        let qp = ContourQp::new(spec, &lp, feedback, spline).map_err(|e| match e {
             super::contour::ContourQpError::Invalid {
                 key,
                 value,

@@ -5,6 +5,12 @@
 #![deny(missing_docs)]
 
 pub mod alloc_count;
+pub mod config;
+pub mod daemon;
+pub mod demo_path;
 pub mod estimator;
+pub mod factory;
+pub mod feedback;
 pub mod governor;
 pub mod mpc;
+pub mod rt;

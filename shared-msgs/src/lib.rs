@@ -7,7 +7,8 @@
 //!   state space, encoder resolution, input limits) both processes read from
 //!   one TOML file (feature `std`), and its exact zero-order-hold
 //!   discretisation;
-//! * `ipc` (feature `ipc`): port set-up shared by every process on the bus.
+//! * [`ipc`] (feature `ipc`): iceoryx2 node, service and port set-up shared by
+//!   every process on the bus, per-domain files and their clean-up.
 //!
 //! The message and name modules are `no_std` and allocation-free so that a
 //! hardware bridge on a small target can speak the protocol.
@@ -21,6 +22,8 @@ extern crate alloc;
 #[cfg(feature = "std")]
 extern crate std;
 
+#[cfg(feature = "ipc")]
+pub mod ipc;
 pub mod msgs;
 pub mod names;
 #[cfg(feature = "alloc")]

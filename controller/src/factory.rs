@@ -1,0 +1,178 @@
+//! Builds the loop's parts from the configuration, once, at start-up.
+//!
+//! Estimators and reference governors are chosen by name (`estimator.kind`,
+//! `governor.kind`) from the tables [`ESTIMATORS`] and [`GOVERNORS`] and
+//! returned boxed (`Box<dyn Estimator>`, `Box<dyn Governor>`): the loop calls
+//! them through the trait, and the allocation happens here, before the loop.
+//!
+//! # Adding a variant
+//!
+//! 1. Write the type in your own module, implementing
+//!    [`crate::estimator::Estimator`] or [`crate::governor::Governor`]
+//!    (allocate in the constructor only).
+//! 2. If it has settings, add a serde section struct in your module
+//!    (`#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]`)
+//!    and one field for it in [`crate::config::EstimatorConfig`] or
+//!    [`crate::config::GovernorConfig`] (table `[estimator.<name>]` /
+//!    `[governor.<name>]`).
+//! 3. Add one line to the table here: `("name", my_module::build)`, where
+//!    `build: fn(&BuildContext) -> Result<Box<dyn ..>, ConfigError>` checks
+//!    its settings against the plant and names the key on error.
+//!
+//! An unknown `kind` is refused with the list of the registered names.
+
+use shared_msgs::plant::PlantDescription;
+
+use crate::config::{ConfigError, ControllerConfig, invalid};
+use crate::demo_path::{DemoPath, Hold};
+use crate::estimator::{Estimator, Quantized};
+use crate::feedback::Pid;
+use crate::governor::Governor;
+
+/// What a constructor may look at.
+#[derive(Clone, Copy, Debug)]
+pub struct BuildContext<'a> {
+    /// The validated controller configuration.
+    pub config: &'a ControllerConfig,
+    /// The validated plant description.
+    pub plant: &'a PlantDescription,
+    /// Control period, s.
+    pub period_s: f64,
+}
+
+/// Builds an estimator.
+pub type EstimatorBuilder = fn(&BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError>;
+
+/// Builds a reference governor.
+pub type GovernorBuilder = fn(&BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError>;
+
+/// Registered estimators, by `estimator.kind`.
+pub const ESTIMATORS: &[(&str, EstimatorBuilder)] = &[("quantized", quantized)];
+
+/// Registered reference governors, by `governor.kind`.
+pub const GOVERNORS: &[(&str, GovernorBuilder)] = &[("demo-path", demo_path), ("hold", hold)];
+
+fn quantized(ctx: &BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError> {
+    let res: Vec<f64> = ctx.plant.outputs.iter().map(|o| o.resolution).collect();
+    Ok(Box::new(Quantized::new(&res)))
+}
+
+fn demo_path(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
+    Ok(Box::new(DemoPath::new(
+        &ctx.config.governor.demo_path,
+        ctx.plant,
+    )?))
+}
+
+fn hold(_ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
+    Ok(Box::<Hold>::default())
+}
+
+fn names<T>(table: &[(&str, T)]) -> String {
+    let v: Vec<String> = table.iter().map(|(n, _)| format!("{n:?}")).collect();
+    format!("one of {}", v.join(", "))
+}
+
+/// The configured estimator.
+pub fn build_estimator(ctx: &BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError> {
+    let kind = &ctx.config.estimator.kind;
+    match ESTIMATORS.iter().find(|(n, _)| n == kind) {
+        Some((_, build)) => build(ctx),
+        None => Err(invalid(
+            "estimator.kind",
+            format!("{kind:?}"),
+            names(ESTIMATORS),
+        )),
+    }
+}
+
+/// The configured reference governor.
+pub fn build_governor(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
+    let kind = &ctx.config.governor.kind;
+    match GOVERNORS.iter().find(|(n, _)| n == kind) {
+        Some((_, build)) => build(ctx),
+        None => Err(invalid(
+            "governor.kind",
+            format!("{kind:?}"),
+            names(GOVERNORS),
+        )),
+    }
+}
+
+/// The feedback law: one PID per plant output, output `i` driving input `i`.
+pub fn build_feedback(ctx: &BuildContext<'_>) -> Result<Pid, ConfigError> {
+    let (_, m, p) = ctx.plant.dims();
+    let axes = &ctx.config.feedback.axis;
+    if axes.len() != p || m != p {
+        return Err(invalid(
+            "feedback.axis",
+            format!("{} tables", axes.len()),
+            format!(
+                "one [[feedback.axis]] per output of plant {:?} ({p}; it has {m} inputs, and \
+                 the PID drives input i from output i)",
+                ctx.plant.name
+            ),
+        ));
+    }
+    Ok(Pid::new(axes, ctx.period_s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plant() -> PlantDescription {
+        PlantDescription::from_toml_str(
+            r#"
+            name = "mass"
+            [model]
+            a = [[0.0, 1.0], [0.0, -10.0]]
+            b = [[0.0], [2.0]]
+            c = [[1.0, 0.0]]
+            [[input]]
+            name = "u"
+            limit = 1.0
+            [[output]]
+            name = "x"
+            resolution = 1e-6
+            "#,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn builds_registered_kinds_and_names_the_allowed_ones_otherwise() {
+        let p = plant();
+        let mut c = ControllerConfig::from_toml_str("[[feedback.axis]]\nkp = 1.0\n").unwrap();
+        let ctx = BuildContext {
+            config: &c,
+            plant: &p,
+            period_s: 1e-3,
+        };
+        assert_eq!(build_estimator(&ctx).unwrap().name(), "quantized");
+        assert_eq!(build_governor(&ctx).unwrap().name(), "demo-path");
+        assert_eq!(build_feedback(&ctx).unwrap().n_axes(), 1);
+        c.estimator.kind = "kalman".into();
+        c.governor.kind = "mpc".into();
+        let ctx = BuildContext {
+            config: &c,
+            plant: &p,
+            period_s: 1e-3,
+        };
+        let e = build_estimator(&ctx).err().unwrap().to_string();
+        assert!(
+            e.contains("estimator.kind") && e.contains("kalman") && e.contains("\"quantized\""),
+            "{e}"
+        );
+        let e = build_governor(&ctx).err().unwrap().to_string();
+        assert!(e.contains("governor.kind") && e.contains("\"hold\""), "{e}");
+        c.feedback.axis.push(Default::default());
+        let ctx = BuildContext {
+            config: &c,
+            plant: &p,
+            period_s: 1e-3,
+        };
+        let e = build_feedback(&ctx).unwrap_err().to_string();
+        assert!(e.contains("feedback.axis") && e.contains("2 tables"), "{e}");
+    }
+}

@@ -1,0 +1,319 @@
+//! Discrete PID per axis, and its exact state-space form.
+//!
+//! Per axis, with period `T`, error `e_k = r_k - y_k`:
+//!
+//! ```text
+//! i_k = i_{k-1} + T e_k                              integral, backward Euler
+//! d_k = a d_{k-1} + b (e_k - e_{k-1})                filtered derivative, backward Euler
+//!       a = tf / (tf + T),  b = kd / (tf + T)        (tf = 0: plain backward difference)
+//! u_k = kp e_k + ki i_k + d_k
+//! ```
+//!
+//! The integral is clamped so that `|ki i_k| <= integrator-limit` (anti
+//! windup). While the clamp is inactive the law is linear and
+//! [`Pid::state_space`] returns matrices that reproduce it exactly, as the
+//! chapter 4 MPC needs the feedback law `C` as a discrete state space to
+//! predict the closed loop (eq. 4.4): with `x_k = [i_{k-1}, d_{k-1},
+//! e_{k-1}]` per axis,
+//!
+//! ```text
+//! x_{k+1} = Ac x_k + Bc e_k,   Ac = [[1, 0, 0], [0, a, -b], [0, 0, 0]],  Bc = [T, b, 1]'
+//! u_k     = Cc x_k + Dc e_k,   Cc = [ki, a, -b],                        Dc = kp + ki T + b
+//! ```
+//!
+//! block-diagonal over the axes (axis `i` reads output `i` and drives input
+//! `i`).
+
+use nalgebra::DMatrix;
+use serde::Deserialize;
+use shared_msgs::MAX_AXES;
+
+/// Gains of one axis, as in `[[feedback.axis]]` of the controller config.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct PidGains {
+    /// Proportional gain, input unit per length unit.
+    pub kp: f64,
+    /// Integral gain, input unit per (length unit x s).
+    pub ki: f64,
+    /// Derivative gain, input unit x s per length unit.
+    pub kd: f64,
+    /// Time constant of the derivative's first-order filter, s (0: none).
+    pub derivative_filter_s: f64,
+    /// Largest `|ki * integral|`, input unit (`inf`: no clamp).
+    pub integrator_limit: f64,
+}
+
+impl Default for PidGains {
+    fn default() -> Self {
+        Self {
+            kp: 0.0,
+            ki: 0.0,
+            kd: 0.0,
+            derivative_filter_s: 0.0,
+            integrator_limit: f64::INFINITY,
+        }
+    }
+}
+
+impl PidGains {
+    /// The first field that is out of range: `(field, value, allowed)`.
+    pub fn invalid_field(&self) -> Option<(&'static str, f64, &'static str)> {
+        let finite_nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        if !finite_nonneg(self.kp) {
+            return Some(("kp", self.kp, "a finite number >= 0"));
+        }
+        if !finite_nonneg(self.ki) {
+            return Some(("ki", self.ki, "a finite number >= 0"));
+        }
+        if !finite_nonneg(self.kd) {
+            return Some(("kd", self.kd, "a finite number >= 0"));
+        }
+        if !finite_nonneg(self.derivative_filter_s) {
+            return Some((
+                "derivative-filter-s",
+                self.derivative_filter_s,
+                "a finite number >= 0",
+            ));
+        }
+        if self.integrator_limit.is_nan() || self.integrator_limit < 0.0 {
+            return Some((
+                "integrator-limit",
+                self.integrator_limit,
+                "a number >= 0 or inf",
+            ));
+        }
+        None
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct Axis {
+    kp: f64,
+    ki: f64,
+    a: f64,
+    b: f64,
+    /// Clamp of the integral state itself (`limit / ki`).
+    i_max: f64,
+    i: f64,
+    d: f64,
+    e_prev: f64,
+}
+
+/// PID on every axis, fixed size, allocation-free `step`.
+#[derive(Clone, Debug)]
+pub struct Pid {
+    axes: [Axis; MAX_AXES],
+    n: usize,
+    period_s: f64,
+}
+
+impl Pid {
+    /// One [`PidGains`] per axis, period `period_s`.
+    ///
+    /// # Panics
+    /// If more than [`MAX_AXES`] axes are given or the period is not
+    /// positive (the config loader refuses both first).
+    pub fn new(gains: &[PidGains], period_s: f64) -> Self {
+        assert!(gains.len() <= MAX_AXES, "at most {MAX_AXES} axes");
+        assert!(period_s > 0.0, "the period must be positive");
+        let mut axes = [Axis::default(); MAX_AXES];
+        for (ax, g) in axes.iter_mut().zip(gains) {
+            let den = g.derivative_filter_s + period_s;
+            *ax = Axis {
+                kp: g.kp,
+                ki: g.ki,
+                a: g.derivative_filter_s / den,
+                b: g.kd / den,
+                i_max: if g.ki > 0.0 {
+                    g.integrator_limit / g.ki
+                } else {
+                    f64::INFINITY
+                },
+                ..Axis::default()
+            };
+        }
+        Self {
+            axes,
+            n: gains.len(),
+            period_s,
+        }
+    }
+
+    /// Axes.
+    pub fn n_axes(&self) -> usize {
+        self.n
+    }
+
+    /// Zero state (no integral, no derivative memory).
+    pub fn reset(&mut self) {
+        for ax in &mut self.axes[..self.n] {
+            ax.i = 0.0;
+            ax.d = 0.0;
+            ax.e_prev = 0.0;
+        }
+    }
+
+    /// One tick: `u[i]` from `e[i]` for each axis.
+    #[inline]
+    pub fn step(&mut self, e: &[f64], u: &mut [f64]) {
+        let t = self.period_s;
+        for ((ax, &e), u) in self.axes[..self.n].iter_mut().zip(e).zip(u.iter_mut()) {
+            ax.i = (ax.i + t * e).clamp(-ax.i_max, ax.i_max);
+            ax.d = ax.a * ax.d + ax.b * (e - ax.e_prev);
+            ax.e_prev = e;
+            *u = ax.kp * e + ax.ki * ax.i + ax.d;
+        }
+    }
+
+    /// `(Ac, Bc, Cc, Dc)` of the law while no integrator clamp is active,
+    /// state ordered `[i, d, e_prev]` per axis (see the module docs).
+    /// Dimensions: `3n x 3n`, `3n x n`, `n x 3n`, `n x n`.
+    #[allow(non_snake_case)]
+    pub fn state_space(&self) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let n = self.n;
+        let t = self.period_s;
+        let mut Ac = DMatrix::zeros(3 * n, 3 * n);
+        let mut Bc = DMatrix::zeros(3 * n, n);
+        let mut Cc = DMatrix::zeros(n, 3 * n);
+        let mut Dc = DMatrix::zeros(n, n);
+        for (k, ax) in self.axes[..n].iter().enumerate() {
+            let s = 3 * k;
+            Ac[(s, s)] = 1.0;
+            Ac[(s + 1, s + 1)] = ax.a;
+            Ac[(s + 1, s + 2)] = -ax.b;
+            Bc[(s, k)] = t;
+            Bc[(s + 1, k)] = ax.b;
+            Bc[(s + 2, k)] = 1.0;
+            Cc[(k, s)] = ax.ki;
+            Cc[(k, s + 1)] = ax.a;
+            Cc[(k, s + 2)] = -ax.b;
+            Dc[(k, k)] = ax.kp + ax.ki * t + ax.b;
+        }
+        (Ac, Bc, Cc, Dc)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DVector;
+
+    fn gains() -> [PidGains; 2] {
+        [
+            PidGains {
+                kp: 3.0,
+                ki: 40.0,
+                kd: 0.02,
+                derivative_filter_s: 5e-4,
+                ..Default::default()
+            },
+            PidGains {
+                kp: 1.5,
+                ki: 0.0,
+                kd: 0.01,
+                derivative_filter_s: 0.0,
+                ..Default::default()
+            },
+        ]
+    }
+
+    #[test]
+    #[allow(non_snake_case)]
+    fn state_space_reproduces_the_implementation_exactly() {
+        let mut pid = Pid::new(&gains(), 1e-3);
+        let (Ac, Bc, Cc, Dc) = pid.state_space();
+        assert_eq!(
+            (Ac.nrows(), Bc.ncols(), Cc.nrows(), Dc.ncols()),
+            (6, 2, 2, 2)
+        );
+        let mut x = DVector::<f64>::zeros(6);
+        let mut u = [0.0; 2];
+        for k in 0..500 {
+            let t = k as f64 * 1e-3;
+            let e = [
+                (7.0 * t).sin() + 0.3 * (k % 7) as f64,
+                (3.0 * t).cos() - 0.5,
+            ];
+            pid.step(&e, &mut u);
+            let ev = DVector::from_column_slice(&e);
+            let u_ss = &Cc * &x + &Dc * &ev;
+            x = &Ac * &x + &Bc * &ev;
+            for i in 0..2 {
+                assert!(
+                    (u[i] - u_ss[i]).abs() <= 1e-12 * (1.0 + u[i].abs()),
+                    "tick {k} axis {i}: {} vs {}",
+                    u[i],
+                    u_ss[i]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn gains_act_as_named() {
+        // Pure P.
+        let mut p = Pid::new(
+            &[PidGains {
+                kp: 2.0,
+                ..Default::default()
+            }],
+            1e-3,
+        );
+        let mut u = [0.0];
+        p.step(&[0.5], &mut u);
+        assert_eq!(u[0], 1.0);
+        // Pure I: a constant error integrates linearly (backward Euler).
+        let mut i = Pid::new(
+            &[PidGains {
+                ki: 10.0,
+                ..Default::default()
+            }],
+            1e-3,
+        );
+        for _ in 0..100 {
+            i.step(&[1.0], &mut u);
+        }
+        assert!((u[0] - 10.0 * 0.1).abs() < 1e-12);
+        // Pure D without filter: a ramp of slope 2 gives kd * 2 after the first tick.
+        let mut d = Pid::new(
+            &[PidGains {
+                kd: 0.5,
+                ..Default::default()
+            }],
+            1e-3,
+        );
+        d.step(&[0.0], &mut u);
+        d.step(&[2e-3], &mut u);
+        assert!((u[0] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn integrator_clamp_limits_windup() {
+        let mut p = Pid::new(
+            &[PidGains {
+                ki: 100.0,
+                integrator_limit: 0.3,
+                ..Default::default()
+            }],
+            1e-3,
+        );
+        let mut u = [0.0];
+        for _ in 0..10_000 {
+            p.step(&[1.0], &mut u);
+        }
+        assert!((u[0] - 0.3).abs() < 1e-12);
+        // Reversing the error unwinds at once instead of after a long windup.
+        p.step(&[-1.0], &mut u);
+        assert!(u[0] < 0.3);
+        assert_eq!(
+            PidGains {
+                kp: -1.0,
+                ..Default::default()
+            }
+            .invalid_field()
+            .map(|f| f.0),
+            Some("kp")
+        );
+    }
+}

@@ -1,0 +1,132 @@
+//! `controller`: the motion controller daemon.
+//!
+//! ```text
+//! controller --config config/controller-maps.toml --plant config/maps.toml \
+//!            [--mode realtime|lockstep] [--domain NAME] [--ticks N] [--telemetry-out FILE.csv]
+//! ```
+//!
+//! Runs until SIGINT/SIGTERM (or `--ticks`), then latches a safe-stop
+//! command, prints the final statistics as one JSON line on stdout and exits
+//! 0. Set-up errors (bad file, bad key, no plant) are printed on stderr with
+//! exit code 2 (configuration) or 1 (run time).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use clap::{Parser, ValueEnum};
+use controller::config::ControllerConfig;
+use controller::daemon::{self, DaemonError, Mode, Options};
+use shared_msgs::Domain;
+use shared_msgs::plant::PlantDescription;
+
+#[global_allocator]
+static ALLOC: controller::alloc_count::CountingAllocator =
+    controller::alloc_count::CountingAllocator;
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    // Async-signal-safe: one atomic store.
+    STOP.store(true, Ordering::Relaxed);
+}
+
+fn install_signal_handlers() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: `on_signal` is an `extern "C"` function that only stores
+        // to an atomic; the sigaction struct is fully initialised.
+        unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_signal as *const () as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(sig, &sa, std::ptr::null_mut());
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ModeArg {
+    /// CLOCK_MONOTONIC, absolute deadlines.
+    Realtime,
+    /// Simulated time driven by the plant's frames.
+    Lockstep,
+}
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "controller",
+    version,
+    about = "The 1 kHz motion controller daemon"
+)]
+struct Cli {
+    /// Controller configuration (TOML).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Plant description (TOML), the same file the plant reads.
+    #[arg(long, value_name = "FILE")]
+    plant: PathBuf,
+    /// Clock mode; must match the plant's.
+    #[arg(long, value_enum, default_value = "realtime")]
+    mode: ModeArg,
+    /// Bus domain: services and files of this run live under it.
+    #[arg(long, default_value = Domain::DEFAULT)]
+    domain: String,
+    /// Stop after this many ticks (default: run until SIGINT/SIGTERM).
+    #[arg(long, value_name = "N")]
+    ticks: Option<u64>,
+    /// Record every telemetry sample as CSV.
+    #[arg(long, value_name = "FILE")]
+    telemetry_out: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    shared_msgs::ipc::quiet_logs();
+    let domain = match Domain::new(&cli.domain) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("controller: --domain {:?}: {e}", cli.domain);
+            return ExitCode::from(2);
+        }
+    };
+    let config = match ControllerConfig::from_file(&cli.config) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("controller: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let plant = match PlantDescription::from_file(&cli.plant) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("controller: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    install_signal_handlers();
+    let opts = Options {
+        config,
+        plant,
+        domain,
+        mode: match cli.mode {
+            ModeArg::Realtime => Mode::Realtime,
+            ModeArg::Lockstep => Mode::Lockstep,
+        },
+        max_ticks: cli.ticks,
+        record: cli.telemetry_out,
+    };
+    match daemon::run(opts, &STOP) {
+        Ok(report) => {
+            println!("{}", report.json());
+            ExitCode::SUCCESS
+        }
+        Err(e @ DaemonError::Config(_)) => {
+            eprintln!("controller: {}: {e}", cli.config.display());
+            ExitCode::from(2)
+        }
+        Err(e) => {
+            eprintln!("controller: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

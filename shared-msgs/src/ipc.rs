@@ -1,0 +1,667 @@
+//! iceoryx2 set-up shared by every process on the bus: the controller, the
+//! sim-plant, a hardware bridge, the tools.
+//!
+//! # Domains
+//!
+//! A [`Bus`] belongs to one [`Domain`]. Its services are named
+//! `<domain>/...` ([`ServiceKind::suffix`]) and every file iceoryx2 creates
+//! for it (shared memory in `/dev/shm`, service and node files under
+//! `/tmp/iceoryx2`) starts with [`file_prefix`] = `iox2_<domain>.`. The dot
+//! cannot occur in a domain, so the prefix of domain `a` is no prefix of
+//! domain `a_b`'s, and [`remove_domain_files`] removes exactly one run's
+//! files. Two runs with different domains never see each other.
+//!
+//! # Transport and the real-time path
+//!
+//! Measured with iceoryx2 0.10 on this machine (with
+//! `controller::alloc_count`): `Publisher::loan_uninit`, `loan` and
+//! `send_copy` allocate a 48-byte handle per sample, and
+//! `WaitSet::wait_and_process_once` allocates on every wake-up; but
+//! `Subscriber::receive`, `Notifier::notify`, the listener's
+//! `try_wait`/`timed_wait`/`blocking_wait`, and the blackboard entry handles'
+//! `update_with_copy` / `get` allocate nothing. The services are laid out so
+//! the controller's real-time thread uses only the latter:
+//!
+//! | service | pattern | direction | real-time side uses |
+//! |---|---|---|---|
+//! | `plant/encoder` | publish-subscribe, [`ENCODER_BUFFER`] deep, safe overflow | plant -> controller | `receive()` only |
+//! | `controller/command` | blackboard, one [`ActuatorCommand`] under key [`COMMAND_KEY`] (a latched register) | controller -> plant | `update_with_copy()` |
+//! | `controller/wake` | event | controller -> plant | `notify()` (lockstep: "command ready") |
+//! | `plant/heartbeat` | event | plant -> controller | `timed_wait()` (lockstep: "frame ready") |
+//! | `controller/telemetry` | publish-subscribe | controller's non-real-time thread -> tools | (not on the RT thread) |
+//! | `plant/truth` | publish-subscribe | sim-plant -> tools, tests | (not on the RT thread) |
+//!
+//! Frames are a stream (each carries the edges since the previous one), so
+//! they go over publish-subscribe with a deep buffer; a lost frame shows as a
+//! sequence gap and as a jump of [`crate::AxisFrame::edge_total`]. Commands
+//! are state (the newest one supersedes every older one), so a latched
+//! register is the right model and its write is allocation-free; the plant
+//! sees a new command by its sequence number, and in lockstep
+//! `ActuatorCommand::next_t_ns` tells it how far to advance.
+//!
+//! # Ports are per thread
+//!
+//! `iceoryx2::service::ipc::Service` ports are not `Send`: a thread that
+//! needs ports builds its own [`Bus`] (one node per thread). The thread-safe
+//! service flavour would put a mutex on every call, which the real-time path
+//! must not take.
+//!
+//! # Clean-up
+//!
+//! [`Bus::new`] removes the resources of dead nodes of its domain (a process
+//! that crashed); [`remove_domain_files`] deletes every file of a domain once
+//! no process of that run is left (tests and `tools launch` call it after
+//! their children exited).
+
+use std::format;
+use std::string::{String, ToString};
+use std::time::{Duration, Instant};
+use std::vec::Vec;
+
+use iceoryx2::config::Config;
+use iceoryx2::node::{Node, NodeBuilder, NodeState};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::reader::{EntryHandle, Reader};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::writer::{EntryHandleMut, Writer};
+use iceoryx2::prelude::{
+    CallbackProgression, FileName, LogLevel, NodeName, SemanticString, ServiceName,
+    SignalHandlingMode, ZeroCopySend,
+};
+use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
+use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactory;
+
+use crate::msgs::{ActuatorCommand, EncoderFrame, PlantTruth, Telemetry};
+use crate::names::{Domain, ServiceKind};
+
+/// The iceoryx2 service flavour of the bus: inter-process, single-threaded
+/// ports (no internal mutex).
+pub type Ipc = iceoryx2::service::ipc::Service;
+
+/// Blackboard key of the latched [`ActuatorCommand`].
+pub const COMMAND_KEY: u64 = 0;
+
+/// Frames the encoder subscriber buffers: 25.6 ms at the default 10 kHz frame
+/// rate, so a controller pre-empted for a few host milliseconds loses none.
+pub const ENCODER_BUFFER: usize = 256;
+
+/// Telemetry and truth samples a subscriber buffers: a tool polling every
+/// few milliseconds keeps up with a lockstep run several times faster than
+/// real time.
+pub const RECORD_BUFFER: usize = 4096;
+
+/// Processes (nodes) one service admits: plant, controller (two nodes:
+/// real-time and telemetry thread), tools, spare for monitors and bridges.
+pub const MAX_NODES: usize = 12;
+
+/// Subscribers (or listeners, readers) one service admits.
+pub const MAX_SUBSCRIBERS: usize = 4;
+
+/// Publishers (or notifiers) one service admits.
+pub const MAX_PUBLISHERS: usize = 2;
+
+/// Event ids the bus uses: only the default one.
+const EVENT_ID_MAX: usize = 16;
+
+/// How long [`Bus::command_reader`] and [`Bus::command_writer`] retry while
+/// the other side is creating the blackboard.
+const BLACKBOARD_OPEN_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Something in the iceoryx2 set-up failed. Set-up code only; the hot path
+/// never builds one.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum IpcError {
+    /// The node of this process could not be created.
+    #[error("cannot create the iceoryx2 node {node:?} in domain {domain:?}: {reason}")]
+    Node {
+        /// Node name.
+        node: String,
+        /// Domain.
+        domain: String,
+        /// What iceoryx2 said.
+        reason: String,
+    },
+    /// A service could not be opened or created, or a port on it could not
+    /// be made.
+    #[error("iceoryx2 service {service:?}: cannot {what}: {reason}")]
+    Service {
+        /// Full service name.
+        service: String,
+        /// What was attempted (e.g. "open or create", "create a subscriber").
+        what: &'static str,
+        /// What iceoryx2 said, and a hint where one helps.
+        reason: String,
+    },
+    /// The domain does not make a valid iceoryx2 file prefix or service name.
+    #[error("domain {domain:?} is not usable by iceoryx2: {reason}")]
+    Domain {
+        /// Domain.
+        domain: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The prefix of every file of `domain`: `iox2_<domain>.`.
+pub fn file_prefix(domain: &Domain) -> String {
+    format!("iox2_{}.", domain.as_str())
+}
+
+/// The iceoryx2 configuration of `domain`: the defaults with a per-domain
+/// file prefix.
+pub fn config_for(domain: &Domain) -> Result<Config, IpcError> {
+    let mut config = Config::default();
+    let prefix = file_prefix(domain);
+    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| IpcError::Domain {
+        domain: domain.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    Ok(config)
+}
+
+/// Make iceoryx2 log only errors (its warnings during a normal open-or-create
+/// race are noise for users) unless `IOX2_LOG_LEVEL` says otherwise.
+pub fn quiet_logs() {
+    iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// One process's (or one thread's) node on the bus of a domain.
+#[derive(Debug)]
+pub struct Bus {
+    domain: Domain,
+    node: Node<Ipc>,
+}
+
+fn service_err(service: &ServiceName, what: &'static str, e: impl core::fmt::Debug) -> IpcError {
+    IpcError::Service {
+        service: service.as_str().to_string(),
+        what,
+        reason: format!("{e:?}"),
+    }
+}
+
+impl Bus {
+    /// Create a node named `node_name` in `domain`. Signal handling stays
+    /// with the caller (iceoryx2's own handler is disabled). Resources of
+    /// dead nodes of this domain are cleaned up on the way.
+    pub fn new(domain: &Domain, node_name: &str) -> Result<Self, IpcError> {
+        let config = config_for(domain)?;
+        let name = NodeName::new(node_name).map_err(|e| IpcError::Node {
+            node: node_name.to_string(),
+            domain: domain.to_string(),
+            reason: format!("{e:?}"),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| IpcError::Node {
+                node: node_name.to_string(),
+                domain: domain.to_string(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(Self {
+            domain: domain.clone(),
+            node,
+        })
+    }
+
+    /// The domain.
+    pub fn domain(&self) -> &Domain {
+        &self.domain
+    }
+
+    /// The iceoryx2 node.
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    /// The iceoryx2 name of `kind`'s service in this domain.
+    pub fn service_name(&self, kind: ServiceKind) -> Result<ServiceName, IpcError> {
+        let name = self.domain.service_name(kind);
+        ServiceName::new(name.as_str()).map_err(|e| IpcError::Domain {
+            domain: self.domain.to_string(),
+            reason: format!("service name {name:?}: {e:?}"),
+        })
+    }
+
+    fn pubsub<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        kind: ServiceKind,
+        buffer: usize,
+    ) -> Result<
+        (
+            ServiceName,
+            iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
+        ),
+        IpcError,
+    > {
+        let name = self.service_name(kind)?;
+        let factory = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(buffer)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| {
+                service_err(
+                    &name,
+                    "open or create",
+                    format!(
+                        "{e:?} (a process of another protocol version or build may hold the \
+                         service; stop it or use another --domain)"
+                    ),
+                )
+            })?;
+        Ok((name, factory))
+    }
+
+    fn publisher<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        kind: ServiceKind,
+        buffer: usize,
+    ) -> Result<Publisher<Ipc, T, ()>, IpcError> {
+        let (name, factory) = self.pubsub::<T>(kind, buffer)?;
+        factory
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| service_err(&name, "create a publisher", e))
+    }
+
+    fn subscriber<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        kind: ServiceKind,
+        buffer: usize,
+    ) -> Result<Subscriber<Ipc, T, ()>, IpcError> {
+        let (name, factory) = self.pubsub::<T>(kind, buffer)?;
+        factory
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|e| service_err(&name, "create a subscriber", e))
+    }
+
+    /// Plant side of `plant/encoder`.
+    pub fn encoder_publisher(&self) -> Result<Publisher<Ipc, EncoderFrame, ()>, IpcError> {
+        self.publisher(ServiceKind::Encoder, ENCODER_BUFFER)
+    }
+
+    /// Controller side of `plant/encoder`.
+    pub fn encoder_subscriber(&self) -> Result<Subscriber<Ipc, EncoderFrame, ()>, IpcError> {
+        self.subscriber(ServiceKind::Encoder, ENCODER_BUFFER)
+    }
+
+    /// Controller (telemetry thread) side of `controller/telemetry`.
+    pub fn telemetry_publisher(&self) -> Result<Publisher<Ipc, Telemetry, ()>, IpcError> {
+        self.publisher(ServiceKind::Telemetry, RECORD_BUFFER)
+    }
+
+    /// Tools side of `controller/telemetry`.
+    pub fn telemetry_subscriber(&self) -> Result<Subscriber<Ipc, Telemetry, ()>, IpcError> {
+        self.subscriber(ServiceKind::Telemetry, RECORD_BUFFER)
+    }
+
+    /// Sim-plant side of `plant/truth`.
+    pub fn truth_publisher(&self) -> Result<Publisher<Ipc, PlantTruth, ()>, IpcError> {
+        self.publisher(ServiceKind::Truth, RECORD_BUFFER)
+    }
+
+    /// Tools side of `plant/truth`.
+    pub fn truth_subscriber(&self) -> Result<Subscriber<Ipc, PlantTruth, ()>, IpcError> {
+        self.subscriber(ServiceKind::Truth, RECORD_BUFFER)
+    }
+
+    fn event(
+        &self,
+        kind: ServiceKind,
+    ) -> Result<
+        (
+            ServiceName,
+            iceoryx2::service::port_factory::event::PortFactory<Ipc>,
+        ),
+        IpcError,
+    > {
+        let name = self.service_name(kind)?;
+        let factory = self
+            .node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(MAX_SUBSCRIBERS)
+            .max_listeners(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .event_id_max_value(EVENT_ID_MAX)
+            .open_or_create()
+            .map_err(|e| service_err(&name, "open or create", e))?;
+        Ok((name, factory))
+    }
+
+    /// A notifier on the event service `kind` ([`ServiceKind::Heartbeat`] or
+    /// [`ServiceKind::CommandReady`]).
+    pub fn notifier(&self, kind: ServiceKind) -> Result<Notifier<Ipc>, IpcError> {
+        let (name, factory) = self.event(kind)?;
+        factory
+            .notifier_builder()
+            .create()
+            .map_err(|e| service_err(&name, "create a notifier", e))
+    }
+
+    /// A listener on the event service `kind`.
+    pub fn listener(&self, kind: ServiceKind) -> Result<Listener<Ipc>, IpcError> {
+        let (name, factory) = self.event(kind)?;
+        factory
+            .listener_builder()
+            .create()
+            .map_err(|e| service_err(&name, "create a listener", e))
+    }
+
+    /// Open the command blackboard, or create it (holding a never-written
+    /// [`ActuatorCommand::default()`], protocol version 0) if nobody has.
+    /// Either side may come first.
+    fn command_board(&self) -> Result<(ServiceName, BlackboardFactory<Ipc, u64>), IpcError> {
+        let name = self.service_name(ServiceKind::Command)?;
+        let start = Instant::now();
+        loop {
+            let opened = self
+                .node
+                .service_builder(&name)
+                .blackboard_opener::<u64>()
+                .max_readers(MAX_SUBSCRIBERS)
+                .max_nodes(MAX_NODES)
+                .open();
+            let retry = match opened {
+                Ok(f) => return Ok((name, f)),
+                Err(
+                    BlackboardOpenError::DoesNotExist | BlackboardOpenError::IsMarkedForDestruction,
+                ) => {
+                    match self
+                        .node
+                        .service_builder(&name)
+                        .blackboard_creator::<u64>()
+                        .max_readers(MAX_SUBSCRIBERS)
+                        .max_nodes(MAX_NODES)
+                        .add::<ActuatorCommand>(COMMAND_KEY, ActuatorCommand::default())
+                        .create()
+                    {
+                        Ok(f) => return Ok((name, f)),
+                        Err(
+                            e @ (BlackboardCreateError::AlreadyExists
+                            | BlackboardCreateError::IsBeingCreatedByAnotherInstance
+                            | BlackboardCreateError::HangsInCreation),
+                        ) => format!("{e:?}"),
+                        Err(e) => return Err(service_err(&name, "create the blackboard", e)),
+                    }
+                }
+                Err(e @ BlackboardOpenError::HangsInCreation) => format!("{e:?}"),
+                Err(e) => {
+                    return Err(service_err(
+                        &name,
+                        "open the blackboard",
+                        format!("{e:?} (another build or protocol version may hold it)"),
+                    ));
+                }
+            };
+            if start.elapsed() > BLACKBOARD_OPEN_TIMEOUT {
+                return Err(service_err(&name, "open or create the blackboard", retry));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Controller side of `controller/command`: the one writer of the
+    /// latched command.
+    pub fn command_writer(&self) -> Result<CommandWriter, IpcError> {
+        let (name, factory) = self.command_board()?;
+        let writer = factory.writer_builder().create().map_err(|e| {
+            service_err(
+                &name,
+                "create the writer (is another controller running in this domain?)",
+                e,
+            )
+        })?;
+        let entry = writer
+            .entry::<ActuatorCommand>(&COMMAND_KEY)
+            .map_err(|e| service_err(&name, "get the command entry", e))?;
+        Ok(CommandWriter {
+            entry,
+            _writer: writer,
+            _factory: factory,
+        })
+    }
+
+    /// Plant (or bridge) side of `controller/command`.
+    pub fn command_reader(&self) -> Result<CommandReader, IpcError> {
+        let (name, factory) = self.command_board()?;
+        let reader = factory
+            .reader_builder()
+            .create()
+            .map_err(|e| service_err(&name, "create a reader", e))?;
+        let entry = reader
+            .entry::<ActuatorCommand>(&COMMAND_KEY)
+            .map_err(|e| service_err(&name, "get the command entry", e))?;
+        Ok(CommandReader {
+            entry,
+            _reader: reader,
+            _factory: factory,
+        })
+    }
+}
+
+/// The controller's handle on the latched command. Fields drop in order:
+/// entry, writer, service.
+pub struct CommandWriter {
+    entry: EntryHandleMut<Ipc, u64, ActuatorCommand>,
+    _writer: Writer<Ipc, u64>,
+    _factory: BlackboardFactory<Ipc, u64>,
+}
+
+impl core::fmt::Debug for CommandWriter {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("CommandWriter")
+    }
+}
+
+impl CommandWriter {
+    /// Latch `command`. Allocation-free and wait-free.
+    #[inline]
+    pub fn write(&self, command: &ActuatorCommand) {
+        self.entry.update_with_copy(*command);
+    }
+}
+
+/// The plant's handle on the latched command.
+pub struct CommandReader {
+    entry: EntryHandle<Ipc, u64, ActuatorCommand>,
+    _reader: Reader<Ipc, u64>,
+    _factory: BlackboardFactory<Ipc, u64>,
+}
+
+impl core::fmt::Debug for CommandReader {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("CommandReader")
+    }
+}
+
+impl CommandReader {
+    /// The newest command (a copy). `header.version == 0` means no
+    /// controller has written one yet.
+    #[inline]
+    pub fn read(&self) -> ActuatorCommand {
+        *self.entry.get()
+    }
+}
+
+/// Remove the resources that dead processes of `domain` left behind
+/// (iceoryx2's own dead-node clean-up). Returns how many nodes were cleaned.
+pub fn cleanup_dead_nodes(domain: &Domain) -> Result<usize, IpcError> {
+    let config = config_for(domain)?;
+    let mut dead = Vec::new();
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Node {
+        node: "(listing)".into(),
+        domain: domain.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    let n = dead.len();
+    for view in dead {
+        // A node another process is cleaning concurrently is not an error.
+        let _ = view.try_remove_stale_resources();
+    }
+    Ok(n)
+}
+
+/// Directories iceoryx2 puts files of a run into: shared memory and its
+/// root path (service and node files, recursively).
+fn file_dirs(config: &Config) -> [std::path::PathBuf; 2] {
+    [
+        std::path::PathBuf::from("/dev/shm"),
+        std::path::PathBuf::from(config.global.root_path().as_str()),
+    ]
+}
+
+/// Delete every file of `domain` in `/dev/shm` and `/tmp/iceoryx2` (the
+/// files whose name starts with [`file_prefix`]). Call it only when no
+/// process of that run is alive. Returns the paths removed.
+pub fn remove_domain_files(domain: &Domain) -> Result<Vec<std::path::PathBuf>, IpcError> {
+    let config = config_for(domain)?;
+    let prefix = file_prefix(domain);
+    let mut removed = Vec::new();
+    for dir in file_dirs(&config) {
+        remove_matching(&dir, &prefix, &mut removed);
+    }
+    Ok(removed)
+}
+
+/// Files of `domain` that exist now (for tests and diagnostics).
+pub fn domain_files(domain: &Domain) -> Result<Vec<std::path::PathBuf>, IpcError> {
+    let config = config_for(domain)?;
+    let prefix = file_prefix(domain);
+    let mut found = Vec::new();
+    for dir in file_dirs(&config) {
+        walk(&dir, &mut |p| {
+            if p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(&prefix))
+            {
+                found.push(p.to_path_buf());
+            }
+        });
+    }
+    Ok(found)
+}
+
+fn walk(dir: &std::path::Path, f: &mut dyn FnMut(&std::path::Path)) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        match e.file_type() {
+            Ok(t) if t.is_dir() => walk(&p, f),
+            Ok(_) => f(&p),
+            Err(_) => {}
+        }
+    }
+}
+
+fn remove_matching(dir: &std::path::Path, prefix: &str, removed: &mut Vec<std::path::PathBuf>) {
+    walk(dir, &mut |p| {
+        if p.file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with(prefix))
+            && std::fs::remove_file(p).is_ok()
+        {
+            removed.push(p.to_path_buf());
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msgs::{Header, Source};
+
+    fn domain(tag: &str) -> Domain {
+        Domain::new(&format!("ipc-test-{tag}-{}", std::process::id())).unwrap()
+    }
+
+    #[test]
+    fn prefixes_of_different_domains_do_not_nest() {
+        let a = Domain::new("a").unwrap();
+        let ab = Domain::new("a_b").unwrap();
+        assert!(!file_prefix(&ab).starts_with(&file_prefix(&a)));
+        assert_eq!(config_for(&a).unwrap().global.prefix.as_str(), "iox2_a.");
+    }
+
+    #[test]
+    fn command_register_and_frames_cross_and_files_are_per_domain() {
+        quiet_logs();
+        let d = domain("bus");
+        {
+            let plant = Bus::new(&d, "plant").unwrap();
+            let ctrl = Bus::new(&d, "controller").unwrap();
+            let reader = plant.command_reader().unwrap();
+            assert_eq!(reader.read().header.version, 0, "never written");
+            let writer = ctrl.command_writer().unwrap();
+            let mut c = ActuatorCommand {
+                header: Header::new(Source::Controller, 3, 1000),
+                n_axes: 2,
+                ..Default::default()
+            };
+            c.voltage[1] = 0.25;
+            writer.write(&c);
+            assert_eq!(reader.read(), c);
+
+            let sub = ctrl.encoder_subscriber().unwrap();
+            let publ = plant.encoder_publisher().unwrap();
+            let mut f = EncoderFrame::default();
+            f.header = Header::new(Source::SimPlant, 7, 2000);
+            publ.send_copy(f).unwrap();
+            let got = sub.receive().unwrap().expect("frame arrives");
+            assert_eq!(got.header.seq, 7);
+            assert!(sub.receive().unwrap().is_none());
+
+            let listener = ctrl.listener(ServiceKind::Heartbeat).unwrap();
+            let notifier = plant.notifier(ServiceKind::Heartbeat).unwrap();
+            notifier.notify().unwrap();
+            let n = listener
+                .timed_wait(|_| {}, Duration::from_millis(500))
+                .unwrap();
+            assert_eq!(n, 1);
+
+            // Another domain sees none of it.
+            let other = domain("other");
+            let other_bus = Bus::new(&other, "x").unwrap();
+            let other_sub = other_bus.encoder_subscriber().unwrap();
+            publ.send_copy(f).unwrap();
+            assert!(other_sub.receive().unwrap().is_none());
+            let files = domain_files(&d).unwrap();
+            assert!(!files.is_empty(), "the run has files");
+            assert!(
+                files
+                    .iter()
+                    .all(|p| p.to_string_lossy().contains(&file_prefix(&d))),
+                "{files:?}"
+            );
+            drop(other_sub);
+            drop(other_bus);
+            remove_domain_files(&other).unwrap();
+        }
+        remove_domain_files(&d).unwrap();
+        assert!(domain_files(&d).unwrap().is_empty());
+    }
+}

@@ -12,7 +12,6 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, ValueEnum};
 use controller::config::ControllerConfig;
@@ -23,26 +22,6 @@ use shared_msgs::plant::PlantDescription;
 #[global_allocator]
 static ALLOC: controller::alloc_count::CountingAllocator =
     controller::alloc_count::CountingAllocator;
-
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    // Async-signal-safe: one atomic store.
-    STOP.store(true, Ordering::Relaxed);
-}
-
-fn install_signal_handlers() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: `on_signal` is an `extern "C"` function that only stores
-        // to an atomic; the sigaction struct is fully initialised.
-        unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = on_signal as *const () as usize;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut());
-        }
-    }
-}
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ModeArg {
@@ -103,7 +82,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    install_signal_handlers();
+    let stop = shared_msgs::rt::signals::install_stop_handlers();
     let opts = Options {
         config,
         plant,
@@ -115,7 +94,7 @@ fn main() -> ExitCode {
         max_ticks: cli.ticks,
         record: cli.telemetry_out,
     };
-    match daemon::run(opts, &STOP) {
+    match daemon::run(opts, stop) {
         Ok(report) => {
             println!("{}", report.json());
             ExitCode::SUCCESS

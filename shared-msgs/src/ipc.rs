@@ -524,6 +524,26 @@ pub fn cleanup_dead_nodes(domain: &Domain) -> Result<usize, IpcError> {
     Ok(n)
 }
 
+/// Processes (nodes) of `domain` alive now: a launcher refuses a domain in
+/// use, since two runs in one domain would drive one plant from two
+/// controllers.
+pub fn live_nodes(domain: &Domain) -> Result<usize, IpcError> {
+    let config = config_for(domain)?;
+    let mut n = 0;
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Alive(_) = state {
+            n += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Node {
+        node: "(listing)".into(),
+        domain: domain.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    Ok(n)
+}
+
 /// Directories iceoryx2 puts files of a run into: shared memory and its
 /// root path (service and node files, recursively).
 fn file_dirs(config: &Config) -> [std::path::PathBuf; 2] {

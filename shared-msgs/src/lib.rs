@@ -8,7 +8,9 @@
 //!   one TOML file (feature `std`), and its exact zero-order-hold
 //!   discretisation;
 //! * [`ipc`] (feature `ipc`): iceoryx2 node, service and port set-up shared by
-//!   every process on the bus, per-domain files and their clean-up.
+//!   every process on the bus, per-domain files and their clean-up;
+//! * [`rt`] (feature `std`): the bus clock (`CLOCK_MONOTONIC`, absolute
+//!   sleeps) and real-time thread set-up.
 //!
 //! The message and name modules are `no_std` and allocation-free so that a
 //! hardware bridge on a small target can speak the protocol.
@@ -28,6 +30,8 @@ pub mod msgs;
 pub mod names;
 #[cfg(feature = "alloc")]
 pub mod plant;
+#[cfg(feature = "std")]
+pub mod rt;
 
 pub use msgs::*;
 pub use names::{Domain, DomainError, ServiceKind};

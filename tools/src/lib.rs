@@ -2,4 +2,8 @@
 //! tests and benches. Each subcommand lives in its own module.
 #![deny(missing_docs)]
 
+pub mod bench_ipc;
+pub mod jitter;
+pub mod launch;
 pub mod plot;
+pub mod procs;

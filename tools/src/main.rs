@@ -19,6 +19,15 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run sim-plant and controller as separate processes and report.
+    Launch(tools::launch::LaunchArgs),
+    /// OS wake-up floor against the controller loop, in one run.
+    Jitter(tools::jitter::JitterArgs),
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        which: BenchCommand,
+    },
     /// Write a demo figure (PNG and SVG) to check plotting works here.
     PlotDemo {
         /// Output directory.
@@ -27,9 +36,20 @@ enum Command {
     },
 }
 
+#[derive(Subcommand, Debug)]
+enum BenchCommand {
+    /// Controller-plant round trip over the loop's services.
+    Ipc(tools::bench_ipc::IpcBenchArgs),
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
+        Command::Launch(a) => tools::launch::run(&a).map_err(Into::into),
+        Command::Jitter(a) => tools::jitter::run(&a).map_err(Into::into),
+        Command::Bench {
+            which: BenchCommand::Ipc(a),
+        } => tools::bench_ipc::run(&a).map_err(Into::into),
         Command::PlotDemo { dir } => plot_demo(&dir),
     };
     match result {

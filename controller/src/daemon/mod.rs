@@ -318,6 +318,20 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
 }
 
 fn run_loop(mut inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, DaemonError> {
+    let lockstep = inp.mode == Mode::Lockstep;
+    // Real-time set-up before the ports exist: mlockall and pre-faulting
+    // take tens of ms, during which the plant's frames would pile up in the
+    // subscriber and overflow it.
+    let rt = if lockstep {
+        // Lockstep has no deadlines; SCHED_FIFO would only starve the
+        // telemetry thread while the loop waits for queue space.
+        None
+    } else {
+        Some(setup::apply(&inp.rt_request)?)
+    };
+    if let Some(r) = &rt {
+        eprintln!("controller: real-time set-up: {r}");
+    }
     let ports = Ports::new(&inp.domain)?;
     let mut wake_latency = LatencyHistogram::boxed();
     let mut compute = LatencyHistogram::boxed();
@@ -325,7 +339,6 @@ fn run_loop(mut inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Da
     let mut cmd = ActuatorCommand::default();
     let mut tel = Telemetry::default();
     let mut notify_errors = 0u64;
-    let lockstep = inp.mode == Mode::Lockstep;
     let start_timeout_ns = (inp.start_timeout_s * 1e9) as u64;
 
     // Start: get the first frame (and, in lockstep, have the plant connect
@@ -363,16 +376,6 @@ fn run_loop(mut inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Da
     // Warm-up of the hot-path calls.
     let _ = ports.wake.notify();
     let _ = ports.heartbeat.try_wait(|_| {});
-    let rt = if lockstep {
-        // Lockstep has no deadlines; SCHED_FIFO would only starve the
-        // telemetry thread while the loop waits for queue space.
-        None
-    } else {
-        Some(setup::apply(&inp.rt_request)?)
-    };
-    if let Some(r) = &rt {
-        eprintln!("controller: real-time set-up: {r}");
-    }
     let first_frame_t = inp.core.frame_t_ns();
 
     let allocs0 = thread_allocations();
@@ -481,10 +484,8 @@ fn run_loop(mut inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Da
         ticks += 1;
         tick += 1;
         if lockstep {
-            if tick >= inp.max_ticks {
-                break;
-            }
-            // Wait for the frame that ends this period.
+            // Wait for the frame that ends this period (also after the last
+            // tick, so the last command is applied before the safe stop).
             let sent_at = now_ns();
             loop {
                 ports.drain(&mut inp.core);
@@ -506,7 +507,8 @@ fn run_loop(mut inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Da
     }
     let loop_allocations = thread_allocations() - allocs0;
     let loop_allocated_bytes = thread_allocated_bytes() - bytes0;
-    let stop_cmd = inp.core.safe_stop_command(tick, t_tick);
+    // Stamped at the end of the last period (lockstep: where the plant is).
+    let stop_cmd = inp.core.safe_stop_command(tick, cmd.next_t_ns.max(t_tick));
     ports.latch(&stop_cmd, lockstep, &mut notify_errors);
     Ok(LoopOutcome {
         ticks,

@@ -12,6 +12,8 @@
 //! `domain`, `exit`, `histograms` (non-empty 1 us bins `[us, count]` of wake
 //! latency and compute time, with their overflow counts).
 
+use shared_msgs::rt::setup::{Outcome, RtReport};
+
 use super::core::MSG_ERROR_NAMES;
 use super::telemetry::DrainSummary;
 use super::{LoopOutcome, Options};
@@ -63,7 +65,7 @@ impl Report {
                 "digest": format!("{:016x}", d.digest),
             },
             "tracking_rms_estimate": d.tracking_rms(),
-            "rt": o.rt.map(|r| r.to_json()).unwrap_or(serde_json::json!({"status": "not applied (lockstep)"})),
+            "rt": o.rt.as_ref().map(rt_json).unwrap_or(serde_json::json!({"status": "not applied (lockstep)"})),
             "notify_errors": o.notify_errors,
             "sleep_errors": o.sleep_errors,
             "estimator": o.parts.0,
@@ -91,4 +93,30 @@ impl Report {
     pub fn loop_allocations(&self) -> u64 {
         self.loop_allocations
     }
+}
+
+/// `{"status": "ok"|"skipped"|"failed", "errno": n, "error": "..."}`.
+pub fn outcome_json(o: Outcome) -> serde_json::Value {
+    match o {
+        Outcome::Skipped => serde_json::json!({"status": "skipped"}),
+        Outcome::Ok => serde_json::json!({"status": "ok"}),
+        Outcome::Failed(e) => serde_json::json!({
+            "status": "failed",
+            "errno": e,
+            "error": std::io::Error::from_raw_os_error(e).to_string(),
+        }),
+    }
+}
+
+/// Every real-time set-up step with its outcome.
+pub fn rt_json(r: &RtReport) -> serde_json::Value {
+    serde_json::json!({
+        "mlockall": outcome_json(r.lock_memory),
+        "sched_fifo": outcome_json(r.sched_fifo),
+        "priority": r.priority,
+        "affinity": outcome_json(r.affinity),
+        "timer_slack": outcome_json(r.timer_slack),
+        "cpu": r.cpu,
+        "prefaulted_stack_bytes": r.prefaulted_stack_bytes,
+    })
 }

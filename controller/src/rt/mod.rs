@@ -1,10 +1,11 @@
 //! The loop runtime: clock, absolute deadlines, real-time set-up, timing
 //! statistics.
 //!
-//! * [`clock`]: `CLOCK_MONOTONIC` ns and `clock_nanosleep(TIMER_ABSTIME)`;
+//! * [`clock`] (from `shared_msgs::rt`): `CLOCK_MONOTONIC` ns and
+//!   `clock_nanosleep(TIMER_ABSTIME)`;
 //! * [`ticker`]: the periodic tick and the overrun policy (count, skip the
 //!   missed deadlines, keep the phase);
-//! * [`setup`]: `mlockall`, `SCHED_FIFO`, CPU affinity, stack pre-fault,
+//! * [`setup`] (from `shared_msgs::rt`): `mlockall`, `SCHED_FIFO`, CPU affinity, stack pre-fault,
 //!   each reported with its errno;
 //! * [`stats`]: fixed-size 1 us histograms with min/median/p99/p99.9/max.
 //!
@@ -26,7 +27,8 @@
 //! loop started goes into every telemetry sample and the final report; the
 //! integration tests require it to be zero.
 
-pub mod clock;
-pub mod setup;
 pub mod stats;
+
+// Shared with the plant and bridges: the bus clock and thread set-up.
+pub use shared_msgs::rt::{clock, setup};
 pub mod ticker;

@@ -7,6 +7,7 @@
 //! the loop still runs (with worse jitter, which the statistics then show).
 
 use std::fmt;
+use std::format;
 
 /// What to ask the OS for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -50,18 +51,6 @@ impl Outcome {
         !matches!(self, Outcome::Failed(_))
     }
 
-    /// `{"status": "ok"|"skipped"|"failed", "errno": n, "error": "..."}`.
-    pub fn to_json(self) -> serde_json::Value {
-        match self {
-            Outcome::Skipped => serde_json::json!({"status": "skipped"}),
-            Outcome::Ok => serde_json::json!({"status": "ok"}),
-            Outcome::Failed(e) => serde_json::json!({
-                "status": "failed",
-                "errno": e,
-                "error": std::io::Error::from_raw_os_error(e).to_string(),
-            }),
-        }
-    }
 }
 
 impl fmt::Display for Outcome {
@@ -87,6 +76,9 @@ pub struct RtReport {
     pub sched_fifo: Outcome,
     /// CPU affinity.
     pub affinity: Outcome,
+    /// `prctl(PR_SET_TIMERSLACK, 1)`: wake-ups of a normal-priority thread
+    /// are otherwise deferred by up to 50 us (SCHED_FIFO threads have none).
+    pub timer_slack: Outcome,
     /// The priority asked for.
     pub priority: Option<i32>,
     /// The CPU asked for.
@@ -96,17 +88,6 @@ pub struct RtReport {
 }
 
 impl RtReport {
-    /// For the final report.
-    pub fn to_json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "mlockall": self.lock_memory.to_json(),
-            "sched_fifo": self.sched_fifo.to_json(),
-            "priority": self.priority,
-            "affinity": self.affinity.to_json(),
-            "cpu": self.cpu,
-            "prefaulted_stack_bytes": self.prefaulted_stack_bytes,
-        })
-    }
 
     /// True if nothing requested was refused.
     pub fn all_granted(&self) -> bool {
@@ -118,12 +99,14 @@ impl fmt::Display for RtReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "mlockall: {}; SCHED_FIFO{}: {}; affinity{}: {}; stack pre-faulted: {} KiB",
+            "mlockall: {}; SCHED_FIFO{}: {}; affinity{}: {}; timer slack 1 ns: {}; stack \
+             pre-faulted: {} KiB",
             self.lock_memory,
             self.priority.map(|p| format!(" {p}")).unwrap_or_default(),
             self.sched_fifo,
             self.cpu.map(|c| format!(" cpu {c}")).unwrap_or_default(),
             self.affinity,
+            self.timer_slack,
             self.prefaulted_stack_bytes / 1024
         )
     }
@@ -210,11 +193,14 @@ pub fn apply(req: &RtRequest) -> Result<RtReport, RtError> {
     };
     let affinity = req.cpu.map_or(Outcome::Skipped, pin_to_cpu);
     let sched_fifo = req.fifo_priority.map_or(Outcome::Skipped, set_fifo);
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument.
+    let timer_slack = Outcome::from_rc(unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) });
     let prefaulted_stack_bytes = prefault_stack(req.prefault_stack_bytes);
     let report = RtReport {
         lock_memory,
         sched_fifo,
         affinity,
+        timer_slack,
         priority: req.fifo_priority,
         cpu: req.cpu,
         prefaulted_stack_bytes,

@@ -1,0 +1,335 @@
+//! The sim-plant process: the [`sim_plant::Plant`] on the bus.
+//!
+//! * **real time**: a loop on `CLOCK_MONOTONIC` absolute deadlines at
+//!   `sim.frame-rate-hz`. Each frame: propagate to the deadline with the
+//!   held input, latch and publish the encoder frame and the truth, then
+//!   read the latched command (a new sequence number = a new command) and
+//!   hold it from the deadline on, so a command takes effect at the next
+//!   frame boundary, as an amplifier updating at the sensor rate would. Late
+//!   frames are counted, the missed deadlines skipped and the phase kept
+//!   (the plant still propagates the whole elapsed time exactly). The
+//!   command watchdog zeroes the drive when no new valid command came for
+//!   `sim.watchdog-ms` and flags the frames until one comes. `plant/heartbeat`
+//!   is notified every 100 ms (liveness).
+//! * **lockstep**: simulated time from 0. On `controller/wake` (or on its own
+//!   10 ms poll) the plant reads the latched command; a new valid one is held
+//!   and the plant advances exactly to its `next_t_ns`, publishes the frame
+//!   and the truth at that time and notifies `plant/heartbeat` ("frame
+//!   ready"). Deterministic, and as fast as both processes can go.
+//!
+//! A command is refused (counted, never applied) if it fails
+//! `ActuatorCommand::validate` or, in lockstep, asks to go back in time.
+//! `SAFE_STOP` drives zero and flags the frames.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use shared_msgs::ipc::{Bus, CommandReader, Ipc, IpcError};
+use shared_msgs::plant::PlantDescription;
+use shared_msgs::rt::clock::{now_ns, sleep_until_ns};
+use shared_msgs::rt::setup::{self, RtReport, RtRequest};
+use shared_msgs::{
+    ActuatorCommand, Domain, EncoderFrame, Header, MAX_AXES, PlantTruth, ServiceKind, Source,
+    frame_flags,
+};
+use sim_plant::{Plant, PlantSimError};
+
+/// Clock mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Own loop on `CLOCK_MONOTONIC`.
+    Realtime,
+    /// Driven by the controller's commands.
+    Lockstep,
+}
+
+/// Why the process could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessError {
+    /// The model cannot be emulated.
+    #[error(transparent)]
+    Plant(#[from] PlantSimError),
+    /// iceoryx2 set-up failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A refused real-time step with `--rt-fatal`.
+    #[error(transparent)]
+    Rt(#[from] setup::RtError),
+}
+
+/// Counters of a run, printed as one JSON line at exit.
+#[derive(Clone, Debug, Default)]
+pub struct Stats {
+    /// Frames published.
+    pub frames: u64,
+    /// Commands applied.
+    pub commands: u64,
+    /// Commands refused.
+    pub commands_invalid: u64,
+    /// Real time: commands overwritten before the plant saw them (sequence
+    /// gaps; harmless for a latched register, shown for diagnosis).
+    pub commands_skipped: u64,
+    /// Watchdog trips.
+    pub watchdog_trips: u64,
+    /// Real time: late frames, and deadlines skipped by them.
+    pub overruns: u64,
+    /// See `overruns`.
+    pub missed_frames: u64,
+    /// Publish or notify calls that failed.
+    pub publish_errors: u64,
+    /// Simulated time at exit, ns.
+    pub t_end_ns: u64,
+    /// Real-time set-up.
+    pub rt: Option<RtReport>,
+}
+
+struct Ports {
+    bus: Bus,
+    frames: iceoryx2::port::publisher::Publisher<Ipc, EncoderFrame, ()>,
+    truth: iceoryx2::port::publisher::Publisher<Ipc, PlantTruth, ()>,
+    command: CommandReader,
+    heartbeat: iceoryx2::port::notifier::Notifier<Ipc>,
+    wake: iceoryx2::port::listener::Listener<Ipc>,
+}
+
+/// A process run.
+pub struct Process {
+    plant: Plant,
+    n_inputs: usize,
+    frame_period_ns: u64,
+    watchdog_ns: u64,
+    ports: Ports,
+    frame: EncoderFrame,
+    truth: PlantTruth,
+    last_seq: Option<u64>,
+    last_cmd: ActuatorCommand,
+    safe_stop: bool,
+    frame_seq: u64,
+    /// Counters.
+    pub stats: Stats,
+}
+
+impl core::fmt::Debug for Process {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Process")
+            .field("domain", self.ports.bus.domain())
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What the latest look at the command register found.
+enum Latest {
+    /// Nothing new.
+    Same,
+    /// A new valid command.
+    New(ActuatorCommand),
+    /// A new but refused command.
+    Refused,
+}
+
+impl Process {
+    /// Build the plant and its ports.
+    pub fn new(desc: &PlantDescription, domain: &Domain) -> Result<Self, ProcessError> {
+        let plant = Plant::new(desc)?;
+        let bus = Bus::new(domain, "sim-plant")?;
+        let ports = Ports {
+            frames: bus.encoder_publisher()?,
+            truth: bus.truth_publisher()?,
+            command: bus.command_reader()?,
+            heartbeat: bus.notifier(ServiceKind::Heartbeat)?,
+            wake: bus.listener(ServiceKind::CommandReady)?,
+            bus,
+        };
+        Ok(Self {
+            n_inputs: desc.inputs.len(),
+            frame_period_ns: (1e9 / desc.sim.frame_rate_hz).round() as u64,
+            watchdog_ns: (desc.sim.watchdog_ms * 1e6) as u64,
+            plant,
+            ports,
+            frame: EncoderFrame::default(),
+            truth: PlantTruth::default(),
+            last_seq: None,
+            last_cmd: ActuatorCommand::default(),
+            safe_stop: false,
+            frame_seq: 0,
+            stats: Stats::default(),
+        })
+    }
+
+    fn look(&mut self) -> Latest {
+        let c = self.ports.command.read();
+        if c.header.version == 0 || Some(c.header.seq) == self.last_seq {
+            // Never written, or already seen.
+            return Latest::Same;
+        }
+        if let Some(prev) = self.last_seq
+            && c.header.seq > prev + 1
+        {
+            self.stats.commands_skipped += c.header.seq - prev - 1;
+        }
+        self.last_seq = Some(c.header.seq);
+        match c.validate(self.n_inputs) {
+            Ok(()) => Latest::New(c),
+            Err(_) => {
+                self.stats.commands_invalid += 1;
+                Latest::Refused
+            }
+        }
+    }
+
+    fn hold(&mut self, c: &ActuatorCommand) {
+        self.safe_stop = c.safe_stop();
+        if self.safe_stop {
+            self.plant.set_input(&[0.0; MAX_AXES]);
+        } else {
+            self.plant.set_input(c.voltage());
+        }
+        self.last_cmd = *c;
+        self.stats.commands += 1;
+    }
+
+    fn publish(&mut self, flags: u32) {
+        let t = self.plant.time_ns();
+        self.frame.header = Header::new(Source::SimPlant, self.frame_seq, t);
+        self.frame.flags = flags | if self.safe_stop { frame_flags::SAFE_STOP } else { 0 };
+        self.frame.command_seq = self.last_seq.unwrap_or(u64::MAX);
+        if self.ports.frames.send_copy(self.frame).is_err() {
+            self.stats.publish_errors += 1;
+        }
+        self.plant.truth(&mut self.truth);
+        self.truth.header = Header::new(Source::SimPlant, self.frame_seq, t);
+        self.truth.command_seq = self.frame.command_seq;
+        if self.ports.truth.send_copy(self.truth).is_err() {
+            self.stats.publish_errors += 1;
+        }
+        self.frame_seq += 1;
+        self.stats.frames += 1;
+    }
+
+    fn clear_edges(&mut self) {
+        for a in &mut self.frame.axes {
+            a.clear_edges();
+        }
+    }
+
+    /// Lockstep until `stop`.
+    pub fn run_lockstep(&mut self, stop: &AtomicBool) {
+        self.plant.set_time_origin(0);
+        while !stop.load(Ordering::Relaxed) {
+            match self.look() {
+                Latest::Same => {
+                    let _ = self
+                        .ports
+                        .wake
+                        .timed_wait(|_| {}, Duration::from_millis(10));
+                    continue;
+                }
+                Latest::Refused => continue,
+                Latest::New(c) => {
+                    if c.next_t_ns < self.plant.time_ns() && !c.safe_stop() {
+                        // Asks to go back in time: refused.
+                        self.stats.commands_invalid += 1;
+                        continue;
+                    }
+                    self.hold(&c);
+                    self.clear_edges();
+                    let target = c.next_t_ns;
+                    self.plant.advance_to(target, &mut self.frame);
+                    self.publish(frame_flags::LOCKSTEP);
+                    if self.ports.heartbeat.notify().is_err() {
+                        self.stats.publish_errors += 1;
+                    }
+                }
+            }
+        }
+        self.stats.t_end_ns = self.plant.time_ns();
+    }
+
+    /// Real time until `stop`.
+    pub fn run_realtime(&mut self, stop: &AtomicBool) {
+        let period = self.frame_period_ns;
+        let t0 = now_ns();
+        self.plant.set_time_origin(t0);
+        let mut deadline = t0 + period;
+        let mut last_cmd_ns = t0;
+        let mut tripped = false;
+        let mut last_beat = t0;
+        while !stop.load(Ordering::Relaxed) {
+            let _ = sleep_until_ns(deadline);
+            let now = now_ns();
+            let late = now.saturating_sub(deadline);
+            if late >= period {
+                // Skip the missed frames, keep the phase; the propagation
+                // below still covers the whole elapsed time.
+                let skipped = late / period;
+                self.stats.overruns += 1;
+                self.stats.missed_frames += skipped;
+                deadline += skipped * period;
+            }
+            self.clear_edges();
+            self.plant.advance_to(deadline, &mut self.frame);
+            let flags = if tripped { frame_flags::WATCHDOG } else { 0 };
+            self.publish(flags);
+            // The command for the next interval.
+            match self.look() {
+                Latest::New(c) => {
+                    self.hold(&c);
+                    last_cmd_ns = now;
+                    tripped = false;
+                }
+                Latest::Same | Latest::Refused => {}
+            }
+            if !tripped && now - last_cmd_ns > self.watchdog_ns {
+                tripped = true;
+                self.stats.watchdog_trips += 1;
+                self.plant.set_input(&[0.0; MAX_AXES]);
+            }
+            if now - last_beat > 100_000_000 {
+                let _ = self.ports.heartbeat.notify();
+                last_beat = now;
+            }
+            deadline += period;
+        }
+        self.stats.t_end_ns = self.plant.time_ns();
+    }
+
+    /// The counters as JSON.
+    pub fn stats_json(&self, mode: Mode) -> String {
+        let s = &self.stats;
+        let rt = match &s.rt {
+            None => "null".to_string(),
+            Some(r) => format!(
+                "{{\"mlockall\":\"{}\",\"sched_fifo\":\"{}\",\"affinity\":\"{}\"}}",
+                r.lock_memory, r.sched_fifo, r.affinity
+            ),
+        };
+        format!(
+            "{{\"process\":\"sim-plant\",\"mode\":\"{}\",\"frames\":{},\"commands\":{},\
+             \"commands_invalid\":{},\"commands_skipped\":{},\"watchdog_trips\":{},\
+             \"overruns\":{},\"missed_frames\":{},\"publish_errors\":{},\"t_end_ns\":{},\"rt\":{}}}",
+            match mode {
+                Mode::Realtime => "realtime",
+                Mode::Lockstep => "lockstep",
+            },
+            s.frames,
+            s.commands,
+            s.commands_invalid,
+            s.commands_skipped,
+            s.watchdog_trips,
+            s.overruns,
+            s.missed_frames,
+            s.publish_errors,
+            s.t_end_ns,
+            rt
+        )
+    }
+
+    /// Apply real-time settings to the calling thread (real-time mode).
+    pub fn apply_rt(&mut self, req: &RtRequest) -> Result<(), ProcessError> {
+        let r = setup::apply(req)?;
+        eprintln!("sim-plant: real-time set-up: {r}");
+        self.stats.rt = Some(r);
+        Ok(())
+    }
+}

@@ -1,0 +1,634 @@
+//! `tools launch`: run `sim-plant` and `controller` as separate processes,
+//! watch the run from outside, stop them, report.
+//!
+//! The launcher subscribes to `<domain>/controller/telemetry` and
+//! `<domain>/plant/truth` before starting the children and computes the
+//! true tracking error: the controller's reference at each tick against the
+//! plant's true output at the same time (lockstep: the truth sample of that
+//! very frame; real time: cubic Hermite interpolation between the two truth
+//! samples around the tick, from their positions and velocities).
+//!
+//! Order: the controller starts first (it waits for the plant's first
+//! frame), then the plant, so the plant's command watchdog does not trip at
+//! start. Lockstep runs exactly `duration x rate` ticks (`controller
+//! --ticks`); real time runs for `duration` wall-clock seconds and stops the
+//! controller with SIGTERM (safe stop, report), then the plant.
+//!
+//! Report keys (stable): `mode`, `ticks`, `period_ns`, `overruns`,
+//! `missed_ticks`, `wake_latency_ns`, `compute_ns` and `e2e_latency_ns` (each
+//! `p50`, `p99`, `p999`, `max`, ns), `loop_allocations`, `messages` (`lost`,
+//! `invalid`, `received`, `edges_lost`), `tracking_rms` and `tracking_max`
+//! (per axis, plant length unit), `tracking_samples`, `length_unit`,
+//! `exit_codes` (`controller`, `sim_plant`), `telemetry_digest`, `monitor`,
+//! and the children's own reports under `controller` and `sim_plant`.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use controller::config::ControllerConfig;
+use shared_msgs::ipc::{self, Bus};
+use shared_msgs::plant::PlantDescription;
+use shared_msgs::{Domain, MAX_AXES, SequenceTracker, status_bits};
+
+use crate::procs::{self, Finished, ProcError};
+
+/// Clock mode of a launch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// Both processes on CLOCK_MONOTONIC.
+    Realtime,
+    /// Simulated time, deterministic, faster than real time.
+    Lockstep,
+}
+
+impl Mode {
+    /// The children's `--mode` value.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Realtime => "realtime",
+            Mode::Lockstep => "lockstep",
+        }
+    }
+}
+
+/// `tools launch` arguments.
+#[derive(Clone, Debug, clap::Args)]
+pub struct LaunchArgs {
+    /// Clock mode.
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub mode: Mode,
+    /// Run length, s (lockstep: simulated).
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub duration: f64,
+    /// Plant description (default: config/maps.toml).
+    #[arg(long, value_name = "FILE")]
+    pub plant: Option<PathBuf>,
+    /// Controller configuration (default: config/controller-<plant name>.toml).
+    #[arg(long, value_name = "FILE")]
+    pub controller: Option<PathBuf>,
+    /// Bus domain of this run.
+    #[arg(long, default_value = Domain::DEFAULT)]
+    pub domain: String,
+    /// Also write the report to this file.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+    /// Record every telemetry sample as CSV (written by the controller).
+    #[arg(long, value_name = "FILE.csv")]
+    pub record: Option<PathBuf>,
+    /// Do not print the human summary on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl Default for LaunchArgs {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Realtime,
+            duration: 10.0,
+            plant: None,
+            controller: None,
+            domain: Domain::DEFAULT.into(),
+            report: None,
+            record: None,
+            quiet: false,
+        }
+    }
+}
+
+/// Why a launch failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// A flag's value is out of range.
+    #[error("--{flag} {value}: {allowed}")]
+    Flag {
+        /// The flag.
+        flag: &'static str,
+        /// Its value.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// A file is wrong.
+    #[error("{0}")]
+    File(String),
+    /// Finding or starting a binary failed.
+    #[error(transparent)]
+    Proc(#[from] ProcError),
+    /// iceoryx2 set-up failed.
+    #[error(transparent)]
+    Ipc(#[from] ipc::IpcError),
+    /// The domain is used by a live run.
+    #[error(
+        "domain {domain:?} is in use by {nodes} live process(es) of another run; pass another \
+         --domain or stop that run"
+    )]
+    DomainInUse {
+        /// Domain.
+        domain: String,
+        /// Live nodes.
+        nodes: usize,
+    },
+    /// A child failed; the report (if any) was still printed.
+    #[error("{0}")]
+    Child(String),
+    /// Writing the report failed.
+    #[error("cannot write the report {path}: {reason}")]
+    Report {
+        /// File.
+        path: String,
+        /// What the OS said.
+        reason: String,
+    },
+}
+
+/// What the launcher saw on the bus.
+#[derive(Clone, Debug, Default)]
+pub struct Tracking {
+    n_axes: usize,
+    truth: VecDeque<(u64, [f64; MAX_AXES], [f64; MAX_AXES])>,
+    pending: VecDeque<(u64, [f64; MAX_AXES])>,
+    sumsq: [f64; MAX_AXES],
+    max_abs: [f64; MAX_AXES],
+    /// Ticks compared with the truth.
+    pub samples: u64,
+    /// Ticks without truth around them (before the first or after a gap).
+    pub unmatched: u64,
+    /// Telemetry samples received.
+    pub telemetry_received: u64,
+    /// Truth samples received.
+    pub truth_received: u64,
+    telemetry_seq: SequenceTracker,
+    truth_seq: SequenceTracker,
+}
+
+/// Cubic Hermite interpolation from positions and velocities at both ends.
+fn hermite(t0: f64, y0: f64, v0: f64, t1: f64, y1: f64, v1: f64, t: f64) -> f64 {
+    let h = t1 - t0;
+    if h <= 0.0 {
+        return y0;
+    }
+    let s = (t - t0) / h;
+    let (s2, s3) = (s * s, s * s * s);
+    (2.0 * s3 - 3.0 * s2 + 1.0) * y0
+        + (s3 - 2.0 * s2 + s) * h * v0
+        + (-2.0 * s3 + 3.0 * s2) * y1
+        + (s3 - s2) * h * v1
+}
+
+impl Tracking {
+    /// Add a truth sample (time ns, outputs, their rates).
+    pub fn truth(&mut self, t: u64, y: [f64; MAX_AXES], v: [f64; MAX_AXES]) {
+        if self.truth.back().is_some_and(|b| b.0 >= t) {
+            return;
+        }
+        self.truth.push_back((t, y, v));
+        self.truth_received += 1;
+        self.match_pending();
+    }
+
+    /// Add a controlled tick's reference.
+    pub fn reference(&mut self, t: u64, r: [f64; MAX_AXES]) {
+        self.pending.push_back((t, r));
+        self.match_pending();
+    }
+
+    fn match_pending(&mut self) {
+        while let Some(&(t, r)) = self.pending.front() {
+            let (Some(first), Some(last)) = (self.truth.front(), self.truth.back()) else {
+                break;
+            };
+            if t < first.0 {
+                self.pending.pop_front();
+                self.unmatched += 1;
+                continue;
+            }
+            if t > last.0 {
+                break;
+            }
+            // Drop truth older than the bracket.
+            while self.truth.len() >= 2 && self.truth[1].0 <= t {
+                self.truth.pop_front();
+            }
+            let a = self.truth[0];
+            let b = if self.truth.len() > 1 { self.truth[1] } else { a };
+            for i in 0..self.n_axes {
+                let y = if a.0 == t {
+                    a.1[i]
+                } else {
+                    hermite(a.0 as f64 * 1e-9, a.1[i], a.2[i], b.0 as f64 * 1e-9, b.1[i], b.2[i], t as f64 * 1e-9)
+                };
+                let e = r[i] - y;
+                self.sumsq[i] += e * e;
+                self.max_abs[i] = self.max_abs[i].max(e.abs());
+            }
+            self.samples += 1;
+            self.pending.pop_front();
+        }
+    }
+
+    /// RMS error per axis.
+    pub fn rms(&self) -> Vec<f64> {
+        let n = self.samples.max(1) as f64;
+        self.sumsq[..self.n_axes].iter().map(|s| (s / n).sqrt()).collect()
+    }
+
+    /// Largest error per axis.
+    pub fn max(&self) -> Vec<f64> {
+        self.max_abs[..self.n_axes].to_vec()
+    }
+}
+
+fn monitor(
+    domain: Domain,
+    n_axes: usize,
+    ready: std::sync::mpsc::Sender<Result<(), ipc::IpcError>>,
+    stop: Arc<AtomicBool>,
+) -> Tracking {
+    let mut tr = Tracking {
+        n_axes,
+        ..Default::default()
+    };
+    let ports = (|| {
+        let bus = Bus::new(&domain, "tools-launch")?;
+        let tel = bus.telemetry_subscriber()?;
+        let truth = bus.truth_subscriber()?;
+        Ok::<_, ipc::IpcError>((bus, tel, truth))
+    })();
+    let (_bus, tel, truth) = match ports {
+        Ok(p) => {
+            let _ = ready.send(Ok(()));
+            p
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return tr;
+        }
+    };
+    loop {
+        let finishing = stop.load(Ordering::Acquire);
+        let mut got = false;
+        while let Ok(Some(s)) = truth.receive() {
+            got = true;
+            let _ = tr.truth_seq.accept(&s.header);
+            tr.truth(s.header.t_ns, s.y, s.v);
+        }
+        while let Ok(Some(s)) = tel.receive() {
+            got = true;
+            tr.telemetry_received += 1;
+            let _ = tr.telemetry_seq.accept(&s.header);
+            if s.status & (status_bits::NO_FRAMES | status_bits::SAFE_STOP) == 0 {
+                tr.reference(s.header.t_ns, s.reference);
+            }
+        }
+        if finishing && !got {
+            break;
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    tr
+}
+
+fn pick(v: &serde_json::Value, keys: &[&str]) -> serde_json::Value {
+    let mut m = serde_json::Map::new();
+    for k in keys {
+        if let Some(x) = v.get(*k) {
+            m.insert((*k).into(), x.clone());
+        }
+    }
+    serde_json::Value::Object(m)
+}
+
+/// The default controller configuration for a plant named `name`:
+/// `controller-<name>.toml`, else `controller-<name up to the first '-'>.toml`.
+pub fn default_controller_for(name: &str) -> Result<PathBuf, ProcError> {
+    procs::config_file("controller config", &format!("controller-{name}.toml")).or_else(|e| {
+        match name.split_once('-') {
+            Some((base, _)) => procs::config_file("controller config", &format!("controller-{base}.toml")),
+            None => Err(e),
+        }
+    })
+}
+
+/// Run a launch; returns the report (also when a child failed, together
+/// with the error).
+pub fn launch(args: &LaunchArgs) -> Result<serde_json::Value, (Option<serde_json::Value>, LaunchError)> {
+    let e = |x: LaunchError| (None, x);
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 86_400.0) {
+        return Err(e(LaunchError::Flag {
+            flag: "duration",
+            value: args.duration.to_string(),
+            allowed: "seconds, greater than 0 and at most 86400".into(),
+        }));
+    }
+    let domain = Domain::new(&args.domain).map_err(|x| {
+        e(LaunchError::Flag {
+            flag: "domain",
+            value: format!("{:?}", args.domain),
+            allowed: x.to_string(),
+        })
+    })?;
+    let plant_path = match &args.plant {
+        Some(p) => p.clone(),
+        None => procs::config_file("plant description", "maps.toml").map_err(|x| e(x.into()))?,
+    };
+    let plant = PlantDescription::from_file(&plant_path).map_err(|x| e(LaunchError::File(x.to_string())))?;
+    let ctrl_path = match &args.controller {
+        Some(p) => p.clone(),
+        None => default_controller_for(&plant.name).map_err(|x| e(x.into()))?,
+    };
+    let ctrl = ControllerConfig::from_file(&ctrl_path).map_err(|x| e(LaunchError::File(x.to_string())))?;
+    let controller_bin = procs::binary("controller").map_err(|x| e(x.into()))?;
+    let plant_bin = procs::binary("sim-plant").map_err(|x| e(x.into()))?;
+
+    ipc::cleanup_dead_nodes(&domain).map_err(|x| e(x.into()))?;
+    let live = ipc::live_nodes(&domain).map_err(|x| e(x.into()))?;
+    if live > 0 {
+        return Err(e(LaunchError::DomainInUse {
+            domain: domain.to_string(),
+            nodes: live,
+        }));
+    }
+    // Nobody lives in the domain: whatever files remain are stale.
+    let _ = ipc::remove_domain_files(&domain);
+
+    let (_, _, p) = plant.dims();
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let mon = {
+        let (d, s) = (domain.clone(), stop.clone());
+        std::thread::spawn(move || monitor(d, p, tx, s))
+    };
+    match rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(x)) => return Err(e(x.into())),
+        Err(_) => return Err(e(LaunchError::Child("the monitor thread died".into()))),
+    }
+
+    let ticks = (args.duration * ctrl.loop_.rate_hz).round() as u64;
+    let mut c_args = vec![
+        "--config".to_string(),
+        ctrl_path.display().to_string(),
+        "--plant".into(),
+        plant_path.display().to_string(),
+        "--mode".into(),
+        args.mode.as_str().into(),
+        "--domain".into(),
+        domain.to_string(),
+    ];
+    if args.mode == Mode::Lockstep {
+        c_args.extend(["--ticks".into(), ticks.to_string()]);
+    }
+    if let Some(r) = &args.record {
+        c_args.extend(["--telemetry-out".into(), r.display().to_string()]);
+    }
+    let p_args = vec![
+        "--plant".to_string(),
+        plant_path.display().to_string(),
+        "--mode".into(),
+        args.mode.as_str().into(),
+        "--domain".into(),
+        domain.to_string(),
+    ];
+    let started = Instant::now();
+    let mut ctrl_child = procs::spawn("controller", &controller_bin, &c_args).map_err(|x| e(x.into()))?;
+    let mut plant_child = match procs::spawn("sim-plant", &plant_bin, &p_args) {
+        Ok(c) => c,
+        Err(x) => {
+            ctrl_child.stop(Duration::from_secs(5));
+            return Err(e(x.into()));
+        }
+    };
+
+    // Run: real time for the duration (stopping early if a child dies);
+    // lockstep until the controller has run its ticks.
+    let mut early: Option<&'static str> = None;
+    let deadline = match args.mode {
+        Mode::Realtime => started + Duration::from_secs_f64(args.duration),
+        Mode::Lockstep => started + Duration::from_secs_f64(60.0 + 20.0 * args.duration),
+    };
+    while Instant::now() < deadline {
+        if ctrl_child.try_finished().is_some() {
+            if args.mode == Mode::Realtime {
+                early = Some("controller");
+            }
+            break;
+        }
+        if plant_child.try_finished().is_some() {
+            early = Some("sim-plant");
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let c_done = ctrl_child.stop(Duration::from_secs(10));
+    let p_done = plant_child.stop(Duration::from_secs(10));
+    let wall_s = started.elapsed().as_secs_f64();
+    stop.store(true, Ordering::Release);
+    let tracking = mon.join().unwrap_or_default();
+    let _ = ipc::remove_domain_files(&domain);
+
+    let report = build_report(args, &domain, &plant, &plant_path, &ctrl_path, &c_done, &p_done, &tracking, wall_s);
+    let mut problems = Vec::new();
+    for f in [&c_done, &p_done] {
+        if f.code() != 0 {
+            problems.push(format!("{} exited with code {}", f.name, f.code()));
+        }
+        if f.killed {
+            problems.push(format!("{} did not stop on SIGTERM and was killed", f.name));
+        }
+    }
+    if let Some(who) = early {
+        problems.push(format!("{who} ended before the run was over"));
+    }
+    if c_done.json().is_none() {
+        problems.push("the controller printed no report".into());
+    }
+    if let Some(path) = &args.report
+        && let Err(x) = write_report(path, &report)
+    {
+        return Err((Some(report), x));
+    }
+    if problems.is_empty() {
+        Ok(report)
+    } else {
+        Err((Some(report), LaunchError::Child(problems.join("; "))))
+    }
+}
+
+fn write_report(path: &Path, report: &serde_json::Value) -> Result<(), LaunchError> {
+    let text = serde_json::to_string_pretty(report).expect("a JSON value serialises");
+    std::fs::write(path, text + "\n").map_err(|x| LaunchError::Report {
+        path: path.display().to_string(),
+        reason: x.to_string(),
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn build_report(
+    args: &LaunchArgs,
+    domain: &Domain,
+    plant: &PlantDescription,
+    plant_path: &Path,
+    ctrl_path: &Path,
+    c: &Finished,
+    p: &Finished,
+    tr: &Tracking,
+    wall_s: f64,
+) -> serde_json::Value {
+    let cj = c.json().unwrap_or(serde_json::Value::Null);
+    let pj = p.json().unwrap_or(serde_json::Value::Null);
+    let stat = |k: &str| pick(&cj[k], &["p50", "p99", "p999", "max"]);
+    serde_json::json!({
+        "mode": args.mode.as_str(),
+        "duration_s": args.duration,
+        "wall_s": wall_s,
+        "ticks": cj["ticks"],
+        "period_ns": cj["period_ns"],
+        "overruns": cj["overruns"],
+        "missed_ticks": cj["missed_ticks"],
+        "wake_latency_ns": stat("wake_latency_ns"),
+        "compute_ns": stat("compute_ns"),
+        "e2e_latency_ns": stat("e2e_latency_ns"),
+        "loop_allocations": cj["loop_allocations"],
+        "messages": pick(&cj["messages"], &["lost", "invalid", "received", "edges_lost"]),
+        "tracking_rms": tr.rms(),
+        "tracking_max": tr.max(),
+        "tracking_samples": tr.samples,
+        "length_unit": plant.length_unit,
+        "exit_codes": {"controller": c.code(), "sim_plant": p.code()},
+        "telemetry_digest": cj["telemetry"]["digest"],
+        "domain": domain.as_str(),
+        "plant": plant.name,
+        "plant_file": plant_path.display().to_string(),
+        "controller_file": ctrl_path.display().to_string(),
+        "monitor": {
+            "telemetry_received": tr.telemetry_received,
+            "telemetry_lost": tr.telemetry_seq.lost,
+            "truth_received": tr.truth_received,
+            "truth_lost": tr.truth_seq.lost,
+            "unmatched_ticks": tr.unmatched,
+        },
+        "controller": cj,
+        "sim_plant": pj,
+    })
+}
+
+fn us(v: &serde_json::Value) -> String {
+    v.as_f64()
+        .map(|ns| {
+            if ns >= 1e6 {
+                format!("{:.2} ms", ns * 1e-6)
+            } else {
+                format!("{:.0} us", ns * 1e-3)
+            }
+        })
+        .unwrap_or_else(|| "-".into())
+}
+
+/// One paragraph for people.
+pub fn summary(r: &serde_json::Value) -> String {
+    let unit = r["length_unit"].as_str().unwrap_or("");
+    let scale = if unit == "m" { 1e9 } else { 1.0 };
+    let unit_shown = if unit == "m" { "nm" } else { unit };
+    let rms: Vec<String> = r["tracking_rms"]
+        .as_array()
+        .map(|a| a.iter().map(|v| format!("{:.2}", v.as_f64().unwrap_or(0.0) * scale)).collect())
+        .unwrap_or_default();
+    format!(
+        "launch: {} {} s, plant {}: {} ticks, {} overruns ({} missed ticks); wake latency p50 {} \
+         p99.9 {} max {}; compute p50 {} max {}; {} loop allocations; frames lost {}, invalid {}; \
+         tracking rms [{}] {}; exit codes controller {} sim-plant {}",
+        r["mode"].as_str().unwrap_or("?"),
+        r["duration_s"],
+        r["plant"].as_str().unwrap_or("?"),
+        r["ticks"],
+        r["overruns"],
+        r["missed_ticks"],
+        us(&r["wake_latency_ns"]["p50"]),
+        us(&r["wake_latency_ns"]["p999"]),
+        us(&r["wake_latency_ns"]["max"]),
+        us(&r["compute_ns"]["p50"]),
+        us(&r["compute_ns"]["max"]),
+        r["loop_allocations"],
+        r["messages"]["lost"],
+        r["messages"]["invalid"],
+        rms.join(", "),
+        unit_shown,
+        r["exit_codes"]["controller"],
+        r["exit_codes"]["sim_plant"],
+    )
+}
+
+/// The subcommand: print the report on stdout (and a summary on stderr).
+pub fn run(args: &LaunchArgs) -> Result<(), LaunchError> {
+    match launch(args) {
+        Ok(r) => {
+            println!("{}", serde_json::to_string_pretty(&r).expect("serialise"));
+            if !args.quiet {
+                eprintln!("{}", summary(&r));
+            }
+            Ok(())
+        }
+        Err((Some(r), err)) => {
+            println!("{}", serde_json::to_string_pretty(&r).expect("serialise"));
+            Err(err)
+        }
+        Err((None, err)) => Err(err),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracking_matches_ticks_to_interpolated_truth() {
+        let mut t = Tracking {
+            n_axes: 1,
+            ..Default::default()
+        };
+        // Truth: y = 2 t (m, s), sampled every 100 us; reference = y + 1 nm.
+        let mut y = [0.0; MAX_AXES];
+        let mut v = [0.0; MAX_AXES];
+        v[0] = 2.0;
+        for k in 0..=100u64 {
+            y[0] = 2.0 * k as f64 * 1e-4;
+            t.truth(k * 100_000, y, v);
+            if k % 10 == 3 {
+                // A tick between frames, 30 us after one.
+                let tt = k * 100_000 + 30_000;
+                let mut r = [0.0; MAX_AXES];
+                r[0] = 2.0 * tt as f64 * 1e-9 + 1e-9;
+                t.reference(tt, r);
+            }
+        }
+        assert_eq!(t.samples, 10);
+        assert!((t.rms()[0] - 1e-9).abs() < 1e-15, "{:?}", t.rms());
+        // A tick before the first truth sample cannot be compared.
+        let mut late = Tracking {
+            n_axes: 1,
+            ..Default::default()
+        };
+        late.truth(1000, y, v);
+        late.reference(500, y);
+        assert_eq!((late.samples, late.unmatched), (0, 1));
+    }
+
+    #[test]
+    fn bad_flags_are_named() {
+        let a = LaunchArgs {
+            duration: -1.0,
+            ..Default::default()
+        };
+        let msg = launch(&a).unwrap_err().1.to_string();
+        assert!(msg.contains("--duration") && msg.contains("-1"), "{msg}");
+        let a = LaunchArgs {
+            domain: "a/b".into(),
+            ..Default::default()
+        };
+        let msg = launch(&a).unwrap_err().1.to_string();
+        assert!(msg.contains("--domain") && msg.contains("'/'"), "{msg}");
+    }
+}

@@ -1,0 +1,213 @@
+//! Finding and running the workspace binaries (`controller`, `sim-plant`)
+//! as child processes, and the files the tools use by default.
+
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// A binary or file could not be found or started.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcError {
+    /// The binary is not next to the `tools` binary.
+    #[error(
+        "cannot find the `{name}` binary next to {dir} (build the workspace first: \
+         `cargo build --release`, or run through `cargo run --release -p tools -- ...`)"
+    )]
+    Missing {
+        /// Binary name.
+        name: String,
+        /// Where it was looked for.
+        dir: String,
+    },
+    /// Spawning failed.
+    #[error("cannot start {path}: {reason}")]
+    Spawn {
+        /// The binary.
+        path: String,
+        /// What the OS said.
+        reason: String,
+    },
+    /// A default file could not be found.
+    #[error("cannot find {what} {name:?} in ./config or {root}/config; pass it explicitly")]
+    NoFile {
+        /// What it is.
+        what: &'static str,
+        /// File name.
+        name: String,
+        /// Workspace root looked in.
+        root: String,
+    },
+}
+
+/// The directory of the running `tools` binary (the workspace's
+/// `target/<profile>`, where cargo puts every binary of the workspace).
+pub fn bin_dir() -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// Path of the workspace binary `name`.
+pub fn binary(name: &str) -> Result<PathBuf, ProcError> {
+    let dir = bin_dir();
+    // A test binary runs from target/<profile>/deps: look one level up too.
+    for d in [dir.clone(), dir.join("..")] {
+        let p = d.join(name);
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    Err(ProcError::Missing {
+        name: name.into(),
+        dir: dir.display().to_string(),
+    })
+}
+
+/// The workspace root this `tools` was built from.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// `config/<name>` from the current directory, else from the workspace.
+pub fn config_file(what: &'static str, name: &str) -> Result<PathBuf, ProcError> {
+    let local = Path::new("config").join(name);
+    if local.is_file() {
+        return Ok(local);
+    }
+    let root = workspace_root();
+    let p = root.join("config").join(name);
+    if p.is_file() {
+        return Ok(p);
+    }
+    Err(ProcError::NoFile {
+        what,
+        name: name.into(),
+        root: root.display().to_string(),
+    })
+}
+
+/// A running child whose stdout is collected line by line (its stderr goes
+/// to ours, prefixed by nothing: both children prefix their messages).
+#[derive(Debug)]
+pub struct Running {
+    /// Short name for messages.
+    pub name: &'static str,
+    child: Child,
+    stdout: Option<std::thread::JoinHandle<Vec<String>>>,
+}
+
+/// A child that has ended.
+#[derive(Debug)]
+pub struct Finished {
+    /// Short name.
+    pub name: &'static str,
+    /// Exit status.
+    pub status: ExitStatus,
+    /// Its stdout lines.
+    pub stdout: Vec<String>,
+    /// It was killed after not stopping on SIGTERM.
+    pub killed: bool,
+}
+
+impl Finished {
+    /// Exit code, or 128 + signal, as a shell shows it.
+    pub fn code(&self) -> i32 {
+        use std::os::unix::process::ExitStatusExt;
+        self.status
+            .code()
+            .unwrap_or_else(|| 128 + self.status.signal().unwrap_or(0))
+    }
+
+    /// The last stdout line that parses as a JSON object.
+    pub fn json(&self) -> Option<serde_json::Value> {
+        self.stdout.iter().rev().find_map(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .filter(|v| v.is_object())
+        })
+    }
+}
+
+/// Start `path args...`.
+pub fn spawn(name: &'static str, path: &Path, args: &[String]) -> Result<Running, ProcError> {
+    let mut child = Command::new(path)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| ProcError::Spawn {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+    let out = child.stdout.take().expect("piped stdout");
+    let stdout = std::thread::spawn(move || read_lines(out));
+    Ok(Running {
+        name,
+        child,
+        stdout: Some(stdout),
+    })
+}
+
+fn read_lines(r: impl Read) -> Vec<String> {
+    BufReader::new(r).lines().map_while(Result::ok).collect()
+}
+
+impl Running {
+    /// Process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// `Some` once it has exited.
+    pub fn try_finished(&mut self) -> Option<ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
+    /// Send SIGTERM.
+    pub fn terminate(&self) {
+        // SAFETY: plain kill(2) on our own child's pid.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
+        }
+    }
+
+    /// Wait up to `timeout` for it to exit, then SIGKILL it.
+    pub fn wait(mut self, timeout: Duration) -> Finished {
+        let start = Instant::now();
+        let mut killed = false;
+        let status = loop {
+            if let Some(s) = self.try_finished() {
+                break s;
+            }
+            if start.elapsed() > timeout {
+                let _ = self.child.kill();
+                killed = true;
+                break self.child.wait().expect("wait for a killed child");
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        let stdout = self
+            .stdout
+            .take()
+            .and_then(|h| h.join().ok())
+            .unwrap_or_default();
+        Finished {
+            name: self.name,
+            status,
+            stdout,
+            killed,
+        }
+    }
+
+    /// SIGTERM, then [`Running::wait`].
+    pub fn stop(self, timeout: Duration) -> Finished {
+        self.terminate();
+        self.wait(timeout)
+    }
+}

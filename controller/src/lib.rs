@@ -8,3 +8,4 @@ pub mod alloc_count;
 pub mod estimator;
 pub mod governor;
 pub mod mpc;
+pub mod qp;

@@ -1,0 +1,243 @@
+//! The Newton step of one interior-point iteration (section 4.7, step 1):
+//!
+//! ```text
+//! Q dx + A'dy + G'dz      = r1      (dual residual)
+//! A dx                    = r2      (equalities)
+//! G dx            + ds    = r3      (inequalities)
+//!        z o ds  + s o dz = r4      (complementarity: lambda o (W dz + W^-T ds))
+//! ```
+//!
+//! solved either whole ([`Kkt::Full`](super::Kkt::Full), [`full`]) or by the
+//! algebraic inversion of eq. 4.16 ([`Kkt::Reduced`](super::Kkt::Reduced),
+//! [`reduced`]). Both are refined iteratively against this unregularized
+//! system.
+
+#![allow(non_snake_case)]
+
+pub(crate) mod full;
+pub(crate) mod reduced;
+
+use super::linalg::{amax, gemv_n, gemv_t};
+use super::structure::Rows;
+use super::{Kkt, Problem, QpAllocator, Settings};
+use nalgebra::{DefaultAllocator, Dim, OVector, U1};
+
+/// A vector of the step system: blocks `x` (n), `y` (p), `z` (m), `s` (m).
+#[derive(Clone, Debug)]
+pub(crate) struct Newton<N: Dim, M: Dim, P: Dim>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    pub(crate) x: OVector<f64, N>,
+    pub(crate) y: OVector<f64, P>,
+    pub(crate) z: OVector<f64, M>,
+    pub(crate) s: OVector<f64, M>,
+}
+
+impl<N: Dim, M: Dim, P: Dim> Newton<N, M, P>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    pub(crate) fn zeros(nd: N, md: M, pd: P) -> Self {
+        Self {
+            x: OVector::zeros_generic(nd, U1),
+            y: OVector::zeros_generic(pd, U1),
+            z: OVector::zeros_generic(md, U1),
+            s: OVector::zeros_generic(md, U1),
+        }
+    }
+
+    pub(crate) fn copy_from(&mut self, o: &Self) {
+        self.x.copy_from(&o.x);
+        self.y.copy_from(&o.y);
+        self.z.copy_from(&o.z);
+        self.s.copy_from(&o.s);
+    }
+
+    /// `self += alpha o`.
+    pub(crate) fn axpy(&mut self, alpha: f64, o: &Self) {
+        self.x.axpy(alpha, &o.x, 1.0);
+        self.y.axpy(alpha, &o.y, 1.0);
+        self.z.axpy(alpha, &o.z, 1.0);
+        self.s.axpy(alpha, &o.s, 1.0);
+    }
+
+    /// Largest absolute entry (NaN if any is NaN).
+    pub(crate) fn amax(&self) -> f64 {
+        amax(self.x.as_slice())
+            .max(amax(self.y.as_slice()))
+            .max(amax(self.z.as_slice()))
+            .max(amax(self.s.as_slice()))
+            + if self.is_finite() { 0.0 } else { f64::NAN }
+    }
+
+    pub(crate) fn is_finite(&self) -> bool {
+        let f = |v: &[f64]| v.iter().all(|a| a.is_finite());
+        f(self.x.as_slice()) && f(self.y.as_slice()) && f(self.z.as_slice()) && f(self.s.as_slice())
+    }
+}
+
+/// Why a factorization failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum KktError {
+    /// Non-finite numbers in the step system.
+    NotFinite,
+}
+
+/// The selected method with its workspace.
+#[derive(Debug)]
+pub(crate) enum KktSystem<N: Dim, M: Dim, P: Dim>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    Full(full::Full),
+    Reduced(reduced::Reduced<N, M, P>),
+}
+
+impl<N: Dim, M: Dim, P: Dim> KktSystem<N, M, P>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    pub(crate) fn new(kkt: Kkt, nd: N, md: M, pd: P) -> Self {
+        match kkt {
+            Kkt::Full => KktSystem::Full(full::Full::new(nd.value(), md.value(), pd.value())),
+            Kkt::Reduced => KktSystem::Reduced(reduced::Reduced::new(nd, md, pd)),
+        }
+    }
+
+    /// Factor the step system at `(s, z)`.
+    pub(crate) fn factor(
+        &mut self,
+        prob: &Problem<N, M, P>,
+        rows: &Rows<N, M>,
+        s: &OVector<f64, M>,
+        z: &OVector<f64, M>,
+        settings: &Settings,
+    ) -> Result<(), KktError> {
+        match self {
+            KktSystem::Full(f) => f.factor(prob, s, z, settings),
+            KktSystem::Reduced(r) => r.factor(prob, rows, s, z, settings),
+        }
+    }
+
+    fn solve_once(
+        &mut self,
+        prob: &Problem<N, M, P>,
+        rows: &mut Rows<N, M>,
+        s: &OVector<f64, M>,
+        z: &OVector<f64, M>,
+        rhs: &Newton<N, M, P>,
+        out: &mut Newton<N, M, P>,
+    ) {
+        match self {
+            KktSystem::Full(f) => f.solve(s, z, rhs, out),
+            KktSystem::Reduced(r) => r.solve(prob, rows, s, rhs, out),
+        }
+    }
+}
+
+/// `res = rhs - K d` for the unregularized step system at `(s, z)`.
+pub(crate) fn residual<N: Dim, M: Dim, P: Dim>(
+    prob: &Problem<N, M, P>,
+    rows: &mut Rows<N, M>,
+    s: &OVector<f64, M>,
+    z: &OVector<f64, M>,
+    rhs: &Newton<N, M, P>,
+    d: &Newton<N, M, P>,
+    res: &mut Newton<N, M, P>,
+) where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    let (n, _, p) = prob.dims();
+    res.copy_from(rhs);
+    // r1 - Q dx - A'dy - G'dz
+    let rx = res.x.as_mut_slice();
+    for v in rx.iter_mut() {
+        *v = -*v;
+    }
+    gemv_n(prob.Q.as_slice(), n, n, n, d.x.as_slice(), rx);
+    gemv_t(prob.A.as_slice(), p, p, n, d.y.as_slice(), rx);
+    rows.tmul_add(1.0, d.z.as_slice(), rx);
+    for v in rx.iter_mut() {
+        *v = -*v;
+    }
+    // r2 - A dx
+    let ry = res.y.as_mut_slice();
+    for v in ry.iter_mut() {
+        *v = -*v;
+    }
+    gemv_n(prob.A.as_slice(), p, p, n, d.x.as_slice(), ry);
+    for v in ry.iter_mut() {
+        *v = -*v;
+    }
+    // r3 - G dx - ds
+    rows.mul(-1.0, d.x.as_slice(), 1.0, res.z.as_mut_slice());
+    res.z -= &d.s;
+    // r4 - z o ds - s o dz
+    for i in 0..res.s.len() {
+        res.s[i] -= z[i] * d.s[i] + s[i] * d.z[i];
+    }
+}
+
+/// Workspace for iterative refinement.
+#[derive(Clone, Debug)]
+pub(crate) struct Refine<N: Dim, M: Dim, P: Dim>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    res: Newton<N, M, P>,
+    corr: Newton<N, M, P>,
+    keep: Newton<N, M, P>,
+}
+
+impl<N: Dim, M: Dim, P: Dim> Refine<N, M, P>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    pub(crate) fn new(nd: N, md: M, pd: P) -> Self {
+        Self {
+            res: Newton::zeros(nd, md, pd),
+            corr: Newton::zeros(nd, md, pd),
+            keep: Newton::zeros(nd, md, pd),
+        }
+    }
+
+    /// Solve `K out = rhs` with the factored system, then refine up to
+    /// `steps` times while the residual shrinks. Returns the final
+    /// residual's largest entry (NaN when the solve broke down).
+    pub(crate) fn solve(
+        &mut self,
+        kkt: &mut KktSystem<N, M, P>,
+        prob: &Problem<N, M, P>,
+        rows: &mut Rows<N, M>,
+        s: &OVector<f64, M>,
+        z: &OVector<f64, M>,
+        rhs: &Newton<N, M, P>,
+        out: &mut Newton<N, M, P>,
+        steps: u32,
+    ) -> f64 {
+        kkt.solve_once(prob, rows, s, z, rhs, out);
+        if steps == 0 {
+            return if out.is_finite() { 0.0 } else { f64::NAN };
+        }
+        let scale = 1.0 + rhs.amax();
+        residual(prob, rows, s, z, rhs, out, &mut self.res);
+        let mut err = self.res.amax();
+        for _ in 0..steps {
+            if !(err > 1e-14 * scale) {
+                break;
+            }
+            self.keep.copy_from(out);
+            kkt.solve_once(prob, rows, s, z, &self.res, &mut self.corr);
+            out.axpy(1.0, &self.corr);
+            residual(prob, rows, s, z, rhs, out, &mut self.res);
+            let e = self.res.amax();
+            if !(e < err) {
+                out.copy_from(&self.keep);
+                break;
+            }
+            err = e;
+        }
+        err
+    }
+}

@@ -1,0 +1,313 @@
+//! Dense kernels on column-major slices: the algebra the interior-point
+//! loop is written on, kept apart from it. Written so LLVM vectorizes them
+//! (independent accumulators for reductions, contiguous column access) and
+//! so they allocate nothing. A matrix is `(a, lda)`: entry `(i, j)` is
+//! `a[i + j * lda]`.
+
+/// `x'y` with eight independent accumulators (vectorizes without
+/// reassociating a single sum).
+#[inline]
+pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &y[..n]);
+    let mut acc = [0.0f64; 8];
+    let mut xc = x.chunks_exact(8);
+    let mut yc = y.chunks_exact(8);
+    for (a, b) in (&mut xc).zip(&mut yc) {
+        for k in 0..8 {
+            acc[k] += a[k] * b[k];
+        }
+    }
+    let mut tail = 0.0;
+    for (a, b) in xc.remainder().iter().zip(yc.remainder()) {
+        tail += a * b;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
+/// `y += alpha x`.
+#[inline]
+pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += alpha * xi;
+    }
+}
+
+/// Largest absolute value (NaN if any entry is NaN; 0 for an empty slice).
+#[inline]
+pub(crate) fn amax(x: &[f64]) -> f64 {
+    let mut m = 0.0f64;
+    let mut nan = false;
+    for &v in x {
+        let a = v.abs();
+        nan |= a.is_nan();
+        m = m.max(a);
+    }
+    if nan { f64::NAN } else { m }
+}
+
+/// Euclidean norm.
+#[inline]
+pub(crate) fn nrm2(x: &[f64]) -> f64 {
+    dot(x, x).sqrt()
+}
+
+/// `y += A x` for `A` `rows x cols`.
+#[inline]
+pub(crate) fn gemv_n(a: &[f64], lda: usize, rows: usize, cols: usize, x: &[f64], y: &mut [f64]) {
+    let y = &mut y[..rows];
+    for j in 0..cols {
+        let xj = x[j];
+        if xj != 0.0 {
+            axpy(xj, &a[j * lda..j * lda + rows], y);
+        }
+    }
+}
+
+/// `y += A' x` for `A` `rows x cols` (so `y` has `cols` entries).
+#[inline]
+pub(crate) fn gemv_t(a: &[f64], lda: usize, rows: usize, cols: usize, x: &[f64], y: &mut [f64]) {
+    let x = &x[..rows];
+    for j in 0..cols {
+        y[j] += dot(&a[j * lda..j * lda + rows], x);
+    }
+}
+
+/// Lower triangle of `C += A'A` for `A` `rows x cols` (`C` is `cols x cols`).
+pub(crate) fn syrk_lower_t(
+    a: &[f64],
+    lda: usize,
+    rows: usize,
+    cols: usize,
+    c: &mut [f64],
+    ldc: usize,
+) {
+    if rows == 0 {
+        return;
+    }
+    for j in 0..cols {
+        let aj = &a[j * lda..j * lda + rows];
+        for i in j..cols {
+            c[i + j * ldc] += dot(&a[i * lda..i * lda + rows], aj);
+        }
+    }
+}
+
+/// Outcome of [`cholesky`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum CholError {
+    /// A pivot was NaN or infinite.
+    NotFinite,
+}
+
+/// In-place lower Cholesky `A = L L'` of the `n x n` lower triangle of
+/// `a` (the strict upper triangle is not read and not written). Pivots
+/// below `floor` (near-singular or indefinite by round-off) are replaced
+/// by `floor` — dynamic regularization; returns how many were.
+pub(crate) fn cholesky(a: &mut [f64], lda: usize, n: usize, floor: f64) -> Result<u32, CholError> {
+    let mut bumped = 0;
+    for j in 0..n {
+        // Left-looking: column j -= sum_k L[j,k] L[j.., k].
+        let (done, rest) = a.split_at_mut(j * lda);
+        let col = &mut rest[j..n];
+        for k in 0..j {
+            let ljk = done[j + k * lda];
+            if ljk != 0.0 {
+                axpy(-ljk, &done[j + k * lda..n + k * lda], col);
+            }
+        }
+        let mut d = col[0];
+        if !d.is_finite() {
+            return Err(CholError::NotFinite);
+        }
+        if d <= floor {
+            d = floor;
+            bumped += 1;
+        }
+        let r = d.sqrt();
+        col[0] = r;
+        let inv = 1.0 / r;
+        for v in &mut col[1..] {
+            *v *= inv;
+        }
+    }
+    Ok(bumped)
+}
+
+/// Solve `L x = b` in place (`L` lower, from [`cholesky`]).
+pub(crate) fn trsv_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
+    for j in 0..n {
+        let xj = b[j] / l[j + j * lda];
+        b[j] = xj;
+        if xj != 0.0 {
+            axpy(-xj, &l[j + 1 + j * lda..n + j * lda], &mut b[j + 1..n]);
+        }
+    }
+}
+
+/// Solve `L' x = b` in place.
+pub(crate) fn trsv_lower_t(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
+    for j in (0..n).rev() {
+        let s = dot(&l[j + 1 + j * lda..n + j * lda], &b[j + 1..n]);
+        b[j] = (b[j] - s) / l[j + j * lda];
+    }
+}
+
+/// Solve `L X = B` in place for the `n x k` matrix `B` (leading dim `ldb`).
+pub(crate) fn trsm_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64], ldb: usize, k: usize) {
+    for c in 0..k {
+        trsv_lower(l, lda, n, &mut b[c * ldb..c * ldb + n]);
+    }
+}
+
+/// In-place LU with partial pivoting of the `n x n` matrix `a`; `piv[k]`
+/// is the row swapped with row `k`. Returns the smallest pivot magnitude
+/// relative to the largest (0 when singular).
+pub(crate) fn lu(a: &mut [f64], lda: usize, n: usize, piv: &mut [usize]) -> Result<f64, CholError> {
+    let mut pmin = f64::INFINITY;
+    let mut pmax = 0.0f64;
+    for k in 0..n {
+        // Pivot search in column k.
+        let mut p = k;
+        let mut best = a[k + k * lda].abs();
+        for i in k + 1..n {
+            let v = a[i + k * lda].abs();
+            if v > best {
+                best = v;
+                p = i;
+            }
+        }
+        if !best.is_finite() {
+            return Err(CholError::NotFinite);
+        }
+        piv[k] = p;
+        if p != k {
+            for j in 0..n {
+                a.swap(k + j * lda, p + j * lda);
+            }
+        }
+        pmin = pmin.min(best);
+        pmax = pmax.max(best);
+        if best == 0.0 {
+            continue;
+        }
+        let inv = 1.0 / a[k + k * lda];
+        for i in k + 1..n {
+            a[i + k * lda] *= inv;
+        }
+        // Rank-1 update of the trailing block, column by column.
+        let (left, right) = a.split_at_mut((k + 1) * lda);
+        let lcol = &left[k * lda + k + 1..k * lda + n];
+        for j in 0..n - k - 1 {
+            let col = &mut right[j * lda..j * lda + n];
+            let akj = col[k];
+            if akj != 0.0 {
+                axpy(-akj, lcol, &mut col[k + 1..n]);
+            }
+        }
+    }
+    Ok(if pmax > 0.0 { pmin / pmax } else { 0.0 })
+}
+
+/// Solve `A x = b` in place with the factors from [`lu`]. Zero pivots give
+/// non-finite entries, which the caller detects.
+pub(crate) fn lu_solve(a: &[f64], lda: usize, n: usize, piv: &[usize], b: &mut [f64]) {
+    for k in 0..n {
+        b.swap(k, piv[k]);
+    }
+    // Unit lower.
+    for j in 0..n {
+        let xj = b[j];
+        if xj != 0.0 {
+            axpy(-xj, &a[j + 1 + j * lda..n + j * lda], &mut b[j + 1..n]);
+        }
+    }
+    // Upper.
+    for j in (0..n).rev() {
+        let xj = b[j] / a[j + j * lda];
+        b[j] = xj;
+        if xj != 0.0 {
+            axpy(-xj, &a[j * lda..j + j * lda], &mut b[..j]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+
+    fn spd(n: usize) -> DMatrix<f64> {
+        let b = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f64 - 5.0);
+        &b * b.transpose() + DMatrix::identity(n, n)
+    }
+
+    #[test]
+    fn cholesky_and_triangular_solves_reproduce_a_solve() {
+        for n in [1, 3, 8, 17] {
+            let a = spd(n);
+            let mut l = a.clone();
+            assert_eq!(cholesky(l.as_mut_slice(), n, n, 0.0), Ok(0));
+            let rhs: Vec<f64> = (0..n).map(|i| i as f64 - 1.5).collect();
+            let mut x = rhs.clone();
+            trsv_lower(l.as_slice(), n, n, &mut x);
+            trsv_lower_t(l.as_slice(), n, n, &mut x);
+            let r = &a * nalgebra::DVector::from_vec(x) - nalgebra::DVector::from_vec(rhs);
+            assert!(r.amax() < 1e-9 * a.amax(), "n={n} residual {}", r.amax());
+        }
+    }
+
+    #[test]
+    fn lu_solves_a_nonsymmetric_system() {
+        let n = 9;
+        let a = DMatrix::from_fn(n, n, |i, j| {
+            if i == j {
+                0.0
+            } else {
+                (i as f64 + 1.0) / (j as f64 + 2.0) - 0.3
+            }
+        });
+        let mut f = a.clone();
+        let mut piv = vec![0; n];
+        let rc = lu(f.as_mut_slice(), n, n, &mut piv).unwrap();
+        assert!(rc > 0.0);
+        let rhs: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+        let mut x = rhs.clone();
+        lu_solve(f.as_slice(), n, n, &piv, &mut x);
+        let r = &a * nalgebra::DVector::from_vec(x) - nalgebra::DVector::from_vec(rhs);
+        assert!(r.amax() < 1e-10, "{}", r.amax());
+    }
+
+    #[test]
+    fn kernels_match_nalgebra() {
+        let a = DMatrix::from_fn(13, 5, |i, j| (i as f64 * 0.3 - j as f64).cos());
+        let x: Vec<f64> = (0..5).map(|i| i as f64 + 0.5).collect();
+        let z: Vec<f64> = (0..13).map(|i| 1.0 - i as f64 * 0.1).collect();
+        let mut y = vec![0.0; 13];
+        gemv_n(a.as_slice(), 13, 13, 5, &x, &mut y);
+        let want = &a * nalgebra::DVector::from_vec(x.clone());
+        assert!(
+            y.iter()
+                .zip(want.iter())
+                .all(|(u, v)| (u - v).abs() < 1e-12)
+        );
+        let mut w = vec![0.0; 5];
+        gemv_t(a.as_slice(), 13, 13, 5, &z, &mut w);
+        let want = a.transpose() * nalgebra::DVector::from_vec(z.clone());
+        assert!(
+            w.iter()
+                .zip(want.iter())
+                .all(|(u, v)| (u - v).abs() < 1e-12)
+        );
+        let mut c = DMatrix::zeros(5, 5);
+        syrk_lower_t(a.as_slice(), 13, 13, 5, c.as_mut_slice(), 5);
+        let want = a.transpose() * &a;
+        for j in 0..5 {
+            for i in j..5 {
+                assert!((c[(i, j)] - want[(i, j)]).abs() < 1e-12);
+            }
+        }
+        assert!(amax(&[1.0, f64::NAN, 3.0]).is_nan());
+        assert_eq!(amax(&[]), 0.0);
+    }
+}

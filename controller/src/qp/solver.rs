@@ -1,0 +1,528 @@
+//! The interior-point loop (section 4.7): Mehrotra predictor-corrector of
+//! the CVXOPT `coneqp` family on the nonnegative orthant, with the
+//! scaling `W = diag(sqrt(s ./ z))`, `lambda = W z = W^-T s`, centering
+//! `sigma = ((s + a ds)'(z + a dz) / s'z)^3`, and a step to
+//! `step_fraction` (0.99) of the boundary. Written once, generic over the
+//! nalgebra dimensions; it ends in a [`Status`], never a panic.
+
+#![allow(non_snake_case)]
+
+use super::kkt::{KktSystem, Newton, Refine};
+use super::linalg::{amax, dot, gemv_n, gemv_t, nrm2};
+use super::problem::dim;
+use super::start::WarmMemory;
+use super::structure::Rows;
+use super::{Info, Problem, QpAllocator, Settings, SettingsError, Start, Status};
+use nalgebra::{DefaultAllocator, Dim, OVector, U1};
+use std::time::Instant;
+
+/// Primal-dual interior-point QP solver with its whole workspace.
+///
+/// `new()` allocates everything (for `Const` sizes the workspace is inline
+/// in the struct — see the module docs on boxing large ones); `solve()`
+/// allocates nothing.
+#[derive(Debug)]
+pub struct Solver<N: Dim, M: Dim, P: Dim>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    settings: Settings,
+    n: usize,
+    m: usize,
+    p: usize,
+    /// Current iterate `(x, y, z, s)`; the solution after `solve()`.
+    it: Newton<N, M, P>,
+    /// Best iterate of this solve (returned when not solved).
+    best: Newton<N, M, P>,
+    /// Residuals `(rx, ry, rz)` in the `x, y, z` blocks; `Qx` in `s`-sized
+    /// scratch is kept separately.
+    res: Newton<N, M, P>,
+    qx: OVector<f64, N>,
+    rhs: Newton<N, M, P>,
+    aff: Newton<N, M, P>,
+    dir: Newton<N, M, P>,
+    /// Scratch for certificates.
+    tn: OVector<f64, N>,
+    tm: OVector<f64, M>,
+    tp: OVector<f64, P>,
+    refine: Refine<N, M, P>,
+    kkt: KktSystem<N, M, P>,
+    rows: Rows<N, M>,
+    warm: WarmMemory<N, M>,
+    info: Info,
+}
+
+/// Figures of the current iterate.
+#[derive(Clone, Copy, Debug, Default)]
+struct Measures {
+    pres: f64,
+    dres: f64,
+    gap: f64,
+    relgap: f64,
+    pcost: f64,
+}
+
+impl Measures {
+    /// `<= 1` means converged; used to rank iterates.
+    fn merit(&self, s: &Settings) -> f64 {
+        let gap = (self.gap / s.abstol).min(self.relgap / s.reltol);
+        (self.pres / s.feastol).max(self.dres / s.feastol).max(gap)
+    }
+}
+
+impl<N: Dim, M: Dim, P: Dim> Solver<N, M, P>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    /// Allocate the solver for `n` variables, `m` inequalities and `p`
+    /// equalities (which must match `Const` sizes).
+    pub fn new(n: usize, m: usize, p: usize, settings: Settings) -> Result<Self, SettingsError> {
+        settings.validate()?;
+        let (nd, md, pd) = (dim::<N>("n", n)?, dim::<M>("m", m)?, dim::<P>("p", p)?);
+        Ok(Self {
+            settings,
+            n,
+            m,
+            p,
+            it: Newton::zeros(nd, md, pd),
+            best: Newton::zeros(nd, md, pd),
+            res: Newton::zeros(nd, md, pd),
+            qx: OVector::zeros_generic(nd, U1),
+            rhs: Newton::zeros(nd, md, pd),
+            aff: Newton::zeros(nd, md, pd),
+            dir: Newton::zeros(nd, md, pd),
+            tn: OVector::zeros_generic(nd, U1),
+            tm: OVector::zeros_generic(md, U1),
+            tp: OVector::zeros_generic(pd, U1),
+            refine: Refine::new(nd, md, pd),
+            kkt: KktSystem::new(settings.kkt, nd, md, pd),
+            rows: Rows::new(nd, md),
+            warm: WarmMemory::new(nd, md),
+            info: Info::default(),
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// Change settings between solves; the KKT method is structural and
+    /// cannot change.
+    pub fn update_settings(&mut self, settings: Settings) -> Result<(), SettingsError> {
+        settings.validate()?;
+        if settings.kkt != self.settings.kkt {
+            return Err(SettingsError::Structural { name: "kkt" });
+        }
+        self.settings = settings;
+        Ok(())
+    }
+
+    /// `(n, m, p)`.
+    pub fn dims(&self) -> (usize, usize, usize) {
+        (self.n, self.m, self.p)
+    }
+
+    /// Primal solution (a ray when the status is `DualInfeasible`).
+    pub fn x(&self) -> &OVector<f64, N> {
+        &self.it.x
+    }
+    /// Inequality multipliers.
+    pub fn z(&self) -> &OVector<f64, M> {
+        &self.it.z
+    }
+    /// Inequality slacks `h - Gx` (up to the primal residual).
+    pub fn s(&self) -> &OVector<f64, M> {
+        &self.it.s
+    }
+    /// Equality multipliers.
+    pub fn y(&self) -> &OVector<f64, P> {
+        &self.it.y
+    }
+    /// Figures of the last solve.
+    pub fn info(&self) -> &Info {
+        &self.info
+    }
+    /// Inequalities active at the last solution (`z_i > s_i`).
+    pub fn active_count(&self) -> u32 {
+        (0..self.m).filter(|&i| self.it.z[i] > self.it.s[i]).count() as u32
+    }
+    /// Forget the previous solution: the next `Warm` start is cold.
+    pub fn reset(&mut self) {
+        self.warm.valid = false;
+    }
+
+    /// Solve `problem` from `start`. Never panics; every outcome is a
+    /// [`Status`] in the returned [`Info`]. Allocates nothing.
+    pub fn solve(&mut self, problem: &Problem<N, M, P>, start: Start) -> Info {
+        let t0 = Instant::now();
+        let status = self.run(problem, start, &t0);
+        let info = self.finish(problem, status, &t0);
+        self.info = info;
+        info
+    }
+
+    fn run(&mut self, prob: &Problem<N, M, P>, start: Start, t0: &Instant) -> Status {
+        self.info.iterations = 0;
+        if !prob.shapes_match(self.n, self.m, self.p) || !prob.is_finite() {
+            self.warm.valid = false;
+            return Status::InvalidInput;
+        }
+        self.rows.analyse(&prob.G);
+        let started = match start {
+            Start::Warm if self.warm.valid => {
+                self.residuals(prob);
+                // rhs.x := Qx + q + A'y (new data), i.e. rx without G'z.
+                self.tn.copy_from(&self.res.x);
+                self.rows
+                    .tmul_add(-1.0, self.it.z.as_slice(), self.tn.as_mut_slice());
+                let (it, rows, warm) = (&mut self.it, &mut self.rows, &mut self.warm);
+                warm.regulate(prob, rows, &it.x, &self.tn, &mut it.z, &mut it.s);
+                true
+            }
+            Start::NaiveWarm if self.warm.valid => true,
+            _ => false,
+        };
+        if !started && self.cold_start(prob).is_err() {
+            self.warm.valid = false;
+            return Status::NumericalError;
+        }
+        let s = self.settings;
+        let deadline = s.deadline_ns;
+        let mut best = f64::INFINITY;
+        let mut have_dir = false;
+        let mut k: u32 = 0;
+        loop {
+            let meas = self.residuals(prob);
+            if !meas.pres.is_finite()
+                || !meas.dres.is_finite()
+                || !meas.gap.is_finite()
+                || !self.it.is_finite()
+            {
+                return Status::NumericalError;
+            }
+            let merit = meas.merit(&s);
+            if merit < best {
+                best = merit;
+                self.best.copy_from(&self.it);
+            }
+            self.info.iterations = k;
+            if merit <= 1.0 {
+                return Status::Solved;
+            }
+            if meas.pres > s.feastol && self.primal_infeasible(prob) {
+                return Status::PrimalInfeasible;
+            }
+            if have_dir && meas.dres > s.feastol && self.dual_infeasible(prob) {
+                return Status::DualInfeasible;
+            }
+            if k >= s.max_iter {
+                return Status::MaxIterations;
+            }
+            if let Some(budget) = deadline
+                && t0.elapsed().as_nanos() as u64 >= budget
+            {
+                return Status::Deadline;
+            }
+            if self.step(prob, meas.gap).is_err() {
+                return Status::NumericalError;
+            }
+            have_dir = true;
+            k += 1;
+        }
+    }
+
+    /// CVXOPT's initial point: solve `[Q A' G'; A 0 0; G 0 -I] [x; y; z] =
+    /// [-q; b; h]` (the step system at `s = z = 1` with `r4 = 0`), then
+    /// `s = -z` and both shifted into the interior.
+    fn cold_start(&mut self, prob: &Problem<N, M, P>) -> Result<(), ()> {
+        self.it.s.fill(1.0);
+        self.it.z.fill(1.0);
+        self.kkt
+            .factor(prob, &self.rows, &self.it.s, &self.it.z, &self.settings)
+            .map_err(|_| ())?;
+        self.rhs.x.copy_from(&prob.q);
+        self.rhs.x.neg_mut();
+        self.rhs.y.copy_from(&prob.b);
+        self.rhs.z.copy_from(&prob.h);
+        self.rhs.s.fill(0.0);
+        let err = self.refine.solve(
+            &mut self.kkt,
+            prob,
+            &mut self.rows,
+            &self.it.s,
+            &self.it.z,
+            &self.rhs,
+            &mut self.dir,
+            self.settings.refine_steps,
+        );
+        if !err.is_finite() {
+            return Err(());
+        }
+        self.it.x.copy_from(&self.dir.x);
+        self.it.y.copy_from(&self.dir.y);
+        // G x - z = h  =>  s = h - G x = -z.
+        self.it.z.copy_from(&self.dir.z);
+        self.it.s.copy_from(&self.dir.z);
+        self.it.s.neg_mut();
+        shift_into_interior(self.it.s.as_mut_slice());
+        shift_into_interior(self.it.z.as_mut_slice());
+        Ok(())
+    }
+
+    /// Residuals `rx = Qx + q + A'y + G'z`, `ry = Ax - b`,
+    /// `rz = Gx + s - h` and the convergence measures.
+    fn residuals(&mut self, prob: &Problem<N, M, P>) -> Measures {
+        let (n, m, p) = (self.n, self.m, self.p);
+        let x = self.it.x.as_slice();
+        self.qx.fill(0.0);
+        gemv_n(prob.Q.as_slice(), n, n, n, x, self.qx.as_mut_slice());
+        let xqx = dot(x, self.qx.as_slice());
+        let qtx = dot(prob.q.as_slice(), x);
+        let rx = self.res.x.as_mut_slice();
+        rx.copy_from_slice(self.qx.as_slice());
+        for (r, q) in rx.iter_mut().zip(prob.q.as_slice()) {
+            *r += q;
+        }
+        gemv_t(prob.A.as_slice(), p, p, n, self.it.y.as_slice(), rx);
+        self.rows.tmul_add(1.0, self.it.z.as_slice(), rx);
+        let ry = self.res.y.as_mut_slice();
+        for (r, b) in ry.iter_mut().zip(prob.b.as_slice()) {
+            *r = -b;
+        }
+        gemv_n(prob.A.as_slice(), p, p, n, x, ry);
+        let rz = self.res.z.as_mut_slice();
+        for i in 0..m {
+            rz[i] = self.it.s[i] - prob.h[i];
+        }
+        self.rows.mul(1.0, x, 1.0, rz);
+        let gap = dot(self.it.s.as_slice(), self.it.z.as_slice());
+        let pcost = 0.5 * xqx + qtx + prob.r;
+        let dcost = pcost
+            + dot(self.it.y.as_slice(), self.res.y.as_slice())
+            + dot(self.it.z.as_slice(), self.res.z.as_slice())
+            - gap;
+        let relgap = if pcost < 0.0 {
+            gap / -pcost
+        } else if dcost > 0.0 {
+            gap / dcost
+        } else {
+            f64::INFINITY
+        };
+        let pres = (nrm2(self.res.y.as_slice()) / nrm2(prob.b.as_slice()).max(1.0))
+            .max(nrm2(self.res.z.as_slice()) / nrm2(prob.h.as_slice()).max(1.0));
+        let dres = nrm2(self.res.x.as_slice()) / nrm2(prob.q.as_slice()).max(1.0);
+        Measures {
+            pres,
+            dres,
+            gap,
+            relgap,
+            pcost,
+        }
+    }
+
+    /// One Mehrotra predictor-corrector step.
+    fn step(&mut self, prob: &Problem<N, M, P>, gap: f64) -> Result<(), ()> {
+        let m = self.m;
+        let s = self.settings;
+        self.kkt
+            .factor(prob, &self.rows, &self.it.s, &self.it.z, &s)
+            .map_err(|_| ())?;
+        // Predictor (affine scaling): r4 = -lambda o lambda = -s o z.
+        self.rhs.x.copy_from(&self.res.x);
+        self.rhs.x.neg_mut();
+        self.rhs.y.copy_from(&self.res.y);
+        self.rhs.y.neg_mut();
+        self.rhs.z.copy_from(&self.res.z);
+        self.rhs.z.neg_mut();
+        for i in 0..m {
+            self.rhs.s[i] = -self.it.s[i] * self.it.z[i];
+        }
+        let err = self.refine.solve(
+            &mut self.kkt,
+            prob,
+            &mut self.rows,
+            &self.it.s,
+            &self.it.z,
+            &self.rhs,
+            &mut self.aff,
+            s.refine_steps,
+        );
+        if !err.is_finite() {
+            return Err(());
+        }
+        let mu = if m > 0 { gap / m as f64 } else { 0.0 };
+        let a_aff = max_step(&self.it, &self.aff).min(1.0);
+        // sigma = ((s + a ds)'(z + a dz) / s'z)^3
+        let sigma = if m > 0 && gap > 0.0 {
+            let dsdz = dot(self.aff.s.as_slice(), self.aff.z.as_slice());
+            (1.0 - a_aff + dsdz / gap * a_aff * a_aff)
+                .clamp(0.0, 1.0)
+                .powi(3)
+        } else {
+            0.0
+        };
+        // Corrector: r4 = -s o z + sigma mu e - ds_aff o dz_aff.
+        for i in 0..m {
+            self.rhs.s[i] =
+                -self.it.s[i] * self.it.z[i] + sigma * mu - self.aff.s[i] * self.aff.z[i];
+        }
+        let err = self.refine.solve(
+            &mut self.kkt,
+            prob,
+            &mut self.rows,
+            &self.it.s,
+            &self.it.z,
+            &self.rhs,
+            &mut self.dir,
+            s.refine_steps,
+        );
+        if !err.is_finite() {
+            return Err(());
+        }
+        let alpha = (s.step_fraction * max_step(&self.it, &self.dir)).min(1.0);
+        self.it.axpy(alpha, &self.dir);
+        Ok(())
+    }
+
+    /// `(y, z)` certifies primal infeasibility: `z >= 0`,
+    /// `||A'y + G'z|| <= tol * -(h'z + b'y)`.
+    fn primal_infeasible(&mut self, prob: &Problem<N, M, P>) -> bool {
+        let (n, _, p) = (self.n, self.m, self.p);
+        let hzby = dot(prob.h.as_slice(), self.it.z.as_slice())
+            + dot(prob.b.as_slice(), self.it.y.as_slice());
+        if !(hzby < 0.0) {
+            return false;
+        }
+        let t = self.tn.as_mut_slice();
+        t.fill(0.0);
+        gemv_t(prob.A.as_slice(), p, p, n, self.it.y.as_slice(), t);
+        self.rows.tmul_add(1.0, self.it.z.as_slice(), t);
+        amax(t) <= self.settings.infeasibility_tol * -hzby
+    }
+
+    /// The last step `dx` certifies dual infeasibility (a ray along which
+    /// the objective decreases without bound): `q'dx < 0` and
+    /// `||Q dx||, (G dx)+, ||A dx|| <= tol * -q'dx`.
+    fn dual_infeasible(&mut self, prob: &Problem<N, M, P>) -> bool {
+        let (n, _, p) = (self.n, self.m, self.p);
+        let d = self.dir.x.as_slice();
+        let qd = dot(prob.q.as_slice(), d);
+        if !(qd < 0.0) {
+            return false;
+        }
+        let lim = self.settings.infeasibility_tol * -qd;
+        let t = self.tn.as_mut_slice();
+        t.fill(0.0);
+        gemv_n(prob.Q.as_slice(), n, n, n, d, t);
+        if !(amax(t) <= lim) {
+            return false;
+        }
+        let tp = self.tp.as_mut_slice();
+        tp.fill(0.0);
+        gemv_n(prob.A.as_slice(), p, p, n, d, tp);
+        if !(amax(tp) <= lim) {
+            return false;
+        }
+        let tm = self.tm.as_mut_slice();
+        self.rows.mul(1.0, d, 0.0, tm);
+        tm.iter().all(|&v| v <= lim)
+    }
+
+    /// Pick the returned point, measure it, remember it for warm starts.
+    fn finish(&mut self, prob: &Problem<N, M, P>, status: Status, t0: &Instant) -> Info {
+        let mut info = Info {
+            status,
+            iterations: self.info.iterations,
+            ..Info::default()
+        };
+        if status == Status::InvalidInput {
+            info.iterations = 0;
+            info.primal_residual = f64::NAN;
+            info.dual_residual = f64::NAN;
+            info.gap = f64::NAN;
+            info.objective = f64::NAN;
+            info.solve_ns = t0.elapsed().as_nanos() as u64;
+            return info;
+        }
+        match status {
+            Status::Solved => {}
+            Status::DualInfeasible => {
+                let scale = amax(self.dir.x.as_slice());
+                self.it.x.copy_from(&self.dir.x);
+                if scale > 0.0 {
+                    self.it.x /= scale;
+                }
+            }
+            Status::PrimalInfeasible => {}
+            _ => self.it.copy_from(&self.best),
+        }
+        let meas = self.residuals(prob);
+        // Primal violation max(Gx - h)+ and |Ax - b| at x.
+        let tm = self.tm.as_mut_slice();
+        for i in 0..self.m {
+            tm[i] = -prob.h[i];
+        }
+        self.rows.mul(1.0, self.it.x.as_slice(), 1.0, tm);
+        let gviol = tm
+            .iter()
+            .fold(0.0f64, |v, &r| if r.is_nan() { f64::NAN } else { v.max(r) });
+        info.primal_residual = gviol.max(amax(self.res.y.as_slice()));
+        if gviol.is_nan() {
+            info.primal_residual = f64::NAN;
+        }
+        info.dual_residual = amax(self.res.x.as_slice());
+        info.gap = meas.gap;
+        info.objective = meas.pcost;
+        let usable = matches!(
+            status,
+            Status::Solved | Status::MaxIterations | Status::Deadline
+        ) && self.it.is_finite()
+            && self.it.s.iter().all(|&v| v > 0.0)
+            && self.it.z.iter().all(|&v| v > 0.0);
+        self.warm.valid = usable;
+        if usable {
+            self.warm.rx.copy_from(&self.res.x);
+            self.warm.rz.copy_from(&self.res.z);
+            self.warm.mu = if self.m > 0 {
+                meas.gap / self.m as f64
+            } else {
+                0.0
+            };
+        }
+        info.solve_ns = t0.elapsed().as_nanos() as u64;
+        info
+    }
+}
+
+/// CVXOPT's shift: if `v` is not strictly positive with margin, add
+/// `(1 + t) e` where `t = -min(v)`.
+fn shift_into_interior(v: &mut [f64]) {
+    if v.is_empty() {
+        return;
+    }
+    let t = -v.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+    let nrm = nrm2(v);
+    if t >= -1e-8 * nrm.max(1.0) {
+        for e in v.iter_mut() {
+            *e += 1.0 + t;
+        }
+    }
+}
+
+/// Largest `a` with `s + a ds >= 0` and `z + a dz >= 0` (infinite if none binds).
+fn max_step<N: Dim, M: Dim, P: Dim>(it: &Newton<N, M, P>, d: &Newton<N, M, P>) -> f64
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    let mut a = f64::INFINITY;
+    for i in 0..it.s.len() {
+        if d.s[i] < 0.0 {
+            a = a.min(-it.s[i] / d.s[i]);
+        }
+        if d.z[i] < 0.0 {
+            a = a.min(-it.z[i] / d.z[i]);
+        }
+    }
+    a
+}

@@ -19,6 +19,11 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run a study that reproduces a dissertation result.
+    Experiment {
+        #[command(subcommand)]
+        which: tools::experiment::ExperimentCommand,
+    },
     /// Write a demo figure (PNG and SVG) to check plotting works here.
     PlotDemo {
         /// Output directory.
@@ -31,6 +36,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
         Command::PlotDemo { dir } => plot_demo(&dir),
+        Command::Experiment { which } => tools::experiment::run(which),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -173,3 +173,29 @@ fn ffmpc_tick_allocates_nothing() {
     });
     assert_eq!(n, 0);
 }
+
+#[test]
+fn governor_feeds_forward_the_plan_without_allocating() {
+    use controller::governor::{Governor, Setpoint};
+    use controller::mpc::ffmpc::FfMpcGovernor;
+    let cfg = preset();
+    let profile = PistonProfile::short().sample(cfg.dt);
+    let mpc = FfMpc::new(&cfg, &[0, 1], 2);
+    let solver = UnconstrainedBackend::new(&mpc.qp, 2 * mpc.horizon());
+    let mut gov = FfMpcGovernor::new(&cfg, &[0, 1], &profile, solver);
+    let est = Default::default();
+    gov.reset(0, &est);
+    let mut sp = Setpoint::default();
+    for k in 0..10 {
+        gov.step(k, k * 100_000, &est, &mut sp);
+    }
+    let (n, _) = count_allocations(|| {
+        for k in 10..300 {
+            gov.step(k, k * 100_000, &est, &mut sp);
+        }
+    });
+    assert_eq!(n, 0);
+    assert_eq!(sp.position[0], profile[299]);
+    assert!(sp.feedforward[0] != 0.0 && sp.feedforward[1].is_finite());
+    assert!(!sp.done && !sp.fallback);
+}

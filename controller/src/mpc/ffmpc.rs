@@ -669,3 +669,100 @@ impl QpBackend for UnconstrainedBackend {
         }
     }
 }
+
+/// The FF-MPC as the loop's reference governor: the profile is the position
+/// reference of the slow loop and the FF-MPC's first elements are the
+/// feedforward of each stage's input (figure 3.2). Generic over the solver:
+/// the on-line fixed-size solver in the daemon, Clarabel offline.
+#[derive(Debug)]
+pub struct FfMpcGovernor<B: QpBackend> {
+    mpc: FfMpc,
+    solver: B,
+    profile: Box<[f64]>,
+    z: DVector<f64>,
+    ff: Vec<f64>,
+    inputs: Vec<usize>,
+    output: usize,
+    tick0: u64,
+}
+
+impl<B: QpBackend> FfMpcGovernor<B> {
+    /// A governor over the active stages of `cfg`, following `profile`
+    /// (one sample per period; it holds the last sample when done).
+    ///
+    /// # Panics
+    /// If `profile` is empty.
+    pub fn new(cfg: &FtsConfig, active: &[usize], profile: &[f64], solver: B) -> Self {
+        assert!(!profile.is_empty(), "a profile needs at least one sample");
+        let mpc = FfMpc::new(cfg, active, cfg.ffmpc.look_ahead);
+        let nz = mpc.qp.q.len();
+        Self {
+            mpc,
+            solver,
+            profile: profile.into(),
+            z: DVector::zeros(nz),
+            ff: vec![0.0; active.len()],
+            inputs: active.iter().map(|&s| cfg.stages[s].input).collect(),
+            output: cfg.stages[active[0]].output,
+            tick0: 0,
+        }
+    }
+
+    /// The FF-MPC inside.
+    pub fn mpc(&self) -> &FfMpc {
+        &self.mpc
+    }
+}
+
+impl<B: QpBackend + Send> crate::governor::Governor for FfMpcGovernor<B> {
+    fn name(&self) -> &'static str {
+        "ffmpc"
+    }
+
+    fn reset(&mut self, _t_ns: u64, _estimate: &crate::estimator::Estimate) {
+        // Feedforward: the nominal model restarts at rest, like the profile.
+        self.mpc.reset();
+        self.tick0 = u64::MAX;
+    }
+
+    fn step(
+        &mut self,
+        tick: u64,
+        _t_ns: u64,
+        _estimate: &crate::estimator::Estimate,
+        out: &mut crate::governor::Setpoint,
+    ) {
+        if self.tick0 == u64::MAX {
+            self.tick0 = tick;
+        }
+        let k = (tick.saturating_sub(self.tick0) as usize).min(self.profile.len() - 1);
+        let end = (k + self.mpc.horizon() + 1).min(self.profile.len());
+        self.mpc.prepare(&self.profile[k..end]);
+        let s = self.solver.solve(&self.mpc.qp, &mut self.z);
+        if !s.ok {
+            // Keep the nominal model consistent with what is applied: the
+            // least-violating plan the solver returned is still applied, and
+            // the telemetry says the solve did not converge.
+            out.fallback = true;
+        } else {
+            out.fallback = false;
+        }
+        self.mpc.advance(&self.z, &mut self.ff);
+        *out = crate::governor::Setpoint {
+            fallback: out.fallback,
+            ..Default::default()
+        };
+        out.position[self.output] = self.profile[k];
+        for (s, &i) in self.inputs.iter().enumerate() {
+            out.feedforward[i] = self.ff[s];
+        }
+        out.path_param = k as f64 * self.mpc.dt();
+        out.qp = crate::governor::QpStats {
+            status: if s.ok { 1 } else { 2 },
+            iterations: s.iterations,
+            active: 0,
+            solve_ns: s.solve_ns,
+        };
+        out.done = k + 1 >= self.profile.len();
+    }
+}

@@ -1,22 +1,24 @@
 //! Exact zero-order-hold propagation of the continuous LTI model for any
 //! step length (dissertation eq. 2.2 with the input held over the step).
 //!
-//! Every step of `h` integer nanoseconds is cut into pieces whose lengths
-//! are powers of two (`h = q 2^K + sum of the set bits of the rest`), and
-//! `Phi(2^k ns) = e^(A 2^k ns)`, `Gamma(2^k ns) = int_0^(2^k ns) e^(A s) ds B`
-//! are tabulated once in [`Dynamics::new`]. So irregular real-time frame
-//! steps need no matrix exponential at run time and are exact up to
-//! rounding, with no special case for a "nominal" step. The largest piece
-//! `2^K ns` is also short enough (`nu 2^K ns <= 1/2`, `nu` the norm of the
-//! balanced `A`) for the Taylor series of the output over one piece to
-//! converge fast; the encoder root-finds on that series.
+//! `Phi(2^k ns) = e^(A 2^k ns)` and `Gamma(2^k ns) = int_0^(2^k ns) e^(A s) ds B`
+//! are tabulated once in [`Dynamics::new`] for `k = 0..=K`. A step of `h`
+//! integer nanoseconds is cut into chunks of at most `2^K` ns, and the exact
+//! end state of a chunk is the product of the pieces of its binary
+//! decomposition ([`Dynamics::pieces`]). So irregular real-time frame steps
+//! need no matrix exponential at run time and are exact up to rounding, with
+//! no special case for a "nominal" step (which a cache of `e^(A h)` would
+//! need, and miss on every jittered frame). `2^K` is the largest power of two
+//! with `nu 2^K ns <= 1/2`, `nu` the norm of the balanced `A`, so the Taylor
+//! series of the output over one chunk ([`output_series`]) converges fast;
+//! the encoder root-finds on that series.
 
 use nalgebra::{DMatrix, DVector};
 use shared_msgs::plant::StateSpace;
 
-/// Order of the Taylor polynomial of the output over one piece. With
+/// Order of the Taylor polynomial of the output over one chunk. With
 /// `nu L <= 1/2` the first omitted term is below `0.5^16 / 17! ~ 4e-20`
-/// of the piece's displacement scale, far below any encoder resolution.
+/// of the chunk's displacement scale, far below any encoder resolution.
 pub(crate) const ORDER: usize = 16;
 
 /// Largest piece exponent: `2^30 ns ~ 1.07 s`.
@@ -98,7 +100,7 @@ impl Dynamics {
 /// permutations). Balancing matters for models in physical units: the
 /// companion form `[[0, 1], [-w^2, -2 z w]]` has norm ~ `w^2` but balances to
 /// ~ `w`, its real speed. It bounds `||A^k|| <= ||D|| ||D^-1|| nu^k` in any
-/// coordinates, which is what the Taylor series of a piece needs.
+/// coordinates, which is what the Taylor series of a chunk needs.
 pub(crate) fn balanced_norm(a: &DMatrix<f64>) -> f64 {
     let n = a.nrows();
     let mut m = a.clone();
@@ -146,7 +148,7 @@ pub(crate) fn balanced_norm(a: &DMatrix<f64>) -> f64 {
     m.norm()
 }
 
-/// Taylor polynomial of every output over one piece of `len_s` seconds, in
+/// Taylor polynomial of every output over one chunk of `len_s` seconds, in
 /// the normalised time `sigma = t / len_s` in `[0, 1]` and in counts:
 /// `coef[i][k] = C_i A^(k-1) x'(0) len^k / (k! res_i)` for `k >= 1`, with
 /// `x'(0) = A x + B u` (under a held input every derivative of `x` is

@@ -36,8 +36,14 @@
 //!
 //! Modules: [`rng`] (seeded xoshiro256++ and normal sampler), `dynamics`
 //! (power-of-two ZOH table, balancing, Taylor series of the outputs),
-//! `encoder` (the edge search and count convention), `noise`
+//! `encoder` (the edge search, root finding and count convention), `noise`
 //! (band-limited position noise).
+//!
+//! Cost: a 100 us frame of the shipped presets takes a few microseconds
+//! (`cargo run --release -p sim-plant --example plant_cost` prints the
+//! figures); only the edges a frame keeps (the newest
+//! [`shared_msgs::MAX_EDGES`] per axis) are root-found, so fast moves cost
+//! little more than slow ones.
 #![deny(missing_docs)]
 
 mod dynamics;
@@ -221,41 +227,34 @@ impl Plant {
         let t_begin = self.t_ns;
         frame.n_axes = self.p as u32;
         for i in 0..self.p {
-            let e = &mut self.enc[i];
-            e.window = (t_begin, t_ns.max(t_begin));
-            e.skipped = false;
-        }
-        // A changed input moves `D u` at once.
-        for i in 0..self.p {
+            self.enc[i].begin(t_begin, t_ns);
+            // A changed input moves `D u` at once.
             let f = self.measured_counts(i);
-            self.enc[i].jump(f, t_begin, &mut frame.axes[i]);
+            self.enc[i].jump(f, t_begin);
         }
-        if t_ns > t_begin {
-            for k in self.dynamics.pieces(t_ns - t_begin) {
-                self.piece(k, frame);
-            }
+        let max_chunk = self.max_piece_ns();
+        while self.t_ns < t_ns {
+            self.chunk((t_ns - self.t_ns).min(max_chunk));
         }
         for i in 0..self.p {
             let a = &mut frame.axes[i];
-            a.count = self.enc[i].count;
-            a.edge_total = self.enc[i].edge_total;
-            if self.enc[i].skipped {
+            if self.enc[i].finish(a) {
                 a.overflow = 1;
             }
+            a.count = self.enc[i].count;
+            a.edge_total = self.enc[i].edge_total;
         }
     }
 
-    /// One power-of-two piece of `2^k` ns.
-    fn piece(&mut self, k: u32, frame: &mut EncoderFrame) {
-        let len_ns = 1u64 << k;
+    /// Propagate one chunk of `len_ns <= max_piece_ns()` and find its edges:
+    /// the output's Taylor series over the whole chunk (valid since
+    /// `nu len <= 1/2`), the exact end state from the power-of-two pieces.
+    fn chunk(&mut self, len_ns: u64) {
         let len_s = len_ns as f64 * 1e-9;
         let dy = &self.dynamics;
-        let (phi, gamma) = dy.piece(k);
-        // x' = A x + B u at the piece start, and the exact end state.
+        // x' = A x + B u at the chunk start.
         self.xdot.gemv(1.0, &dy.a, &self.x, 0.0);
         self.xdot.gemv(1.0, &dy.b, &self.u, 1.0);
-        self.x_end.gemv(1.0, phi, &self.x, 0.0);
-        self.x_end.gemv(1.0, gamma, &self.u, 1.0);
         output_series(
             dy,
             &self.xdot,
@@ -267,14 +266,25 @@ impl Plant {
             &mut self.coef[..self.p],
         );
         let mut fa = [0.0; MAX_AXES];
-        let mut y_end = [0.0; MAX_AXES];
         let mut m3 = [0.0; MAX_AXES];
         for i in 0..self.p {
             self.coef[i][0] = self.output_counts(i, &self.x);
-            y_end[i] = self.output_counts(i, &self.x_end);
             m3[i] = third_derivative_bound(&self.coef[i]);
             fa[i] = self.coef[i][0] + self.noise_counts(i, self.t_ns);
         }
+        // Exact end state: x <- Phi x + Gamma u over each power-of-two piece.
+        self.x_end.copy_from(&self.x);
+        for k in dy.pieces(len_ns) {
+            let (phi, gamma) = dy.piece(k);
+            self.z.gemv(1.0, phi, &self.x_end, 0.0);
+            self.z.gemv(1.0, gamma, &self.u, 1.0);
+            core::mem::swap(&mut self.z, &mut self.x_end);
+        }
+        let mut y_end = [0.0; MAX_AXES];
+        for i in 0..self.p {
+            y_end[i] = self.output_counts(i, &self.x_end);
+        }
+        // Sub-intervals between noise grid points: the noise is linear on each.
         let t0 = self.t_ns;
         let t1 = t0 + len_ns;
         let (mut ta, mut sa) = (t0, 0.0);
@@ -290,21 +300,21 @@ impl Plant {
                 let (na, nb) = (self.noise_counts(i, ta), self.noise_counts(i, tb));
                 let n1 = (nb - na) / (sb - sa);
                 let seg = Segment {
-                    c: &self.coef[i],
+                    c: self.coef[i],
                     m3: m3[i],
                     n0: na - n1 * sa,
                     n1,
                     t0_ns: t0,
                     len_ns,
                 };
-                // End values: exact at the piece end, the series inside it;
+                // End values: exact at the chunk end, the series inside it;
                 // the grid value of the noise exactly in both cases.
                 let fb = if tb == t1 {
                     y_end[i] + nb
                 } else {
                     seg.poly(sb) + nb
                 };
-                self.enc[i].scan(&seg, sa, fa[i], sb, fb, &mut frame.axes[i]);
+                self.enc[i].scan(&seg, sa, fa[i], sb, fb);
                 fa[i] = fb;
             }
             if tb == grid
@@ -428,8 +438,8 @@ impl Plant {
         (self.n, self.m, self.p)
     }
 
-    /// The largest propagation piece, ns (a power of two; see the
-    /// `dynamics` module): longer steps are cut into such pieces.
+    /// The largest propagation chunk, ns (a power of two; see the
+    /// `dynamics` module): longer steps are cut into such chunks.
     pub fn max_piece_ns(&self) -> u64 {
         1 << self.dynamics.log2_piece
     }

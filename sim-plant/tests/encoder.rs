@@ -351,3 +351,77 @@ fn a_feedthrough_step_shows_as_edges_at_the_step_time() {
     assert!(e.iter().all(|e| e.t_ns == 1_000));
     assert_eq!(f.axes[0].count, 6);
 }
+
+#[test]
+fn edges_match_a_dense_sampling_of_an_oscillating_coupled_plant() {
+    // Two coupled resonances (8 kHz lightly damped, 3.1 kHz) ringing a few
+    // counts around their levels: dozens of reversals, many just past a
+    // level. Reference: RK4 at 0.5 ns and the cell of every sample.
+    let (w1, w2) = (
+        2.0 * std::f64::consts::PI * 8.0e3,
+        2.0 * std::f64::consts::PI * 3.1e3,
+    );
+    let a: Vec<Vec<f64>> = vec![
+        vec![0.0, 0.0, 1.0, 0.0],
+        vec![0.0, 0.0, 0.0, 1.0],
+        vec![-w1 * w1, 0.1 * w1 * w1, -0.02 * w1, 0.0],
+        vec![0.2 * w2 * w2, -w2 * w2, 0.0, -0.05 * w2],
+    ];
+    let res = 1.0e-9;
+    let x0 = vec![3.7e-9, -2.2e-9, 1.0e-4, 2.0e-5];
+    let rows: Vec<&[f64]> = a.iter().map(|r| r.as_slice()).collect();
+    let d = desc(
+        &rows,
+        &[&[0.0], &[0.0], &[0.0], &[0.0]],
+        &[&[1.0, 0.0, 0.0, 0.0], &[0.0, 1.0, 0.0, 0.0]],
+        &[res, res],
+        1.0,
+        SimSettings {
+            initial_state: x0.clone(),
+            ..Default::default()
+        },
+    );
+    let mut plant = Plant::new(&d).unwrap();
+    let t_end = 2_000_000u64;
+    let frames = run_frames(&mut plant, &irregular_times(t_end, 70_000, 130_000));
+    // Reference.
+    let h = 0.5e-9;
+    let f = |x: &[f64; 4]| -> [f64; 4] {
+        core::array::from_fn(|i| (0..4).map(|j| a[i][j] * x[j]).sum())
+    };
+    let mut x: [f64; 4] = x0.try_into().unwrap();
+    let mut cells = [(x[0] / res).floor() as i64, (x[1] / res).floor() as i64];
+    let mut reference: [Vec<(i64, f64)>; 2] = [Vec::new(), Vec::new()];
+    let steps = (t_end as f64 * 1e-9 / h).round() as usize;
+    for k in 1..=steps {
+        let k1 = f(&x);
+        let k2 = f(&core::array::from_fn(|i| x[i] + 0.5 * h * k1[i]));
+        let k3 = f(&core::array::from_fn(|i| x[i] + 0.5 * h * k2[i]));
+        let k4 = f(&core::array::from_fn(|i| x[i] + h * k3[i]));
+        for i in 0..4 {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        for ax in 0..2 {
+            let c = (x[ax] / res).floor() as i64;
+            while cells[ax] != c {
+                cells[ax] += (c - cells[ax]).signum();
+                reference[ax].push((cells[ax], k as f64 * h * 1e9));
+            }
+        }
+    }
+    for ax in 0..2 {
+        let got = edges(&frames, ax);
+        let reversals = got
+            .windows(3)
+            .filter(|w| (w[2].count - w[1].count) != (w[1].count - w[0].count))
+            .count();
+        println!("axis {ax}: {} edges, {reversals} reversals", got.len());
+        assert!(reversals > 10, "axis {ax}: only {reversals} reversals");
+        assert_eq!(got.len(), reference[ax].len(), "axis {ax}");
+        for (g, &(count, t)) in got.iter().zip(&reference[ax]) {
+            assert_eq!(g.count, count, "axis {ax}");
+            // The sample after the crossing is at most h late.
+            assert!((g.t_ns as f64 - t).abs() <= 1.5, "axis {ax}: {g:?} vs {t}");
+        }
+    }
+}

@@ -93,6 +93,11 @@ pub enum PlantSimError {
 /// encoder edge with its exact crossing time. The count of output `i` is
 /// `floor((y_i + n_i) / res_i)` with `y = C x + D u` and `n_i` the optional
 /// band-limited position noise: it is `k` on `[k res, (k+1) res)`.
+///
+/// Reproducible: the same description (with its `sim.seed`) and the same
+/// sequence of calls give bit-identical frames. The noise is a function of
+/// time alone (drawn on a grid, see the `noise` module); the jitter stream
+/// of an axis is drawn per reported edge.
 #[derive(Debug)]
 pub struct Plant {
     dynamics: Dynamics,

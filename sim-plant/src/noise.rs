@@ -97,3 +97,45 @@ impl Noise {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_values_have_the_configured_std_and_correlation_time() {
+        let (sigma, tau_c) = (2.0e-9, 1.0e-4);
+        let mut n = Noise::new(9, 2, sigma, tau_c);
+        assert_eq!(n.h_ns, 12_500); // tau_c / 8
+        let lag = 8; // grid steps in one correlation time
+        let len = 400_000;
+        let mut v = Vec::with_capacity(len);
+        for _ in 0..len {
+            v.push(n.at(1, n.prev_t));
+            n.advance();
+        }
+        let var = v.iter().map(|x| x * x).sum::<f64>() / len as f64;
+        let cov = v.windows(lag + 1).map(|w| w[0] * w[lag]).sum::<f64>() / (len - lag) as f64;
+        // 400k samples, 50k correlation times: a few per cent of sampling error.
+        assert!(
+            (var.sqrt() / sigma - 1.0).abs() < 0.05,
+            "std {}",
+            var.sqrt()
+        );
+        let rho = cov / var;
+        assert!(
+            (rho - (-1.0f64).exp()).abs() < 0.05,
+            "correlation at tau_c {rho}"
+        );
+        // Linear in between, exact at the grid points.
+        let mid = n.prev_t + n.h_ns / 2;
+        let expected = 0.5 * (n.at(0, n.prev_t) + n.at(0, n.next_t));
+        assert!((n.at(0, mid) - expected).abs() < 1e-24);
+    }
+
+    #[test]
+    fn short_correlation_times_are_floored_at_one_microsecond() {
+        let n = Noise::new(1, 1, 1.0, 1.0e-7);
+        assert_eq!(n.h_ns, MIN_GRID_NS);
+    }
+}

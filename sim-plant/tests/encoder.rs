@@ -425,3 +425,43 @@ fn edges_match_a_dense_sampling_of_an_oscillating_coupled_plant() {
         }
     }
 }
+
+#[test]
+fn a_step_to_now_or_the_past_changes_nothing() {
+    let (y0, v) = (1.0e-9, 1.0e-3);
+    let mut plant =
+        Plant::new(&double_integrator(RES, 1.0, y0, v, SimSettings::default())).unwrap();
+    let frames = run_frames(&mut plant, &[100_000, 100_000]);
+    assert_eq!(frames[1].axes[0].n_edges, 0);
+    let state = plant.state().to_vec();
+    let mut f = EncoderFrame::default();
+    plant.advance_to(50_000, &mut f);
+    assert_eq!(plant.time_ns(), 100_000);
+    assert_eq!(plant.state(), &state[..]);
+    assert_eq!((f.n_axes, f.axes[0].n_edges), (1, 0));
+    assert_eq!(f.axes[0].count, plant.counts()[0]);
+    assert_eq!(f.axes[0].edge_total, plant.edge_totals()[0]);
+}
+
+#[test]
+fn bad_models_are_refused_with_a_clear_error() {
+    // A 1e9 rad/s mode cannot be resolved with 1 ns steps.
+    let d = desc(
+        &[&[-1.0e9]],
+        &[&[1.0]],
+        &[&[1.0]],
+        &[RES],
+        1.0,
+        SimSettings::default(),
+    );
+    let e = Plant::new(&d).unwrap_err();
+    assert!(
+        e.to_string().contains("model.a") && e.to_string().contains("too fast"),
+        "{e}"
+    );
+    // An invalid description is refused through its own validation.
+    let mut d = double_integrator(RES, 1.0, 0.0, 0.0, SimSettings::default());
+    d.outputs[0].resolution = 0.0;
+    let e = Plant::new(&d).unwrap_err();
+    assert!(e.to_string().contains("output[0].resolution"), "{e}");
+}

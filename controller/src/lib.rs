@@ -13,4 +13,5 @@ pub mod factory;
 pub mod feedback;
 pub mod governor;
 pub mod mpc;
+pub mod qp;
 pub mod rt;

@@ -29,7 +29,11 @@ enum ModeArg {
 }
 
 #[derive(Parser, Debug)]
-#[command(name = "sim-plant", version, about = "Emulated precision stage on the iceoryx2 bus")]
+#[command(
+    name = "sim-plant",
+    version,
+    about = "Emulated precision stage on the iceoryx2 bus"
+)]
 struct Cli {
     /// Plant description (TOML), the same file the controller reads.
     #[arg(long, value_name = "FILE")]

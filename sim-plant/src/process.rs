@@ -192,7 +192,12 @@ impl Process {
     fn publish(&mut self, flags: u32) {
         let t = self.plant.time_ns();
         self.frame.header = Header::new(Source::SimPlant, self.frame_seq, t);
-        self.frame.flags = flags | if self.safe_stop { frame_flags::SAFE_STOP } else { 0 };
+        self.frame.flags = flags
+            | if self.safe_stop {
+                frame_flags::SAFE_STOP
+            } else {
+                0
+            };
         self.frame.command_seq = self.last_seq.unwrap_or(u64::MAX);
         if self.ports.frames.send_copy(self.frame).is_err() {
             self.stats.publish_errors += 1;

@@ -249,7 +249,10 @@ fn measure(domain: &Domain, strategy: Strategy, samples: usize) -> Result<RoundT
     })();
     let done = child.wait(Duration::from_secs(15));
     if done.code() != 0 && result.is_ok() {
-        return Err(LaunchError::Child(format!("the echo process exited with code {}", done.code())));
+        return Err(LaunchError::Child(format!(
+            "the echo process exited with code {}",
+            done.code()
+        )));
     }
     result
 }
@@ -289,7 +292,10 @@ pub fn run(args: &IpcBenchArgs) -> Result<(), LaunchError> {
         core::mem::size_of::<ActuatorCommand>(),
         core::mem::size_of::<EncoderFrame>()
     );
-    println!("{:<14} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8}", "", "min", "median", "p99", "p99.9", "max", "timeouts");
+    println!(
+        "{:<14} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8}",
+        "", "min", "median", "p99", "p99.9", "max", "timeouts"
+    );
     for (name, r) in [("busy-poll", &busy), ("event-driven", &event)] {
         println!(
             "{name:<14} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8}",
@@ -304,12 +310,14 @@ pub fn run(args: &IpcBenchArgs) -> Result<(), LaunchError> {
         "event_driven_ns": event.json(),
     });
     if let Some(path) = &args.report {
-        std::fs::write(path, serde_json::to_string_pretty(&json).expect("serialise") + "\n").map_err(
-            |e| LaunchError::Report {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            },
-        )?;
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&json).expect("serialise") + "\n",
+        )
+        .map_err(|e| LaunchError::Report {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
     }
     Ok(())
 }
@@ -321,7 +329,10 @@ mod tests {
     #[test]
     fn exact_percentiles_of_sorted_samples() {
         let r = RoundTrip::from_samples((1..=1000).rev().collect(), 2);
-        assert_eq!((r.min, r.p50, r.p99, r.p999, r.max), (1, 500, 990, 999, 1000));
+        assert_eq!(
+            (r.min, r.p50, r.p99, r.p999, r.max),
+            (1, 500, 990, 999, 1000)
+        );
         assert_eq!((r.count, r.timeouts), (1000, 2));
         assert_eq!(RoundTrip::from_samples(vec![], 0).p50, 0);
     }

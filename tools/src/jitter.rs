@@ -52,7 +52,9 @@ pub struct JitterArgs {
 }
 
 /// Bucket edges of the text histogram, us.
-const EDGES_US: [u64; 12] = [0, 10, 20, 50, 100, 200, 500, 1_000, 2_000, 5_000, 10_000, 20_000];
+const EDGES_US: [u64; 12] = [
+    0, 10, 20, 50, 100, 200, 500, 1_000, 2_000, 5_000, 10_000, 20_000,
+];
 
 fn bucket(us: u64) -> usize {
     EDGES_US.iter().rposition(|e| us >= *e).unwrap_or(0)
@@ -85,10 +87,17 @@ fn label(i: usize) -> String {
 /// Text histogram of two distributions side by side (log-width bars).
 pub fn text_histogram(a: &[u64; EDGES_US.len()], b: &[u64; EDGES_US.len()]) -> String {
     let bar = |n: u64| {
-        let w = if n == 0 { 0 } else { 1 + (n as f64).log10().floor() as usize * 4 };
+        let w = if n == 0 {
+            0
+        } else {
+            1 + (n as f64).log10().floor() as usize * 4
+        };
         "#".repeat(w.min(30))
     };
-    let mut s = format!("{:<17} {:>9} {:<31} {:>9}\n", "wake latency", "floor", "", "controller");
+    let mut s = format!(
+        "{:<17} {:>9} {:<31} {:>9}\n",
+        "wake latency", "floor", "", "controller"
+    );
     for i in 0..EDGES_US.len() {
         if a[i] == 0 && b[i] == 0 {
             continue;
@@ -191,7 +200,8 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
         Some(p) => p.clone(),
         None => launch::default_controller_for(&plant.name)?,
     };
-    let cfg = ControllerConfig::from_file(&ctrl_path).map_err(|e| LaunchError::File(e.to_string()))?;
+    let cfg =
+        ControllerConfig::from_file(&ctrl_path).map_err(|e| LaunchError::File(e.to_string()))?;
     let online = setup::online_cpus();
     let rt_cpu = cfg.rt.cpu.resolve(online);
     let req = RtRequest {
@@ -209,7 +219,10 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
     });
     eprintln!("jitter: floor, {} s ...", args.duration);
     let (floor_h, floor_rt) = floor(req, period_ns, args.duration);
-    eprintln!("jitter: controller (tools launch --mode realtime), {} s ...", args.duration);
+    eprintln!(
+        "jitter: controller (tools launch --mode realtime), {} s ...",
+        args.duration
+    );
     let la = LaunchArgs {
         mode: Mode::Realtime,
         duration: args.duration,
@@ -239,7 +252,9 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
                 .collect()
         })
         .unwrap_or_default();
-    let co = c["histograms"]["wake_latency_us"]["overflow"].as_u64().unwrap_or(0);
+    let co = c["histograms"]["wake_latency_us"]["overflow"]
+        .as_u64()
+        .unwrap_or(0);
     let row = |name: &str, f: f64, k: &str| {
         let cv = cs(k);
         format!(
@@ -253,9 +268,16 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
         "jitter: {} s per phase, period {} us, load: {}\nfloor real-time set-up: {floor_rt}\n\n",
         args.duration,
         period_ns / 1000,
-        if args.load { "CPU+memory hog on the other CPU(s)" } else { "none" }
+        if args.load {
+            "CPU+memory hog on the other CPU(s)"
+        } else {
+            "none"
+        }
     );
-    out += &format!("{:<6} {:>10} {:>12} {:>8}\n", "us", "floor", "controller", "ratio");
+    out += &format!(
+        "{:<6} {:>10} {:>12} {:>8}\n",
+        "us", "floor", "controller", "ratio"
+    );
     out += &row("min", fs.min as f64, "min");
     out += &row("p50", fs.p50 as f64, "p50");
     out += &row("p99", fs.p99 as f64, "p99");
@@ -288,12 +310,14 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
         "loop_allocations": c["loop_allocations"],
     });
     if let Some(path) = &args.report {
-        std::fs::write(path, serde_json::to_string_pretty(&json).expect("serialise") + "\n").map_err(
-            |e| LaunchError::Report {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            },
-        )?;
+        std::fs::write(
+            path,
+            serde_json::to_string_pretty(&json).expect("serialise") + "\n",
+        )
+        .map_err(|e| LaunchError::Report {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
     }
     Ok(())
 }

@@ -213,12 +213,24 @@ impl Tracking {
                 self.truth.pop_front();
             }
             let a = self.truth[0];
-            let b = if self.truth.len() > 1 { self.truth[1] } else { a };
+            let b = if self.truth.len() > 1 {
+                self.truth[1]
+            } else {
+                a
+            };
             for i in 0..self.n_axes {
                 let y = if a.0 == t {
                     a.1[i]
                 } else {
-                    hermite(a.0 as f64 * 1e-9, a.1[i], a.2[i], b.0 as f64 * 1e-9, b.1[i], b.2[i], t as f64 * 1e-9)
+                    hermite(
+                        a.0 as f64 * 1e-9,
+                        a.1[i],
+                        a.2[i],
+                        b.0 as f64 * 1e-9,
+                        b.1[i],
+                        b.2[i],
+                        t as f64 * 1e-9,
+                    )
                 };
                 let e = r[i] - y;
                 self.sumsq[i] += e * e;
@@ -232,7 +244,10 @@ impl Tracking {
     /// RMS error per axis.
     pub fn rms(&self) -> Vec<f64> {
         let n = self.samples.max(1) as f64;
-        self.sumsq[..self.n_axes].iter().map(|s| (s / n).sqrt()).collect()
+        self.sumsq[..self.n_axes]
+            .iter()
+            .map(|s| (s / n).sqrt())
+            .collect()
     }
 
     /// Largest error per axis.
@@ -306,7 +321,9 @@ fn pick(v: &serde_json::Value, keys: &[&str]) -> serde_json::Value {
 pub fn default_controller_for(name: &str) -> Result<PathBuf, ProcError> {
     procs::config_file("controller config", &format!("controller-{name}.toml")).or_else(|e| {
         match name.split_once('-') {
-            Some((base, _)) => procs::config_file("controller config", &format!("controller-{base}.toml")),
+            Some((base, _)) => {
+                procs::config_file("controller config", &format!("controller-{base}.toml"))
+            }
             None => Err(e),
         }
     })
@@ -314,7 +331,9 @@ pub fn default_controller_for(name: &str) -> Result<PathBuf, ProcError> {
 
 /// Run a launch; returns the report (also when a child failed, together
 /// with the error).
-pub fn launch(args: &LaunchArgs) -> Result<serde_json::Value, (Option<serde_json::Value>, LaunchError)> {
+pub fn launch(
+    args: &LaunchArgs,
+) -> Result<serde_json::Value, (Option<serde_json::Value>, LaunchError)> {
     let e = |x: LaunchError| (None, x);
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 86_400.0) {
         return Err(e(LaunchError::Flag {
@@ -334,12 +353,14 @@ pub fn launch(args: &LaunchArgs) -> Result<serde_json::Value, (Option<serde_json
         Some(p) => p.clone(),
         None => procs::config_file("plant description", "maps.toml").map_err(|x| e(x.into()))?,
     };
-    let plant = PlantDescription::from_file(&plant_path).map_err(|x| e(LaunchError::File(x.to_string())))?;
+    let plant = PlantDescription::from_file(&plant_path)
+        .map_err(|x| e(LaunchError::File(x.to_string())))?;
     let ctrl_path = match &args.controller {
         Some(p) => p.clone(),
         None => default_controller_for(&plant.name).map_err(|x| e(x.into()))?,
     };
-    let ctrl = ControllerConfig::from_file(&ctrl_path).map_err(|x| e(LaunchError::File(x.to_string())))?;
+    let ctrl =
+        ControllerConfig::from_file(&ctrl_path).map_err(|x| e(LaunchError::File(x.to_string())))?;
     let controller_bin = procs::binary("controller").map_err(|x| e(x.into()))?;
     let plant_bin = procs::binary("sim-plant").map_err(|x| e(x.into()))?;
 
@@ -393,7 +414,8 @@ pub fn launch(args: &LaunchArgs) -> Result<serde_json::Value, (Option<serde_json
         domain.to_string(),
     ];
     let started = Instant::now();
-    let mut ctrl_child = procs::spawn("controller", &controller_bin, &c_args).map_err(|x| e(x.into()))?;
+    let mut ctrl_child =
+        procs::spawn("controller", &controller_bin, &c_args).map_err(|x| e(x.into()))?;
     let mut plant_child = match procs::spawn("sim-plant", &plant_bin, &p_args) {
         Ok(c) => c,
         Err(x) => {
@@ -429,7 +451,17 @@ pub fn launch(args: &LaunchArgs) -> Result<serde_json::Value, (Option<serde_json
     let tracking = mon.join().unwrap_or_default();
     let _ = ipc::remove_domain_files(&domain);
 
-    let report = build_report(args, &domain, &plant, &plant_path, &ctrl_path, &c_done, &p_done, &tracking, wall_s);
+    let report = build_report(
+        args,
+        &domain,
+        &plant,
+        &plant_path,
+        &ctrl_path,
+        &c_done,
+        &p_done,
+        &tracking,
+        wall_s,
+    );
     let mut problems = Vec::new();
     for f in [&c_done, &p_done] {
         if f.code() != 0 {
@@ -534,7 +566,11 @@ pub fn summary(r: &serde_json::Value) -> String {
     let unit_shown = if unit == "m" { "nm" } else { unit };
     let rms: Vec<String> = r["tracking_rms"]
         .as_array()
-        .map(|a| a.iter().map(|v| format!("{:.2}", v.as_f64().unwrap_or(0.0) * scale)).collect())
+        .map(|a| {
+            a.iter()
+                .map(|v| format!("{:.2}", v.as_f64().unwrap_or(0.0) * scale))
+                .collect()
+        })
         .unwrap_or_default();
     format!(
         "launch: {} {} s, plant {}: {} ticks, {} overruns ({} missed ticks); wake latency p50 {} \

@@ -3,6 +3,7 @@
 #![deny(missing_docs)]
 
 pub mod bench_ipc;
+pub mod experiment;
 pub mod jitter;
 pub mod launch;
 pub mod plot;

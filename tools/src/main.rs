@@ -28,6 +28,11 @@ enum Command {
         #[command(subcommand)]
         which: BenchCommand,
     },
+    /// Run a study that reproduces a dissertation result.
+    Experiment {
+        #[command(subcommand)]
+        which: tools::experiment::ExperimentCommand,
+    },
     /// Write a demo figure (PNG and SVG) to check plotting works here.
     PlotDemo {
         /// Output directory.
@@ -51,6 +56,7 @@ fn main() -> ExitCode {
             which: BenchCommand::Ipc(a),
         } => tools::bench_ipc::run(&a).map_err(Into::into),
         Command::PlotDemo { dir } => plot_demo(&dir),
+        Command::Experiment { which } => tools::experiment::run(which),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -50,7 +50,6 @@ impl Outcome {
     pub fn acceptable(self) -> bool {
         !matches!(self, Outcome::Failed(_))
     }
-
 }
 
 impl fmt::Display for Outcome {
@@ -88,7 +87,6 @@ pub struct RtReport {
 }
 
 impl RtReport {
-
     /// True if nothing requested was refused.
     pub fn all_granted(&self) -> bool {
         self.lock_memory.acceptable() && self.sched_fifo.acceptable() && self.affinity.acceptable()
@@ -194,7 +192,8 @@ pub fn apply(req: &RtRequest) -> Result<RtReport, RtError> {
     let affinity = req.cpu.map_or(Outcome::Skipped, pin_to_cpu);
     let sched_fifo = req.fifo_priority.map_or(Outcome::Skipped, set_fifo);
     // SAFETY: PR_SET_TIMERSLACK takes one integer argument.
-    let timer_slack = Outcome::from_rc(unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) });
+    let timer_slack =
+        Outcome::from_rc(unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) });
     let prefaulted_stack_bytes = prefault_stack(req.prefault_stack_bytes);
     let report = RtReport {
         lock_memory,

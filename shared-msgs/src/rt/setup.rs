@@ -237,7 +237,7 @@ mod tests {
         })
         .unwrap_err();
         assert_eq!(e.report.affinity, Outcome::Failed(libc::EINVAL));
-        assert!(e.to_string().contains("errno 22"), "{e}");
+        assert!(std::format!("{e}").contains("errno 22"), "{e}");
     }
 
     #[test]

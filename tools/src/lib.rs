@@ -2,5 +2,9 @@
 //! tests and benches. Each subcommand lives in its own module.
 #![deny(missing_docs)]
 
+pub mod bench_ipc;
 pub mod experiment;
+pub mod jitter;
+pub mod launch;
 pub mod plot;
+pub mod procs;

@@ -7,7 +7,7 @@
 //! matrices of section 4.4, `y = H1 r + X1 x0`, `u = H2 r - R2`. The
 //! reference is down-sampled (section 4.6): it is the linear interpolation
 //! `r = S_d r~` of `nd` nodes `alpha` samples apart
-//! ([`qp::downsample`](crate::qp::downsample)); `alpha = 1` is the full
+//! ([`crate::qp::downsample`]); `alpha = 1` is the full
 //! horizon.
 //!
 //! # Decision variables: `[delta_tau; r]`
@@ -256,38 +256,11 @@ fn invalid(key: &'static str, value: impl ToString, allowed: impl ToString) -> C
     }
 }
 
-/// Stand-in for `qp::downsample` until the QP solver lands on main (same
-/// convention: knots at samples `0, alpha, 2 alpha, ...`).
-mod sd {
-    use nalgebra::DMatrix;
-    pub fn coarse_len(n_full: usize, alpha: usize) -> usize {
-        if n_full <= 1 || alpha <= 1 {
-            return n_full;
-        }
-        (n_full - 1).div_ceil(alpha) + 1
-    }
-    pub fn interpolation_matrix_channels(n: usize, alpha: usize, c: usize) -> DMatrix<f64> {
-        let nc = coarse_len(n, alpha);
-        let mut s = DMatrix::zeros(n * c, nc * c);
-        for i in 0..n {
-            let k = (i / alpha).min(nc - 1);
-            let t = (i - k * alpha) as f64 / alpha as f64;
-            for ch in 0..c {
-                if t == 0.0 || k + 1 >= nc {
-                    s[(i * c + ch, k * c + ch)] = 1.0;
-                } else {
-                    s[(i * c + ch, k * c + ch)] = 1.0 - t;
-                    s[(i * c + ch, (k + 1) * c + ch)] = t;
-                }
-            }
-        }
-        s
-    }
-}
-
-/// `S_d (x) I_channels` (time-major), the down-sampling operator.
+/// `S_d (x) I_channels` (time-major), the down-sampling operator of
+/// section 4.6.
 pub(crate) fn interpolation(n: usize, alpha: usize, channels: usize) -> DMatrix<f64> {
-    sd::interpolation_matrix_channels(n, alpha, channels)
+    crate::qp::downsample::interpolation_matrix_channels(n, alpha, channels)
+        .expect("n >= 1 and alpha >= 1 are validated")
 }
 
 fn no_tightening() -> Tightening {
@@ -313,7 +286,7 @@ impl ContourQp {
         let eps = spec.limits.contour;
         let n = spec.horizon_steps + 1;
         let alpha = spec.alpha;
-        let nd = sd::coarse_len(n, alpha);
+        let nd = crate::qp::downsample::coarse_len(n, alpha);
         let mut points: Vec<usize> = (0..alpha.min(n)).collect();
         points.extend((1..nd).map(|j| (j * alpha).min(n - 1)));
         points.dedup();

@@ -183,6 +183,9 @@ pub struct GovernorConfig {
     pub kind: String,
     /// `[governor.demo-path]`.
     pub demo_path: DemoPathConfig,
+    /// `[governor.contour-mpc]`: the chapter 4 contour MPC
+    /// (see [`crate::mpc::contour_governor`]).
+    pub contour_mpc: crate::mpc::contour_governor::ContourMpcConfig,
 }
 
 impl Default for GovernorConfig {
@@ -190,6 +193,7 @@ impl Default for GovernorConfig {
         Self {
             kind: "demo-path".into(),
             demo_path: DemoPathConfig::default(),
+            contour_mpc: Default::default(),
         }
     }
 }

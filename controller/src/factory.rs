@@ -50,7 +50,11 @@ pub type GovernorBuilder = fn(&BuildContext<'_>) -> Result<Box<dyn Governor>, Co
 pub const ESTIMATORS: &[(&str, EstimatorBuilder)] = &[("quantized", quantized)];
 
 /// Registered reference governors, by `governor.kind`.
-pub const GOVERNORS: &[(&str, GovernorBuilder)] = &[("demo-path", demo_path), ("hold", hold)];
+pub const GOVERNORS: &[(&str, GovernorBuilder)] = &[
+    ("demo-path", demo_path),
+    ("hold", hold),
+    ("contour-mpc", contour_mpc),
+];
 
 fn quantized(ctx: &BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError> {
     let res: Vec<f64> = ctx.plant.outputs.iter().map(|o| o.resolution).collect();
@@ -62,6 +66,31 @@ fn demo_path(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
         &ctx.config.governor.demo_path,
         ctx.plant,
     )?))
+}
+
+fn contour_mpc(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
+    use crate::mpc::contour_governor::{ContourMpcError, build};
+    // The MPC predicts the loop the daemon runs: this very PID.
+    let (ac, bc, cc, dc) = build_feedback(ctx)?.state_space();
+    let g = build(
+        &ctx.config.governor.contour_mpc,
+        ctx.plant,
+        (&ac, &bc, &cc, &dc),
+        ctx.period_s,
+    )
+    .map_err(|e| match e {
+        ContourMpcError::Invalid {
+            key,
+            value,
+            allowed,
+        } => invalid(format!("governor.contour-mpc.{key}"), value, allowed),
+        ContourMpcError::Contour(c) => invalid(
+            "governor.contour-mpc.contour",
+            c.to_string(),
+            "a preset name or a readable CSV of knots (contour-file)",
+        ),
+    })?;
+    Ok(g)
 }
 
 fn hold(_ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {

@@ -130,6 +130,11 @@ pub struct ContourQpSpec {
     pub tighten: bool,
     /// The plant outputs that span the contour plane (x, y).
     pub axes: [usize; 2],
+    /// Samples after the present constrained at the full rate before the
+    /// nodes take over (at most `alpha - 1`): the loop executes only the
+    /// first sample of each plan, so these must hold the bounds exactly
+    /// rather than through the nodes' interpolation.
+    pub dense_samples: usize,
 }
 
 /// The three slack variables.
@@ -161,11 +166,12 @@ pub struct TickInput {
 /// The contour QP: set-up data and per-tick assembly. Assembly writes into
 /// caller-owned matrices of any nalgebra storage and allocates nothing.
 ///
-/// State constraints are imposed at the *constraint points*: every sample
-/// of the first node interval (`1 .. alpha`, the samples the loop executes
-/// before the next plan; without them the plan keeps its first samples
-/// fast and "brakes" only on paper at the first node, re-planned every
-/// tick) and every node after it. Point 0 is the present.
+/// State constraints are imposed at the *constraint points*: the first
+/// `dense_samples` samples after the present, at the full rate, and every
+/// node after them. The loop executes only the first sample of every plan;
+/// constrained only at the nodes, the plan would keep its first samples
+/// fast and "brake" on paper at the first node, re-planned every tick.
+/// Point 0 is the present.
 #[derive(Clone, Debug)]
 pub struct ContourQp {
     spec: ContourQpSpec,
@@ -287,7 +293,8 @@ impl ContourQp {
         let n = spec.horizon_steps + 1;
         let alpha = spec.alpha;
         let nd = crate::qp::downsample::coarse_len(n, alpha);
-        let mut points: Vec<usize> = (0..alpha.min(n)).collect();
+        let dense = spec.dense_samples.min(alpha - 1).min(n - 1);
+        let mut points: Vec<usize> = (0..=dense).collect();
         points.extend((1..nd).map(|j| (j * alpha).min(n - 1)));
         points.dedup();
         let npts = points.len();
@@ -599,7 +606,7 @@ impl ContourQp {
     /// constrained themselves, the nodes after it stand for the samples
     /// around them (eq. 4.14).
     fn factor(&self, i: usize, family: f64) -> f64 {
-        if self.points[i] < self.spec.alpha {
+        if self.points[i] < self.spec.alpha.min(self.spec.dense_samples + 1) {
             1.0
         } else {
             family

@@ -24,9 +24,10 @@
 //! drive-bound = []             # u_max per input; [] = the plant's input limits
 //! f-max = 0.0                  # maximum feed, length unit / s; 0 = bounded by the velocity only
 //! horizon-s = 0.05             # prediction horizon (section 4.8: 0.05 s)
-//! downsample = 5               # alpha (section 4.7: 5 points)
+//! downsample = 13              # alpha; 13 gives section 4.7's 5 points over 50 steps
 //! tighten = true               # inter-sample tightening, eqs. 4.12-4.14
 //! axes = [0, 1]                # the plant outputs spanning the contour plane
+//! dense-samples = 2            # samples after the present constrained at the full rate
 //! [governor.contour-mpc.weights]
 //! end = 1.0                    # eq. 4.11
 //! smooth = 0.01
@@ -43,12 +44,14 @@
 //! [governor.contour-mpc.solver]
 //! max-iterations = 30
 //! deadline-us = 500            # per solve; 0 = none
-//! accept-tolerance = 1.0e-6    # largest violation of a (normalised) row to accept
+//! accept-tolerance = 1.0e-4    # largest violation of a (normalised) row to follow a plan
+//! start = "warm"               # "warm" (eq. 4.15), "cold", "naive-warm"
+//! tolerance = 1.0e-6           # feasibility and gap tolerance (rows are normalised)
 //! ```
 
 use std::path::PathBuf;
 
-use nalgebra::{DMatrix, DVectorView};
+use nalgebra::{Const, DMatrix, DVectorView, DefaultAllocator, Dim, Dyn, U0};
 use serde::Deserialize;
 use shared_msgs::MAX_AXES;
 use shared_msgs::plant::PlantDescription;
@@ -59,6 +62,7 @@ use super::prediction::ClosedLoop;
 use crate::contour::{ContourError, Spline, file, preset};
 use crate::estimator::Estimate;
 use crate::governor::{Governor, QpStats, Setpoint};
+use crate::qp::{Kkt, Problem, QpAllocator, Settings, Solver, Start, Status};
 
 /// `[governor.contour-mpc.weights]`.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -147,6 +151,54 @@ pub struct SolverConfig {
     /// Largest violation of a normalised constraint row (1 = the bound)
     /// for a solution to be followed.
     pub accept_tolerance: f64,
+    /// Start of every solve: `warm` (residual regulation, eq. 4.15),
+    /// `cold` or `naive-warm`.
+    pub start: StartConfig,
+    /// Feasibility and absolute gap tolerance of the solver (relative gap:
+    /// ten times this). The rows are normalised by their bounds, so 1e-6
+    /// is a millionth of each bound; CVXOPT's 1e-7 is past what the
+    /// reduced (eq. 4.16) system resolves on the full 50-step horizon,
+    /// where its dual residual stalls near 1e-7 relative.
+    pub tolerance: f64,
+}
+
+/// `solver.start`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StartConfig {
+    /// Residual regulation from the previous solution (eq. 4.15).
+    #[default]
+    Warm,
+    /// CVXOPT's cold start every tick.
+    Cold,
+    /// The previous solution as it is.
+    NaiveWarm,
+}
+
+impl SolverConfig {
+    /// The solver settings with the KKT method `kkt`.
+    pub fn settings(&self, kkt: Kkt) -> Settings {
+        Settings {
+            max_iter: self.max_iterations,
+            deadline_ns: (self.deadline_us > 0).then_some(self.deadline_us * 1000),
+            kkt,
+            feastol: self.tolerance,
+            abstol: self.tolerance,
+            reltol: 10.0 * self.tolerance,
+            ..Settings::default()
+        }
+    }
+}
+
+impl StartConfig {
+    /// The solver's start.
+    pub fn start(self) -> Start {
+        match self {
+            StartConfig::Warm => Start::Warm,
+            StartConfig::Cold => Start::Cold,
+            StartConfig::NaiveWarm => Start::NaiveWarm,
+        }
+    }
 }
 
 impl Default for SolverConfig {
@@ -154,7 +206,9 @@ impl Default for SolverConfig {
         Self {
             max_iterations: 30,
             deadline_us: 500,
-            accept_tolerance: 1e-6,
+            accept_tolerance: 1e-4,
+            start: StartConfig::Warm,
+            tolerance: 1e-6,
         }
     }
 }
@@ -187,6 +241,9 @@ pub struct ContourMpcConfig {
     pub tighten: bool,
     /// Plant outputs spanning the contour plane.
     pub axes: [usize; 2],
+    /// Samples after the present constrained at the full rate before the
+    /// down-sampled nodes take over.
+    pub dense_samples: usize,
     /// Objective weights.
     pub weights: WeightsConfig,
     /// Back-off from the bounds.
@@ -209,9 +266,10 @@ impl Default for ContourMpcConfig {
             drive_bound: Vec::new(),
             f_max: 0.0,
             horizon_s: 0.05,
-            downsample: 5,
+            downsample: 13,
             tighten: true,
             axes: [0, 1],
+            dense_samples: 2,
             weights: WeightsConfig::default(),
             margin: MarginConfig::default(),
             observer: ObserverConfig::default(),
@@ -291,6 +349,7 @@ impl ContourMpcConfig {
             ("observer.input-noise", self.observer.input_noise),
             ("observer.position-noise", self.observer.position_noise),
             ("solver.accept-tolerance", self.solver.accept_tolerance),
+            ("solver.tolerance", self.solver.tolerance),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(k, v, "a finite number > 0"));
@@ -332,6 +391,7 @@ impl ContourMpcConfig {
             },
             tighten: self.tighten,
             axes: self.axes,
+            dense_samples: self.dense_samples,
         })
     }
 
@@ -444,7 +504,7 @@ impl<B: ContourBackend> ContourMpc<B> {
     /// normalised row by more than `accept_tolerance` are refused.
     pub fn new(planner: ContourPlanner, mut backend: B, accept_tolerance: f64) -> Self {
         backend.init(&planner);
-        let p = planner.qp().spec().axes.iter().max().map_or(2, |a| a + 1);
+        let p = planner.outputs();
         Self {
             planner,
             backend,
@@ -474,12 +534,6 @@ impl<B: ContourBackend> ContourMpc<B> {
     /// What the planner decided last tick.
     pub fn last_output(&self) -> &PlanOutput {
         &self.last
-    }
-
-    /// Set how many plant outputs the estimate carries (default: up to the
-    /// highest contour axis).
-    pub fn set_outputs(&mut self, p: usize) {
-        self.p = p.clamp(1, MAX_AXES);
     }
 }
 
@@ -529,4 +583,156 @@ impl<B: ContourBackend> Governor for ContourMpc<B> {
         out.fallback = self.last.fallback && !self.planner.is_done();
         out.done = self.last.done;
     }
+}
+
+/// The QP solver of [`crate::qp`] as the contour MPC's backend: the problem
+/// and the whole workspace are allocated (boxed) in [`FixedQp::new`]; a
+/// solve allocates nothing. `Const` sizes for the shipped preset, `Dyn`
+/// otherwise (same code).
+#[derive(Debug)]
+pub struct FixedQp<N: Dim, M: Dim>
+where
+    DefaultAllocator: QpAllocator<N, M, U0>,
+{
+    problem: Box<Problem<N, M, U0>>,
+    solver: Box<Solver<N, M, U0>>,
+    start: Start,
+}
+
+impl<N: Dim, M: Dim> FixedQp<N, M>
+where
+    DefaultAllocator: QpAllocator<N, M, U0>,
+{
+    /// Solver for `n` variables and `m` rows with `settings`, starting
+    /// every solve from `start`.
+    pub fn new(
+        n: usize,
+        m: usize,
+        settings: Settings,
+        start: Start,
+    ) -> Result<Self, crate::qp::SettingsError> {
+        Ok(Self {
+            problem: Box::new(Problem::zeros(n, m, 0)?),
+            solver: Box::new(Solver::new(n, m, 0, settings)?),
+            start,
+        })
+    }
+
+    /// The problem of the last tick.
+    pub fn problem(&self) -> &Problem<N, M, U0> {
+        &self.problem
+    }
+}
+
+impl<N: Dim, M: Dim> ContourBackend for FixedQp<N, M>
+where
+    DefaultAllocator: QpAllocator<N, M, U0>,
+    Problem<N, M, U0>: Send,
+    Solver<N, M, U0>: Send,
+{
+    fn name(&self) -> &'static str {
+        "qp"
+    }
+
+    fn init(&mut self, planner: &ContourPlanner) {
+        let p = &mut *self.problem;
+        planner.qp().fill_constant(&mut p.Q, &mut p.G);
+    }
+
+    fn begin(&mut self, planner: &mut ContourPlanner, y: &[f64]) {
+        let p = &mut *self.problem;
+        planner.begin(y, &mut p.q, &mut p.G, &mut p.h);
+    }
+
+    fn solve(&mut self) -> SolveReport {
+        let info = self.solver.solve(&self.problem, self.start);
+        // A stopped solve (cap, deadline) returns its best iterate; it is
+        // followed only if it is feasible, which the violation tells.
+        let usable = matches!(
+            info.status,
+            Status::Solved | Status::MaxIterations | Status::Deadline
+        );
+        SolveReport {
+            status: info.status.code(),
+            solved: info.status.is_solved(),
+            iterations: info.iterations,
+            active: self.solver.active_count(),
+            solve_ns: info.solve_ns,
+            violation: if usable {
+                info.primal_residual
+            } else {
+                f64::INFINITY
+            },
+        }
+    }
+
+    fn solution(&self) -> &[f64] {
+        self.solver.x().as_slice()
+    }
+
+    fn forget(&mut self) {
+        self.solver.reset();
+    }
+}
+
+/// A contour MPC governor whatever its backend: the governor plus what
+/// tools want to look at.
+pub trait ContourGovernor: Governor {
+    /// The planner (formulation, plan, counters).
+    fn planner(&self) -> &ContourPlanner;
+    /// Report of the last solve.
+    fn last_report(&self) -> &SolveReport;
+    /// Name of the QP backend.
+    fn backend_name(&self) -> &'static str;
+}
+
+impl<B: ContourBackend> ContourGovernor for ContourMpc<B> {
+    fn planner(&self) -> &ContourPlanner {
+        &self.planner
+    }
+    fn last_report(&self) -> &SolveReport {
+        &self.last_report
+    }
+    fn backend_name(&self) -> &'static str {
+        self.backend.name()
+    }
+}
+
+/// Variables and rows of the MAPS preset's QP (horizon 0.05 s at 1 kHz,
+/// 5 nodes, 2 dense samples): compiled with fixed sizes.
+pub const PRESET_DIMS: (usize, usize) = (13, 78);
+
+/// The contour MPC on the fixed-size solver for `planner`: `Const` sizes
+/// when the QP has the preset's dimensions, `Dyn` otherwise.
+pub fn with_fixed_qp(
+    planner: ContourPlanner,
+    cfg: &SolverConfig,
+    kkt: Kkt,
+) -> Result<Box<dyn ContourGovernor>, crate::qp::SettingsError> {
+    let (n, m) = planner.qp().dims();
+    let settings = cfg.settings(kkt);
+    let start = cfg.start.start();
+    let tol = cfg.accept_tolerance;
+    Ok(if (n, m) == PRESET_DIMS {
+        let b = FixedQp::<Const<{ PRESET_DIMS.0 }>, Const<{ PRESET_DIMS.1 }>>::new(
+            n, m, settings, start,
+        )?;
+        Box::new(ContourMpc::new(planner, b, tol))
+    } else {
+        let b = FixedQp::<Dyn, Dyn>::new(n, m, settings, start)?;
+        Box::new(ContourMpc::new(planner, b, tol))
+    })
+}
+
+/// Build the daemon's contour MPC from its configuration: plant, feedback
+/// `(Ac, Bc, Cc, Dc)` of the loop and period.
+pub fn build(
+    cfg: &ContourMpcConfig,
+    plant: &PlantDescription,
+    feedback: (&DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>),
+    dt: f64,
+) -> Result<Box<dyn ContourGovernor>, ContourMpcError> {
+    let planner = cfg.planner(plant, feedback, dt)?;
+    with_fixed_qp(planner, &cfg.solver, Kkt::Reduced)
+        .map_err(|e| bad("solver", e, "valid solver settings"))
 }

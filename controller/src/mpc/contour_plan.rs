@@ -148,6 +148,11 @@ impl ContourPlanner {
         &self.qp
     }
 
+    /// Plant outputs the measurement carries.
+    pub fn outputs(&self) -> usize {
+        self.p
+    }
+
     /// The feed bound behind `tau_max`.
     pub fn feed_bound(&self) -> f64 {
         self.feed
@@ -445,17 +450,12 @@ mod tests {
         let mut xc = DVector::zeros(fb.0.nrows());
         let (mut emax, mut vmax, mut umax) = (0.0f64, 0.0f64, 0.0f64);
         let mut done = None;
-        let mut smax = [0.0f64; 3];
         let mut prev_y = cp * &xp;
         for k in 0..ticks {
             let y = cp * &xp;
             pl.begin(y.as_slice(), &mut q, &mut G, &mut h);
             let (status, z) = clarabel_solve(&Q, &q, &G, &h);
             let ok = status == clarabel::solver::SolverStatus::Solved;
-            let ns = z.len();
-            smax[0] = smax[0].max(z[ns - 3]);
-            smax[1] = smax[1].max(z[ns - 2]);
-            smax[2] = smax[2].max(z[ns - 1]);
             let out = pl.finish(if ok { Some(&z) } else { None });
             let r = DVector::from_column_slice(&out.reference[..2]);
             let e = &r - &y;
@@ -469,65 +469,41 @@ mod tests {
                 .max(((y[0] - prev_y[0]) / 1e-3).abs())
                 .max(((y[1] - prev_y[1]) / 1e-3).abs());
             umax = umax.max(u.abs().max());
-            if std::env::var("CONTOUR_TRACE2").is_ok() && (k < 120 || (k > 440 && k < 620)) {
-                eprintln!(
-                    "k {k} vx {:.4e} vy {:.4e} u {:.3e} tau {:.4} eps {:.2e}",
-                    (y[0] - prev_y[0]) / 1e-3,
-                    (y[1] - prev_y[1]) / 1e-3,
-                    u.abs().max(),
-                    out.tau,
-                    out.contour_error
-                );
-            }
-            if std::env::var("CONTOUR_TRACE").is_ok() && k % 50 == 0 {
-                eprintln!(
-                    "k {k} tau {:.4} eps {:.2e} v {:.3e} u {:.3e} tmax {:.4} fb {}",
-                    out.tau,
-                    out.contour_error,
-                    vmax,
-                    u.abs().max(),
-                    pl.tick_input().tau_max,
-                    out.fallback
-                );
-            }
             prev_y = y;
             if out.done && done.is_none() {
                 done = Some(k);
                 break;
             }
         }
-        eprintln!("max slacks {smax:?}");
         (done, emax, vmax, umax, pl.fallbacks())
     }
 
     #[test]
-    fn explore_maps() {
-        let lp = maps_loop();
-        {
-            let (ap, bp, cp, fb) = &lp;
-            let fbr = (&fb.0, &fb.1, &fb.2, &fb.3);
-            let l = ClosedLoop::new((ap, bp, cp), fbr);
-            let qp = ContourQp::new(test_spec(5), &l, fbr, &preset::diamond(5e-7)).unwrap();
-            eprintln!("tightening {:?}", qp.tightening_factors());
-        }
-        let mut spec = test_spec(5);
-        if let Ok(t) = std::env::var("TIGHTEN") {
-            spec.tighten = t == "1";
-        }
-        if let Ok(t) = std::env::var("RHO") {
-            spec.weights.slack_linear = t.parse().unwrap();
-        }
-        if let Ok(t) = std::env::var("ALPHA") {
-            spec.alpha = t.parse().unwrap();
-        }
-        let (done, e, v, u, fb) = run(&lp, spec, 0.5e-6, 8000);
-        eprintln!("maps: done {done:?} e {e:e} v {v:e} u {u} fallbacks {fb}");
-    }
-
-    #[test]
     fn short_closed_loop_run_respects_the_bounds() {
-        let (done, e, v, u, fb) = run(&test_loop(), test_spec(5), 0.1e-6, 3000);
-        eprintln!("done {done:?} e {e:e} v {v:e} u {u} fallbacks {fb}");
-        assert!(done.is_some());
+        // Exact model, no noise, Clarabel as the solver: the plan is
+        // executed as predicted, so every bound holds at every tick.
+        for (lp, alpha) in [(test_loop(), 5), (maps_loop(), 13)] {
+            let spec = test_spec(alpha);
+            let lim = spec.limits.clone();
+            let (done, e, v, u, fb) = run(&lp, spec, 0.1e-6, 4000);
+            assert!(done.is_some(), "alpha {alpha}: not finished");
+            assert!(e <= lim.contour, "alpha {alpha}: contour error {e:e}");
+            assert!(
+                v <= lim.velocity * (1.0 + 1e-6),
+                "alpha {alpha}: velocity {v:e}"
+            );
+            assert!(u <= lim.drive[0], "alpha {alpha}: drive {u}");
+            assert_eq!(fb, 0, "alpha {alpha}: fallbacks");
+            // Faster than the velocity limit allows on average: the feed is
+            // modulated, not just capped (a diamond side runs at sqrt(2)
+            // times the axis limit).
+            let length = preset::diamond(0.1e-6).length();
+            let cycle = done.unwrap() as f64 * 1e-3;
+            assert!(
+                length / cycle > 0.9 * lim.velocity,
+                "alpha {alpha}: mean feed {}",
+                length / cycle
+            );
+        }
     }
 }

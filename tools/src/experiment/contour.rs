@@ -28,22 +28,26 @@
 
 pub mod reference;
 pub mod sim;
+pub mod table41;
 
 use std::path::{Path, PathBuf};
 
-use controller::contour::{Point, Spline, file};
-use controller::governor::Governor;
-use controller::mpc::contour_governor::{ContourBackend, ContourMpc, ContourMpcConfig};
+use controller::config::ControllerConfig;
+use controller::contour::{Point, Spline};
+use controller::factory::{self, BuildContext};
+use controller::mpc::contour_governor::{ContourMpc, ContourMpcConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
 use shared_msgs::plant::PlantDescription;
 
 use crate::plot::{Figure, save_grid};
-use sim::{ConstantFeed, Evaluation, PidAxis, Trace, evaluate};
+use sim::{ConstantFeed, Evaluation, LoopParts, Trace, evaluate};
 
 /// Which QP solver the runs use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum SolverChoice {
+    /// The daemon's: the fixed-size interior-point solver, warm-started.
+    Qp,
     /// Clarabel, the offline reference (allocates; not real-time).
     Clarabel,
 }
@@ -75,8 +79,24 @@ pub struct Args {
     #[arg(long)]
     pub quick: bool,
     /// QP solver of the closed-loop runs.
-    #[arg(long, value_enum, default_value_t = SolverChoice::Clarabel)]
+    #[arg(long, value_enum, default_value_t = SolverChoice::Qp)]
     pub solver: SolverChoice,
+    /// Run only these parts (default: all).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub only: Vec<Part>,
+}
+
+/// The parts of the experiment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Part {
+    /// Nominal and mismatch runs, with the baseline.
+    Runs,
+    /// The `f_max` sweep.
+    Fmax,
+    /// The horizon sweep.
+    Horizon,
+    /// Table 4.1.
+    Table41,
 }
 
 /// An experiment could not run.
@@ -93,6 +113,14 @@ pub enum ExperimentError {
     /// The configuration is not usable.
     #[error(transparent)]
     Config(#[from] controller::mpc::contour_governor::ContourMpcError),
+    /// The controller configuration is not usable.
+    #[error("{path}: {source}")]
+    Controller {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        source: controller::config::ConfigError,
+    },
     /// The contour file is not usable.
     #[error(transparent)]
     Contour(#[from] controller::contour::ContourError),
@@ -121,45 +149,14 @@ fn input_err(path: &Path, reason: impl ToString) -> ExperimentError {
 pub struct Setup {
     /// The controller's plant model (the preset).
     pub model: PlantDescription,
-    /// Contour MPC settings.
-    pub mpc: ContourMpcConfig,
+    /// The controller configuration (governor forced to `contour-mpc`).
+    pub config: ControllerConfig,
+    /// Where it came from (for errors).
+    pub config_path: PathBuf,
     /// The contour.
     pub spline: Spline,
-    /// PID per axis.
-    pub pid: Vec<PidAxis>,
     /// Control period, ns.
     pub period_ns: u64,
-}
-
-#[derive(serde::Deserialize, Default)]
-#[serde(default)]
-struct ConfigFile {
-    #[serde(rename = "loop")]
-    loop_: Option<toml::Value>,
-    governor: Option<GovernorSection>,
-    feedback: Option<FeedbackSection>,
-}
-
-#[derive(serde::Deserialize, Default)]
-#[serde(default)]
-struct GovernorSection {
-    #[serde(rename = "contour-mpc")]
-    contour_mpc: Option<ContourMpcConfig>,
-}
-
-#[derive(serde::Deserialize, Default)]
-#[serde(default)]
-struct FeedbackSection {
-    axis: Vec<PidFile>,
-}
-
-#[derive(serde::Deserialize, Default)]
-#[serde(default, rename_all = "kebab-case")]
-struct PidFile {
-    kp: f64,
-    ki: f64,
-    kd: f64,
-    derivative_filter_s: f64,
 }
 
 impl Setup {
@@ -167,58 +164,55 @@ impl Setup {
     pub fn load(args: &Args) -> Result<Self, ExperimentError> {
         let model =
             PlantDescription::from_file(&args.plant).map_err(|e| input_err(&args.plant, e))?;
-        let text = std::fs::read_to_string(&args.config).map_err(|e| input_err(&args.config, e))?;
-        let cfg: ConfigFile = toml::from_str(&text).map_err(|e| input_err(&args.config, e))?;
-        let rate = cfg
-            .loop_
-            .as_ref()
-            .and_then(|l| l.get("rate-hz"))
-            .and_then(|v| v.as_float())
-            .unwrap_or(1000.0);
-        let mpc = cfg.governor.and_then(|g| g.contour_mpc).unwrap_or_default();
-        let axes = cfg.feedback.map(|f| f.axis).unwrap_or_default();
-        if axes.len() != model.model.p() {
-            return Err(input_err(
-                &args.config,
-                format!(
-                    "{} [[feedback.axis]] tables; plant {:?} has {} outputs",
-                    axes.len(),
-                    model.name,
-                    model.model.p()
-                ),
-            ));
+        let mut config =
+            ControllerConfig::from_file(&args.config).map_err(|e| input_err(&args.config, e))?;
+        config.governor.kind = "contour-mpc".into();
+        if let Some(c) = &args.contour {
+            config.governor.contour_mpc.contour_file = c.clone();
         }
-        if let Some(a) = axes.iter().position(|a| a.derivative_filter_s != 0.0) {
-            return Err(input_err(
-                &args.config,
-                format!(
-                    "feedback.axis[{a}].derivative-filter-s: the experiment's loop supports 0 only"
-                ),
-            ));
-        }
-        let pid = axes
-            .iter()
-            .map(|a| PidAxis {
-                kp: a.kp,
-                ki: a.ki,
-                kd: a.kd,
-            })
-            .collect();
-        let spline = match &args.contour {
-            Some(p) => file::from_csv_file(p)?,
-            None => mpc.spline()?,
-        };
+        let spline = config.governor.contour_mpc.spline()?;
         Ok(Self {
+            period_ns: config.loop_.period_ns(),
             model,
-            mpc,
+            config,
+            config_path: args.config.clone(),
             spline,
-            pid,
-            period_ns: (1e9 / rate).round() as u64,
         })
     }
 
     fn dt(&self) -> f64 {
         self.period_ns as f64 * 1e-9
+    }
+
+    /// The contour MPC settings.
+    pub fn mpc(&self) -> &ContourMpcConfig {
+        &self.config.governor.contour_mpc
+    }
+
+    /// Estimator, governor (built by `governor`) and PID of the daemon's
+    /// factory for `config`.
+    fn parts(
+        &self,
+        config: &ControllerConfig,
+        governor: impl FnOnce(
+            &BuildContext<'_>,
+        )
+            -> Result<Box<dyn controller::governor::Governor>, ExperimentError>,
+    ) -> Result<LoopParts, ExperimentError> {
+        let ctx = BuildContext {
+            config,
+            plant: &self.model,
+            period_s: self.dt(),
+        };
+        let err = |e| ExperimentError::Controller {
+            path: self.config_path.display().to_string(),
+            source: e,
+        };
+        Ok(LoopParts {
+            estimator: factory::build_estimator(&ctx).map_err(err)?,
+            governor: governor(&ctx)?,
+            pid: factory::build_feedback(&ctx).map_err(err)?,
+        })
     }
 }
 
@@ -250,7 +244,8 @@ pub fn mismatched(
     d
 }
 
-fn nominal_plant(model: &PlantDescription, seed: u64) -> PlantDescription {
+/// The nominal plant: the model itself, without noise or jitter.
+pub fn nominal_plant(model: &PlantDescription, seed: u64) -> PlantDescription {
     let mut d = model.clone();
     d.sim.position_noise = 0.0;
     d.sim.timestamp_jitter_ns = 0.0;
@@ -258,55 +253,104 @@ fn nominal_plant(model: &PlantDescription, seed: u64) -> PlantDescription {
     d
 }
 
-/// One contour-MPC run with the configured solver.
-fn run_mpc(
+/// One contour-MPC run with `mpc` settings on `plant`: the trace, the
+/// contour's translation, and the heap allocations counted in the ticks'
+/// `compute` after the first ten (0 unless the binary installs
+/// [`controller::alloc_count::CountingAllocator`]).
+pub fn run_mpc(
     setup: &Setup,
     mpc: &ContourMpcConfig,
     plant: &PlantDescription,
     solver: SolverChoice,
     bar: &ProgressBar,
-) -> Result<(Trace, Point), ExperimentError> {
-    let fb = sim::pid_state_space(&setup.pid, setup.dt());
-    let planner = mpc.planner_for(
-        &setup.spline,
-        &setup.model,
-        (&fb.0, &fb.1, &fb.2, &fb.3),
-        setup.dt(),
-    )?;
-    let tol = mpc.solver.accept_tolerance;
-    let mut gov: Box<dyn GovernorWithShift> = match solver {
+) -> Result<(Trace, Point, u64), ExperimentError> {
+    let mut config = setup.config.clone();
+    config.governor.contour_mpc = mpc.clone();
+    let path = setup.config_path.display().to_string();
+    let parts = setup.parts(&config, |ctx| match solver {
+        SolverChoice::Qp => factory::build_governor(ctx).map_err(|e| ExperimentError::Controller {
+            path: path.clone(),
+            source: e,
+        }),
         SolverChoice::Clarabel => {
+            let (ac, bc, cc, dc) = factory::build_feedback(ctx)
+                .map_err(|e| ExperimentError::Controller {
+                    path: path.clone(),
+                    source: e,
+                })?
+                .state_space();
+            let planner = mpc.planner(ctx.plant, (&ac, &bc, &cc, &dc), ctx.period_s)?;
             let backend = reference::ClarabelBackend::new(&planner);
-            Box::new(ContourMpc::new(planner, backend, tol))
+            Ok(Box::new(ContourMpc::new(
+                planner,
+                backend,
+                mpc.solver.accept_tolerance,
+            )))
+        }
+    })?;
+    let max_s = 8.0 * setup.spline.length() / mpc.velocity_bound + 2.0;
+    let mut tick = |_| bar.inc(1);
+    let mut allocations = 0;
+    let mut wrap = |k: u64, f: &mut dyn FnMut()| {
+        if k >= 10 {
+            allocations += controller::alloc_count::count_allocations(f).0;
+        } else {
+            f();
         }
     };
-    let max_s = 8.0 * setup.spline.length() / mpc.velocity_bound + 2.0;
-    let mut tick = || bar.inc(1);
-    let trace = sim::run(
+    let trace = sim::run_with(
         plant,
-        &setup.pid,
-        gov.as_governor(),
+        parts,
         setup.period_ns,
         max_s,
         0.05,
         &mut tick,
+        &mut wrap,
     );
-    Ok((trace, gov.shift()))
+    Ok((trace, sim::start_shift(plant, &setup.spline), allocations))
 }
 
-/// A contour MPC whatever its backend, with the translation it applied.
-trait GovernorWithShift {
-    fn as_governor(&mut self) -> &mut dyn Governor;
-    fn shift(&self) -> Point;
-}
-
-impl<B: ContourBackend + 'static> GovernorWithShift for ContourMpc<B> {
-    fn as_governor(&mut self) -> &mut dyn Governor {
-        self
-    }
-    fn shift(&self) -> Point {
-        self.planner().qp().shift()
-    }
+/// A contour-MPC run on the fixed-size solver (Dyn sizes) that records the
+/// QPs of ticks `[from, to)`.
+fn run_recorded(
+    setup: &Setup,
+    mpc: &ContourMpcConfig,
+    plant: &PlantDescription,
+    (from, to): (u64, u64),
+    max_s: f64,
+    bar: &ProgressBar,
+) -> Result<(Trace, Vec<controller::qp::DynProblem>), ExperimentError> {
+    let mut config = setup.config.clone();
+    config.governor.contour_mpc = mpc.clone();
+    let path = setup.config_path.display().to_string();
+    let mut list = None;
+    let parts = setup.parts(&config, |ctx| {
+        let (ac, bc, cc, dc) = factory::build_feedback(ctx)
+            .map_err(|e| ExperimentError::Controller {
+                path: path.clone(),
+                source: e,
+            })?
+            .state_space();
+        let planner = mpc.planner(ctx.plant, (&ac, &bc, &cc, &dc), ctx.period_s)?;
+        let settings = controller::qp::Settings {
+            deadline_ns: None,
+            ..mpc.solver.settings(controller::qp::Kkt::Reduced)
+        };
+        let (rec, l) =
+            table41::Recorder::new(&planner, settings, mpc.solver.start.start(), from, to);
+        list = Some(l);
+        Ok(Box::new(ContourMpc::new(
+            planner,
+            rec,
+            mpc.solver.accept_tolerance,
+        )))
+    })?;
+    let mut tick = |_| bar.inc(1);
+    let trace = sim::run(plant, parts, setup.period_ns, max_s, 0.05, &mut tick);
+    let problems = list
+        .map(|l| std::mem::take(&mut *l.lock().expect("not poisoned")))
+        .unwrap_or_default();
+    Ok((trace, problems))
 }
 
 /// Figures of one run, with the JSON keys of the issue.
@@ -352,7 +396,7 @@ pub struct Violations {
 }
 
 /// QP figures of a run.
-#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct QpSummary {
     /// Median iterations.
     pub iterations_median: f64,
@@ -364,6 +408,8 @@ pub struct QpSummary {
     pub solve_ns_max: u64,
     /// Ticks that followed the fallback plan.
     pub failures: usize,
+    /// Solves per solver status (`solved`, `max_iterations`, `deadline`, ...).
+    pub status: std::collections::BTreeMap<String, usize>,
 }
 
 /// Quantiles of a time series, ns.
@@ -444,6 +490,15 @@ pub fn summarise(trace: &Trace, mpc: &ContourMpcConfig, drive_bound: f64) -> Sum
             solve_ns_median: quantile(&ns, 0.5),
             solve_ns_max: solved.iter().map(|r| r.qp_ns).max().unwrap_or(0),
             failures: ticks.iter().filter(|r| r.fallback).count(),
+            status: {
+                let mut m = std::collections::BTreeMap::new();
+                for r in &solved {
+                    let name = controller::qp::Status::from_code(r.qp_status)
+                        .map_or("other", |s| s.name());
+                    *m.entry(name.to_string()).or_insert(0) += 1;
+                }
+                m
+            },
         },
         step_ns: quantiles(ticks.iter().map(|r| r.step_ns as f64).collect()),
         feed_max: fmax,
@@ -462,37 +517,35 @@ fn bar(len: u64, what: &str) -> ProgressBar {
     b
 }
 
-/// The largest constant feed keeping the contour, drive and velocity
-/// bounds on `plant`, by bisection; returns it with its run.
-fn baseline(
+/// The largest constant feed keeping the contour and drive bounds (and the
+/// velocity bound when `keep_velocity`) on `plant`, by bisection with
+/// `steps` halvings; returns it with its run and summary.
+pub fn baseline(
     setup: &Setup,
     plant: &PlantDescription,
     keep_velocity: bool,
     steps: usize,
     bar: &ProgressBar,
 ) -> (f64, Trace, Summary) {
-    let mpc = &setup.mpc;
+    let mpc = setup.mpc();
     let drive = plant
         .inputs
         .iter()
         .map(|i| i.limit)
         .fold(f64::INFINITY, f64::min);
+    let shift = sim::start_shift(plant, &setup.spline);
     let run_at = |feed: f64| {
-        let mut g = ConstantFeed::new(&setup.spline, feed);
+        let parts = setup
+            .parts(&setup.config, |_| {
+                Ok(Box::new(ConstantFeed::new(&setup.spline, feed)))
+            })
+            .expect("the configuration was built once already");
         let max_s = setup.spline.length() / feed + 1.0;
-        let mut tick = || bar.inc(1);
-        let mut t = sim::run(
-            plant,
-            &setup.pid,
-            &mut g,
-            setup.period_ns,
-            max_s,
-            0.05,
-            &mut tick,
-        );
+        let mut tick = |_| bar.inc(1);
+        let mut t = sim::run(plant, parts, setup.period_ns, max_s, 0.05, &mut tick);
         let eval = Evaluation {
             spline: &setup.spline,
-            shift: g.shift(),
+            shift,
             contour_bound: mpc.contour_bound,
         };
         evaluate(&mut t, &eval);
@@ -539,6 +592,13 @@ fn baseline(
 /// Run everything the issue asks for; print the headline figures.
 pub fn run(args: &Args) -> Result<(), ExperimentError> {
     let setup = Setup::load(args)?;
+    // Check the configuration builds before the long runs.
+    setup.parts(&setup.config, |ctx| {
+        factory::build_governor(ctx).map_err(|e| ExperimentError::Controller {
+            path: setup.config_path.display().to_string(),
+            source: e,
+        })
+    })?;
     let drive = setup
         .model
         .inputs
@@ -553,137 +613,145 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
         setup.model.sim.position_noise,
         args.seed,
     );
-    let expect = (setup.spline.length() / setup.mpc.velocity_bound / setup.dt()) as u64;
+    let expect = (setup.spline.length() / setup.mpc().velocity_bound / setup.dt()) as u64;
     let mut out = serde_json::Map::new();
 
-    // Nominal.
-    let b = bar(expect, "nominal");
-    let (mut t_nom, shift) = run_mpc(&setup, &setup.mpc, &nominal, args.solver, &b)?;
-    b.finish();
-    let eval = Evaluation {
+    let want = |p: Part| args.only.is_empty() || args.only.contains(&p);
+    let eval0 = Evaluation {
         spline: &setup.spline,
-        shift,
-        contour_bound: setup.mpc.contour_bound,
+        shift: sim::start_shift(&nominal, &setup.spline),
+        contour_bound: setup.mpc().contour_bound,
     };
-    evaluate(&mut t_nom, &eval);
-    let s_nom = summarise(&t_nom, &setup.mpc, drive);
-    for (k, v) in serde_json::to_value(&s_nom)
-        .expect("serialisable")
-        .as_object()
-        .expect("object")
-    {
-        out.insert(k.clone(), v.clone());
-    }
-
-    // Mismatch and noise.
-    let b = bar(expect, "mismatch + noise");
-    let (mut t_mis, shift_m) = run_mpc(&setup, &setup.mpc, &noisy, args.solver, &b)?;
-    b.finish();
-    evaluate(
-        &mut t_mis,
-        &Evaluation {
-            shift: shift_m,
-            ..eval.clone()
-        },
-    );
-    let s_mis = summarise(&t_mis, &setup.mpc, drive);
-    out.insert(
-        "mismatch".into(),
-        serde_json::to_value(&s_mis).expect("serialisable"),
-    );
-
-    // f_max sweep.
-    let mut fmax_runs = Vec::new();
-    let mut fmax_json = Vec::new();
-    for f in [0.85e-6, 0.425e-6] {
-        let mut cfg = setup.mpc.clone();
-        cfg.f_max = f;
-        let b = bar(expect * 2, &format!("f_max {:.3} um/s", f * 1e6));
-        let (mut t, sh) = run_mpc(&setup, &cfg, &nominal, args.solver, &b)?;
-        b.finish();
+    let finish = |t: &mut Trace, sh: Point, cfg: &ContourMpcConfig| {
         evaluate(
-            &mut t,
+            t,
             &Evaluation {
                 shift: sh,
-                ..eval.clone()
+                ..eval0.clone()
             },
         );
-        let s = summarise(&t, &cfg, drive);
-        fmax_json.push(json!({"f_max": f, "summary": s}));
-        fmax_runs.push((f, t));
-    }
-    out.insert("fmax_sweep".into(), Value::Array(fmax_json));
-
-    // Horizon sweep.
-    let (horizons, repeats): (Vec<f64>, u64) = if args.quick {
-        (vec![0.02, 0.05], 2)
-    } else {
-        (vec![0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1], 10)
+        summarise(t, cfg, drive)
     };
-    let mut sweep = Vec::new();
-    let b = bar(expect * horizons.len() as u64 * repeats, "horizon sweep");
-    for &hz in &horizons {
-        let mut cycles = Vec::new();
-        let mut errors = Vec::new();
-        let mut viol = 0;
-        for rep in 0..repeats {
-            let mut cfg = setup.mpc.clone();
-            cfg.horizon_s = hz;
-            let plant = mismatched(
-                &setup.model,
-                1.1,
-                1.1,
-                setup.model.sim.position_noise,
-                args.seed + 1000 + rep,
-            );
-            let (mut t, sh) = run_mpc(&setup, &cfg, &plant, args.solver, &b)?;
-            evaluate(
-                &mut t,
-                &Evaluation {
-                    shift: sh,
-                    ..eval.clone()
-                },
-            );
-            let s = summarise(&t, &cfg, drive);
-            cycles.push(s.cycle_time_s.unwrap_or(f64::NAN));
-            errors.push(s.max_contour_error);
-            viol += s.violations.contour + s.violations.velocity + s.violations.drive;
+    let mut runs = None;
+    if want(Part::Runs) {
+        let b = bar(expect, "nominal");
+        let (mut t_nom, shift, allocs) = run_mpc(&setup, setup.mpc(), &nominal, args.solver, &b)?;
+        b.finish();
+        let s_nom = finish(&mut t_nom, shift, setup.mpc());
+        out.insert("loop_allocations".into(), json!(allocs));
+        for (k, v) in serde_json::to_value(&s_nom)
+            .expect("serialisable")
+            .as_object()
+            .expect("object")
+        {
+            out.insert(k.clone(), v.clone());
         }
-        sweep.push(json!({
-            "horizon_s": hz,
-            "cycle_time_s": cycles,
-            "max_contour_error": errors,
-            "violations": viol,
-        }));
+        let b = bar(expect, "mismatch + noise");
+        let (mut t_mis, shift_m, _) = run_mpc(&setup, setup.mpc(), &noisy, args.solver, &b)?;
+        b.finish();
+        let s_mis = finish(&mut t_mis, shift_m, setup.mpc());
+        out.insert(
+            "mismatch".into(),
+            serde_json::to_value(&s_mis).expect("serialisable"),
+        );
+        let steps = if args.quick { 6 } else { 12 };
+        let b = bar(u64::MAX / 2, "constant-feed baseline");
+        let (feed, t_base, s_base) = baseline(&setup, &nominal, true, steps, &b);
+        let (feed_cd, _, s_cd) = baseline(&setup, &nominal, false, steps, &b);
+        b.finish_and_clear();
+        out.insert(
+            "baseline_constant_feed".into(),
+            json!({
+                "feed": feed,
+                "cycle_time_s": s_base.cycle_time_s,
+                "summary": s_base,
+                "limits": "contour error, drive and axis velocity",
+                "contour_and_drive_only": {"feed": feed_cd, "cycle_time_s": s_cd.cycle_time_s,
+                    "max_axis_velocity": s_cd.max_axis_velocity},
+            }),
+        );
+        print_headline(&s_nom, &s_mis, feed, &s_base, feed_cd, &s_cd);
+        runs = Some((t_nom, t_mis, t_base, shift));
     }
-    b.finish();
-    out.insert("horizon_sweep".into(), Value::Array(sweep.clone()));
 
-    // Constant-feed baseline.
-    let steps = if args.quick { 6 } else { 12 };
-    let b = bar(0, "constant-feed baseline");
-    b.set_length(u64::MAX / 2);
-    let (feed, t_base, s_base) = baseline(&setup, &nominal, true, steps, &b);
-    let (feed_cd, _, s_cd) = baseline(&setup, &nominal, false, steps, &b);
-    b.finish_and_clear();
-    out.insert(
-        "baseline_constant_feed".into(),
-        json!({
-            "feed": feed,
-            "cycle_time_s": s_base.cycle_time_s,
-            "summary": s_base,
-            "limits": "contour error, drive and axis velocity",
-            "contour_and_drive_only": {"feed": feed_cd, "cycle_time_s": s_cd.cycle_time_s,
-                "max_axis_velocity": s_cd.max_axis_velocity},
-        }),
-    );
+    let mut fmax_runs = Vec::new();
+    if want(Part::Fmax) {
+        let mut fmax_json = Vec::new();
+        for f in [0.85e-6, 0.425e-6] {
+            let mut cfg = setup.mpc().clone();
+            cfg.f_max = f;
+            let b = bar(expect * 2, &format!("f_max {:.3} um/s", f * 1e6));
+            let (mut t, sh, _) = run_mpc(&setup, &cfg, &nominal, args.solver, &b)?;
+            b.finish();
+            let s = finish(&mut t, sh, &cfg);
+            println!(
+                "f_max {:.3} um/s: cycle {}, max contour error {:.2} nm, max axis velocity {:.3} um/s, violations c/v/u {}/{}/{}",
+                f * 1e6,
+                fmt_opt(s.cycle_time_s),
+                s.max_contour_error * 1e9,
+                s.max_axis_velocity * 1e6,
+                s.violations.contour,
+                s.violations.velocity,
+                s.violations.drive
+            );
+            fmax_json.push(json!({"f_max": f, "summary": s}));
+            fmax_runs.push((f, t));
+        }
+        out.insert("fmax_sweep".into(), Value::Array(fmax_json));
+    }
 
-    print_headline(&s_nom, &s_mis, feed, &s_base, feed_cd, &s_cd);
+    let mut sweep = Vec::new();
+    if want(Part::Horizon) {
+        let (horizons, repeats): (Vec<f64>, u64) = if args.quick {
+            (vec![0.02, 0.05], 2)
+        } else {
+            (vec![0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1], 10)
+        };
+        let b = bar(expect * horizons.len() as u64 * repeats, "horizon sweep");
+        for &hz in &horizons {
+            let mut cycles = Vec::new();
+            let mut errors = Vec::new();
+            let mut viol = 0;
+            for rep in 0..repeats {
+                let mut cfg = setup.mpc().clone();
+                cfg.horizon_s = hz;
+                let plant = mismatched(
+                    &setup.model,
+                    1.1,
+                    1.1,
+                    setup.model.sim.position_noise,
+                    args.seed + 1000 + rep,
+                );
+                let (mut t, sh, _) = run_mpc(&setup, &cfg, &plant, args.solver, &b)?;
+                let s = finish(&mut t, sh, &cfg);
+                cycles.push(s.cycle_time_s.unwrap_or(f64::NAN));
+                errors.push(s.max_contour_error);
+                viol += s.violations.contour + s.violations.velocity + s.violations.drive;
+            }
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+            println!(
+                "horizon {hz:.3} s: cycle mean {:.3} s, max contour error mean {:.2} nm, violating ticks {viol} over {repeats} runs",
+                mean(&cycles),
+                mean(&errors) * 1e9
+            );
+            sweep.push(json!({
+                "horizon_s": hz,
+                "cycle_time_s": cycles,
+                "max_contour_error": errors,
+                "violations": viol,
+            }));
+        }
+        b.finish();
+        out.insert("horizon_sweep".into(), Value::Array(sweep.clone()));
+    }
+
+    if want(Part::Table41) {
+        let rows = table41_rows(&setup, &nominal, args.quick)?;
+        out.insert("table41".into(), Value::Array(rows));
+    }
 
     if let Some(dir) = &args.plots {
-        plots(
-            dir, &setup, &t_nom, &t_mis, &fmax_runs, &sweep, &t_base, shift,
-        )?;
+        plots(dir, &setup, runs.as_ref(), &fmax_runs, &sweep)?;
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&Value::Object(out)).expect("serialisable");
@@ -694,6 +762,142 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// Table 4.1 rebuilt (see [`table41`]).
+fn table41_rows(
+    setup: &Setup,
+    nominal: &PlantDescription,
+    quick: bool,
+) -> Result<Vec<Value>, ExperimentError> {
+    use controller::qp::{Kkt, Start};
+    let expect = (setup.spline.length() / setup.mpc().velocity_bound / setup.dt()) as u64;
+    // Down-sampled (the preset): every QP of the first seconds of the run.
+    let w5 = if quick { (300, 700) } else { (100, 2100) };
+    let b = bar(expect, "record QPs (alpha 5)");
+    let (_, p5) = run_recorded(
+        setup,
+        setup.mpc(),
+        nominal,
+        w5,
+        w5.1 as f64 * setup.dt(),
+        &b,
+    )?;
+    b.finish();
+    // Full 50-step horizon: a closed-loop run (its on-line figures are the
+    // last row) recording the QPs around the first corner.
+    let mut full = setup.mpc().clone();
+    full.downsample = 1;
+    full.dense_samples = 0;
+    let w1 = if quick { (470, 478) } else { (460, 500) };
+    let max_s = if quick {
+        0.5
+    } else {
+        8.0 * setup.spline.length() / full.velocity_bound + 2.0
+    };
+    let b = bar((max_s / setup.dt()) as u64, "full horizon (alpha 1)");
+    let (mut t1, p1) = run_recorded(setup, &full, nominal, w1, max_s, &b)?;
+    b.finish();
+    let shift = sim::start_shift(nominal, &setup.spline);
+    evaluate(
+        &mut t1,
+        &Evaluation {
+            spline: &setup.spline,
+            shift,
+            contour_bound: full.contour_bound,
+        },
+    );
+    let drive = setup
+        .model
+        .inputs
+        .iter()
+        .map(|i| i.limit)
+        .fold(f64::INFINITY, f64::min);
+    let s1 = summarise(&t1, &full, drive);
+    let (k_cold, k_warm) = if quick { (1, 3) } else { (4, 12) };
+    let st = setup.mpc().solver.settings(Kkt::Reduced);
+    let timings = [
+        (
+            "primal-dual, full KKT, cold (50-step horizon)",
+            0.0088,
+            table41::time_sequence(&p1[..k_cold.min(p1.len())], st, Kkt::Full, Start::Cold),
+            1,
+        ),
+        (
+            "+ warm start (residual regulation)",
+            0.088,
+            table41::time_sequence(&p1[..k_warm.min(p1.len())], st, Kkt::Full, Start::Warm),
+            1,
+        ),
+        (
+            "+ analytic (reduced) inversion",
+            1.0,
+            table41::time_sequence(&p1, st, Kkt::Reduced, Start::Warm),
+            1,
+        ),
+        (
+            "+ down-sampling (alpha 5)",
+            1000.0,
+            table41::time_sequence(&p5, st, Kkt::Reduced, Start::Warm),
+            setup.mpc().downsample,
+        ),
+    ];
+    let (n1, m1, _) = p1[0].dims();
+    let (n5, m5, _) = p5[0].dims();
+    let mut rows = Vec::new();
+    println!(
+        "Table 4.1 (solves per second on this machine; dissertation: LabVIEW RT, 2.4 GHz dual core)"
+    );
+    println!(
+        "{:52} {:>12} {:>12} {:>8} {:>10} {:>9}",
+        "solver", "hz", "dissertation", "ratio", "iterations", "problems"
+    );
+    for (name, diss, t, alpha) in &timings {
+        let (n, m) = if *alpha == 1 { (n1, m1) } else { (n5, m5) };
+        println!(
+            "{name:52} {:>12.4} {:>12} {:>8.1} {:>10} {:>9}",
+            t.hz,
+            diss,
+            t.hz / diss,
+            t.iterations_median,
+            t.problems
+        );
+        rows.push(json!({
+            "solver": name, "hz": t.hz, "dissertation_hz": diss, "ratio": t.hz / diss,
+            "timing": t, "variables": n, "rows": m, "alpha": alpha,
+        }));
+    }
+    // On line: the full horizon in the 1 kHz loop.
+    let ns: Vec<f64> = t1
+        .ticks
+        .iter()
+        .filter(|r| r.qp_status != 0)
+        .map(|r| r.qp_ns as f64)
+        .collect();
+    let q = quantiles(ns);
+    let step = quantiles(t1.ticks.iter().map(|r| r.step_ns as f64).collect());
+    println!(
+        "{:52} {:>12.4} {:>12} {:>8} {:>10} {:>9}   (in the loop: solve p50 {:.0} us, p99.9 {:.0} us; tick compute p99.9 {:.0} us; fallbacks {}; cycle {})",
+        "full 50-step horizon, ws + ai, in the 1 kHz loop",
+        1e9 / q.p50,
+        "-",
+        "-",
+        s1.qp.iterations_median,
+        t1.ticks.len(),
+        q.p50 * 1e-3,
+        q.p999 * 1e-3,
+        step.p999 * 1e-3,
+        s1.qp.failures,
+        fmt_opt(s1.cycle_time_s)
+    );
+    rows.push(json!({
+        "solver": "full 50-step horizon, warm start and reduced inversion, on line in the 1 kHz loop",
+        "hz": 1e9 / q.p50,
+        "solve_ns": q, "step_ns": step, "variables": n1, "rows": m1, "alpha": 1,
+        "fallbacks": s1.qp.failures, "cycle_time_s": s1.cycle_time_s,
+        "fits_in_tick": step.p999 < setup.period_ns as f64,
+    }));
+    Ok(rows)
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
@@ -726,6 +930,7 @@ fn print_headline(
             s.qp.solve_ns_max as f64 * 1e-3,
             s.qp.failures,
         );
+        println!("{:18} solver status {:?}", "", s.qp.status);
     };
     line("nominal", nom);
     line("mismatch + noise", mis);
@@ -764,17 +969,30 @@ fn series(trace: &Trace, f: impl Fn(&sim::TickRecord) -> f64) -> (Vec<f64>, Vec<
 fn plots(
     dir: &Path,
     setup: &Setup,
-    nom: &Trace,
-    mis: &Trace,
+    runs: Option<&(Trace, Trace, Trace, Point)>,
     fmax: &[(f64, Trace)],
     sweep: &[Value],
+) -> Result<(), ExperimentError> {
+    if let Some((nom, mis, base, shift)) = runs {
+        plot_runs(dir, setup, nom, mis, base, *shift)?;
+    }
+    plot_sweeps(dir, setup, fmax, sweep, runs.map(|r| (&r.0, &r.2)))?;
+    println!("wrote plots to {}", dir.display());
+    Ok(())
+}
+
+fn plot_runs(
+    dir: &Path,
+    setup: &Setup,
+    nom: &Trace,
+    mis: &Trace,
     base: &Trace,
     shift: Point,
 ) -> Result<(), ExperimentError> {
     let nm = 1e9;
     let um = 1e6;
-    let eps = setup.mpc.contour_bound;
-    let vb = setup.mpc.velocity_bound;
+    let eps = setup.mpc().contour_bound;
+    let vb = setup.mpc().velocity_bound;
     // Contour and its +-eps offsets, in um.
     let n = 4000;
     let mut cx = Vec::with_capacity(n);
@@ -916,6 +1134,21 @@ fn plots(
         .step("contour, mismatch", &tb, &cb)
         .step("velocity, mismatch", &tb, &vb2)
         .save(dir, "fig4_10_active")?;
+    let _ = base;
+    Ok(())
+}
+
+fn plot_sweeps(
+    dir: &Path,
+    setup: &Setup,
+    fmax: &[(f64, Trace)],
+    sweep: &[Value],
+    nom_base: Option<(&Trace, &Trace)>,
+) -> Result<(), ExperimentError> {
+    let nm = 1e9;
+    let um = 1e6;
+    let eps = setup.mpc().contour_bound;
+    let vb = setup.mpc().velocity_bound;
     // Figures 4.11-4.12: f_max.
     let mut f11 = Vec::new();
     let mut f12 = Figure::new("Fig. 4.12: feed for two f_max")
@@ -943,16 +1176,25 @@ fn plots(
         );
         f12 = f12.line(format!("f_max = {:.3} um/s", f * um), &ts, &feed);
     }
-    save_grid(&f11, 2, dir, "fig4_11_fmax")?;
-    let (tn, fnom) = series(nom, |r| {
-        (r.vel[0] * r.vel[0] + r.vel[1] * r.vel[1]).sqrt() * um
-    });
-    let (tbs, fb) = series(base, |r| {
-        (r.vel[0] * r.vel[0] + r.vel[1] * r.vel[1]).sqrt() * um
-    });
-    f12.line("no f_max (velocity bound)", &tn, &fnom)
-        .line("constant-feed baseline", &tbs, &fb)
-        .save(dir, "fig4_12_feed")?;
+    if !fmax.is_empty() {
+        save_grid(&f11, 2, dir, "fig4_11_fmax")?;
+    }
+    if let Some((nom, base)) = nom_base {
+        let speed = |r: &sim::TickRecord| (r.vel[0] * r.vel[0] + r.vel[1] * r.vel[1]).sqrt() * um;
+        let (tn, fnom) = series(nom, speed);
+        let (tbs, fb) = series(base, speed);
+        f12 = f12.line("no f_max (velocity bound)", &tn, &fnom).line(
+            "constant-feed baseline",
+            &tbs,
+            &fb,
+        );
+    }
+    if !fmax.is_empty() || nom_base.is_some() {
+        f12.save(dir, "fig4_12_feed")?;
+    }
+    if sweep.is_empty() {
+        return Ok(());
+    }
     // Figure 4.13: horizon.
     let mut hs = Vec::new();
     let mut cyc = Vec::new();
@@ -986,6 +1228,5 @@ fn plots(
         dir,
         "fig4_13_horizon",
     )?;
-    println!("wrote plots to {}", dir.display());
     Ok(())
 }

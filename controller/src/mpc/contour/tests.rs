@@ -114,6 +114,7 @@ pub(crate) fn test_spec(alpha: usize) -> ContourQpSpec {
         weights: ContourWeights::default(),
         tighten: true,
         axes: [0, 1],
+        dense_samples: 4,
     }
 }
 

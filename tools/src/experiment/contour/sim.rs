@@ -1,67 +1,23 @@
-//! In-process lockstep runs of the daemon's loop on the real sim-plant code:
-//! encoder frames -> estimator -> reference governor -> PID -> clamp ->
-//! plant, one control period per tick, with the true state recorded for
-//! evaluation. Deterministic: the plant's noise and jitter streams come from
-//! its `sim.seed`.
+//! In-process lockstep runs of the daemon's own tick
+//! ([`controller::daemon::core::ControlCore`]: frame intake, estimator,
+//! reference governor, PID, clamp) on the real sim-plant code, one control
+//! period per tick, with the true state recorded for evaluation.
+//! Deterministic: the plant's noise and jitter streams come from its
+//! `sim.seed`.
 
 use std::time::Instant;
 
 use controller::contour::{Point, Spline, error::nearest};
-use controller::estimator::{EdgeBatch, Estimate, Estimator, Quantized};
+use controller::daemon::core::ControlCore;
+use controller::estimator::{Estimate, Estimator};
+use controller::feedback::Pid;
 use controller::governor::{Governor, Setpoint};
 use shared_msgs::plant::PlantDescription;
-use shared_msgs::{EncoderFrame, MAX_AXES, PlantTruth};
+use shared_msgs::{
+    ActuatorCommand, EncoderFrame, Header, MAX_AXES, PlantTruth, Source, Telemetry, frame_flags,
+    status_bits,
+};
 use sim_plant::Plant;
-
-/// Gains of one PID axis, the daemon's law (`controller::feedback`):
-/// `i += T e`, `d = b (e - e_prev)` (no filter), `u = kp e + ki i + d`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PidAxis {
-    /// Proportional gain.
-    pub kp: f64,
-    /// Integral gain (per second).
-    pub ki: f64,
-    /// Derivative gain (seconds).
-    pub kd: f64,
-}
-
-/// The per-axis PID in discrete state-space form `(Ac, Bc, Cc, Dc)`, states
-/// `[i, d, e_prev]` per axis, exactly as the loop runs it.
-pub fn pid_state_space(
-    axes: &[PidAxis],
-    t: f64,
-) -> (
-    nalgebra::DMatrix<f64>,
-    nalgebra::DMatrix<f64>,
-    nalgebra::DMatrix<f64>,
-    nalgebra::DMatrix<f64>,
-) {
-    use nalgebra::DMatrix;
-    let n = axes.len();
-    let mut ac = DMatrix::zeros(3 * n, 3 * n);
-    let mut bc = DMatrix::zeros(3 * n, n);
-    let mut cc = DMatrix::zeros(n, 3 * n);
-    let mut dc = DMatrix::zeros(n, n);
-    for (k, ax) in axes.iter().enumerate() {
-        let s = 3 * k;
-        let b = ax.kd / t;
-        ac[(s, s)] = 1.0;
-        ac[(s + 1, s + 2)] = -b;
-        bc[(s, k)] = t;
-        bc[(s + 1, k)] = b;
-        bc[(s + 2, k)] = 1.0;
-        cc[(k, s)] = ax.ki;
-        cc[(k, s + 2)] = -b;
-        dc[(k, k)] = ax.kp + ax.ki * t + b;
-    }
-    (ac, bc, cc, dc)
-}
-
-#[derive(Clone, Copy, Debug, Default)]
-struct PidState {
-    i: f64,
-    e_prev: f64,
-}
 
 /// One tick's record.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -85,6 +41,8 @@ pub struct TickRecord {
     pub contour_error: f64,
     /// Path parameter the governor reports.
     pub tau: f64,
+    /// Contour error the governor reports (eq. 4.8 on its measurement).
+    pub governor_contour_error: f64,
     /// QP status code, iterations, solve time.
     pub qp_status: u32,
     /// Iterations.
@@ -120,39 +78,76 @@ pub struct Evaluation<'a> {
     pub contour_bound: f64,
 }
 
-/// Run the loop on `plant` with `governor` until the governor reports the
-/// contour done (plus `settle_s`) or `max_s` of simulated time. The contour
-/// axes are outputs 0 and 1. `progress` is called once per tick.
+/// The loop's parts for one run.
+pub struct LoopParts {
+    /// The estimator.
+    pub estimator: Box<dyn Estimator>,
+    /// The reference governor.
+    pub governor: Box<dyn Governor>,
+    /// The feedback law.
+    pub pid: Pid,
+}
+
+impl std::fmt::Debug for LoopParts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LoopParts")
+            .field("estimator", &self.estimator.name())
+            .field("governor", &self.governor.name())
+            .finish_non_exhaustive()
+    }
+}
+
+/// Run the daemon's tick on `plant` until the governor reports the contour
+/// done (plus `settle_s`) or `max_s` of simulated time. The contour axes are
+/// outputs 0 and 1. `per_tick` sees the core after every tick (progress,
+/// allocation counting).
 pub fn run(
     plant_desc: &PlantDescription,
-    pid: &[PidAxis],
-    governor: &mut dyn Governor,
+    parts: LoopParts,
     period_ns: u64,
     max_s: f64,
     settle_s: f64,
-    progress: &mut dyn FnMut(),
+    per_tick: &mut dyn FnMut(u64),
+) -> Trace {
+    run_with(
+        plant_desc,
+        parts,
+        period_ns,
+        max_s,
+        settle_s,
+        per_tick,
+        &mut |_, f| f(),
+    )
+}
+
+/// [`run`] with `wrap` around every tick's `compute` (e.g. to count its
+/// allocations): `wrap(tick, compute)`.
+pub fn run_with(
+    plant_desc: &PlantDescription,
+    parts: LoopParts,
+    period_ns: u64,
+    max_s: f64,
+    settle_s: f64,
+    per_tick: &mut dyn FnMut(u64),
+    wrap: &mut dyn FnMut(u64, &mut dyn FnMut()),
 ) -> Trace {
     let (_, m, p) = plant_desc.dims();
+    let n = m.min(p);
     let mut plant = Plant::new(plant_desc).expect("validated plant description");
     let res: Vec<f64> = plant_desc.outputs.iter().map(|o| o.resolution).collect();
     let limit: Vec<f64> = plant_desc.inputs.iter().map(|i| i.limit).collect();
-    let mut estimator = Quantized::new(&res);
+    let mut core = ControlCore::new(
+        n,
+        period_ns,
+        &res,
+        &limit,
+        parts.estimator,
+        parts.governor,
+        parts.pid,
+    );
     let mut frame = EncoderFrame::default();
-    let mut batch = EdgeBatch {
-        n_axes: p,
-        ..Default::default()
-    };
-    plant.advance_to(0, &mut frame);
-    let counts: Vec<i64> = frame.axes[..p].iter().map(|a| a.count).collect();
-    estimator.reset(0, &counts);
-    let mut est = Estimate::default();
-    for i in 0..p {
-        est.position[i] = counts[i] as f64 * res[i];
-        batch.counts[i] = counts[i];
-    }
-    governor.reset(0, &est);
-    let mut pid_state = [PidState::default(); MAX_AXES];
-    let mut sp = Setpoint::default();
+    let mut cmd = ActuatorCommand::default();
+    let mut tel = Telemetry::default();
     let mut truth = PlantTruth::default();
     let dt = period_ns as f64 * 1e-9;
     let max_ticks = (max_s / dt).ceil() as u64;
@@ -161,45 +156,21 @@ pub fn run(
     let mut settle_until = None;
     for k in 0..max_ticks {
         let t_ns = k * period_ns;
-        if k > 0 {
-            for a in frame.axes.iter_mut() {
-                a.clear_edges();
-            }
-            plant.advance_to(t_ns, &mut frame);
-            batch.clear();
-            for i in 0..p {
-                for e in frame.axes[i].edges() {
-                    batch.push(i, *e);
-                }
-                batch.counts[i] = frame.axes[i].count;
-            }
-            batch.frame_t_ns = t_ns;
+        for a in frame.axes.iter_mut() {
+            a.clear_edges();
         }
+        plant.advance_to(t_ns, &mut frame);
+        frame.header = Header::new(Source::SimPlant, k, t_ns);
+        frame.flags = frame_flags::LOCKSTEP;
+        frame.command_seq = if k == 0 { u64::MAX } else { k - 1 };
+        // A frame the core refuses shows as a missing tick below.
+        let _ = core.ingest(&frame);
         plant.truth(&mut truth);
-        estimator.update(t_ns, &batch, &mut est);
         let t0 = Instant::now();
-        governor.step(k, t_ns, &est, &mut sp);
+        wrap(k, &mut || core.compute(k, t_ns, t_ns, &mut cmd, &mut tel));
         let step_ns = t0.elapsed().as_nanos() as u64;
-        let mut u = [0.0; MAX_AXES];
-        let mut saturated = false;
-        for i in 0..m.min(p) {
-            let e = sp.position[i] - est.position[i];
-            let g = &pid[i];
-            let s = &mut pid_state[i];
-            s.i += dt * e;
-            let d = g.kd / dt * (e - s.e_prev);
-            s.e_prev = e;
-            let raw = g.kp * e + g.ki * s.i + d + sp.feedforward[i];
-            let v = if raw.is_finite() {
-                raw.clamp(-limit[i], limit[i])
-            } else {
-                0.0
-            };
-            saturated |= v != raw;
-            u[i] = v;
-        }
-        plant.set_input(&u[..m]);
-        estimator.apply_input(t_ns, &u[..m]);
+        plant.set_input(cmd.voltage());
+        core.after_publish(t_ns);
         let pos = [truth.y[0], truth.y[1]];
         let vel_avg = if k == 0 {
             [0.0; 2]
@@ -207,24 +178,27 @@ pub fn run(
             [(pos[0] - prev_pos[0]) / dt, (pos[1] - prev_pos[1]) / dt]
         };
         prev_pos = pos;
+        let mut drive = [0.0; MAX_AXES];
+        drive[..m].copy_from_slice(&cmd.voltage()[..m]);
         trace.ticks.push(TickRecord {
             t: k as f64 * dt,
             pos,
             vel: [truth.v[0], truth.v[1]],
             vel_avg,
-            reference: [sp.position[0], sp.position[1]],
-            drive: u,
-            saturated,
+            reference: [tel.reference[0], tel.reference[1]],
+            drive,
+            saturated: tel.status & status_bits::SATURATED != 0,
             contour_error: 0.0,
-            tau: sp.path_param,
-            qp_status: sp.qp.status,
-            qp_iterations: sp.qp.iterations,
-            qp_ns: sp.qp.solve_ns,
+            tau: tel.path_param,
+            governor_contour_error: tel.contour_error,
+            qp_status: tel.qp_status,
+            qp_iterations: tel.qp_iterations,
+            qp_ns: tel.qp_solve_ns,
             step_ns,
-            fallback: sp.fallback,
+            fallback: tel.status & status_bits::QP_FALLBACK != 0,
         });
-        progress();
-        if trace.done_s.is_none() && sp.done {
+        per_tick(k);
+        if trace.done_s.is_none() && tel.status & status_bits::DONE != 0 {
             trace.done_s = Some(k as f64 * dt);
             settle_until = Some(k + (settle_s / dt).ceil() as u64);
         }
@@ -233,6 +207,20 @@ pub fn run(
         }
     }
     trace
+}
+
+/// Where a relative contour starts: the first estimate (counts times
+/// resolution) of a plant at its initial state, minus `S(0)`. This is the
+/// translation the contour MPC and the baseline apply at their reset.
+pub fn start_shift(plant_desc: &PlantDescription, spline: &Spline) -> Point {
+    let mut plant = Plant::new(plant_desc).expect("validated plant description");
+    let mut frame = EncoderFrame::default();
+    plant.advance_to(0, &mut frame);
+    let res = |i: usize| plant_desc.outputs[i].resolution;
+    Point::new(
+        frame.axes[0].count as f64 * res(0),
+        frame.axes[1].count as f64 * res(1),
+    ) - spline.point(0.0)
 }
 
 /// Fill the exact contour errors and the cycle time of `trace`.

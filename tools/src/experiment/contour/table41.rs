@@ -1,0 +1,136 @@
+//! Table 4.1 rebuilt: solves per second of the nominal run's QPs, by solver
+//! variant. The QPs are recorded from closed-loop runs (the full 50-step
+//! horizon and the down-sampled one) and re-solved offline in the order the
+//! loop met them, so warm starts see the same sequence as on line.
+
+use std::sync::{Arc, Mutex};
+
+use controller::mpc::contour_governor::{ContourBackend, FixedQp, SolveReport};
+use controller::mpc::contour_plan::ContourPlanner;
+use controller::qp::{DynProblem, DynSolver, Kkt, Settings, Start, Status};
+use nalgebra::Dyn;
+
+/// A [`FixedQp`] that also keeps a copy of the problems of the ticks in
+/// `[from, to)` (allocates: tools only).
+#[derive(Debug)]
+pub struct Recorder {
+    inner: FixedQp<Dyn, Dyn>,
+    from: u64,
+    to: u64,
+    tick: u64,
+    problems: Arc<Mutex<Vec<DynProblem>>>,
+}
+
+impl Recorder {
+    /// Record ticks `[from, to)` of a solver built with `settings` into
+    /// the returned list (in tick order).
+    pub fn new(
+        planner: &ContourPlanner,
+        settings: Settings,
+        start: Start,
+        from: u64,
+        to: u64,
+    ) -> (Self, Arc<Mutex<Vec<DynProblem>>>) {
+        let (n, m) = planner.qp().dims();
+        let problems = Arc::new(Mutex::new(Vec::new()));
+        (
+            Self {
+                inner: FixedQp::new(n, m, settings, start).expect("valid settings"),
+                from,
+                to,
+                tick: 0,
+                problems: problems.clone(),
+            },
+            problems,
+        )
+    }
+}
+
+impl ContourBackend for Recorder {
+    fn name(&self) -> &'static str {
+        "qp (recording)"
+    }
+    fn init(&mut self, planner: &ContourPlanner) {
+        self.inner.init(planner);
+    }
+    fn begin(&mut self, planner: &mut ContourPlanner, y: &[f64]) {
+        self.inner.begin(planner, y);
+        if (self.from..self.to).contains(&self.tick) {
+            let p = DynProblem::try_from_problem(self.inner.problem()).expect("Dyn sizes fit");
+            self.problems.lock().expect("not poisoned").push(p);
+        }
+        self.tick += 1;
+    }
+    fn solve(&mut self) -> SolveReport {
+        self.inner.solve()
+    }
+    fn solution(&self) -> &[f64] {
+        self.inner.solution()
+    }
+    fn forget(&mut self) {
+        self.inner.forget();
+    }
+}
+
+/// Timing of one solver variant over a problem sequence.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Timing {
+    /// Solves per second, `1 / median solve time`.
+    pub hz: f64,
+    /// Median solve time, ns.
+    pub median_ns: f64,
+    /// Mean solve time, ns.
+    pub mean_ns: f64,
+    /// Median iterations.
+    pub iterations_median: f64,
+    /// Problems timed.
+    pub problems: usize,
+    /// Of which solved to tolerance.
+    pub solved: usize,
+}
+
+/// Solve `problems` in order with `settings` but `kkt` from `start` (the
+/// first solve of a warm sequence starts cold and is not timed), with an
+/// iteration cap of 100 and no deadline.
+pub fn time_sequence(
+    problems: &[DynProblem],
+    settings: Settings,
+    kkt: Kkt,
+    start: Start,
+) -> Timing {
+    let (n, m, p) = problems[0].dims();
+    let settings = Settings {
+        kkt,
+        max_iter: 100,
+        deadline_ns: None,
+        ..settings
+    };
+    let mut solver = DynSolver::new(n, m, p, settings).expect("valid settings");
+    let mut ns = Vec::new();
+    let mut it = Vec::new();
+    let mut solved = 0;
+    for (i, prob) in problems.iter().enumerate() {
+        let info = solver.solve(prob, start);
+        if start != Start::Cold && i == 0 {
+            continue;
+        }
+        ns.push(info.solve_ns as f64);
+        it.push(info.iterations as f64);
+        solved += (info.status == Status::Solved) as usize;
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let mean = ns.iter().sum::<f64>() / ns.len().max(1) as f64;
+    let count = ns.len();
+    let median_ns = med(&mut ns);
+    Timing {
+        hz: 1e9 / median_ns,
+        median_ns,
+        mean_ns: mean,
+        iterations_median: med(&mut it),
+        problems: count,
+        solved,
+    }
+}

@@ -24,6 +24,11 @@ enum Command {
         #[command(subcommand)]
         which: tools::experiment::ExperimentCommand,
     },
+    /// Solve QP problem files and benchmark the QP solver (section 4.7).
+    Qp {
+        #[command(subcommand)]
+        which: tools::qp::QpCommand,
+    },
     /// Write a demo figure (PNG and SVG) to check plotting works here.
     PlotDemo {
         /// Output directory.
@@ -37,6 +42,7 @@ fn main() -> ExitCode {
     let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
         Command::PlotDemo { dir } => plot_demo(&dir),
         Command::Experiment { which } => tools::experiment::run(which),
+        Command::Qp { which } => tools::qp::run(which),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

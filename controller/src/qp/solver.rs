@@ -16,6 +16,10 @@ use super::{Info, Problem, QpAllocator, Settings, SettingsError, Start, Status};
 use nalgebra::{DefaultAllocator, Dim, OVector, U1};
 use std::time::Instant;
 
+/// Relative residual of a regulated warm point above which `Warm` starts
+/// cold: the previous solution is then no nearer than CVXOPT's start.
+const WARM_FALLBACK: f64 = 1.0;
+
 /// Primal-dual interior-point QP solver with its whole workspace.
 ///
 /// `new()` allocates everything (for `Const` sizes the workspace is inline
@@ -147,6 +151,33 @@ where
     pub fn active_count(&self) -> u32 {
         (0..self.m).filter(|&i| self.it.z[i] > self.it.s[i]).count() as u32
     }
+    /// Supply the point the next [`Start::Warm`] starts from instead of the
+    /// previous solution — e.g. the previous plan shifted one step along a
+    /// receding horizon, which only the caller can do. It is regulated like
+    /// a previous solution (eq. 4.15 with zero remembered residuals).
+    /// Returns `false`, and forgets any warm start, unless every entry is
+    /// finite and `s`, `z` are strictly positive. Allocates nothing.
+    pub fn set_warm_start(
+        &mut self,
+        x: &OVector<f64, N>,
+        y: &OVector<f64, P>,
+        z: &OVector<f64, M>,
+        s: &OVector<f64, M>,
+    ) -> bool {
+        let ok = x.iter().chain(y.iter()).all(|v| v.is_finite())
+            && z.iter().chain(s.iter()).all(|&v| v > 0.0 && v.is_finite());
+        self.warm.valid = ok;
+        if ok {
+            self.it.x.copy_from(x);
+            self.it.y.copy_from(y);
+            self.it.z.copy_from(z);
+            self.it.s.copy_from(s);
+            self.warm.rx.fill(0.0);
+            self.warm.rz.fill(0.0);
+        }
+        ok
+    }
+
     /// Forget the previous solution: the next `Warm` start is cold.
     pub fn reset(&mut self) {
         self.warm.valid = false;
@@ -178,7 +209,10 @@ where
                     .tmul_add(-1.0, self.it.z.as_slice(), self.tn.as_mut_slice());
                 let (it, rows, warm) = (&mut self.it, &mut self.rows, &mut self.warm);
                 warm.regulate(prob, rows, &it.x, &self.tn, &mut it.z, &mut it.s);
-                true
+                // A regulated point with residuals beyond the data's own size
+                // belongs to a different problem: start cold instead.
+                let meas = self.residuals(prob);
+                meas.pres <= WARM_FALLBACK && meas.dres <= WARM_FALLBACK
             }
             Start::NaiveWarm if self.warm.valid => true,
             _ => false,

@@ -14,15 +14,25 @@
 //!
 //! Near the constraint boundary (where a time-optimal MPC lives) these can
 //! be zero or negative. The regulation keeps them strictly positive and
-//! centred: every pair gets `s_i z_i >= mu_w`, raising the smaller-side
-//! member (a nearly active constraint gets a slack, an inactive one a
-//! multiplier), where `mu_w` is the complementarity the data change needs,
-//! `mean(|s_i - s-_i| z-_i + |z_i - z-_i| s-_i)`, and at least the previous
-//! solve's final `mu`. The residual this adds to the primal rows is
-//! bounded by `mu_w / z_i` — the "regulated" residual of figure 4.4. The
-//! interior-point iterations then start close to the new central path
-//! instead of on the old boundary, which is what the naive warm start does
-//! (and why it stalls, see the tests).
+//! centred with `s_i z_i >= mu_w`, where `mu_w` is the complementarity the
+//! data change disturbs (`mean` over pairs of the change of the small
+//! member times the large one, and at least the previous final `mu`):
+//!
+//! * a constraint active at the previous solution (`z- > s-`) keeps its
+//!   multiplier and gets the slack `max(s, mu_w / z)`;
+//! * an inactive one still clear of its bound keeps its slack and gets
+//!   the multiplier `max(z, mu_w / s)`;
+//! * an inactive one the new data violate gets the moderate pair
+//!   `s = sqrt(mu_w)`, `z = max(z, sqrt(mu_w))`.
+//!
+//! The primal residual this adds is bounded by `mu_w / z_i` on the active
+//! rows and `sqrt(mu_w)` plus the violation on the newly violated ones —
+//! the "regulated" residual of figure 4.4. A regulated point whose
+//! relative residual still exceeds 1 belongs to a different problem (the
+//! previous solution is no nearer than the cold start), and the solver
+//! starts cold. The naive warm start keeps the old point as it is: on the
+//! boundary its products `s_i z_i` are ~1e-10, the first steps are blocked
+//! and it stalls (see `tests/qp_warm.rs`).
 //!
 //! The pseudo-inverse `(G')^+ v = G (G'G + eps I)^-1 v` is one `n x n`
 //! Cholesky per warm start; with bound rows `G'G` is built in `O(m)`.
@@ -42,9 +52,11 @@ pub enum Start {
     /// and `z` shifted into the interior.
     #[default]
     Cold,
-    /// From this solver's previous solution with residual regulation
-    /// (eq. 4.15). Falls back to `Cold` when there is no usable previous
-    /// solution (first solve, or the previous one failed).
+    /// From this solver's previous solution (or the point given to
+    /// `Solver::set_warm_start`) with residual regulation (eq. 4.15). Falls
+    /// back to `Cold` when there is no usable previous solution (first
+    /// solve, or the previous one failed) or it is farther than the cold
+    /// start.
     Warm,
     /// From the previous `x, y, z, s` as they are, for comparison. Falls
     /// back to `Cold` like `Warm`.
@@ -152,11 +164,16 @@ where
             rows.mul(1.0, self.v.as_slice(), 0.0, self.dz.as_mut_slice());
             *z -= &self.dz;
         }
-        // Regulation: strictly positive, centred pairs.
+        // Regulation: strictly positive, centred pairs. mu_w is the
+        // complementarity the data change disturbs: on each pair, the change
+        // of its small member times its large member.
         let mut mu_w = 0.0;
         for i in 0..m {
-            mu_w += (s[i] - self.sprev[i]).abs() * self.zprev[i]
-                + (z[i] - self.zprev[i]).abs() * self.sprev[i];
+            mu_w += if self.zprev[i] > self.sprev[i] {
+                (s[i] - self.sprev[i]).abs() * self.zprev[i]
+            } else {
+                (z[i] - self.zprev[i]).abs() * self.sprev[i]
+            };
         }
         mu_w = (mu_w / m as f64).max(self.mu);
         if !(mu_w > 0.0) || !mu_w.is_finite() {
@@ -165,14 +182,19 @@ where
         let root = mu_w.sqrt();
         for i in 0..m {
             let (si, zi) = (s[i], z[i]);
-            if !(si > 0.0) && !(zi > 0.0) {
-                s[i] = root;
-                z[i] = root;
-            } else if si >= zi {
-                // inactive side: keep s, give z its share of mu_w
+            if self.zprev[i] > self.sprev[i] {
+                // Was active: keep its multiplier, give the slack its share.
+                let zi = if zi > 0.0 { zi } else { self.zprev[i] };
+                let zi = zi.max(root * 1e-3);
+                z[i] = zi;
+                s[i] = si.max(mu_w / zi);
+            } else if si >= root {
+                // Inactive and still clear of the bound.
                 z[i] = zi.max(mu_w / si);
             } else {
-                s[i] = si.max(mu_w / zi);
+                // Was inactive, now (nearly) violated: a moderate pair.
+                s[i] = root;
+                z[i] = zi.max(root);
             }
         }
     }

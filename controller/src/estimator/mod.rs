@@ -5,8 +5,98 @@
 //! the command it calls [`Estimator::apply_input`] so model-based estimators
 //! know the input held from then on. Implementations allocate in their
 //! constructor only.
+//!
+//! The estimators, each in its own file, and their stable names:
+//!
+//! | name | module | dissertation |
+//! |---|---|---|
+//! | `quantized` | [`Quantized`] | the raw encoder |
+//! | `kalman` | [`kalman`] | eq. 2.3, fixed rate on the quantized count |
+//! | `curve_fit_r1`, `curve_fit_r3` | [`curve_fit`] | figure 2.7 |
+//! | `event_based` | [`event_based`] | sections 2.2-2.3 (eq. 2.4 + coarse observer) |
+//! | `continuity_pos`, `continuity_pos_vel`, `continuity_pos_vel_r3`, `continuity_pos_vel_acc` | [`continuity`] | sections 2.4-2.5, eqs. 2.5-2.8 |
+//!
+//! [`factory::build`] picks one by name for a plant description; the shared
+//! model, propagation and quantization convention are in [`model`].
 
 use shared_msgs::{Edge, MAX_AXES};
+
+pub mod continuity;
+pub mod curve_fit;
+pub mod event_based;
+pub mod factory;
+pub mod kalman;
+pub mod model;
+
+pub use continuity::{Continuity, ContinuitySettings};
+pub use curve_fit::CurveFit;
+pub use factory::{EstimatorConfig, EstimatorKind, build};
+pub use kalman::{Kalman, KalmanSettings};
+
+/// Bits of [`Estimate::status`] (0 = nominal), shared by every estimator.
+pub mod status {
+    /// The estimate diverged (non-finite, or outside the measured band by
+    /// more than the configured counts) and was restarted from the
+    /// measurement this tick.
+    pub const DIVERGED: u32 = 1 << 0;
+    /// The coarse observer (section 2.3) pulled the estimate back into the
+    /// measured band this tick.
+    pub const COARSE_OBSERVER: u32 = 1 << 1;
+    /// A correction was skipped: `A_e M A_e' + R` was singular.
+    pub const SINGULAR: u32 = 1 << 2;
+    /// Edge timestamps were lost (batch or frame overflow) this tick.
+    pub const LOST_EDGES: u32 = 1 << 3;
+    /// The time since the last update was too long to propagate; restarted.
+    pub const GAP: u32 = 1 << 4;
+}
+
+/// Why an estimator cannot be built (set-up time only).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EstimatorError {
+    /// The plant's dimensions do not match the instantiation.
+    #[error(
+        "estimator built for (states, inputs, outputs) = {built:?}, but the plant model gives {states} states (with any disturbance states), {inputs} inputs, {outputs} outputs"
+    )]
+    Size {
+        /// Estimator states the plant needs.
+        states: usize,
+        /// Plant inputs.
+        inputs: usize,
+        /// Plant outputs.
+        outputs: usize,
+        /// What was instantiated.
+        built: (usize, usize, usize),
+    },
+    /// No instantiation exists for the plant's dimensions.
+    #[error(
+        "no estimator is compiled for a plant with {states} states, {inputs} inputs, {outputs} outputs; supported: {supported}"
+    )]
+    Unsupported {
+        /// Plant states.
+        states: usize,
+        /// Plant inputs.
+        inputs: usize,
+        /// Plant outputs.
+        outputs: usize,
+        /// The supported sizes.
+        supported: &'static str,
+    },
+    /// A setting is out of range.
+    #[error("estimator setting `{key}` = {value}: allowed {allowed}")]
+    Setting {
+        /// The config key.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// What is allowed.
+        allowed: &'static str,
+    },
+    /// An unknown estimator name.
+    #[error(
+        "unknown estimator `{0}`; one of quantized, kalman, curve_fit_r1, curve_fit_r3, event_based, continuity_pos, continuity_pos_vel, continuity_pos_vel_r3, continuity_pos_vel_acc"
+    )]
+    UnknownKind(String),
+}
 
 /// Edges one axis can carry in one tick's batch. More set
 /// [`EdgeBatch::overflow`] for that axis (the newest are kept).

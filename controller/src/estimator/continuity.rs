@@ -1,0 +1,454 @@
+//! Sub-count estimation with continuity constraints (sections 2.4-2.5).
+//!
+//! Between events the state is propagated with the truncated Taylor series
+//! of eq. 2.5 (order `l`) and the applied input. At every encoder edge the
+//! state is corrected by eq. 2.7,
+//!
+//! ```text
+//! x^ = x- + K (b_e - A_e x-),   K = M A_e' (A_e M A_e' + R)^-1
+//! ```
+//!
+//! the correction of least error covariance `M` that satisfies
+//!
+//! * row 0, eq. 2.4: the output equals the edge's boundary at the edge time;
+//! * rows 1..=order, the continuity conditions: the corrected trajectory,
+//!   propagated back to the anchor `t_i` (the previous tick or correction,
+//!   the dissertation's `t_i*`), has the same position (order 1), velocity
+//!   (order 2) and acceleration (order 3) as the estimate had there. The rows
+//!   are `C A^k sum_j A^j (-dt)^j / j!`, exactly eq. 2.7's `A_e`;
+//! * multi-trigger rows, eq. 2.6: the corrected trajectory also passes
+//!   through the previous `r - 1` edges of the same encoder.
+//!
+//! `R = 0` enforces every row exactly; a non-zero `R` (eq. 2.8) relaxes them
+//! (the matrix-inversion-lemma form of eq. 2.8 is algebraically the same
+//! `(A_e M A_e' + R)^-1`, which is what is solved here, by Cholesky, falling
+//! back to LU when `R = 0` makes it semi-definite).
+//!
+//! The constraint rows need the trajectory *before* the correction at past
+//! times. Instead of storing histories, each anchor and each past edge keeps a
+//! "shadow": the state it had then, propagated forward with the same inputs
+//! but never corrected. The current trajectory differs from a shadow by
+//! `e^(A tau)` times their difference at the earlier time, so one
+//! back-propagation matrix per row gives the residual exactly.
+//!
+//! After the edges of a tick the coarse observer of section 2.3
+//! ([`super::event_based::coarse_observe`]) keeps the estimate inside the
+//! measured count band, which bounds an open-loop unstable model.
+//!
+//! With `order = 0` and `r = 1` this is the event-based correction of
+//! section 2.2; [`super::event_based`] builds that configuration.
+//!
+//! A state that becomes non-finite or leaves the measured band by more than
+//! `divergence_counts` is *divergence*: the estimator restarts from the
+//! measurement and reports [`super::status::DIVERGED`] (table 2.3's order 3
+//! shows why this guard exists).
+
+use nalgebra::{SMatrix, SVector};
+use shared_msgs::plant::PlantDescription;
+
+use super::event_based::coarse_observe;
+use super::model::{FilterState, MAX_TAYLOR_ORDER, Model, edge_position, for_each_edge};
+use super::{EdgeBatch, Estimate, Estimator, EstimatorError, status};
+
+/// Largest number of triggers `r` in one correction (eq. 2.6).
+pub const MAX_TRIGGERS: usize = 4;
+
+/// Highest continuity order: position, velocity, acceleration.
+pub const MAX_ORDER: usize = 3;
+
+/// Rows of `A_e`: the edge, the continuity rows, the past edges. Unused rows
+/// are zero with `R = 1`, so they change nothing.
+const ROWS: usize = 1 + MAX_ORDER + MAX_TRIGGERS - 1;
+
+/// Settings of a continuity-constrained estimator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContinuitySettings {
+    /// Continuity order: 0 none (eq. 2.4 only), 1 position, 2 position and
+    /// velocity, 3 up to acceleration.
+    pub order: usize,
+    /// Triggers `r` of eq. 2.6: the edge itself and `r - 1` previous edges of
+    /// the same encoder.
+    pub triggers: usize,
+    /// Order `l` of the Taylor series of eq. 2.5.
+    pub taylor_order: usize,
+    /// Standard deviation of an edge row (sqrt R), counts. 0 enforces it.
+    pub edge_sigma: f64,
+    /// Standard deviation of the continuity rows (sqrt R of eq. 2.8):
+    /// position in counts, velocity in counts/s, acceleration in counts/s^2.
+    pub continuity_sigma: [f64; MAX_ORDER],
+    /// Run the coarse observer of section 2.3 at every tick.
+    pub coarse_observer: bool,
+    /// Random-walk intensity of the input-disturbance states (input unit per
+    /// sqrt(s)); the process noise that makes the covariance `M` grow.
+    pub disturbance_sigma: f64,
+    /// White input noise intensity (input unit times sqrt(s)).
+    pub input_noise_sigma: f64,
+    /// Leaving the measured band by this many counts is divergence.
+    pub divergence_counts: f64,
+    /// An anchor closer than this to the edge is replaced by the one before
+    /// (the continuity rows of a very short span are nearly the edge row).
+    pub min_anchor_s: f64,
+    /// Longest single Taylor step, s; longer spans are split.
+    pub max_step_s: f64,
+}
+
+impl Default for ContinuitySettings {
+    fn default() -> Self {
+        Self::pos_vel()
+    }
+}
+
+impl ContinuitySettings {
+    /// Common values; `order` and `triggers` set by the named presets.
+    const BASE: Self = Self {
+        order: 2,
+        triggers: 1,
+        taylor_order: 4,
+        edge_sigma: 0.0,
+        continuity_sigma: [0.0; MAX_ORDER],
+        coarse_observer: true,
+        disturbance_sigma: 50.0,
+        input_noise_sigma: 0.0,
+        divergence_counts: 8.0,
+        min_anchor_s: 50e-6,
+        max_step_s: 1e-3,
+    };
+
+    /// `continuity_pos`: order 1, one trigger, `R = 0`.
+    pub const fn pos() -> Self {
+        Self {
+            order: 1,
+            ..Self::BASE
+        }
+    }
+
+    /// `continuity_pos_vel`: order 2, one trigger, `R = 0`.
+    pub const fn pos_vel() -> Self {
+        Self {
+            order: 2,
+            ..Self::BASE
+        }
+    }
+
+    /// `continuity_pos_vel_r3`: order 2 over three triggers. Three edge rows
+    /// and two continuity rows over-determine the correction, so `R` is
+    /// non-zero (eq. 2.8): edges within 0.05 counts, continuity within
+    /// 0.05 counts and 20 counts/s.
+    pub const fn pos_vel_r3() -> Self {
+        Self {
+            order: 2,
+            triggers: 3,
+            edge_sigma: 0.05,
+            continuity_sigma: [0.05, 20.0, 0.0],
+            ..Self::BASE
+        }
+    }
+
+    /// Order `order` with one trigger and `R = 0`: table 2.3.
+    pub const fn with_order(order: usize) -> Self {
+        Self { order, ..Self::BASE }
+    }
+
+    /// Check every field; errors name the field and the allowed range.
+    pub fn validate(&self) -> Result<(), EstimatorError> {
+        let bad = |key: &'static str, value: String, allowed: &'static str| {
+            Err(EstimatorError::Setting {
+                key,
+                value,
+                allowed,
+            })
+        };
+        if self.order > MAX_ORDER {
+            return bad("order", self.order.to_string(), "0, 1, 2 or 3");
+        }
+        if !(1..=MAX_TRIGGERS).contains(&self.triggers) {
+            return bad("triggers", self.triggers.to_string(), "1 to 4");
+        }
+        if !(1..=MAX_TAYLOR_ORDER).contains(&self.taylor_order) {
+            return bad("taylor-order", self.taylor_order.to_string(), "1 to 16");
+        }
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        if !nonneg(self.edge_sigma) {
+            return bad("edge-sigma", self.edge_sigma.to_string(), "a finite number >= 0 (counts)");
+        }
+        if !self.continuity_sigma.iter().all(|v| nonneg(*v)) {
+            return bad(
+                "continuity-sigma",
+                format!("{:?}", self.continuity_sigma),
+                "three finite numbers >= 0 (counts, counts/s, counts/s^2)",
+            );
+        }
+        if !nonneg(self.disturbance_sigma) {
+            return bad("disturbance-sigma", self.disturbance_sigma.to_string(), "a finite number >= 0");
+        }
+        if !nonneg(self.input_noise_sigma) {
+            return bad("input-noise-sigma", self.input_noise_sigma.to_string(), "a finite number >= 0");
+        }
+        if !(self.divergence_counts.is_finite() && self.divergence_counts >= 1.0) {
+            return bad(
+                "divergence-counts",
+                self.divergence_counts.to_string(),
+                "a finite number >= 1",
+            );
+        }
+        if !(self.min_anchor_s.is_finite() && self.min_anchor_s >= 1e-7 && self.min_anchor_s <= 0.1) {
+            return bad("min-anchor-s", self.min_anchor_s.to_string(), "1e-7 to 0.1");
+        }
+        if !(self.max_step_s.is_finite() && self.max_step_s >= 1e-6 && self.max_step_s <= 0.1) {
+            return bad("max-step-s", self.max_step_s.to_string(), "1e-6 to 0.1");
+        }
+        Ok(())
+    }
+}
+
+/// A state at an earlier time propagated with the inputs but never corrected.
+#[derive(Clone, Copy, Debug)]
+struct Shadow<const N: usize> {
+    /// The earlier time.
+    t_ns: u64,
+    /// That state, now at the estimator's time.
+    x: SVector<f64, N>,
+}
+
+/// A previous edge of one encoder, for the multi-trigger rows.
+#[derive(Clone, Copy, Debug)]
+struct PastEdge<const N: usize> {
+    /// Its boundary.
+    y: f64,
+    /// The estimated output right after its correction.
+    y_hat: f64,
+    /// The state right after its correction, propagated without corrections.
+    shadow: Shadow<N>,
+}
+
+/// Model-based estimator with continuity constraints; `N` states (plant plus
+/// disturbances), `M` inputs, `P` encoders.
+#[derive(Clone, Debug)]
+pub struct Continuity<const N: usize, const M: usize, const P: usize> {
+    name: &'static str,
+    f: FilterState<N, M, P>,
+    s: ContinuitySettings,
+    last_count: [i64; P],
+    /// Newest anchor first.
+    anchors: [Shadow<N>; 2],
+    past: [heapless::Deque<PastEdge<N>, { MAX_TRIGGERS - 1 }>; P],
+    status: u32,
+    divergences: u64,
+}
+
+impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
+    /// Build for a plant description. `disturbance` adds one disturbance
+    /// state per input (see [`super::model`]); `N` must count them.
+    pub fn new(
+        name: &'static str,
+        desc: &PlantDescription,
+        disturbance: bool,
+        settings: ContinuitySettings,
+    ) -> Result<Self, EstimatorError> {
+        settings.validate()?;
+        let model = Model::<N, M, P>::from_description(desc, disturbance)?;
+        let f = FilterState::new(
+            model,
+            settings.disturbance_sigma,
+            settings.input_noise_sigma,
+            settings.taylor_order,
+            settings.max_step_s,
+        );
+        let x = f.x;
+        Ok(Self {
+            name,
+            f,
+            s: settings,
+            last_count: [0; P],
+            anchors: [Shadow { t_ns: 0, x }; 2],
+            past: core::array::from_fn(|_| heapless::Deque::new()),
+            status: 0,
+            divergences: 0,
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &ContinuitySettings {
+        &self.s
+    }
+
+    /// The full state estimate at the last update (plant states, then the
+    /// disturbances).
+    pub fn state(&self) -> &SVector<f64, N> {
+        &self.f.x
+    }
+
+    /// Divergences detected (and recovered from by a restart) since `new`.
+    pub fn divergences(&self) -> u64 {
+        self.divergences
+    }
+
+    fn restart(&mut self, t_ns: u64) {
+        self.f.restart(t_ns, &self.last_count);
+        self.anchors = [Shadow { t_ns, x: self.f.x }; 2];
+        for q in &mut self.past {
+            q.clear();
+        }
+    }
+
+    /// Advance estimate and shadows to `t_ns`; restart on a gap.
+    fn advance(&mut self, t_ns: u64) {
+        let (anchors, past) = (&mut self.anchors, &mut self.past);
+        let ok = self.f.advance(t_ns, |model, u, h, l| {
+            for a in anchors.iter_mut() {
+                model.taylor_step(&mut a.x, u, h, l);
+            }
+            for q in past.iter_mut() {
+                for e in q.iter_mut() {
+                    model.taylor_step(&mut e.shadow.x, u, h, l);
+                }
+            }
+        });
+        if !ok {
+            self.status |= status::GAP;
+            self.restart(t_ns);
+        }
+    }
+
+    /// Eq. 2.7 at an edge of encoder `j` with boundary `y_e`, at the current
+    /// time.
+    fn correct(&mut self, j: usize, y_e: f64) {
+        let model = &self.f.model;
+        let x = self.f.x;
+        let t_ns = self.f.t_ns;
+        let res = model.resolution[j];
+        let l = self.s.taylor_order;
+        let cj: SMatrix<f64, 1, N> = model.c.row(j).into_owned();
+        let mut ae = SMatrix::<f64, ROWS, N>::zeros();
+        let mut resid = SVector::<f64, ROWS>::zeros();
+        let mut r = SVector::<f64, ROWS>::from_element(1.0);
+        // Row 0, eq. 2.4: C x^ = y at the edge.
+        ae.set_row(0, &cj);
+        resid[0] = y_e - (cj * x)[0];
+        r[0] = (self.s.edge_sigma * res).powi(2);
+        let mut k = 1;
+        // Continuity rows at the newest anchor far enough back.
+        let min_ns = (self.s.min_anchor_s * 1e9) as u64;
+        let anchor = self.anchors.iter().find(|a| t_ns >= a.t_ns + min_ns);
+        if let (true, Some(a)) = (self.s.order > 0, anchor) {
+            let tau = (t_ns - a.t_ns) as f64 * 1e-9;
+            // sum_j A^j (-tau)^j / j!
+            let back = model.transition(-tau, l);
+            let diff = x - a.x;
+            let mut ca = cj;
+            for ord in 0..self.s.order {
+                // Row C A^ord e^(-A tau). The anchor's own trajectory is its
+                // shadow, so b_e - A_e x- = row (shadow - x-).
+                let row = ca * back;
+                ae.set_row(k, &row);
+                resid[k] = -(row * diff)[0];
+                r[k] = (self.s.continuity_sigma[ord] * res).powi(2);
+                k += 1;
+                ca *= model.a;
+            }
+        }
+        // Eq. 2.6: the previous r - 1 edges of this encoder.
+        for e in self.past[j].iter().rev().take(self.s.triggers - 1) {
+            let tau = (t_ns - e.shadow.t_ns) as f64 * 1e-9;
+            let row = cj * model.transition(-tau, l);
+            ae.set_row(k, &row);
+            resid[k] = e.y - e.y_hat - (row * (x - e.shadow.x))[0];
+            r[k] = (self.s.edge_sigma * res).powi(2);
+            k += 1;
+        }
+        if !self.f.correct(&ae, &resid, &r) {
+            self.status |= status::SINGULAR;
+        }
+    }
+
+    fn check_divergence(&mut self) {
+        if self.f.diverged(&self.last_count, self.s.divergence_counts) {
+            self.divergences += 1;
+            self.status |= status::DIVERGED;
+            self.restart(self.f.t_ns);
+        }
+    }
+
+    /// The newest anchor becomes the current time and state.
+    fn push_anchor(&mut self) {
+        self.anchors[1] = self.anchors[0];
+        self.anchors[0] = Shadow {
+            t_ns: self.f.t_ns,
+            x: self.f.x,
+        };
+    }
+
+    fn on_edge(&mut self, j: usize, t_ns: u64, count: i64) {
+        let prev = self.last_count[j];
+        self.last_count[j] = count;
+        if count == prev {
+            return;
+        }
+        let y_e = edge_position(prev, count, self.f.model.resolution[j]);
+        let before = (self.divergences, self.status & status::GAP);
+        self.advance(t_ns);
+        self.correct(j, y_e);
+        self.check_divergence();
+        if (self.divergences, self.status & status::GAP) != before {
+            // Restarted: no history to keep.
+            return;
+        }
+        self.push_anchor();
+        let y_hat = self.f.outputs()[j];
+        let q = &mut self.past[j];
+        if q.is_full() {
+            q.pop_front();
+        }
+        let _ = q.push_back(PastEdge {
+            y: y_e,
+            y_hat,
+            shadow: Shadow {
+                t_ns: self.f.t_ns,
+                x: self.f.x,
+            },
+        });
+    }
+}
+
+impl<const N: usize, const M: usize, const P: usize> Estimator for Continuity<N, M, P> {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn reset(&mut self, t_ns: u64, counts: &[i64]) {
+        for i in 0..P {
+            self.last_count[i] = counts.get(i).copied().unwrap_or(0);
+        }
+        self.f.inputs.clear();
+        self.restart(t_ns);
+        self.status = 0;
+    }
+
+    fn update(&mut self, t_ns: u64, batch: &EdgeBatch, out: &mut Estimate) {
+        self.status = 0;
+        for j in 0..P {
+            if batch.overflow[j] {
+                self.status |= status::LOST_EDGES;
+            }
+        }
+        for_each_edge(batch, P, |j, e| self.on_edge(j, e.t_ns, e.count));
+        // The frame's count is authoritative (edges may have been lost).
+        for j in 0..P {
+            self.last_count[j] = batch.counts[j];
+        }
+        self.advance(t_ns);
+        if self.s.coarse_observer
+            && coarse_observe(&self.f.model, &mut self.f.x, &mut self.f.p, &self.last_count)
+        {
+            self.status |= status::COARSE_OBSERVER;
+        }
+        self.check_divergence();
+        self.push_anchor();
+        self.f.write(out);
+        out.status = self.status;
+    }
+
+    fn apply_input(&mut self, t_ns: u64, u: &[f64]) {
+        self.f.inputs.push(t_ns, u, self.f.t_ns);
+    }
+}

@@ -2,4 +2,5 @@
 //! tests and benches. Each subcommand lives in its own module.
 #![deny(missing_docs)]
 
+pub mod experiment;
 pub mod plot;

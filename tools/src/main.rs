@@ -25,12 +25,16 @@ enum Command {
         #[arg(long, default_value = "out/plot-demo")]
         dir: std::path::PathBuf,
     },
+    /// Run one of the dissertation's experiments.
+    #[command(subcommand)]
+    Experiment(tools::experiment::ExperimentCommand),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
         Command::PlotDemo { dir } => plot_demo(&dir),
+        Command::Experiment(cmd) => tools::experiment::run(&cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -99,54 +99,74 @@ impl Default for ContinuitySettings {
 }
 
 impl ContinuitySettings {
-    /// Common values; `order` and `triggers` set by the named presets.
+    /// Common values; `order`, `triggers` and `R` set by the named presets.
+    ///
+    /// The noise intensities are in the plant's input unit and were chosen
+    /// for the `pilm` preset (volts, 38 m/s^2 per volt): a disturbance random
+    /// walk of 1 mV/sqrt(s) and white input noise of 0.1 mV sqrt(s). Edges are
+    /// trusted to 0.05 counts: exact in time, but the encoder noise makes
+    /// them chatter at a level, and `R = 0` would read a chatter pair as a
+    /// hard stop. Set them per plant in the `[estimator]` config.
     const BASE: Self = Self {
         order: 2,
         triggers: 1,
         taylor_order: 4,
-        edge_sigma: 0.0,
+        edge_sigma: 0.05,
         continuity_sigma: [0.0; MAX_ORDER],
         coarse_observer: true,
-        disturbance_sigma: 50.0,
-        input_noise_sigma: 0.0,
+        disturbance_sigma: 1e-3,
+        input_noise_sigma: 1e-4,
         divergence_counts: 8.0,
         min_anchor_s: 50e-6,
         max_step_s: 1e-3,
     };
 
-    /// `continuity_pos`: order 1, one trigger, `R = 0`.
+    /// Continuity rows relaxed by eq. 2.8: position at the anchor within
+    /// 0.05 counts, velocity within 100 counts/s. With `R = 0` the order-2
+    /// rows leave a position-velocity-disturbance axis no freedom but the
+    /// acceleration over `[t_i, t_e]`, which turns every velocity error into
+    /// an acceleration of twice its size and oscillates (table 2.3 in
+    /// `tools experiment subcount` shows it); the relaxed rows keep the
+    /// continuity preference without that stiffness.
+    const RELAXED: [f64; MAX_ORDER] = [0.05, 100.0, 0.0];
+
+    /// `continuity_pos`: order 1, one trigger, relaxed continuity.
     pub const fn pos() -> Self {
         Self {
             order: 1,
+            continuity_sigma: Self::RELAXED,
             ..Self::BASE
         }
     }
 
-    /// `continuity_pos_vel`: order 2, one trigger, `R = 0`.
+    /// `continuity_pos_vel`: order 2, one trigger, relaxed continuity.
     pub const fn pos_vel() -> Self {
         Self {
             order: 2,
+            continuity_sigma: Self::RELAXED,
             ..Self::BASE
         }
     }
 
-    /// `continuity_pos_vel_r3`: order 2 over three triggers. Three edge rows
-    /// and two continuity rows over-determine the correction, so `R` is
-    /// non-zero (eq. 2.8): edges within 0.05 counts, continuity within
-    /// 0.05 counts and 20 counts/s.
+    /// `continuity_pos_vel_r3`: order 2 over three triggers (eq. 2.6). Three
+    /// edge rows and two continuity rows over-determine the correction, so
+    /// `R` must be non-zero (eq. 2.8).
     pub const fn pos_vel_r3() -> Self {
         Self {
             order: 2,
             triggers: 3,
-            edge_sigma: 0.05,
-            continuity_sigma: [0.05, 20.0, 0.0],
+            continuity_sigma: Self::RELAXED,
             ..Self::BASE
         }
     }
 
-    /// Order `order` with one trigger and `R = 0`: table 2.3.
+    /// Order `order` with one trigger and `R = 0` on every row: table 2.3.
     pub const fn with_order(order: usize) -> Self {
-        Self { order, ..Self::BASE }
+        Self {
+            order,
+            edge_sigma: 0.0,
+            ..Self::BASE
+        }
     }
 
     /// Check every field; errors name the field and the allowed range.
@@ -169,7 +189,11 @@ impl ContinuitySettings {
         }
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         if !nonneg(self.edge_sigma) {
-            return bad("edge-sigma", self.edge_sigma.to_string(), "a finite number >= 0 (counts)");
+            return bad(
+                "edge-sigma",
+                self.edge_sigma.to_string(),
+                "a finite number >= 0 (counts)",
+            );
         }
         if !self.continuity_sigma.iter().all(|v| nonneg(*v)) {
             return bad(
@@ -179,10 +203,18 @@ impl ContinuitySettings {
             );
         }
         if !nonneg(self.disturbance_sigma) {
-            return bad("disturbance-sigma", self.disturbance_sigma.to_string(), "a finite number >= 0");
+            return bad(
+                "disturbance-sigma",
+                self.disturbance_sigma.to_string(),
+                "a finite number >= 0",
+            );
         }
         if !nonneg(self.input_noise_sigma) {
-            return bad("input-noise-sigma", self.input_noise_sigma.to_string(), "a finite number >= 0");
+            return bad(
+                "input-noise-sigma",
+                self.input_noise_sigma.to_string(),
+                "a finite number >= 0",
+            );
         }
         if !(self.divergence_counts.is_finite() && self.divergence_counts >= 1.0) {
             return bad(
@@ -191,7 +223,8 @@ impl ContinuitySettings {
                 "a finite number >= 1",
             );
         }
-        if !(self.min_anchor_s.is_finite() && self.min_anchor_s >= 1e-7 && self.min_anchor_s <= 0.1) {
+        if !(self.min_anchor_s.is_finite() && self.min_anchor_s >= 1e-7 && self.min_anchor_s <= 0.1)
+        {
             return bad("min-anchor-s", self.min_anchor_s.to_string(), "1e-7 to 0.1");
         }
         if !(self.max_step_s.is_finite() && self.max_step_s >= 1e-6 && self.max_step_s <= 0.1) {
@@ -437,8 +470,7 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Continuity<N,
             self.last_count[j] = batch.counts[j];
         }
         self.advance(t_ns);
-        if self.s.coarse_observer
-            && coarse_observe(&self.f.model, &mut self.f.x, &mut self.f.p, &self.last_count)
+        if self.s.coarse_observer && coarse_observe(&self.f.model, &mut self.f.x, &self.last_count)
         {
             self.status |= status::COARSE_OBSERVER;
         }

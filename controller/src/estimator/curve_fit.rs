@@ -122,13 +122,20 @@ impl CurveFit {
             for a in degree + 1..3 {
                 ata[(a, a)] = 1.0;
             }
-            let coef = ata.lu().solve(&atb).unwrap_or_else(nalgebra::SVector::zeros);
+            let coef = ata
+                .lu()
+                .solve(&atb)
+                .unwrap_or_else(nalgebra::SVector::zeros);
             let s = dt_new / span;
             let pos = y_new + coef[0] + coef[1] * s + coef[2] * s * s;
             let vel = (coef[1] + 2.0 * coef[2] * s) / span;
             (pos, vel)
         };
-        let vmax = if dt_new > 0.0 { res / dt_new } else { f64::INFINITY };
+        let vmax = if dt_new > 0.0 {
+            res / dt_new
+        } else {
+            f64::INFINITY
+        };
         (pos.clamp(lo, hi), vel.clamp(-vmax, vmax))
     }
 }

@@ -13,7 +13,7 @@
 //! member, without continuity rows, so the comparison shows what the
 //! continuity constraints add.
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 use shared_msgs::plant::PlantDescription;
 
 use super::EstimatorError;
@@ -22,7 +22,10 @@ use super::model::{Model, band};
 
 /// Settings of `event_based`: eq. 2.4 at each edge, coarse observer on.
 pub const fn settings() -> ContinuitySettings {
-    ContinuitySettings::with_order(0)
+    ContinuitySettings {
+        order: 0,
+        ..ContinuitySettings::pos()
+    }
 }
 
 /// The event-based estimator with the coarse observer.
@@ -35,36 +38,32 @@ pub fn new<const N: usize, const M: usize, const P: usize>(
 
 /// Section 2.3's coarse observer at a tick: for every encoder whose predicted
 /// output `C_i x` lies outside the band of its measured count, move it to the
-/// nearest point of the band with the least-covariance gain
-/// `L = P C_i' / (C_i P C_i')` and update `P`. True if it acted.
+/// nearest point of the band, `x^ = x- + L (y - y^)`. True if it acted.
 ///
-/// Moving to the band's edge rather than its centre is the smallest
-/// correction consistent with the measurement: inside the band the model is
-/// trusted (the "free propagation" case of section 2.3).
+/// The gain is `L = C'(C C')^-1 e_i`, the least-norm change of the state that
+/// moves output `i` alone: it changes position states only. A covariance
+/// gain would also move velocity and disturbance by the position-velocity
+/// correlation, and after an exact edge that correlation over the tiny
+/// position variance is large: an estimate that reaches the band edge a
+/// little early would have its velocity wiped out. Reaching the band edge
+/// early says the position is off, not the velocity. Moving to the band's
+/// edge rather than its centre is the smallest correction consistent with the
+/// measurement; inside the band the model is trusted (the "free
+/// propagation" case of section 2.3).
 pub fn coarse_observe<const N: usize, const M: usize, const P: usize>(
     model: &Model<N, M, P>,
     x: &mut SVector<f64, N>,
-    p: &mut SMatrix<f64, N, N>,
     counts: &[i64; P],
 ) -> bool {
     let mut acted = false;
     for i in 0..P {
-        let ci: SMatrix<f64, 1, N> = model.c.row(i).into_owned();
-        let y = (ci * *x)[0];
+        let y = (model.c.row(i) * *x)[0];
         let (lo, hi) = band(counts[i], model.resolution[i]);
         let innovation = y.clamp(lo, hi) - y;
         if innovation == 0.0 {
             continue;
         }
-        let pc = *p * ci.transpose();
-        let s = (ci * pc)[0];
-        if !(s.is_finite() && s > 0.0) {
-            continue;
-        }
-        let l = pc / s;
-        *x += l * innovation;
-        let ika = SMatrix::<f64, N, N>::identity() - l * ci;
-        *p = ika * *p * ika.transpose();
+        x.axpy(innovation, &model.c_pinv.column(i), 1.0);
         acted = true;
     }
     acted

@@ -30,8 +30,9 @@ pub struct KalmanSettings {
 impl Default for KalmanSettings {
     fn default() -> Self {
         Self {
-            disturbance_sigma: 50.0,
-            input_noise_sigma: 0.0,
+            // As the continuity estimators' (pilm, volts).
+            disturbance_sigma: 1e-3,
+            input_noise_sigma: 1e-4,
             measurement_sigma: (1.0f64 / 12.0).sqrt(),
         }
     }
@@ -84,7 +85,9 @@ impl<const N: usize, const M: usize, const P: usize> Kalman<N, M, P> {
     ) -> Result<Self, EstimatorError> {
         settings.validate()?;
         let model = Model::<N, M, P>::from_description(desc, disturbance)?;
-        let r = model.resolution.map(|q| (settings.measurement_sigma * q).powi(2));
+        let r = model
+            .resolution
+            .map(|q| (settings.measurement_sigma * q).powi(2));
         let f = FilterState::new(
             model,
             settings.disturbance_sigma,
@@ -127,7 +130,10 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Kalman<N, M, 
             let ci: SMatrix<f64, 1, N> = self.f.model.c.row(i).into_owned();
             let y = band_centre(self.counts[i], self.f.model.resolution[i]);
             let resid = SVector::<f64, 1>::new(y - (ci * self.f.x)[0]);
-            if !self.f.correct(&ci, &resid, &SVector::<f64, 1>::new(self.r[i])) {
+            if !self
+                .f
+                .correct(&ci, &resid, &SVector::<f64, 1>::new(self.r[i]))
+            {
                 st |= status::SINGULAR;
             }
         }

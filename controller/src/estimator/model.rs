@@ -123,8 +123,12 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
             allowed: "linearly independent rows (one encoder per independent output)",
         })?;
         let c_pinv = c.transpose() * cct_inv;
-        let resolution = SVector::<f64, P>::from_iterator(desc.outputs.iter().map(|o| o.resolution));
-        let a_norm = a.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
+        let resolution =
+            SVector::<f64, P>::from_iterator(desc.outputs.iter().map(|o| o.resolution));
+        let a_norm = a
+            .row_iter()
+            .map(|r| r.iter().map(|v| v.abs()).sum::<f64>())
+            .fold(0.0, f64::max);
         Ok(Self {
             a,
             b,
@@ -578,7 +582,10 @@ mod tests {
             let e = (&desc.model.a * h).exp();
             for i in 0..2 {
                 for j in 0..2 {
-                    assert!((t[(i, j)] - e[(i, j)]).abs() < 1e-10 * (1.0 + e[(i, j)].abs()), "h {h}");
+                    assert!(
+                        (t[(i, j)] - e[(i, j)]).abs() < 1e-10 * (1.0 + e[(i, j)].abs()),
+                        "h {h}"
+                    );
                 }
             }
         }

@@ -146,7 +146,13 @@ impl AnalyticEncoder {
                         }
                     }
                     self.counts[i] = next;
-                    batch.push(i, Edge { t_ns: hi, count: next });
+                    batch.push(
+                        i,
+                        Edge {
+                            t_ns: hi,
+                            count: next,
+                        },
+                    );
                 }
             }
             t = t2;

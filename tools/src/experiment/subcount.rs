@@ -1,0 +1,1026 @@
+//! `tools experiment subcount`: the chapter 2 experiments (section 2.7) on
+//! the real sim-plant code in lockstep, in-process.
+//!
+//! * **Speed sweep** (figures 2.9-2.12): the stage tracks triangular
+//!   references with ramp speeds 0.5 to 64 um/ms under the table 2.2 PID
+//!   closed on the 5 nm encoder (the truth quantized to 5 nm, "the original
+//!   encoder"), while every estimator runs on the coarse (5 um) edges and the
+//!   applied input. Position and velocity RMS error (eqs. 2.10, 2.12) and
+//!   correlation (eqs. 2.11, 2.13) against the exact truth, over every tick
+//!   and both encoders.
+//! * **Continuity order** (table 2.3): orders 1, 2, 3 with `R = 0`, RMS in
+//!   counts, and whether the estimator diverged (its guard restarts it).
+//! * **Closed loop** (figures 2.13-2.14): the same PID closed on the
+//!   quantized coarse count vs on `continuity_pos_vel`; RMS of the true
+//!   tracking error.
+//! * **Quantization sweep** (figures 2.15-2.16): the closed loop at several
+//!   encoder resolutions.
+//!
+//! Reference: each ramp lasts [`RAMP_S`], so the amplitude is the speed
+//! times 100 ms (50 um at 0.5 um/ms, 6.4 mm at 64 um/ms); every speed sees
+//! the same number of reversals, which is where the estimators differ
+//! (figure 2.9). Both encoders get the same reference (pure translation).
+//!
+//! Deterministic: the plant's noise and jitter come from `sim.seed` (or
+//! `--seed`); nothing else is random.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use controller::estimator::{
+    EdgeBatch, Estimate, Estimator, EstimatorConfig, EstimatorError, EstimatorKind, build, status,
+};
+use serde::Serialize;
+use shared_msgs::plant::{PlantDescription, PlantFileError};
+use shared_msgs::{EncoderFrame, MAX_AXES, PlantTruth};
+use sim_plant::{Plant, PlantSimError};
+
+use crate::plot::{Figure, PlotError, save_grid};
+
+/// Ramp speeds of the sweep, um/ms (figure 2.10).
+pub const SPEEDS_UM_PER_MS: [f64; 8] = [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0];
+/// Speeds of the short (CI) form.
+pub const SHORT_SPEEDS_UM_PER_MS: [f64; 2] = [2.0, 32.0];
+/// Duration of one ramp, s.
+pub const RAMP_S: f64 = 0.1;
+/// Control period, ns (1 kHz, section 2.6).
+pub const TICK_NS: u64 = 1_000_000;
+/// The fine encoder the speed-sweep loop is closed on, m (section 2.6).
+pub const FINE_RESOLUTION: f64 = 5e-9;
+/// Speed of the closed-loop and quantization-sweep runs, um/ms.
+pub const CLOSED_LOOP_SPEED_UM_PER_MS: f64 = 1.0;
+/// Speed of the continuity-order run, um/ms.
+pub const ORDER_SPEED_UM_PER_MS: f64 = 4.0;
+/// Encoder resolutions of the quantization sweep, um.
+pub const RESOLUTIONS_UM: [f64; 6] = [0.5, 1.0, 2.0, 5.0, 10.0, 20.0];
+/// Resolutions of the short form, um.
+pub const SHORT_RESOLUTIONS_UM: [f64; 2] = [2.0, 5.0];
+
+/// The estimators of the speed sweep, in report order.
+pub const SWEEP: [EstimatorKind; 8] = [
+    EstimatorKind::Quantized,
+    EstimatorKind::Kalman,
+    EstimatorKind::CurveFitR1,
+    EstimatorKind::CurveFitR3,
+    EstimatorKind::EventBased,
+    EstimatorKind::ContinuityPos,
+    EstimatorKind::ContinuityPosVel,
+    EstimatorKind::ContinuityPosVelR3,
+];
+
+/// The baselines `continuity_pos_vel` must beat in velocity RMS.
+pub const BASELINES: [EstimatorKind; 5] = [
+    EstimatorKind::Quantized,
+    EstimatorKind::Kalman,
+    EstimatorKind::CurveFitR1,
+    EstimatorKind::CurveFitR3,
+    EstimatorKind::EventBased,
+];
+
+/// Command line of `tools experiment subcount`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SubcountArgs {
+    /// Plant description (TOML, the documented format). Default: the
+    /// `pilm-coarse` preset (5 um quantization).
+    #[arg(long)]
+    pub plant: Option<PathBuf>,
+    /// Write the JSON summary here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write PNG and SVG plots into this directory.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+    /// Short form (CI): two speeds, one period, two resolutions.
+    #[arg(long)]
+    pub short: bool,
+    /// Seed of the plant's noise and timestamp jitter (default: the plant's
+    /// `sim.seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Why the experiment could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SubcountError {
+    /// The plant file.
+    #[error(transparent)]
+    PlantFile(#[from] PlantFileError),
+    /// The sim-plant refused the description.
+    #[error("sim-plant: {0}")]
+    Plant(#[from] PlantSimError),
+    /// An estimator could not be built for this plant.
+    #[error("estimator: {0}")]
+    Estimator(#[from] EstimatorError),
+    /// The plant's shape does not suit the experiment.
+    #[error("plant {name}: {what}")]
+    Shape {
+        /// Plant name.
+        name: String,
+        /// What is wrong.
+        what: String,
+    },
+    /// The closed loop left the stroke: the table 2.2 PID does not
+    /// stabilise this plant with this feedback.
+    #[error(
+        "plant {name}: closed loop on `{feedback}` unstable (tracking error {error_m:.3e} m at {t_s:.3} s); the experiment uses the table 2.2 PID (config/pilm.toml)"
+    )]
+    Unstable {
+        /// Plant name.
+        name: String,
+        /// The feedback source.
+        feedback: String,
+        /// Error when stopped, m.
+        error_m: f64,
+        /// Time, s.
+        t_s: f64,
+    },
+    /// A plot could not be written.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+    /// The JSON could not be written.
+    #[error("cannot write {path}: {reason}")]
+    Write {
+        /// The file.
+        path: String,
+        /// What the OS said.
+        reason: String,
+    },
+}
+
+/// Per estimator, metrics over the speeds.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Metrics {
+    /// Position RMS error per speed, um (eq. 2.10).
+    pub pos_rms: Vec<f64>,
+    /// Position correlation per speed (eq. 2.11).
+    pub pos_corr: Vec<f64>,
+    /// Velocity RMS error per speed, um/ms (eq. 2.12).
+    pub vel_rms: Vec<f64>,
+    /// Velocity correlation per speed (eq. 2.13).
+    pub vel_corr: Vec<f64>,
+    /// Ticks on which the estimator restarted after divergence, per speed.
+    pub divergences: Vec<u64>,
+}
+
+/// One row of table 2.3.
+#[derive(Debug, Clone, Serialize)]
+pub struct OrderRow {
+    /// Continuity order.
+    pub order: usize,
+    /// Position RMS error in counts (with the divergence guard in effect).
+    pub pos_rms_counts: f64,
+    /// True if the estimator diverged at least once.
+    pub diverged: bool,
+    /// Restarts after divergence.
+    pub divergences: u64,
+    /// Corrections skipped as singular.
+    pub singular: u64,
+}
+
+/// Figures 2.13-2.14.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClosedLoop {
+    /// RMS of the true tracking error with quantized feedback.
+    pub quantized_rms: f64,
+    /// RMS of the true tracking error with `continuity_pos_vel` feedback.
+    pub estimated_rms: f64,
+    /// `estimated_rms / quantized_rms`.
+    pub ratio: f64,
+    /// Unit of the RMS values.
+    pub unit: &'static str,
+    /// Ramp speed, um/ms.
+    pub speed_um_per_ms: f64,
+}
+
+/// Figures 2.15-2.16.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct QuantizationSweep {
+    /// Encoder resolutions, um.
+    pub resolution_um: Vec<f64>,
+    /// Tracking RMS with quantized feedback, um.
+    pub quantized_rms: Vec<f64>,
+    /// Tracking RMS with `continuity_pos_vel` feedback, um.
+    pub estimated_rms: Vec<f64>,
+    /// Velocity RMS error of the quantized feedback, um/ms.
+    pub quantized_vel_rms: Vec<f64>,
+    /// Velocity RMS error of the estimate, um/ms.
+    pub estimated_vel_rms: Vec<f64>,
+    /// Ramp speed, um/ms.
+    pub speed_um_per_ms: f64,
+}
+
+/// The issue's targets, evaluated.
+#[derive(Debug, Clone, Serialize)]
+pub struct Targets {
+    /// `continuity_pos_vel` position RMS / `quantized`, per speed.
+    pub pos_ratio: Vec<f64>,
+    /// Every ratio <= 0.5.
+    pub pos_ratio_ok: bool,
+    /// `continuity_pos_vel` velocity RMS below every baseline (quantized,
+    /// kalman, both curve fits, event_based) at every speed.
+    pub vel_below_baselines: bool,
+    /// The same without `event_based` (the fixed-rate and curve-fitting
+    /// methods).
+    pub vel_below_fixed_rate_and_curve_fit: bool,
+    /// `continuity_pos_vel` position RMS below `curve_fit_r3` at >= 16 um/ms.
+    pub beats_curve_fit_r3_fast: bool,
+    /// Closed-loop ratio <= 0.55.
+    pub closed_loop_ok: bool,
+}
+
+/// The JSON summary (stable keys).
+#[derive(Debug, Clone, Serialize)]
+pub struct SubcountReport {
+    /// Plant name.
+    pub plant: String,
+    /// Coarse encoder resolution per output, m.
+    pub resolution_m: Vec<f64>,
+    /// Seed of the plant's noise and jitter.
+    pub seed: u64,
+    /// Short (CI) form.
+    pub short: bool,
+    /// Ramp speeds, um/ms.
+    pub speeds_um_per_ms: Vec<f64>,
+    /// Per estimator name.
+    pub estimators: BTreeMap<String, Metrics>,
+    /// Table 2.3.
+    pub continuity_order: Vec<OrderRow>,
+    /// Figures 2.13-2.14.
+    pub closed_loop: ClosedLoop,
+    /// Figures 2.15-2.16.
+    pub quantization_sweep: QuantizationSweep,
+    /// The targets.
+    pub targets: Targets,
+}
+
+/// Triangle between 0 and `amplitude`, each ramp `RAMP_S` long.
+#[derive(Clone, Copy, Debug)]
+struct Triangle {
+    amplitude: f64,
+}
+
+impl Triangle {
+    fn at_speed(speed_um_per_ms: f64) -> Self {
+        // um/ms is mm/s.
+        Self {
+            amplitude: speed_um_per_ms * 1e-3 * RAMP_S,
+        }
+    }
+
+    fn at(&self, t: f64) -> f64 {
+        let phase = (t / RAMP_S).rem_euclid(2.0);
+        let f = if phase < 1.0 { phase } else { 2.0 - phase };
+        self.amplitude * f
+    }
+}
+
+/// Table 2.2 PID in the convention of config/pilm.toml (V/m, per-tick sum
+/// and difference), with its translational/rotational decoupling on a
+/// two-encoder plant and the translational gains on each axis otherwise.
+#[derive(Clone, Debug)]
+struct Pid {
+    n: usize,
+    decouple: bool,
+    limit: [f64; MAX_AXES],
+    sum: [f64; MAX_AXES],
+    prev: [f64; MAX_AXES],
+}
+
+/// (P, I, D): translational, rotational.
+const GAINS: [[f64; 3]; 2] = [[5.0e3, 1.0e2, 1.0e4], [1.0e3, 1.0e2, 1.0e2]];
+
+impl Pid {
+    fn new(desc: &PlantDescription) -> Self {
+        let mut limit = [0.0; MAX_AXES];
+        for (i, inp) in desc.inputs.iter().enumerate() {
+            limit[i] = inp.limit;
+        }
+        Self {
+            n: desc.outputs.len(),
+            decouple: desc.outputs.len() == 2,
+            limit,
+            sum: [0.0; MAX_AXES],
+            prev: [0.0; MAX_AXES],
+        }
+    }
+
+    fn step(&mut self, e: &[f64; MAX_AXES]) -> [f64; MAX_AXES] {
+        let mut ax = *e;
+        if self.decouple {
+            ax[0] = 0.5 * (e[0] + e[1]);
+            ax[1] = 0.5 * (e[0] - e[1]);
+        }
+        let mut v = [0.0; MAX_AXES];
+        for j in 0..self.n {
+            let g = GAINS[usize::from(self.decouple && j == 1)];
+            self.sum[j] += ax[j];
+            v[j] = g[0] * ax[j] + g[1] * self.sum[j] + g[2] * (ax[j] - self.prev[j]);
+            self.prev[j] = ax[j];
+        }
+        let mut u = v;
+        if self.decouple {
+            u[0] = v[0] + v[1];
+            u[1] = v[0] - v[1];
+        }
+        for j in 0..self.n {
+            u[j] = u[j].clamp(-self.limit[j], self.limit[j]);
+        }
+        u
+    }
+}
+
+/// What the PID is closed on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Feedback {
+    /// The truth quantized to [`FINE_RESOLUTION`].
+    Fine,
+    /// The estimator at this index.
+    Estimator(usize),
+}
+
+/// Everything one run recorded, per tick.
+#[derive(Debug, Default)]
+struct Trace {
+    t: Vec<f64>,
+    r: Vec<f64>,
+    y: Vec<[f64; MAX_AXES]>,
+    v: Vec<[f64; MAX_AXES]>,
+    est: Vec<Vec<Estimate>>,
+    divergences: Vec<u64>,
+    singular: Vec<u64>,
+}
+
+/// One lockstep run: plant, estimators, PID, `ticks` ticks.
+fn simulate(
+    desc: &PlantDescription,
+    ests: &mut [Box<dyn Estimator>],
+    feedback: Feedback,
+    tri: Triangle,
+    ticks: u64,
+) -> Result<Trace, SubcountError> {
+    let p = desc.outputs.len();
+    let mut plant = Plant::new(desc)?;
+    let mut frame = EncoderFrame::default();
+    let mut truth = PlantTruth::default();
+    let mut batch = EdgeBatch {
+        n_axes: p,
+        ..Default::default()
+    };
+    let counts = plant.counts();
+    for i in 0..p {
+        batch.counts[i] = counts[i];
+    }
+    for e in ests.iter_mut() {
+        e.reset(0, &counts[..p]);
+        e.apply_input(0, &vec![0.0; desc.inputs.len()]);
+    }
+    let mut pid = Pid::new(desc);
+    let mut tr = Trace {
+        est: vec![Vec::with_capacity(ticks as usize); ests.len()],
+        divergences: vec![0; ests.len()],
+        singular: vec![0; ests.len()],
+        ..Default::default()
+    };
+    let mut out = Estimate::default();
+    for k in 1..=ticks {
+        let t_ns = k * TICK_NS;
+        let t = t_ns as f64 * 1e-9;
+        for a in frame.axes.iter_mut() {
+            a.clear_edges();
+        }
+        plant.advance_to(t_ns, &mut frame);
+        batch.clear();
+        for i in 0..p {
+            let a = &frame.axes[i];
+            for e in a.edges() {
+                batch.push(i, *e);
+            }
+            batch.counts[i] = a.count;
+            batch.overflow[i] |= a.overflow != 0;
+        }
+        batch.frame_t_ns = t_ns;
+        plant.truth(&mut truth);
+        for (j, e) in ests.iter_mut().enumerate() {
+            e.update(t_ns, &batch, &mut out);
+            if out.status & status::DIVERGED != 0 {
+                tr.divergences[j] += 1;
+            }
+            if out.status & status::SINGULAR != 0 {
+                tr.singular[j] += 1;
+            }
+            tr.est[j].push(out);
+        }
+        let r = tri.at(t);
+        let mut err = [0.0; MAX_AXES];
+        for i in 0..p {
+            let meas = match feedback {
+                Feedback::Fine => (truth.y[i] / FINE_RESOLUTION).floor() * FINE_RESOLUTION,
+                Feedback::Estimator(j) => tr.est[j][(k - 1) as usize].position[i],
+            };
+            err[i] = r - meas;
+            let true_err = r - truth.y[i];
+            if !true_err.is_finite() || true_err.abs() > 1e-3 + 10.0 * desc.outputs[i].resolution {
+                return Err(SubcountError::Unstable {
+                    name: desc.name.clone(),
+                    feedback: match feedback {
+                        Feedback::Fine => "5 nm encoder".into(),
+                        Feedback::Estimator(j) => ests[j].name().into(),
+                    },
+                    error_m: true_err,
+                    t_s: t,
+                });
+            }
+        }
+        let u = pid.step(&err);
+        plant.set_input(&u[..desc.inputs.len()]);
+        for e in ests.iter_mut() {
+            e.apply_input(t_ns, plant.input());
+        }
+        tr.t.push(t);
+        tr.r.push(r);
+        let mut y = [0.0; MAX_AXES];
+        let mut v = [0.0; MAX_AXES];
+        y[..p].copy_from_slice(&truth.y[..p]);
+        v[..p].copy_from_slice(&truth.v[..p]);
+        tr.y.push(y);
+        tr.v.push(v);
+    }
+    Ok(tr)
+}
+
+fn rms(xs: impl Iterator<Item = f64>) -> f64 {
+    let (mut s, mut n) = (0.0, 0usize);
+    for x in xs {
+        s += x * x;
+        n += 1;
+    }
+    if n == 0 { 0.0 } else { (s / n as f64).sqrt() }
+}
+
+/// Pearson correlation (eqs. 2.11, 2.13).
+fn corr(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len()) as f64;
+    if n < 2.0 {
+        return 0.0;
+    }
+    let ma = a.iter().sum::<f64>() / n;
+    let mb = b.iter().sum::<f64>() / n;
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma).powi(2);
+        sbb += (y - mb).powi(2);
+    }
+    if saa <= 0.0 || sbb <= 0.0 {
+        0.0
+    } else {
+        sab / (saa * sbb).sqrt()
+    }
+}
+
+/// Truth and estimate of estimator `j`, flattened over axes: position (um)
+/// and velocity (um/ms).
+fn flat(tr: &Trace, j: usize, p: usize) -> [Vec<f64>; 4] {
+    let mut out: [Vec<f64>; 4] = Default::default();
+    for (k, e) in tr.est[j].iter().enumerate() {
+        for i in 0..p {
+            out[0].push(tr.y[k][i] * 1e6);
+            out[1].push(e.position[i] * 1e6);
+            out[2].push(tr.v[k][i] * 1e3);
+            out[3].push(e.velocity[i] * 1e3);
+        }
+    }
+    out
+}
+
+fn tracking_rms(tr: &Trace, p: usize) -> f64 {
+    rms(tr
+        .y
+        .iter()
+        .zip(&tr.r)
+        .flat_map(|(y, r)| (0..p).map(move |i| (r - y[i]) * 1e6)))
+}
+
+fn build_all(
+    kinds: &[EstimatorConfig],
+    desc: &PlantDescription,
+) -> Result<Vec<Box<dyn Estimator>>, SubcountError> {
+    kinds
+        .iter()
+        .map(|c| build(c, desc).map_err(SubcountError::from))
+        .collect()
+}
+
+fn load_plant(args: &SubcountArgs) -> Result<PlantDescription, SubcountError> {
+    let path = args.plant.clone().unwrap_or_else(|| {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/pilm-coarse.toml")
+    });
+    let mut desc = PlantDescription::from_file(&path)?;
+    if let Some(seed) = args.seed {
+        desc.sim.seed = seed;
+    }
+    let (_, m, p) = desc.dims();
+    if m != p {
+        return Err(SubcountError::Shape {
+            name: desc.name.clone(),
+            what: format!("{m} inputs and {p} outputs; the PID needs one input per encoder"),
+        });
+    }
+    Ok(desc)
+}
+
+fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(total);
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:40}] {pos}/{len} {msg}")
+    {
+        pb.set_style(style.progress_chars("=> "));
+    }
+    pb.set_prefix("subcount");
+    pb
+}
+
+/// Run every part of the experiment; write the JSON and the plots if asked.
+pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
+    let desc = load_plant(args)?;
+    let p = desc.outputs.len();
+    let speeds: Vec<f64> = if args.short {
+        SHORT_SPEEDS_UM_PER_MS.to_vec()
+    } else {
+        SPEEDS_UM_PER_MS.to_vec()
+    };
+    let resolutions: Vec<f64> = if args.short {
+        SHORT_RESOLUTIONS_UM.to_vec()
+    } else {
+        RESOLUTIONS_UM.to_vec()
+    };
+    let periods = if args.short { 1 } else { 2 };
+    let ticks = (periods as f64 * 2.0 * RAMP_S * 1e3) as u64 + 20;
+    let pb = progress(
+        (speeds.len() + 1 + 2 + 2 * resolutions.len()) as u64,
+        args.quiet,
+    );
+
+    // Speed sweep.
+    let sweep_cfgs: Vec<EstimatorConfig> = SWEEP.iter().map(|k| EstimatorConfig::of(*k)).collect();
+    let mut estimators: BTreeMap<String, Metrics> = SWEEP
+        .iter()
+        .map(|k| (k.name().to_string(), Metrics::default()))
+        .collect();
+    let mut time_traces = Vec::new();
+    for &speed in &speeds {
+        pb.set_message(format!("speed {speed} um/ms"));
+        let mut ests = build_all(&sweep_cfgs, &desc)?;
+        let tr = simulate(
+            &desc,
+            &mut ests,
+            Feedback::Fine,
+            Triangle::at_speed(speed),
+            ticks,
+        )?;
+        for (j, kind) in SWEEP.iter().enumerate() {
+            let [y, yh, v, vh] = flat(&tr, j, p);
+            let m = estimators
+                .get_mut(kind.name())
+                .expect("every kind has an entry");
+            m.pos_rms.push(rms(y.iter().zip(&yh).map(|(a, b)| a - b)));
+            m.pos_corr.push(corr(&y, &yh));
+            m.vel_rms.push(rms(v.iter().zip(&vh).map(|(a, b)| a - b)));
+            m.vel_corr.push(corr(&v, &vh));
+            m.divergences.push(tr.divergences[j]);
+        }
+        time_traces.push((speed, tr));
+        pb.inc(1);
+    }
+
+    // Continuity order, table 2.3 (R = 0, one trigger).
+    pb.set_message("continuity order");
+    let order_cfgs: Vec<EstimatorConfig> = (1..=3)
+        .map(|o| EstimatorConfig {
+            order: Some(o),
+            edge_sigma: Some(0.0),
+            continuity_sigma: Some([0.0; 3]),
+            ..EstimatorConfig::of(EstimatorKind::ContinuityPosVel)
+        })
+        .collect();
+    let mut ests = build_all(&order_cfgs, &desc)?;
+    let tr = simulate(
+        &desc,
+        &mut ests,
+        Feedback::Fine,
+        Triangle::at_speed(ORDER_SPEED_UM_PER_MS),
+        ticks,
+    )?;
+    let res0 = desc.outputs[0].resolution * 1e6;
+    let continuity_order = (0..3)
+        .map(|j| {
+            let [y, yh, _, _] = flat(&tr, j, p);
+            OrderRow {
+                order: j + 1,
+                pos_rms_counts: rms(y.iter().zip(&yh).map(|(a, b)| a - b)) / res0,
+                diverged: tr.divergences[j] > 0,
+                divergences: tr.divergences[j],
+                singular: tr.singular[j],
+            }
+        })
+        .collect();
+    pb.inc(1);
+
+    // Closed loop, figures 2.13-2.14.
+    let cl_cfgs = [
+        EstimatorConfig::of(EstimatorKind::Quantized),
+        EstimatorConfig::of(EstimatorKind::ContinuityPosVel),
+    ];
+    let closed = |desc: &PlantDescription, fb: usize| -> Result<Trace, SubcountError> {
+        let mut ests = build_all(&cl_cfgs, desc)?;
+        simulate(
+            desc,
+            &mut ests,
+            Feedback::Estimator(fb),
+            Triangle::at_speed(CLOSED_LOOP_SPEED_UM_PER_MS),
+            ticks,
+        )
+    };
+    pb.set_message("closed loop");
+    let cl_q = closed(&desc, 0)?;
+    pb.inc(1);
+    let cl_e = closed(&desc, 1)?;
+    pb.inc(1);
+    let (q_rms, e_rms) = (tracking_rms(&cl_q, p), tracking_rms(&cl_e, p));
+    let closed_loop = ClosedLoop {
+        quantized_rms: q_rms,
+        estimated_rms: e_rms,
+        ratio: e_rms / q_rms,
+        unit: "um",
+        speed_um_per_ms: CLOSED_LOOP_SPEED_UM_PER_MS,
+    };
+
+    // Quantization sweep, figures 2.15-2.16.
+    let mut qs = QuantizationSweep {
+        speed_um_per_ms: CLOSED_LOOP_SPEED_UM_PER_MS,
+        ..Default::default()
+    };
+    for &res_um in &resolutions {
+        pb.set_message(format!("resolution {res_um} um"));
+        let mut d = desc.clone();
+        for o in &mut d.outputs {
+            o.resolution = res_um * 1e-6;
+        }
+        let tq = closed(&d, 0)?;
+        pb.inc(1);
+        let te = closed(&d, 1)?;
+        pb.inc(1);
+        let vel_err = |tr: &Trace, j: usize| {
+            let [_, _, v, vh] = flat(tr, j, p);
+            rms(v.iter().zip(&vh).map(|(a, b)| a - b))
+        };
+        qs.resolution_um.push(res_um);
+        qs.quantized_rms.push(tracking_rms(&tq, p));
+        qs.estimated_rms.push(tracking_rms(&te, p));
+        qs.quantized_vel_rms.push(vel_err(&tq, 0));
+        qs.estimated_vel_rms.push(vel_err(&te, 1));
+    }
+    pb.finish_and_clear();
+
+    let m = |k: EstimatorKind| &estimators[k.name()];
+    let cpv = m(EstimatorKind::ContinuityPosVel);
+    let quant = m(EstimatorKind::Quantized);
+    let cf3 = m(EstimatorKind::CurveFitR3);
+    let pos_ratio: Vec<f64> = cpv
+        .pos_rms
+        .iter()
+        .zip(&quant.pos_rms)
+        .map(|(a, b)| a / b)
+        .collect();
+    let targets = Targets {
+        pos_ratio_ok: pos_ratio.iter().all(|r| *r <= 0.5),
+        vel_below_baselines: (0..speeds.len())
+            .all(|s| BASELINES.iter().all(|b| cpv.vel_rms[s] < m(*b).vel_rms[s])),
+        vel_below_fixed_rate_and_curve_fit: (0..speeds.len()).all(|s| {
+            BASELINES
+                .iter()
+                .filter(|b| **b != EstimatorKind::EventBased)
+                .all(|b| cpv.vel_rms[s] < m(*b).vel_rms[s])
+        }),
+        beats_curve_fit_r3_fast: (0..speeds.len())
+            .filter(|s| speeds[*s] >= 16.0)
+            .all(|s| cpv.pos_rms[s] < cf3.pos_rms[s]),
+        closed_loop_ok: closed_loop.ratio <= 0.55,
+        pos_ratio,
+    };
+    let report = SubcountReport {
+        plant: desc.name.clone(),
+        resolution_m: desc.outputs.iter().map(|o| o.resolution).collect(),
+        seed: desc.sim.seed,
+        short: args.short,
+        speeds_um_per_ms: speeds,
+        estimators,
+        continuity_order,
+        closed_loop,
+        quantization_sweep: qs,
+        targets,
+    };
+    if let Some(path) = &args.json {
+        write_json(path, &report)?;
+    }
+    if let Some(dir) = &args.plots {
+        plots(dir, &report, &time_traces, &cl_q, &cl_e, p)?;
+    }
+    Ok(report)
+}
+
+fn write_json(path: &Path, report: &SubcountReport) -> Result<(), SubcountError> {
+    let err = |e: String| SubcountError::Write {
+        path: path.display().to_string(),
+        reason: e,
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
+    }
+    let text = serde_json::to_string_pretty(report).map_err(|e| err(e.to_string()))?;
+    std::fs::write(path, text).map_err(|e| err(e.to_string()))
+}
+
+fn plots(
+    dir: &Path,
+    rep: &SubcountReport,
+    traces: &[(f64, Trace)],
+    cl_q: &Trace,
+    cl_e: &Trace,
+    p: usize,
+) -> Result<(), SubcountError> {
+    let log2s: Vec<f64> = rep.speeds_um_per_ms.iter().map(|s| s.log2()).collect();
+    // Figures 2.11 and 2.12: metrics over speed.
+    let mut panels = Vec::new();
+    for (title, unit, get, log) in [
+        ("Position RMS error (eq. 2.10)", "RMS error [um]", 0, true),
+        (
+            "Position correlation (eq. 2.11)",
+            "correlation [-]",
+            1,
+            false,
+        ),
+        (
+            "Velocity RMS error (eq. 2.12)",
+            "RMS error [um/ms]",
+            2,
+            true,
+        ),
+        (
+            "Velocity correlation (eq. 2.13)",
+            "correlation [-]",
+            3,
+            false,
+        ),
+    ] {
+        let mut f = Figure::new(title)
+            .x_label("ramp speed, log2 [um/ms]")
+            .y_label(unit);
+        if log {
+            f = f.log_y();
+        }
+        for (name, m) in &rep.estimators {
+            let ys = match get {
+                0 => &m.pos_rms,
+                1 => &m.pos_corr,
+                2 => &m.vel_rms,
+                _ => &m.vel_corr,
+            };
+            f = f.line(name.as_str(), &log2s, ys);
+        }
+        panels.push(f);
+    }
+    save_grid(&panels[..2], 2, dir, "fig2_11_position_vs_speed")?;
+    save_grid(&panels[2..], 2, dir, "fig2_12_velocity_vs_speed")?;
+
+    // Figures 2.8-2.9: time domain at a middle speed, encoder 1.
+    if let Some((speed, tr)) = traces.get(traces.len() / 2) {
+        let t_ms: Vec<f64> = tr.t.iter().map(|t| t * 1e3).collect();
+        let truth: Vec<f64> = tr.y.iter().map(|y| y[0] * 1e6).collect();
+        let mut whole = Figure::new(format!(
+            "Triangle tracking at {speed} um/ms, encoder 1 (fig. 2.9)"
+        ))
+        .x_label("time [ms]")
+        .y_label("position [um]")
+        .line("truth", &t_ms, &truth);
+        // Zoom on the first reversal.
+        let (t0, t1) = (RAMP_S * 1e3 - 15.0, RAMP_S * 1e3 + 15.0);
+        let idx: Vec<usize> = (0..t_ms.len())
+            .filter(|&k| t_ms[k] >= t0 && t_ms[k] <= t1)
+            .collect();
+        let zt: Vec<f64> = idx.iter().map(|&k| t_ms[k]).collect();
+        let zy: Vec<f64> = idx.iter().map(|&k| truth[k]).collect();
+        let mut zoom = Figure::new("Reversal, encoder 1 (fig. 2.8)")
+            .x_label("time [ms]")
+            .y_label("position [um]")
+            .line("truth", &zt, &zy);
+        let mut err = Figure::new("Position error, encoder 1")
+            .x_label("time [ms]")
+            .y_label("estimate - truth [um]");
+        for (j, kind) in SWEEP.iter().enumerate() {
+            if !matches!(
+                kind,
+                EstimatorKind::Quantized
+                    | EstimatorKind::Kalman
+                    | EstimatorKind::CurveFitR3
+                    | EstimatorKind::EventBased
+                    | EstimatorKind::ContinuityPosVel
+            ) {
+                continue;
+            }
+            let est: Vec<f64> = tr.est[j].iter().map(|e| e.position[0] * 1e6).collect();
+            let ze: Vec<f64> = idx.iter().map(|&k| est[k]).collect();
+            let e: Vec<f64> = est.iter().zip(&truth).map(|(a, b)| a - b).collect();
+            let ee: Vec<f64> = idx.iter().map(|&k| e[k]).collect();
+            if *kind == EstimatorKind::Quantized {
+                whole = whole.step(kind.name(), &t_ms, &est);
+                zoom = zoom.step(kind.name(), &zt, &ze);
+            } else {
+                whole = whole.line(kind.name(), &t_ms, &est);
+                zoom = zoom.line(kind.name(), &zt, &ze);
+            }
+            err = err.line(kind.name(), &zt, &ee);
+        }
+        save_grid(&[whole, zoom, err], 1, dir, "fig2_8_9_time_domain")?;
+    }
+
+    // Figures 2.13-2.14: closed loop.
+    let mut cl = Vec::new();
+    for (name, tr, j) in [
+        ("quantized", cl_q, 0usize),
+        ("continuity_pos_vel", cl_e, 1usize),
+    ] {
+        let t_ms: Vec<f64> = tr.t.iter().map(|t| t * 1e3).collect();
+        let y: Vec<f64> = tr.y.iter().map(|y| y[0] * 1e6).collect();
+        let r: Vec<f64> = tr.r.iter().map(|r| r * 1e6).collect();
+        let fb: Vec<f64> = tr.est[j].iter().map(|e| e.position[0] * 1e6).collect();
+        let f = Figure::new(format!("PID on {name} feedback, encoder 1"))
+            .x_label("time [ms]")
+            .y_label("position [um]")
+            .line("reference", &t_ms, &r)
+            .line("true position", &t_ms, &y);
+        cl.push(if j == 0 {
+            f.step("feedback", &t_ms, &fb)
+        } else {
+            f.line("feedback", &t_ms, &fb)
+        });
+        let e: Vec<f64> =
+            tr.y.iter()
+                .zip(&tr.r)
+                .map(|(y, r)| (r - y[0]) * 1e6)
+                .collect();
+        cl.push(
+            Figure::new(format!(
+                "Tracking error, {name} feedback (RMS {:.3} um over {p} encoders)",
+                tracking_rms(tr, p)
+            ))
+            .x_label("time [ms]")
+            .y_label("reference - true position [um]")
+            .line("error", &t_ms, &e),
+        );
+    }
+    save_grid(&cl, 2, dir, "fig2_13_14_closed_loop")?;
+
+    // Figures 2.15-2.16: quantization sweep.
+    let q = &rep.quantization_sweep;
+    let lr: Vec<f64> = q.resolution_um.iter().map(|r| r.log2()).collect();
+    let f1 = Figure::new("Tracking error vs encoder resolution (fig. 2.15)")
+        .x_label("resolution, log2 [um]")
+        .y_label("tracking RMS [um]")
+        .log_y()
+        .line("quantized feedback", &lr, &q.quantized_rms)
+        .line("continuity_pos_vel feedback", &lr, &q.estimated_rms);
+    let f2 = Figure::new("Velocity error vs encoder resolution (fig. 2.16)")
+        .x_label("resolution, log2 [um]")
+        .y_label("velocity RMS error [um/ms]")
+        .log_y()
+        .line("quantized (backward difference)", &lr, &q.quantized_vel_rms)
+        .line("continuity_pos_vel", &lr, &q.estimated_vel_rms);
+    save_grid(&[f1, f2], 2, dir, "fig2_15_16_quantization")?;
+    Ok(())
+}
+
+/// Print the tables and the targets.
+pub fn print_summary(rep: &SubcountReport) {
+    println!(
+        "subcount: plant {} (resolution {:?} m), seed {}{}",
+        rep.plant,
+        rep.resolution_m,
+        rep.seed,
+        if rep.short { ", short form" } else { "" }
+    );
+    println!("\nposition RMS error [um] (eq. 2.10)");
+    print_table(rep, |m| &m.pos_rms);
+    println!("\nvelocity RMS error [um/ms] (eq. 2.12)");
+    print_table(rep, |m| &m.vel_rms);
+    println!("\nposition correlation (eq. 2.11)");
+    print_table(rep, |m| &m.pos_corr);
+    println!("\nvelocity correlation (eq. 2.13)");
+    print_table(rep, |m| &m.vel_corr);
+    let e = &rep.estimators;
+    let cpv = &e["continuity_pos_vel"];
+    println!("\nratios continuity_pos_vel / baseline, per speed");
+    print!("{:>24}", "speed [um/ms]");
+    for s in &rep.speeds_um_per_ms {
+        print!("{s:>9}");
+    }
+    println!();
+    for base in [
+        "quantized",
+        "kalman",
+        "curve_fit_r1",
+        "curve_fit_r3",
+        "event_based",
+    ] {
+        for (label, get) in [("pos", 0), ("vel", 1)] {
+            print!("{:>24}", format!("{label} / {base}"));
+            for s in 0..rep.speeds_um_per_ms.len() {
+                let (a, b) = if get == 0 {
+                    (cpv.pos_rms[s], e[base].pos_rms[s])
+                } else {
+                    (cpv.vel_rms[s], e[base].vel_rms[s])
+                };
+                print!("{:>9.3}", a / b);
+            }
+            println!();
+        }
+    }
+    println!("\ncontinuity order (table 2.3, R = 0) at {ORDER_SPEED_UM_PER_MS} um/ms");
+    for r in &rep.continuity_order {
+        println!(
+            "  order {}: RMS {:.4} counts, diverged: {} ({} restarts, {} singular)",
+            r.order, r.pos_rms_counts, r.diverged, r.divergences, r.singular
+        );
+    }
+    let c = &rep.closed_loop;
+    println!(
+        "\nclosed loop at {} um/ms: quantized feedback {:.3} {}, continuity_pos_vel feedback {:.3} {}, ratio {:.3} (dissertation 2.904 / 1.484 um, 0.51)",
+        c.speed_um_per_ms, c.quantized_rms, c.unit, c.estimated_rms, c.unit, c.ratio
+    );
+    let q = &rep.quantization_sweep;
+    println!("\nquantization sweep at {} um/ms", q.speed_um_per_ms);
+    println!("  resolution [um]  tracking q / est [um]  velocity err q / est [um/ms]");
+    for i in 0..q.resolution_um.len() {
+        println!(
+            "  {:>15} {:>10.3} {:>10.3} {:>14.3} {:>10.3}",
+            q.resolution_um[i],
+            q.quantized_rms[i],
+            q.estimated_rms[i],
+            q.quantized_vel_rms[i],
+            q.estimated_vel_rms[i]
+        );
+    }
+    let t = &rep.targets;
+    let ok = |b: bool| if b { "PASS" } else { "FAIL" };
+    println!("\ntargets");
+    println!(
+        "  {} position RMS continuity_pos_vel <= 50% of quantized at every speed (ratios {:?})",
+        ok(t.pos_ratio_ok),
+        t.pos_ratio
+            .iter()
+            .map(|r| (r * 1000.0).round() / 1000.0)
+            .collect::<Vec<_>>()
+    );
+    println!(
+        "  {} velocity RMS below every baseline at every speed",
+        ok(t.vel_below_baselines)
+    );
+    println!(
+        "  {} velocity RMS below quantized, kalman, curve_fit_r1, curve_fit_r3 at every speed",
+        ok(t.vel_below_fixed_rate_and_curve_fit)
+    );
+    println!(
+        "  {} position RMS below curve_fit_r3 at >= 16 um/ms",
+        ok(t.beats_curve_fit_r3_fast)
+    );
+    println!(
+        "  {} closed-loop ratio {:.3} <= 0.55",
+        ok(t.closed_loop_ok),
+        rep.closed_loop.ratio
+    );
+}
+
+fn print_table(rep: &SubcountReport, get: impl Fn(&Metrics) -> &Vec<f64>) {
+    print!("{:>24}", "speed [um/ms]");
+    for s in &rep.speeds_um_per_ms {
+        print!("{s:>9}");
+    }
+    println!();
+    for (name, m) in &rep.estimators {
+        print!("{name:>24}");
+        for v in get(m) {
+            if v.abs() >= 1e4 || (v.abs() < 1e-2 && *v != 0.0) {
+                print!("{v:>9.1e}");
+            } else {
+                print!("{v:>9.4}");
+            }
+        }
+        println!();
+    }
+}

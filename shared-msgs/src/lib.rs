@@ -7,7 +7,10 @@
 //!   state space, encoder resolution, input limits) both processes read from
 //!   one TOML file (feature `std`), and its exact zero-order-hold
 //!   discretisation;
-//! * `ipc` (feature `ipc`): port set-up shared by every process on the bus.
+//! * [`ipc`] (feature `ipc`): iceoryx2 node, service and port set-up shared by
+//!   every process on the bus, per-domain files and their clean-up;
+//! * [`rt`] (feature `std`): the bus clock (`CLOCK_MONOTONIC`, absolute
+//!   sleeps) and real-time thread set-up.
 //!
 //! The message and name modules are `no_std` and allocation-free so that a
 //! hardware bridge on a small target can speak the protocol.
@@ -21,10 +24,14 @@ extern crate alloc;
 #[cfg(feature = "std")]
 extern crate std;
 
+#[cfg(feature = "ipc")]
+pub mod ipc;
 pub mod msgs;
 pub mod names;
 #[cfg(feature = "alloc")]
 pub mod plant;
+#[cfg(feature = "std")]
+pub mod rt;
 
 pub use msgs::*;
 pub use names::{Domain, DomainError, ServiceKind};

@@ -2,6 +2,10 @@
 //! tests and benches. Each subcommand lives in its own module.
 #![deny(missing_docs)]
 
+pub mod bench_ipc;
 pub mod experiment;
+pub mod jitter;
+pub mod launch;
 pub mod plot;
+pub mod procs;
 pub mod qp;

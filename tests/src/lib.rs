@@ -1,2 +1,205 @@
-//! Helpers for the integration tests: locate the workspace binaries, give
-//! every test its own iceoryx2 domain, clean up.
+//! Helpers for the cross-process integration tests: fresh workspace
+//! binaries, one iceoryx2 domain per test, clean-up.
+//!
+//! # How the binaries get built
+//!
+//! The tests run the real `tools`, `controller` and `sim-plant` executables
+//! as separate processes, the way users launch them. Cargo has no stable way
+//! for one package's tests to depend on another package's binaries, so
+//! [`bins`] runs, once per test executable,
+//!
+//! ```text
+//! cargo build --bins -p tools -p controller -p sim-plant [--release | --profile P] --target-dir T
+//! ```
+//!
+//! with the profile and target directory the test executable itself was built
+//! with (read from its path, `T/<profile>/deps/<test>`), and then uses
+//! `T/<profile>/<name>`. Under `cargo test --release --workspace` the
+//! binaries are already fresh (cargo built them for the `controller`,
+//! `sim-plant` and `tools` integration tests, whose `CARGO_BIN_EXE_*` need
+//! them) and the call returns in a fraction of a second; under
+//! `cargo test -p motion-tests` it builds or refreshes them, so a test never
+//! runs a stale binary. This cannot deadlock on cargo's build-directory lock:
+//! cargo releases it when compilation ends, before it runs any test
+//! executable (checked with cargo 1.9x: a test that runs `cargo build` on its
+//! own target directory completes). Test executables of one `cargo test` run
+//! one after another, so two of these builds never race.
+//!
+//! # Domains and files
+//!
+//! Every test uses its own [`TestDomain`] (name from the test, the process
+//! id and a counter), so tests running in parallel never share services;
+//! dropping it removes the domain's files from `/dev/shm` and
+//! `/tmp/iceoryx2` ([`shared_msgs::ipc::remove_domain_files`]).
+#![deny(missing_docs)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use shared_msgs::Domain;
+
+/// Paths of the workspace binaries and the workspace root.
+#[derive(Debug, Clone)]
+pub struct Bins {
+    /// `tools`.
+    pub tools: PathBuf,
+    /// `controller`.
+    pub controller: PathBuf,
+    /// `sim-plant`.
+    pub sim_plant: PathBuf,
+    /// The workspace root (where `config/` is).
+    pub root: PathBuf,
+}
+
+fn profile_and_target_dir() -> (String, PathBuf) {
+    let exe = std::env::current_exe().expect("the test executable has a path");
+    // T/<profile>/deps/<test>
+    let deps = exe.parent().expect("deps directory");
+    let profile_dir = deps.parent().expect("profile directory");
+    let target = profile_dir.parent().expect("target directory");
+    let profile = profile_dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("debug")
+        .to_string();
+    (profile, target.to_path_buf())
+}
+
+/// Build (or refresh) the binaries once, then return their paths.
+///
+/// # Panics
+/// If the build fails (its output is shown).
+pub fn bins() -> &'static Bins {
+    static BINS: OnceLock<Bins> = OnceLock::new();
+    BINS.get_or_init(|| {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .parent()
+            .expect("workspace root")
+            .to_path_buf();
+        let (profile, target) = profile_and_target_dir();
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(&root).args([
+            "build",
+            "--bins",
+            "-p",
+            "tools",
+            "-p",
+            "controller",
+            "-p",
+            "sim-plant",
+        ]);
+        match profile.as_str() {
+            "debug" => {}
+            "release" => {
+                cmd.arg("--release");
+            }
+            p => {
+                cmd.args(["--profile", p]);
+            }
+        }
+        cmd.arg("--target-dir").arg(&target);
+        let out = cmd.output().expect("run cargo build");
+        assert!(
+            out.status.success(),
+            "building the workspace binaries failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let dir = target.join(&profile);
+        Bins {
+            tools: dir.join("tools"),
+            controller: dir.join("controller"),
+            sim_plant: dir.join("sim-plant"),
+            root,
+        }
+    })
+}
+
+/// A domain of its own for one test; its files are removed on drop.
+#[derive(Debug)]
+pub struct TestDomain(Domain);
+
+impl TestDomain {
+    /// `t-<tag>-<pid>-<n>`.
+    pub fn new(tag: &str) -> Self {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let name = format!("t-{tag}-{}-{n}", std::process::id());
+        Self(Domain::new(&name).expect("test domain names are valid"))
+    }
+
+    /// The domain.
+    pub fn domain(&self) -> &Domain {
+        &self.0
+    }
+
+    /// Its name, for `--domain`.
+    pub fn name(&self) -> &str {
+        self.0.as_str()
+    }
+}
+
+impl Drop for TestDomain {
+    fn drop(&mut self) {
+        let _ = shared_msgs::ipc::remove_domain_files(&self.0);
+    }
+}
+
+/// A finished `tools launch`.
+#[derive(Debug)]
+pub struct Launch {
+    /// Exit status.
+    pub code: Option<i32>,
+    /// The report (stdout parsed as JSON), `Null` if none.
+    pub report: serde_json::Value,
+    /// Everything on stderr.
+    pub stderr: String,
+}
+
+/// Run `tools` with `args` from the workspace root.
+pub fn tools(args: &[&str]) -> Output {
+    let b = bins();
+    Command::new(&b.tools)
+        .current_dir(&b.root)
+        .args(args)
+        .output()
+        .expect("run tools")
+}
+
+/// `tools launch --domain D --mode M --duration S extra...`.
+pub fn launch(domain: &TestDomain, mode: &str, duration: f64, extra: &[&str]) -> Launch {
+    // `--duration=X`, so a negative value reaches the launcher's own check.
+    let d = format!("--duration={duration}");
+    let mut args = vec!["launch", "--domain", domain.name(), "--mode", mode, &d];
+    args.extend_from_slice(extra);
+    let out = tools(&args);
+    Launch {
+        code: out.status.code(),
+        report: serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+/// A telemetry CSV recording without its wall-clock timing columns
+/// ([`controller::daemon::telemetry::TIMING_COLUMNS`]), as rows of fields
+/// (header first).
+pub fn deterministic_columns(csv: &str) -> Vec<Vec<String>> {
+    let timing = controller::daemon::telemetry::TIMING_COLUMNS;
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|i| !timing.contains(&header[*i]))
+        .collect();
+    let mut rows = vec![keep.iter().map(|&i| header[i].to_string()).collect()];
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        rows.push(
+            keep.iter()
+                .map(|&i| f.get(i).copied().unwrap_or("").to_string())
+                .collect(),
+        );
+    }
+    rows
+}

@@ -438,8 +438,10 @@ fn run_loop(mut inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Da
             if lockstep {
                 t_tick = inp.core.frame_t_ns();
             }
-            inp.core
-                .compute(tick, t_tick, woke.max(t_tick), &mut cmd, &mut tel);
+            // Real time: estimate at the wake-up (every edge so far is older);
+            // lockstep: at the simulated frame time, never the wall clock.
+            let t_est = if lockstep { t_tick } else { woke.max(t_tick) };
+            inp.core.compute(tick, t_tick, t_est, &mut cmd, &mut tel);
         }
         ports.latch(&cmd, lockstep, &mut notify_errors);
         let published = now_ns();

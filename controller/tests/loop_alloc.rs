@@ -1,0 +1,128 @@
+//! The real-time path allocates nothing: the iceoryx2 calls the loop relies
+//! on, and the control core (estimator, governor, PID, validation) over many
+//! ticks. Counted per thread by the counting global allocator.
+
+use std::time::Duration;
+
+use controller::alloc_count::{CountingAllocator, count_allocations};
+use controller::config::ControllerConfig;
+use controller::daemon::core::ControlCore;
+use controller::factory::{self, BuildContext};
+use shared_msgs::ipc::{self, Bus};
+use shared_msgs::plant::PlantDescription;
+use shared_msgs::{
+    ActuatorCommand, Domain, Edge, EncoderFrame, Header, ServiceKind, Source, Telemetry,
+};
+
+#[global_allocator]
+static ALLOC: CountingAllocator = CountingAllocator;
+
+fn root() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+#[test]
+fn the_iceoryx2_calls_of_the_loop_do_not_allocate() {
+    ipc::quiet_logs();
+    let d = Domain::new(&format!("alloc-{}", std::process::id())).unwrap();
+    {
+        let bus = Bus::new(&d, "test").unwrap();
+        let sub = bus.encoder_subscriber().unwrap();
+        let publ = bus.encoder_publisher().unwrap();
+        let writer = bus.command_writer().unwrap();
+        let reader = bus.command_reader().unwrap();
+        let notifier = bus.notifier(ServiceKind::CommandReady).unwrap();
+        let listener = bus.listener(ServiceKind::CommandReady).unwrap();
+        // Connect everything once (connections are set up lazily).
+        publ.send_copy(EncoderFrame::default()).unwrap();
+        let _ = sub.receive().unwrap();
+        notifier.notify().unwrap();
+        let _ = listener.try_wait(|_| {});
+
+        let mut cmd = ActuatorCommand::default();
+        for k in 0..100u64 {
+            // Frames arrive (publishing is the plant's side: not counted).
+            let mut f = EncoderFrame::default();
+            f.header.seq = k;
+            publ.send_copy(f).unwrap();
+            let (n, seen) = count_allocations(|| {
+                let mut seen = 0;
+                while let Ok(Some(s)) = sub.receive() {
+                    seen += s.header.seq as usize + 1;
+                }
+                cmd.header.seq = k;
+                writer.write(&cmd);
+                let c = reader.read();
+                notifier.notify().unwrap();
+                let woke = listener
+                    .timed_wait(|_| {}, Duration::from_millis(100))
+                    .unwrap();
+                let none = listener.try_wait(|_| {}).unwrap();
+                // A wait that times out.
+                let _ = listener
+                    .timed_wait(|_| {}, Duration::from_micros(100))
+                    .unwrap();
+                assert_eq!((c.header.seq, woke, none), (k, 1, 0));
+                seen
+            });
+            assert_eq!(n, 0, "iteration {k} allocated");
+            assert_eq!(seen, k as usize + 1);
+        }
+    }
+    ipc::remove_domain_files(&d).unwrap();
+}
+
+#[test]
+fn the_control_core_does_not_allocate_per_tick() {
+    let plant = PlantDescription::from_file(&root().join("config/maps.toml")).unwrap();
+    let cfg = ControllerConfig::from_file(&root().join("config/controller-maps.toml")).unwrap();
+    let period_ns = cfg.loop_.period_ns();
+    let ctx = BuildContext {
+        config: &cfg,
+        plant: &plant,
+        period_s: period_ns as f64 * 1e-9,
+    };
+    let res: Vec<f64> = plant.outputs.iter().map(|o| o.resolution).collect();
+    let lim: Vec<f64> = plant.inputs.iter().map(|i| i.limit).collect();
+    let mut core = ControlCore::new(
+        2,
+        period_ns,
+        &res,
+        &lim,
+        factory::build_estimator(&ctx).unwrap(),
+        factory::build_governor(&ctx).unwrap(),
+        factory::build_feedback(&ctx).unwrap(),
+    );
+    let mut cmd = ActuatorCommand::default();
+    let mut tel = Telemetry::default();
+    let mut frame = EncoderFrame {
+        n_axes: 2,
+        ..Default::default()
+    };
+    let mut count = [0i64; 2];
+    let (n, last) = count_allocations(|| {
+        for k in 0..3000u64 {
+            let t = k * period_ns;
+            frame.header = Header::new(Source::SimPlant, k, t);
+            // A few edges per axis and tick, walking up and down.
+            for (i, ax) in frame.axes[..2].iter_mut().enumerate() {
+                ax.clear_edges();
+                for j in 0..3u64 {
+                    count[i] += if (k / 500) % 2 == 0 { 1 } else { -1 };
+                    ax.push_edge(Edge {
+                        t_ns: t.saturating_sub(300_000 - j * 100_000),
+                        count: count[i],
+                    });
+                }
+            }
+            core.ingest(&frame).unwrap();
+            core.compute(k, t, t, &mut cmd, &mut tel);
+            core.after_publish(t);
+        }
+        cmd
+    });
+    assert_eq!(n, 0, "3000 ticks allocated {n} times");
+    assert_eq!(core.counters.frames_received, 3000);
+    assert_eq!(core.counters.frames_invalid, 0);
+    assert_eq!(last.validate(2), Ok(()));
+}

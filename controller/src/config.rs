@@ -165,12 +165,17 @@ impl Default for RtConfig {
 pub struct EstimatorConfig {
     /// Registered name, see `controller::factory::ESTIMATORS`.
     pub kind: String,
+    /// `[estimator.subcount]`: settings of the chapter 2 estimators
+    /// (`controller::estimator::EstimatorConfig`; its own `kind` is
+    /// replaced by `estimator.kind`).
+    pub subcount: crate::estimator::EstimatorConfig,
 }
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
             kind: "quantized".into(),
+            subcount: crate::estimator::EstimatorConfig::default(),
         }
     }
 }

@@ -47,7 +47,60 @@ pub type EstimatorBuilder = fn(&BuildContext<'_>) -> Result<Box<dyn Estimator>, 
 pub type GovernorBuilder = fn(&BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError>;
 
 /// Registered estimators, by `estimator.kind`.
-pub const ESTIMATORS: &[(&str, EstimatorBuilder)] = &[("quantized", quantized)];
+pub const ESTIMATORS: &[(&str, EstimatorBuilder)] = &[
+    ("quantized", quantized),
+    ("kalman", subcount::<{ SubKind::Kalman as u8 }>),
+    ("curve_fit_r1", subcount::<{ SubKind::CurveFitR1 as u8 }>),
+    ("curve_fit_r3", subcount::<{ SubKind::CurveFitR3 as u8 }>),
+    ("event_based", subcount::<{ SubKind::EventBased as u8 }>),
+    (
+        "continuity_pos",
+        subcount::<{ SubKind::ContinuityPos as u8 }>,
+    ),
+    (
+        "continuity_pos_vel",
+        subcount::<{ SubKind::ContinuityPosVel as u8 }>,
+    ),
+    (
+        "continuity_pos_vel_r3",
+        subcount::<{ SubKind::ContinuityPosVelR3 as u8 }>,
+    ),
+    (
+        "continuity_pos_vel_acc",
+        subcount::<{ SubKind::ContinuityPosVelAcc as u8 }>,
+    ),
+];
+
+/// The chapter 2 estimators, by their index in
+/// [`crate::estimator::EstimatorKind::ALL`].
+#[derive(Clone, Copy)]
+#[repr(u8)]
+enum SubKind {
+    Kalman = 1,
+    CurveFitR1,
+    CurveFitR3,
+    EventBased,
+    ContinuityPos,
+    ContinuityPosVel,
+    ContinuityPosVelR3,
+    ContinuityPosVelAcc,
+}
+
+/// A chapter 2 estimator with the `[estimator.subcount]` settings, sized for
+/// the plant (`crate::estimator::factory`).
+fn subcount<const K: u8>(ctx: &BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError> {
+    let cfg = crate::estimator::EstimatorConfig {
+        kind: crate::estimator::EstimatorKind::ALL[K as usize],
+        ..ctx.config.estimator.subcount.clone()
+    };
+    crate::estimator::build(&cfg, ctx.plant).map_err(|e| {
+        invalid(
+            "estimator.subcount",
+            format!("for estimator.kind {:?}", cfg.kind.name()),
+            e.to_string(),
+        )
+    })
+}
 
 /// Registered reference governors, by `governor.kind`.
 pub const GOVERNORS: &[(&str, GovernorBuilder)] = &[("demo-path", demo_path), ("hold", hold)];
@@ -152,7 +205,14 @@ mod tests {
         assert_eq!(build_estimator(&ctx).unwrap().name(), "quantized");
         assert_eq!(build_governor(&ctx).unwrap().name(), "demo-path");
         assert_eq!(build_feedback(&ctx).unwrap().n_axes(), 1);
-        c.estimator.kind = "kalman".into();
+        c.estimator.kind = "continuity_pos_vel".into();
+        let ctx = BuildContext {
+            config: &c,
+            plant: &p,
+            period_s: 1e-3,
+        };
+        assert_eq!(build_estimator(&ctx).unwrap().name(), "continuity_pos_vel");
+        c.estimator.kind = "kalmann".into();
         c.governor.kind = "mpc".into();
         let ctx = BuildContext {
             config: &c,
@@ -161,7 +221,7 @@ mod tests {
         };
         let e = build_estimator(&ctx).err().unwrap().to_string();
         assert!(
-            e.contains("estimator.kind") && e.contains("kalman") && e.contains("\"quantized\""),
+            e.contains("estimator.kind") && e.contains("kalmann") && e.contains("\"quantized\""),
             "{e}"
         );
         let e = build_governor(&ctx).err().unwrap().to_string();

@@ -45,6 +45,8 @@ enum Command {
 enum BenchCommand {
     /// Controller-plant round trip over the loop's services.
     Ipc(tools::bench_ipc::IpcBenchArgs),
+    /// Estimator per-tick compute time (chapter 2 estimators).
+    Estimator(tools::experiment::subcount::EstimatorBenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +57,9 @@ fn main() -> ExitCode {
         Command::Bench {
             which: BenchCommand::Ipc(a),
         } => tools::bench_ipc::run(&a).map_err(Into::into),
+        Command::Bench {
+            which: BenchCommand::Estimator(a),
+        } => tools::experiment::subcount::bench(&a).map_err(Into::into),
         Command::PlotDemo { dir } => plot_demo(&dir),
         Command::Experiment { which } => tools::experiment::run(which),
     };

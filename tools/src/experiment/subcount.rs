@@ -351,6 +351,8 @@ struct Trace {
     est: Vec<Vec<Estimate>>,
     divergences: Vec<u64>,
     singular: Vec<u64>,
+    /// Per estimator, wall time of each `update` + `apply_input`, ns.
+    compute_ns: Vec<Vec<u64>>,
 }
 
 /// One lockstep run: plant, estimators, PID, `ticks` ticks.
@@ -382,6 +384,7 @@ fn simulate(
         est: vec![Vec::with_capacity(ticks as usize); ests.len()],
         divergences: vec![0; ests.len()],
         singular: vec![0; ests.len()],
+        compute_ns: vec![Vec::with_capacity(ticks as usize); ests.len()],
         ..Default::default()
     };
     let mut out = Estimate::default();
@@ -404,7 +407,9 @@ fn simulate(
         batch.frame_t_ns = t_ns;
         plant.truth(&mut truth);
         for (j, e) in ests.iter_mut().enumerate() {
+            let t0 = std::time::Instant::now();
             e.update(t_ns, &batch, &mut out);
+            tr.compute_ns[j].push(t0.elapsed().as_nanos() as u64);
             if out.status & status::DIVERGED != 0 {
                 tr.divergences[j] += 1;
             }
@@ -1023,4 +1028,65 @@ fn print_table(rep: &SubcountReport, get: impl Fn(&Metrics) -> &Vec<f64>) {
         }
         println!();
     }
+}
+
+/// Command line of `tools bench estimator`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EstimatorBenchArgs {
+    /// Plant description (default: the `pilm-coarse` preset).
+    #[arg(long)]
+    pub plant: Option<PathBuf>,
+    /// Ramp speed of the triangle, um/ms (edges per tick grow with it).
+    #[arg(long, default_value_t = 16.0)]
+    pub speed: f64,
+    /// Triangle periods to run (200 ticks each).
+    #[arg(long, default_value_t = 10)]
+    pub periods: u64,
+}
+
+/// `tools bench estimator`: per-tick compute time (`update`, all edges of the
+/// tick plus the propagation to the tick) of every estimator in the speed
+/// sweep's loop, median and max, with the mean edges per tick. Figures, not
+/// assertions: a VM's pre-emptions show in the max, compare medians.
+pub fn bench(args: &EstimatorBenchArgs) -> Result<(), SubcountError> {
+    let desc = load_plant(&SubcountArgs {
+        plant: args.plant.clone(),
+        ..Default::default()
+    })?;
+    let cfgs: Vec<EstimatorConfig> = EstimatorKind::ALL
+        .iter()
+        .map(|k| EstimatorConfig::of(*k))
+        .collect();
+    let mut ests = build_all(&cfgs, &desc)?;
+    let ticks = args.periods.max(1) * (2.0 * RAMP_S * 1e3) as u64;
+    let tr = simulate(
+        &desc,
+        &mut ests,
+        Feedback::Fine,
+        Triangle::at_speed(args.speed),
+        ticks,
+    )?;
+    let res = desc.outputs[0].resolution;
+    let edges_per_tick = args.speed * 1e-3 * 1e-3 / res * desc.outputs.len() as f64;
+    println!(
+        "estimator per-tick compute time, plant {}, triangle at {} um/ms (~{:.1} edges per tick), {} ticks",
+        desc.name, args.speed, edges_per_tick, ticks
+    );
+    println!(
+        "{:>24} {:>12} {:>12} {:>12}",
+        "estimator", "median [us]", "p99 [us]", "max [us]"
+    );
+    for (j, e) in ests.iter().enumerate() {
+        let mut t = tr.compute_ns[j].clone();
+        t.sort_unstable();
+        let q = |f: f64| t[((t.len() - 1) as f64 * f) as usize] as f64 * 1e-3;
+        println!(
+            "{:>24} {:>12.2} {:>12.2} {:>12.2}",
+            e.name(),
+            q(0.5),
+            q(0.99),
+            q(1.0)
+        );
+    }
+    Ok(())
 }

@@ -144,7 +144,7 @@ fn zero_allocations_per_tick_with_the_mpc_running() {
         let (n, ()) = count_allocations(|| lp.tick(k, g.as_mut()));
         assert_eq!(n, 0, "tick {k} allocated");
         solved += (lp.sp.qp.status == 1) as u32;
-        assert!(!lp.sp.fallback, "tick {k} fell back");
+        assert!(!lp.sp.fallback, "tick {k} fell back: {:?}", lp.sp.qp);
     }
     // The MPC really ran (and moved the stage along the contour).
     assert!(solved > 1400, "{solved} solved ticks");

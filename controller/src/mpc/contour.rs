@@ -27,14 +27,19 @@
 //!
 //! # QP
 //!
-//! Variables `z = [z_r (2 nd); s_f, s_c, s_v]`, `r~_j = origin + eps z_r,j`
-//! (lengths in units of the contour bound `eps` so the solver's tolerances
-//! mean something). Objective (eq. 4.11 plus regularisation):
+//! Variables `z = [z_r (2 nd); s_f, s_c, s_v]`, `r~_j = rbar_j + eps z_r,j`:
+//! the change of node `j`'s reference from `rbar_j`, the previous
+//! solution's node `j`, in units of the contour bound `eps`. The solver
+//! then works on small changes with constraint rows whose right-hand sides
+//! are of order one (its tolerances are relative to `|q|` and `|h|`; in
+//! absolute coordinates the free response is micrometres from the plan),
+//! and its previous point, last tick's change, predicts this tick's. Objective (eq. 4.11 plus
+//! regularisation):
 //!
 //! ```text
 //! w_end |y_(n-1) - S(tau_max)|^2 / eps^2                   eq. 4.11: end position to S(tau_max)
-//! + w_smooth sum_j |z_r,j+1 - z_r,j|^2                     unique, smooth plans (eq. 4.11 alone
-//! + w_anchor |z_r,0 - (r_hint - origin) / eps|^2            fixes only the end position)
+//! + w_smooth sum_j |r~_j+1 - r~_j|^2 / eps^2               unique, smooth plans (eq. 4.11 alone
+//! + w_anchor |r~_0 - r_hint|^2 / eps^2                      fixes only the end position)
 //! + rho_1 (s_f + s_c + s_v) + rho_2 / 2 |s|^2              exact penalty on state-constraint slack
 //! ```
 //!
@@ -161,6 +166,9 @@ pub struct TickInput {
     pub tau_max: f64,
     /// The reference the previous plan had for this tick (anchor).
     pub r_hint: Point,
+    /// `rbar_j`: the previous solution's reference of every node (the
+    /// variables are the change from it).
+    pub reference: Vec<Point>,
 }
 
 /// The contour QP: set-up data and per-tick assembly. Assembly writes into
@@ -195,17 +203,16 @@ pub struct ContourQp {
     /// Drive at the points: row `m i + k`.
     ydrv: DMatrix<f64>,
     xdrv: DMatrix<f64>,
-    /// Contributions of the origin and of the held (non-contour) references.
+    /// Contributions of the held (non-contour) references.
     fix_pos: DVector<f64>,
     fix_vel: DVector<f64>,
     fix_drv: DVector<f64>,
     /// Responses at the points to each output's reference held constant
-    /// over the horizon (for `set_origin`).
+    /// over the horizon (for `set_held`).
     unit_pos: DMatrix<f64>,
     unit_vel: DMatrix<f64>,
     unit_drv: DMatrix<f64>,
     tightening: Tightening,
-    origin: Point,
     /// Translation of the contour (a contour relative to the start).
     shift: Point,
     // Per-tick state.
@@ -302,7 +309,7 @@ impl ContourQp {
         let drive = lift(&lp.a, &lp.b, &lp.cu, &lp.du, n);
         // Contour-axis references of the nodes -> every output's reference
         // at every sample (other outputs: 0 here, their held value enters
-        // through set_origin).
+        // through set_held).
         let sd = interpolation(n, alpha, 1);
         let mut s_r = DMatrix::zeros(n * p, 2 * nd);
         for i in 0..n {
@@ -383,7 +390,6 @@ impl ContourQp {
             unit_vel,
             unit_drv,
             tightening,
-            origin: Point::zeros(),
             shift: Point::zeros(),
             lin: vec![Linearised::default(); npts],
             pos_free: DVector::zeros(2 * npts),
@@ -394,7 +400,7 @@ impl ContourQp {
             spec,
         };
         let zero = [0.0; shared_msgs::MAX_AXES];
-        qp.set_origin(spline.point(0.0), &zero[..p]);
+        qp.set_held(&zero[..p]);
         Ok(qp)
     }
 
@@ -497,15 +503,14 @@ impl ContourQp {
         t
     }
 
-    /// Set the origin of the scaled reference and the value the non-contour
-    /// outputs' references hold (`held[o]` for every output `o`; the contour
-    /// axes' entries are ignored). Called at reset; allocates nothing.
-    pub fn set_origin(&mut self, origin: Point, held: &[f64]) {
-        self.origin = origin;
+    /// Set the value the non-contour outputs' references hold (`held[o]`
+    /// for every output `o`; the contour axes' entries are ignored). Called
+    /// at reset; allocates nothing.
+    pub fn set_held(&mut self, held: &[f64]) {
         let mut r = [0.0; shared_msgs::MAX_AXES];
         r[..self.p].copy_from_slice(&held[..self.p]);
-        r[self.spec.axes[0]] = origin.x;
-        r[self.spec.axes[1]] = origin.y;
+        r[self.spec.axes[0]] = 0.0;
+        r[self.spec.axes[1]] = 0.0;
         self.fix_pos.fill(0.0);
         self.fix_vel.fill(0.0);
         self.fix_drv.fill(0.0);
@@ -516,8 +521,7 @@ impl ContourQp {
         }
     }
 
-    /// Translate the contour by `shift` (allocation-free; call
-    /// [`ContourQp::set_origin`] afterwards).
+    /// Translate the contour by `shift` (allocation-free).
     pub fn set_shift(&mut self, shift: Point) {
         self.shift = shift;
     }
@@ -718,13 +722,27 @@ impl ContourQp {
         let lay = self.layout();
         let s0 = self.slack0();
         let (nz, _) = self.dims();
-        // Free responses (zero reference nodes relative to the origin).
+        // Free responses: the previous plan's reference (z = 0), held
+        // references, initial state.
         self.pos_free.copy_from(&self.fix_pos);
         self.pos_free.gemv(1.0, &self.xpos, x0, 1.0);
         self.vel_free.copy_from(&self.fix_vel);
         self.vel_free.gemv(1.0, &self.xvel, x0, 1.0);
         self.drv_free.copy_from(&self.fix_drv);
         self.drv_free.gemv(1.0, &self.xdrv, x0, 1.0);
+        for (j, r) in input.reference.iter().enumerate() {
+            // The banks carry eps (they map z); rbar is a length.
+            let (a, b) = (2 * j, 2 * j + 1);
+            for (free, bank) in [
+                (&mut self.pos_free, &self.ypos),
+                (&mut self.vel_free, &self.yvel),
+                (&mut self.drv_free, &self.ydrv),
+            ] {
+                for row in 0..free.len() {
+                    free[row] += (bank[(row, a)] * r.x + bank[(row, b)] * r.y) / eps;
+                }
+            }
+        }
         for i in 0..np {
             self.lin[i] = self.linearise(input.nodal[i]);
             let l = &self.lin[i];
@@ -745,9 +763,17 @@ impl ContourQp {
                 q[c] += 2.0 * w.end * self.ypos[(last + a, c)] / eps * e[a];
             }
         }
-        let hint = (input.r_hint - self.origin) / eps;
+        let hint = (input.r_hint - input.reference[0]) / eps;
         q[0] -= 2.0 * w.anchor * hint.x;
         q[1] -= 2.0 * w.anchor * hint.y;
+        // Smoothness of r~ = rbar + eps z: the linear part 2 w D'D rbar / eps.
+        for j in 0..nd - 1 {
+            let d = (input.reference[j + 1] - input.reference[j]) / eps;
+            q[2 * j] -= 2.0 * w.smooth * d.x;
+            q[2 * j + 1] -= 2.0 * w.smooth * d.y;
+            q[2 * (j + 1)] += 2.0 * w.smooth * d.x;
+            q[2 * (j + 1) + 1] += 2.0 * w.smooth * d.y;
+        }
         for k in 0..SLACKS {
             q[s0 + k] = w.slack_linear;
         }
@@ -826,12 +852,18 @@ impl ContourQp {
         }
     }
 
-    /// The reference of node `j` for solution `z`.
-    pub fn node_reference<N: Dim, S>(&self, z: &Matrix<f64, N, U1, S>, j: usize) -> Point
+    /// The reference of node `j` for solution `z` of the QP built from
+    /// `input`.
+    pub fn node_reference<N: Dim, S>(
+        &self,
+        input: &TickInput,
+        z: &Matrix<f64, N, U1, S>,
+        j: usize,
+    ) -> Point
     where
         S: nalgebra::Storage<f64, N, U1>,
     {
-        self.origin + Point::new(z[2 * j], z[2 * j + 1]) * self.eps()
+        input.reference[j] + Point::new(z[2 * j], z[2 * j + 1]) * self.eps()
     }
 
     /// Predicted position at constraint point `i` for solution `z` (after

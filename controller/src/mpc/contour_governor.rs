@@ -44,9 +44,9 @@
 //! [governor.contour-mpc.solver]
 //! max-iterations = 30
 //! deadline-us = 500            # per solve; 0 = none
-//! accept-tolerance = 1.0e-4    # largest violation of a (normalised) row to follow a plan
+//! accept-tolerance = 1.0e-3    # largest violation of a (normalised) row to follow a plan
 //! start = "warm"               # "warm" (eq. 4.15), "cold", "naive-warm"
-//! tolerance = 1.0e-6           # feasibility and gap tolerance (rows are normalised)
+//! tolerance = 1.0e-5           # feasibility and gap tolerance (rows are normalised)
 //! ```
 
 use std::path::PathBuf;
@@ -155,10 +155,11 @@ pub struct SolverConfig {
     /// `cold` or `naive-warm`.
     pub start: StartConfig,
     /// Feasibility and absolute gap tolerance of the solver (relative gap:
-    /// ten times this). The rows are normalised by their bounds, so 1e-6
-    /// is a millionth of each bound; CVXOPT's 1e-7 is past what the
+    /// ten times this). The rows are normalised by their bounds and the
+    /// variables are changes in units of the contour bound, so 1e-5 is a
+    /// hundred-thousandth of each bound; CVXOPT's 1e-7 is past what the
     /// reduced (eq. 4.16) system resolves on the full 50-step horizon,
-    /// where its dual residual stalls near 1e-7 relative.
+    /// where its dual residual stalls.
     pub tolerance: f64,
 }
 
@@ -206,9 +207,9 @@ impl Default for SolverConfig {
         Self {
             max_iterations: 30,
             deadline_us: 500,
-            accept_tolerance: 1e-4,
+            accept_tolerance: 1e-3,
             start: StartConfig::Warm,
-            tolerance: 1e-6,
+            tolerance: 1e-5,
         }
     }
 }

@@ -109,7 +109,7 @@ impl ContourPlanner {
         let rest = pinv.columns(np, p).into_owned();
         let vmax = qp.spec().limits.velocity;
         let feed = f_max.unwrap_or(vmax * 2f64.sqrt());
-        let (n, _) = qp.samples_and_nodes();
+        let (n, nd) = qp.samples_and_nodes();
         let npts = qp.points().len();
         let start = qp.spline().point(0.0);
         Self {
@@ -131,6 +131,7 @@ impl ContourPlanner {
                 nodal: vec![0.0; npts],
                 tau_max: 0.0,
                 r_hint: start,
+                reference: vec![start; nd],
             },
             held: [0.0; shared_msgs::MAX_AXES],
             start,
@@ -248,7 +249,7 @@ impl ContourPlanner {
                 Point::zeros()
             });
             self.start = self.qp.point(0.0);
-            self.qp.set_origin(self.start, &self.held[..self.p]);
+            self.qp.set_held(&self.held[..self.p]);
             self.xp_rest.gemv(1.0, &self.rest, &self.y, 0.0);
             self.observer.reset(&self.xp_rest, &self.xc_zero);
             self.plan_r.fill(self.start);
@@ -290,6 +291,13 @@ impl ContourPlanner {
         };
         self.input.tau_max = (end + self.offset as f64 * step).min(tau_end).max(tau);
         self.input.r_hint = self.plan_r_at(self.offset);
+        let alpha = self.qp.spec().alpha;
+        // The variables' origin: the previous solution's nodes as they were
+        // (not shifted), so the solver's previous point, the change of the
+        // last tick, predicts this tick's change.
+        for j in 0..self.input.reference.len() {
+            self.input.reference[j] = self.plan_r_at(self.offset - 1 + j * alpha);
+        }
         self.qp.fill_tick(&self.x0, &self.input, q, G, h);
     }
 
@@ -319,11 +327,11 @@ impl ContourPlanner {
             for i in 0..n {
                 let j = (i / alpha).min(nd - 1);
                 let w = (i - j * alpha) as f64 / alpha as f64;
-                let r0 = self.qp.node_reference(z, j);
+                let r0 = self.qp.node_reference(&self.input, z, j);
                 self.plan_r[i] = if w == 0.0 || j + 1 >= nd {
                     r0
                 } else {
-                    r0 + (self.qp.node_reference(z, j + 1) - r0) * w
+                    r0 + (self.qp.node_reference(&self.input, z, j + 1) - r0) * w
                 };
             }
             // tau: linear between the constraint points.

@@ -772,7 +772,7 @@ fn table41_rows(
 ) -> Result<Vec<Value>, ExperimentError> {
     use controller::qp::{Kkt, Start};
     let expect = (setup.spline.length() / setup.mpc().velocity_bound / setup.dt()) as u64;
-    // Down-sampled (the preset): every QP of the first seconds of the run.
+    // Down-sampled (the preset, 5 points): every QP of the first seconds.
     let w5 = if quick { (300, 700) } else { (100, 2100) };
     let b = bar(expect, "record QPs (alpha 5)");
     let (_, p5) = run_recorded(
@@ -836,7 +836,7 @@ fn table41_rows(
             1,
         ),
         (
-            "+ down-sampling (alpha 5)",
+            "+ down-sampling (5 points)",
             1000.0,
             table41::time_sequence(&p5, st, Kkt::Reduced, Start::Warm),
             setup.mpc().downsample,

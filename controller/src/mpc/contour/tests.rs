@@ -252,6 +252,11 @@ fn clarabel_plan_keeps_every_bound_in_direct_simulation() {
             nodal: s.qp.points().iter().map(|&k| 0.0004 * k as f64).collect(),
             tau_max: 0.05,
             r_hint: spline.point(0.0),
+            // An arbitrary previous plan: the solution must not depend on it
+            // (only the variables' origin moves).
+            reference: (0..nd)
+                .map(|j| spline.point(0.0) + Point::new(1e-9 * j as f64, -2e-9))
+                .collect(),
         };
         s.qp.fill_tick(&x0, &input, &mut s.q, &mut s.G, &mut s.h);
         let (status, z) = clarabel_solve(&s.Q, &s.q, &s.G, &s.h);
@@ -267,7 +272,7 @@ fn clarabel_plan_keeps_every_bound_in_direct_simulation() {
         let mut r = vec![Point::zeros(); n];
         for i in 0..n {
             for j in 0..nd {
-                r[i] += s.qp.node_reference(&z, j) * sd[(i, j)];
+                r[i] += s.qp.node_reference(&input, &z, j) * sd[(i, j)];
             }
         }
         // Direct simulation of the loop.

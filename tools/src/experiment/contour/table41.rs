@@ -91,13 +91,16 @@ pub struct Timing {
 
 /// Solve `problems` in order with `settings` but `kkt` from `start` (the
 /// first solve of a warm sequence starts cold and is not timed), with an
-/// iteration cap of 100 and no deadline.
+/// iteration cap of 100 and no deadline. Problems of the preset's size are
+/// solved by the fixed-size solver the daemon uses.
 pub fn time_sequence(
     problems: &[DynProblem],
     settings: Settings,
     kkt: Kkt,
     start: Start,
 ) -> Timing {
+    use controller::mpc::contour_governor::PRESET_DIMS;
+    use controller::qp::{ConstProblem, ConstSolver};
     let (n, m, p) = problems[0].dims();
     let settings = Settings {
         kkt,
@@ -105,12 +108,29 @@ pub fn time_sequence(
         deadline_ns: None,
         ..settings
     };
+    if (n, m, p) == (PRESET_DIMS.0, PRESET_DIMS.1, 0) {
+        let fixed: Vec<ConstProblem<{ PRESET_DIMS.0 }, { PRESET_DIMS.1 }, 0>> = problems
+            .iter()
+            .map(|q| ConstProblem::try_from_problem(q).expect("preset sizes"))
+            .collect();
+        let mut solver: Box<ConstSolver<{ PRESET_DIMS.0 }, { PRESET_DIMS.1 }, 0>> =
+            Box::new(ConstSolver::new(n, m, p, settings).expect("valid settings"));
+        return timed(fixed.len(), start, |i| solver.solve(&fixed[i], start));
+    }
     let mut solver = DynSolver::new(n, m, p, settings).expect("valid settings");
+    timed(problems.len(), start, |i| solver.solve(&problems[i], start))
+}
+
+fn timed(
+    count: usize,
+    start: Start,
+    mut solve: impl FnMut(usize) -> controller::qp::Info,
+) -> Timing {
     let mut ns = Vec::new();
     let mut it = Vec::new();
     let mut solved = 0;
-    for (i, prob) in problems.iter().enumerate() {
-        let info = solver.solve(prob, start);
+    for i in 0..count {
+        let info = solve(i);
         if start != Start::Cold && i == 0 {
             continue;
         }

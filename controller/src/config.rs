@@ -159,6 +159,19 @@ impl Default for RtConfig {
     }
 }
 
+impl RtConfig {
+    /// What to ask the OS for, on a machine with `online` CPUs.
+    pub fn request(&self, online: usize) -> shared_msgs::rt::setup::RtRequest {
+        shared_msgs::rt::setup::RtRequest {
+            lock_memory: self.lock_memory,
+            fifo_priority: self.sched_fifo.then_some(self.priority),
+            cpu: self.cpu.resolve(online),
+            prefault_stack_bytes: self.prefault_stack_kb * 1024,
+            fatal: self.fatal,
+        }
+    }
+}
+
 /// `[estimator]`.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]

@@ -13,7 +13,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use controller::config::ControllerConfig;
 use controller::daemon::{self, DaemonError, Mode, Options};
 use shared_msgs::Domain;
@@ -22,14 +22,6 @@ use shared_msgs::plant::PlantDescription;
 #[global_allocator]
 static ALLOC: controller::alloc_count::CountingAllocator =
     controller::alloc_count::CountingAllocator;
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ModeArg {
-    /// CLOCK_MONOTONIC, absolute deadlines.
-    Realtime,
-    /// Simulated time driven by the plant's frames.
-    Lockstep,
-}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -45,11 +37,11 @@ struct Cli {
     #[arg(long, value_name = "FILE")]
     plant: PathBuf,
     /// Clock mode; must match the plant's.
-    #[arg(long, value_enum, default_value = "realtime")]
-    mode: ModeArg,
+    #[arg(long, default_value = "realtime")]
+    mode: Mode,
     /// Bus domain: services and files of this run live under it.
     #[arg(long, default_value = Domain::DEFAULT)]
-    domain: String,
+    domain: Domain,
     /// Stop after this many ticks (default: run until SIGINT/SIGTERM).
     #[arg(long, value_name = "N")]
     ticks: Option<u64>,
@@ -61,13 +53,6 @@ struct Cli {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     shared_msgs::ipc::quiet_logs();
-    let domain = match Domain::new(&cli.domain) {
-        Ok(d) => d,
-        Err(e) => {
-            eprintln!("controller: --domain {:?}: {e}", cli.domain);
-            return ExitCode::from(2);
-        }
-    };
     let config = match ControllerConfig::from_file(&cli.config) {
         Ok(c) => c,
         Err(e) => {
@@ -86,11 +71,8 @@ fn main() -> ExitCode {
     let opts = Options {
         config,
         plant,
-        domain,
-        mode: match cli.mode {
-            ModeArg::Realtime => Mode::Realtime,
-            ModeArg::Lockstep => Mode::Lockstep,
-        },
+        domain: cli.domain,
+        mode: cli.mode,
         max_ticks: cli.ticks,
         record: cli.telemetry_out,
     };

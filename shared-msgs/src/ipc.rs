@@ -500,21 +500,28 @@ impl CommandReader {
     }
 }
 
-/// Remove the resources that dead processes of `domain` left behind
-/// (iceoryx2's own dead-node clean-up). Returns how many nodes were cleaned.
-pub fn cleanup_dead_nodes(domain: &Domain) -> Result<usize, IpcError> {
+/// Call `f` with the state of every node (process or thread) of `domain`.
+fn for_each_node(domain: &Domain, mut f: impl FnMut(NodeState<Ipc>)) -> Result<(), IpcError> {
     let config = config_for(domain)?;
-    let mut dead = Vec::new();
     Node::<Ipc>::list(&config, |state| {
-        if let NodeState::Dead(view) = state {
-            dead.push(view);
-        }
+        f(state);
         CallbackProgression::Continue
     })
     .map_err(|e| IpcError::Node {
         node: "(listing)".into(),
         domain: domain.to_string(),
         reason: format!("{e:?}"),
+    })
+}
+
+/// Remove the resources that dead processes of `domain` left behind
+/// (iceoryx2's own dead-node clean-up). Returns how many nodes were cleaned.
+pub fn cleanup_dead_nodes(domain: &Domain) -> Result<usize, IpcError> {
+    let mut dead = Vec::new();
+    for_each_node(domain, |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
     })?;
     let n = dead.len();
     for view in dead {
@@ -528,50 +535,25 @@ pub fn cleanup_dead_nodes(domain: &Domain) -> Result<usize, IpcError> {
 /// use, since two runs in one domain would drive one plant from two
 /// controllers.
 pub fn live_nodes(domain: &Domain) -> Result<usize, IpcError> {
-    let config = config_for(domain)?;
     let mut n = 0;
-    Node::<Ipc>::list(&config, |state| {
+    for_each_node(domain, |state| {
         if let NodeState::Alive(_) = state {
             n += 1;
         }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| IpcError::Node {
-        node: "(listing)".into(),
-        domain: domain.to_string(),
-        reason: format!("{e:?}"),
     })?;
     Ok(n)
 }
 
-/// Directories iceoryx2 puts files of a run into: shared memory and its
-/// root path (service and node files, recursively).
-fn file_dirs(config: &Config) -> [std::path::PathBuf; 2] {
-    [
-        std::path::PathBuf::from("/dev/shm"),
-        std::path::PathBuf::from(config.global.root_path().as_str()),
-    ]
-}
-
-/// Delete every file of `domain` in `/dev/shm` and `/tmp/iceoryx2` (the
-/// files whose name starts with [`file_prefix`]). Call it only when no
-/// process of that run is alive. Returns the paths removed.
-pub fn remove_domain_files(domain: &Domain) -> Result<Vec<std::path::PathBuf>, IpcError> {
-    let config = config_for(domain)?;
-    let prefix = file_prefix(domain);
-    let mut removed = Vec::new();
-    for dir in file_dirs(&config) {
-        remove_matching(&dir, &prefix, &mut removed);
-    }
-    Ok(removed)
-}
-
-/// Files of `domain` that exist now (for tests and diagnostics).
+/// Files of `domain` that exist now: every file whose name starts with
+/// [`file_prefix`] in `/dev/shm` and (recursively) in iceoryx2's root path.
 pub fn domain_files(domain: &Domain) -> Result<Vec<std::path::PathBuf>, IpcError> {
     let config = config_for(domain)?;
     let prefix = file_prefix(domain);
     let mut found = Vec::new();
-    for dir in file_dirs(&config) {
+    for dir in [
+        std::path::PathBuf::from("/dev/shm"),
+        std::path::PathBuf::from(config.global.root_path().as_str()),
+    ] {
         walk(&dir, &mut |p| {
             if p.file_name()
                 .and_then(|n| n.to_str())
@@ -582,6 +564,15 @@ pub fn domain_files(domain: &Domain) -> Result<Vec<std::path::PathBuf>, IpcError
         });
     }
     Ok(found)
+}
+
+/// Delete every file of `domain` ([`domain_files`]). Call it only when no
+/// process of that run is alive. Returns the paths removed.
+pub fn remove_domain_files(domain: &Domain) -> Result<Vec<std::path::PathBuf>, IpcError> {
+    Ok(domain_files(domain)?
+        .into_iter()
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .collect())
 }
 
 fn walk(dir: &std::path::Path, f: &mut dyn FnMut(&std::path::Path)) {
@@ -596,18 +587,6 @@ fn walk(dir: &std::path::Path, f: &mut dyn FnMut(&std::path::Path)) {
             Err(_) => {}
         }
     }
-}
-
-fn remove_matching(dir: &std::path::Path, prefix: &str, removed: &mut Vec<std::path::PathBuf>) {
-    walk(dir, &mut |p| {
-        if p.file_name()
-            .and_then(|n| n.to_str())
-            .is_some_and(|n| n.starts_with(prefix))
-            && std::fs::remove_file(p).is_ok()
-        {
-            removed.push(p.to_path_buf());
-        }
-    });
 }
 
 #[cfg(test)]

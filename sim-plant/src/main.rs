@@ -13,20 +13,13 @@ mod process;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use shared_msgs::Domain;
 use shared_msgs::plant::PlantDescription;
 use shared_msgs::rt::setup::RtRequest;
 
-use process::{Mode, Process};
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ModeArg {
-    /// Own loop on CLOCK_MONOTONIC at sim.frame-rate-hz.
-    Realtime,
-    /// Advance one command period per command (simulated time).
-    Lockstep,
-}
+use process::Process;
+use shared_msgs::rt::ClockMode;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -39,11 +32,11 @@ struct Cli {
     #[arg(long, value_name = "FILE")]
     plant: PathBuf,
     /// Clock mode; must match the controller's.
-    #[arg(long, value_enum, default_value = "realtime")]
-    mode: ModeArg,
+    #[arg(long, default_value = "realtime")]
+    mode: ClockMode,
     /// Bus domain: services and files of this run live under it.
     #[arg(long, default_value = Domain::DEFAULT)]
-    domain: String,
+    domain: Domain,
     /// SCHED_FIFO priority of the frame loop in real-time mode (1..=99).
     #[arg(long, default_value_t = 70, value_parser = clap::value_parser!(i32).range(1..=99))]
     priority: i32,
@@ -62,13 +55,6 @@ struct Cli {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     shared_msgs::ipc::quiet_logs();
-    let domain = match Domain::new(&cli.domain) {
-        Ok(d) => d,
-        Err(e) => {
-            eprintln!("sim-plant: --domain {:?}: {e}", cli.domain);
-            return ExitCode::from(2);
-        }
-    };
     let cpu = match cli.cpu.as_str() {
         "none" => None,
         s => match s.parse::<usize>() {
@@ -87,20 +73,17 @@ fn main() -> ExitCode {
         }
     };
     let stop = shared_msgs::rt::signals::install_stop_handlers();
-    let mut p = match Process::new(&desc, &domain) {
+    let mut p = match Process::new(&desc, &cli.domain) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("sim-plant: {}: {e}", cli.plant.display());
             return ExitCode::from(1);
         }
     };
-    let mode = match cli.mode {
-        ModeArg::Realtime => Mode::Realtime,
-        ModeArg::Lockstep => Mode::Lockstep,
-    };
+    let mode = cli.mode;
     match mode {
-        Mode::Lockstep => p.run_lockstep(stop),
-        Mode::Realtime => {
+        ClockMode::Lockstep => p.run_lockstep(stop),
+        ClockMode::Realtime => {
             if !cli.no_rt {
                 let req = RtRequest {
                     lock_memory: true,

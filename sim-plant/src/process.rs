@@ -26,6 +26,7 @@ use std::time::Duration;
 
 use shared_msgs::ipc::{Bus, CommandReader, Ipc, IpcError};
 use shared_msgs::plant::PlantDescription;
+use shared_msgs::rt::ClockMode;
 use shared_msgs::rt::clock::{now_ns, sleep_until_ns};
 use shared_msgs::rt::setup::{self, RtReport, RtRequest};
 use shared_msgs::{
@@ -33,15 +34,6 @@ use shared_msgs::{
     frame_flags,
 };
 use sim_plant::{Plant, PlantSimError};
-
-/// Clock mode.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Mode {
-    /// Own loop on `CLOCK_MONOTONIC`.
-    Realtime,
-    /// Driven by the controller's commands.
-    Lockstep,
-}
 
 /// Why the process could not run.
 #[derive(Debug, thiserror::Error)]
@@ -300,7 +292,7 @@ impl Process {
     }
 
     /// The counters as JSON.
-    pub fn stats_json(&self, mode: Mode) -> String {
+    pub fn stats_json(&self, mode: ClockMode) -> String {
         let s = &self.stats;
         let rt = match &s.rt {
             None => "null".to_string(),
@@ -313,10 +305,7 @@ impl Process {
             "{{\"process\":\"sim-plant\",\"mode\":\"{}\",\"frames\":{},\"commands\":{},\
              \"commands_invalid\":{},\"commands_skipped\":{},\"watchdog_trips\":{},\
              \"overruns\":{},\"missed_frames\":{},\"publish_errors\":{},\"t_end_ns\":{},\"rt\":{}}}",
-            match mode {
-                Mode::Realtime => "realtime",
-                Mode::Lockstep => "lockstep",
-            },
+            mode.as_str(),
             s.frames,
             s.commands,
             s.commands_invalid,

@@ -28,7 +28,7 @@ use shared_msgs::{
     ActuatorCommand, Domain, EncoderFrame, Header, ServiceKind, Source, command_flags,
 };
 
-use crate::launch::LaunchError;
+use crate::launch::{self, LaunchError};
 use crate::procs;
 
 /// Which side/strategy the echo process runs.
@@ -310,14 +310,7 @@ pub fn run(args: &IpcBenchArgs) -> Result<(), LaunchError> {
         "event_driven_ns": event.json(),
     });
     if let Some(path) = &args.report {
-        std::fs::write(
-            path,
-            serde_json::to_string_pretty(&json).expect("serialise") + "\n",
-        )
-        .map_err(|e| LaunchError::Report {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        launch::write_report(path, &json)?;
     }
     Ok(())
 }

@@ -205,11 +205,8 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
     let online = setup::online_cpus();
     let rt_cpu = cfg.rt.cpu.resolve(online);
     let req = RtRequest {
-        lock_memory: cfg.rt.lock_memory,
-        fifo_priority: cfg.rt.sched_fifo.then_some(cfg.rt.priority),
-        cpu: rt_cpu,
-        prefault_stack_bytes: cfg.rt.prefault_stack_kb * 1024,
         fatal: false,
+        ..cfg.rt.request(online)
     };
     let period_ns = cfg.loop_.period_ns();
     let hog = args.load.then(|| {
@@ -310,14 +307,7 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
         "loop_allocations": c["loop_allocations"],
     });
     if let Some(path) = &args.report {
-        std::fs::write(
-            path,
-            serde_json::to_string_pretty(&json).expect("serialise") + "\n",
-        )
-        .map_err(|e| LaunchError::Report {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        launch::write_report(path, &json)?;
     }
     Ok(())
 }

@@ -35,30 +35,13 @@ use shared_msgs::{Domain, MAX_AXES, SequenceTracker, status_bits};
 
 use crate::procs::{self, Finished, ProcError};
 
-/// Clock mode of a launch.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    /// Both processes on CLOCK_MONOTONIC.
-    Realtime,
-    /// Simulated time, deterministic, faster than real time.
-    Lockstep,
-}
-
-impl Mode {
-    /// The children's `--mode` value.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Mode::Realtime => "realtime",
-            Mode::Lockstep => "lockstep",
-        }
-    }
-}
+pub use shared_msgs::rt::ClockMode as Mode;
 
 /// `tools launch` arguments.
 #[derive(Clone, Debug, clap::Args)]
 pub struct LaunchArgs {
     /// Clock mode.
-    #[arg(long, value_enum, default_value = "realtime")]
+    #[arg(long, default_value = "realtime")]
     pub mode: Mode,
     /// Run length, s (lockstep: simulated).
     #[arg(long, default_value_t = 10.0, value_name = "S")]
@@ -489,7 +472,8 @@ pub fn launch(
     }
 }
 
-fn write_report(path: &Path, report: &serde_json::Value) -> Result<(), LaunchError> {
+/// Write `report` as pretty JSON to `path`.
+pub fn write_report(path: &Path, report: &serde_json::Value) -> Result<(), LaunchError> {
     let text = serde_json::to_string_pretty(report).expect("a JSON value serialises");
     std::fs::write(path, text + "\n").map_err(|x| LaunchError::Report {
         path: path.display().to_string(),

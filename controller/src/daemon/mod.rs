@@ -54,24 +54,7 @@ use crate::rt::ticker::Ticker;
 use self::core::{ControlCore, Counters};
 use self::telemetry::{DrainSettings, DrainSummary, TelemetryQueue};
 
-/// Clock mode.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Mode {
-    /// `CLOCK_MONOTONIC`, absolute deadlines.
-    Realtime,
-    /// Simulated time, driven by the plant's frames.
-    Lockstep,
-}
-
-impl Mode {
-    /// `"realtime"` or `"lockstep"`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Mode::Realtime => "realtime",
-            Mode::Lockstep => "lockstep",
-        }
-    }
-}
+pub use shared_msgs::rt::ClockMode as Mode;
 
 /// Everything a run needs.
 #[derive(Clone, Debug)]
@@ -267,14 +250,7 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
     let resolution: Vec<f64> = opts.plant.outputs.iter().map(|o| o.resolution).collect();
     let limits: Vec<f64> = opts.plant.inputs.iter().map(|i| i.limit).collect();
     let core = ControlCore::new(p, period_ns, &resolution, &limits, estimator, governor, pid);
-    let online = setup::online_cpus();
-    let rt_request = RtRequest {
-        lock_memory: cfg.rt.lock_memory,
-        fifo_priority: cfg.rt.sched_fifo.then_some(cfg.rt.priority),
-        cpu: cfg.rt.cpu.resolve(online),
-        prefault_stack_bytes: cfg.rt.prefault_stack_kb * 1024,
-        fatal: cfg.rt.fatal,
-    };
+    let rt_request = cfg.rt.request(setup::online_cpus());
     let mut queue: Box<TelemetryQueue> = Box::default();
     let (producer, consumer) = queue.split();
     let done = AtomicBool::new(false);

@@ -10,3 +10,49 @@
 pub mod clock;
 pub mod setup;
 pub mod signals;
+
+use core::fmt;
+use core::str::FromStr;
+use std::format;
+use std::string::String;
+
+/// Clock mode of a run; the controller and the plant (or bridge) of one
+/// domain must use the same.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ClockMode {
+    /// Both processes on `CLOCK_MONOTONIC`; the controller sleeps to
+    /// absolute deadlines.
+    Realtime,
+    /// Simulated time: the plant advances one control period per command.
+    Lockstep,
+}
+
+impl ClockMode {
+    /// `"realtime"` or `"lockstep"`, as on the command lines.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            ClockMode::Realtime => "realtime",
+            ClockMode::Lockstep => "lockstep",
+        }
+    }
+}
+
+impl fmt::Display for ClockMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for ClockMode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "realtime" => Ok(ClockMode::Realtime),
+            "lockstep" => Ok(ClockMode::Lockstep),
+            _ => Err(format!(
+                "unknown clock mode {s:?}; allowed: realtime, lockstep"
+            )),
+        }
+    }
+}

@@ -14,8 +14,8 @@
 //! fatal = false             # true: a refused step stops the controller
 //! prefault-stack-kb = 256
 //!
-//! [estimator]
-//! kind = "quantized"        # see controller::factory::ESTIMATORS
+//! [estimator]               # controller::estimator::factory::EstimatorConfig
+//! kind = "quantized"        # quantized, kalman, curve_fit_r1, continuity_pos_vel, ...
 //!
 //! [governor]
 //! kind = "demo-path"        # see controller::factory::GOVERNORS
@@ -45,8 +45,8 @@
 //! built, see [`crate::factory`].
 //!
 //! Other helpers add their own section struct in their own module and one
-//! field here (for instance a `subcount` field in [`EstimatorConfig`] for
-//! `[estimator.subcount]`).
+//! field here (as `[estimator]` is
+//! [`crate::estimator::factory::EstimatorConfig`]).
 
 use serde::Deserialize;
 
@@ -61,8 +61,9 @@ pub struct ControllerConfig {
     pub loop_: LoopConfig,
     /// `[rt]`.
     pub rt: RtConfig,
-    /// `[estimator]`.
-    pub estimator: EstimatorConfig,
+    /// `[estimator]`: the estimator helper's section (chapter 2), see
+    /// [`crate::estimator::factory::EstimatorConfig`].
+    pub estimator: crate::estimator::factory::EstimatorConfig,
     /// `[governor]`.
     pub governor: GovernorConfig,
     /// `[feedback]`.
@@ -168,22 +169,6 @@ impl RtConfig {
             cpu: self.cpu.resolve(online),
             prefault_stack_bytes: self.prefault_stack_kb * 1024,
             fatal: self.fatal,
-        }
-    }
-}
-
-/// `[estimator]`.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
-pub struct EstimatorConfig {
-    /// Registered name, see `controller::factory::ESTIMATORS`.
-    pub kind: String,
-}
-
-impl Default for EstimatorConfig {
-    fn default() -> Self {
-        Self {
-            kind: "quantized".into(),
         }
     }
 }
@@ -396,6 +381,13 @@ impl ControllerConfig {
             r.prefault_stack_kb,
             "0 to 65536 (the loop thread's stack is 8 MiB)",
         )?;
+        self.estimator.validate().map_err(|e| {
+            invalid(
+                "estimator",
+                format!("{:?}", self.estimator.kind.name()),
+                e.to_string(),
+            )
+        })?;
         let d = &self.governor.demo_path;
         for (i, a) in d.amplitude.iter().enumerate() {
             check(
@@ -478,7 +470,6 @@ mod tests {
         assert_eq!(c.feedback.axis.len(), 2);
         assert_eq!(c.feedback.axis[1].kp, 3.0);
         assert_eq!(c.feedback.axis[1].integrator_limit, f64::INFINITY);
-        assert_eq!(c.estimator.kind, "quantized");
         assert_eq!(c.governor.demo_path.shape, PathShape::Circle);
     }
 

@@ -1,9 +1,12 @@
 //! Builds the loop's parts from the configuration, once, at start-up.
 //!
 //! Estimators and reference governors are chosen by name (`estimator.kind`,
-//! `governor.kind`) from the tables [`ESTIMATORS`] and [`GOVERNORS`] and
-//! returned boxed (`Box<dyn Estimator>`, `Box<dyn Governor>`): the loop calls
-//! them through the trait, and the allocation happens here, before the loop.
+//! `governor.kind`) and returned boxed (`Box<dyn Estimator>`,
+//! `Box<dyn Governor>`): the loop calls them through the trait, and the
+//! allocation happens here, before the loop. Estimators come from
+//! [`crate::estimator::factory::build`] (its `EstimatorKind` enum is the
+//! list of names, sized for the plant's dimensions there); governors from the
+//! table [`GOVERNORS`].
 //!
 //! # Adding a variant
 //!
@@ -15,9 +18,12 @@
 //!    and one field for it in [`crate::config::EstimatorConfig`] or
 //!    [`crate::config::GovernorConfig`] (table `[estimator.<name>]` /
 //!    `[governor.<name>]`).
-//! 3. Add one line to the table here: `("name", my_module::build)`, where
-//!    `build: fn(&BuildContext) -> Result<Box<dyn ..>, ConfigError>` checks
-//!    its settings against the plant and names the key on error.
+//! 3. Governor: add one line to [`GOVERNORS`]: `("name", my_module::build)`,
+//!    where `build: fn(&BuildContext) -> Result<Box<dyn Governor>,
+//!    ConfigError>` checks its settings against the plant and names the key
+//!    on error. Estimator: add a variant to
+//!    `crate::estimator::factory::EstimatorKind` and its arm in
+//!    `crate::estimator::factory::build`.
 //!
 //! An unknown `kind` is refused with the list of the registered names.
 
@@ -25,7 +31,7 @@ use shared_msgs::plant::PlantDescription;
 
 use crate::config::{ConfigError, ControllerConfig, invalid};
 use crate::demo_path::{DemoPath, Hold};
-use crate::estimator::{Estimator, Quantized};
+use crate::estimator::Estimator;
 use crate::feedback::Pid;
 use crate::governor::Governor;
 
@@ -40,22 +46,11 @@ pub struct BuildContext<'a> {
     pub period_s: f64,
 }
 
-/// Builds an estimator.
-pub type EstimatorBuilder = fn(&BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError>;
-
 /// Builds a reference governor.
 pub type GovernorBuilder = fn(&BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError>;
 
-/// Registered estimators, by `estimator.kind`.
-pub const ESTIMATORS: &[(&str, EstimatorBuilder)] = &[("quantized", quantized)];
-
 /// Registered reference governors, by `governor.kind`.
 pub const GOVERNORS: &[(&str, GovernorBuilder)] = &[("demo-path", demo_path), ("hold", hold)];
-
-fn quantized(ctx: &BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError> {
-    let res: Vec<f64> = ctx.plant.outputs.iter().map(|o| o.resolution).collect();
-    Ok(Box::new(Quantized::new(&res)))
-}
 
 fn demo_path(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
     Ok(Box::new(DemoPath::new(
@@ -73,17 +68,16 @@ fn names<T>(table: &[(&str, T)]) -> String {
     format!("one of {}", v.join(", "))
 }
 
-/// The configured estimator.
+/// The configured estimator, sized for the plant.
 pub fn build_estimator(ctx: &BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError> {
-    let kind = &ctx.config.estimator.kind;
-    match ESTIMATORS.iter().find(|(n, _)| n == kind) {
-        Some((_, build)) => build(ctx),
-        None => Err(invalid(
+    let e = &ctx.config.estimator;
+    crate::estimator::factory::build(e, ctx.plant).map_err(|err| {
+        invalid(
             "estimator.kind",
-            format!("{kind:?}"),
-            names(ESTIMATORS),
-        )),
-    }
+            format!("{:?}", e.kind.name()),
+            format!("an estimator that fits plant {:?}: {err}", ctx.plant.name),
+        )
+    })
 }
 
 /// The configured reference governor.
@@ -143,7 +137,10 @@ mod tests {
     #[test]
     fn builds_registered_kinds_and_names_the_allowed_ones_otherwise() {
         let p = plant();
-        let mut c = ControllerConfig::from_toml_str("[[feedback.axis]]\nkp = 1.0\n").unwrap();
+        let mut c = ControllerConfig::from_toml_str(
+            "[estimator]\nkind = \"quantized\"\n[[feedback.axis]]\nkp = 1.0\n",
+        )
+        .unwrap();
         let ctx = BuildContext {
             config: &c,
             plant: &p,
@@ -152,18 +149,17 @@ mod tests {
         assert_eq!(build_estimator(&ctx).unwrap().name(), "quantized");
         assert_eq!(build_governor(&ctx).unwrap().name(), "demo-path");
         assert_eq!(build_feedback(&ctx).unwrap().n_axes(), 1);
-        c.estimator.kind = "kalman".into();
         c.governor.kind = "mpc".into();
         let ctx = BuildContext {
             config: &c,
             plant: &p,
             period_s: 1e-3,
         };
-        let e = build_estimator(&ctx).err().unwrap().to_string();
-        assert!(
-            e.contains("estimator.kind") && e.contains("kalman") && e.contains("\"quantized\""),
-            "{e}"
-        );
+        // Estimator names are the estimator module's enum: refused at load.
+        let e = ControllerConfig::from_toml_str("[estimator]\nkind = \"kalmann\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("kalmann") && e.contains("quantized"), "{e}");
         let e = build_governor(&ctx).err().unwrap().to_string();
         assert!(e.contains("governor.kind") && e.contains("\"hold\""), "{e}");
         c.feedback.axis.push(Default::default());

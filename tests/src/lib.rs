@@ -9,17 +9,21 @@
 //! [`bins`] runs, once per test executable,
 //!
 //! ```text
-//! cargo build --bins -p tools -p controller -p sim-plant [--release | --profile P] --target-dir T
+//! cargo test --no-run --workspace [--release | --profile P] --target-dir T
 //! ```
 //!
 //! with the profile and target directory the test executable itself was built
 //! with (read from its path, `T/<profile>/deps/<test>`), and then uses
-//! `T/<profile>/<name>`. Under `cargo test --release --workspace` the
-//! binaries are already fresh (cargo built them for the `controller`,
-//! `sim-plant` and `tools` integration tests, whose `CARGO_BIN_EXE_*` need
-//! them) and the call returns in a fraction of a second; under
-//! `cargo test -p motion-tests` it builds or refreshes them, so a test never
-//! runs a stale binary. This cannot deadlock on cargo's build-directory lock:
+//! `T/<profile>/<name>`. `test --no-run --workspace` compiles exactly the
+//! units `cargo test --workspace` compiles, with the same feature
+//! unification (dev-dependencies included), and that set contains the three
+//! binaries because `controller`, `sim-plant` and `tools` each have
+//! integration tests (whose `CARGO_BIN_EXE_*` need them). So under
+//! `cargo test --release --workspace` everything is already fresh and the
+//! call returns in a second; a narrower `cargo build --bins -p ...` selects
+//! other units and features and would rebuild the libraries a second time
+//! (seen here: +200 s). Under `cargo test -p motion-tests` it builds or
+//! refreshes them, so a test never runs a stale binary. This cannot deadlock on cargo's build-directory lock:
 //! cargo releases it when compilation ends, before it runs any test
 //! executable (checked with cargo 1.9x: a test that runs `cargo build` on its
 //! own target directory completes). Test executables of one `cargo test` run
@@ -81,16 +85,8 @@ pub fn bins() -> &'static Bins {
         let (profile, target) = profile_and_target_dir();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
-        cmd.current_dir(&root).args([
-            "build",
-            "--bins",
-            "-p",
-            "tools",
-            "-p",
-            "controller",
-            "-p",
-            "sim-plant",
-        ]);
+        cmd.current_dir(&root)
+            .args(["test", "--no-run", "--workspace"]);
         match profile.as_str() {
             "debug" => {}
             "release" => {

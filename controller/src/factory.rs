@@ -38,6 +38,9 @@ pub struct BuildContext<'a> {
     pub plant: &'a PlantDescription,
     /// Control period, s.
     pub period_s: f64,
+    /// Lockstep (simulated time): parts must not depend on the wall clock
+    /// (no time budgets), so that a run is reproducible.
+    pub lockstep: bool,
 }
 
 /// Builds an estimator.
@@ -125,13 +128,12 @@ fn contour_mpc(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError>
     use crate::mpc::contour_governor::{ContourMpcError, build};
     // The MPC predicts the loop the daemon runs: this very PID.
     let (ac, bc, cc, dc) = build_feedback(ctx)?.state_space();
-    let g = build(
-        &ctx.config.governor.contour_mpc,
-        ctx.plant,
-        (&ac, &bc, &cc, &dc),
-        ctx.period_s,
-    )
-    .map_err(|e| match e {
+    let mut cfg = ctx.config.governor.contour_mpc.clone();
+    if ctx.lockstep {
+        // Deterministic runs: the iteration cap bounds the work instead.
+        cfg.solver.deadline_us = 0;
+    }
+    let g = build(&cfg, ctx.plant, (&ac, &bc, &cc, &dc), ctx.period_s).map_err(|e| match e {
         ContourMpcError::Invalid {
             key,
             value,
@@ -230,6 +232,7 @@ mod tests {
             config: &c,
             plant: &p,
             period_s: 1e-3,
+            lockstep: false,
         };
         assert_eq!(build_estimator(&ctx).unwrap().name(), "quantized");
         assert_eq!(build_governor(&ctx).unwrap().name(), "demo-path");
@@ -239,6 +242,7 @@ mod tests {
             config: &c,
             plant: &p,
             period_s: 1e-3,
+            lockstep: false,
         };
         assert_eq!(build_estimator(&ctx).unwrap().name(), "continuity_pos_vel");
         c.estimator.kind = "kalmann".into();
@@ -247,6 +251,7 @@ mod tests {
             config: &c,
             plant: &p,
             period_s: 1e-3,
+            lockstep: false,
         };
         let e = build_estimator(&ctx).err().unwrap().to_string();
         assert!(
@@ -260,6 +265,7 @@ mod tests {
             config: &c,
             plant: &p,
             period_s: 1e-3,
+            lockstep: false,
         };
         let e = build_feedback(&ctx).unwrap_err().to_string();
         assert!(e.contains("feedback.axis") && e.contains("2 tables"), "{e}");

@@ -60,6 +60,7 @@ impl Loop {
             config: cfg,
             plant,
             period_s: 1e-3,
+            lockstep: false,
         };
         let d = plant.model.zoh(1e-3);
         Self {
@@ -98,6 +99,7 @@ fn feedback(cfg: &ControllerConfig, plant: &PlantDescription) -> controller::fee
         config: cfg,
         plant,
         period_s: 1e-3,
+        lockstep: false,
     };
     factory::build_feedback(&ctx).unwrap()
 }
@@ -109,6 +111,7 @@ fn the_preset_builds_the_contour_mpc_with_fixed_sizes() {
         config: &cfg,
         plant: &plant,
         period_s: 1e-3,
+        lockstep: false,
     };
     assert_eq!(cfg.governor.kind, "contour-mpc");
     assert_eq!(factory::build_governor(&ctx).unwrap().name(), "contour-mpc");
@@ -132,6 +135,7 @@ fn zero_allocations_per_tick_with_the_mpc_running() {
         config: &cfg,
         plant: &plant,
         period_s: 1e-3,
+        lockstep: false,
     };
     let mut g = factory::build_governor(&ctx).unwrap();
     let mut lp = Loop::new(&cfg, &plant);
@@ -245,6 +249,7 @@ fn configuration_errors_name_the_key_and_the_allowed_range() {
             config: &c,
             plant: &plant,
             period_s: 1e-3,
+            lockstep: false,
         };
         let e = factory::build_governor(&ctx)
             .err()

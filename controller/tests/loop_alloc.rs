@@ -81,6 +81,7 @@ fn the_control_core_does_not_allocate_per_tick() {
         config: &cfg,
         plant: &plant,
         period_s: period_ns as f64 * 1e-9,
+        lockstep: false,
     };
     let res: Vec<f64> = plant.outputs.iter().map(|o| o.resolution).collect();
     let lim: Vec<f64> = plant.inputs.iter().map(|i| i.limit).collect();

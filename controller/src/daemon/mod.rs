@@ -242,6 +242,7 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
         config: cfg,
         plant: &opts.plant,
         period_s: period_ns as f64 * 1e-9,
+        lockstep: opts.mode == Mode::Lockstep,
     };
     let estimator = factory::build_estimator(&ctx)?;
     let governor = factory::build_governor(&ctx)?;

@@ -203,6 +203,7 @@ impl Setup {
             config,
             plant: &self.model,
             period_s: self.dt(),
+            lockstep: true,
         };
         let err = |e| ExperimentError::Controller {
             path: self.config_path.display().to_string(),

@@ -47,6 +47,7 @@
 //! accept-tolerance = 1.0e-3    # largest violation of a (normalised) row to follow a plan
 //! start = "warm"               # "warm" (eq. 4.15), "cold", "naive-warm"
 //! tolerance = 1.0e-5           # feasibility and gap tolerance (rows are normalised)
+//! refine-steps = 0             # iterative refinement per Newton step
 //! ```
 
 use std::path::PathBuf;
@@ -161,6 +162,11 @@ pub struct SolverConfig {
     /// reduced (eq. 4.16) system resolves on the full 50-step horizon,
     /// where its dual residual stalls.
     pub tolerance: f64,
+    /// Iterative-refinement steps after each Newton-step solve. The
+    /// down-sampled QP is small and well scaled: refinement doubles the
+    /// solve time (it re-evaluates the whole KKT residual) without changing
+    /// the iterates, so the preset uses none.
+    pub refine_steps: u32,
 }
 
 /// `solver.start`.
@@ -186,6 +192,7 @@ impl SolverConfig {
             feastol: self.tolerance,
             abstol: self.tolerance,
             reltol: 10.0 * self.tolerance,
+            refine_steps: self.refine_steps,
             ..Settings::default()
         }
     }
@@ -210,6 +217,7 @@ impl Default for SolverConfig {
             accept_tolerance: 1e-3,
             start: StartConfig::Warm,
             tolerance: 1e-5,
+            refine_steps: 0,
         }
     }
 }

@@ -518,6 +518,38 @@ fn bar(len: u64, what: &str) -> ProgressBar {
     b
 }
 
+/// One constant-feed run at `feed` on `plant`, evaluated.
+pub fn constant_feed_run(
+    setup: &Setup,
+    plant: &PlantDescription,
+    feed: f64,
+    bar: &ProgressBar,
+) -> (Trace, Summary) {
+    let mpc = setup.mpc();
+    let drive = plant
+        .inputs
+        .iter()
+        .map(|i| i.limit)
+        .fold(f64::INFINITY, f64::min);
+    let shift = sim::start_shift(plant, &setup.spline);
+    let parts = setup
+        .parts(&setup.config, |_| {
+            Ok(Box::new(ConstantFeed::new(&setup.spline, feed)))
+        })
+        .expect("the configuration was built once already");
+    let max_s = setup.spline.length() / feed + 1.0;
+    let mut tick = |_| bar.inc(1);
+    let mut t = sim::run(plant, parts, setup.period_ns, max_s, 0.05, &mut tick);
+    let eval = Evaluation {
+        spline: &setup.spline,
+        shift,
+        contour_bound: mpc.contour_bound,
+    };
+    evaluate(&mut t, &eval);
+    let s = summarise(&t, mpc, drive);
+    (t, s)
+}
+
 /// The largest constant feed keeping the contour and drive bounds (and the
 /// velocity bound when `keep_velocity`) on `plant`, by bisection with
 /// `steps` halvings; returns it with its run and summary.
@@ -528,35 +560,15 @@ pub fn baseline(
     steps: usize,
     bar: &ProgressBar,
 ) -> (f64, Trace, Summary) {
-    let mpc = setup.mpc();
-    let drive = plant
-        .inputs
-        .iter()
-        .map(|i| i.limit)
-        .fold(f64::INFINITY, f64::min);
-    let shift = sim::start_shift(plant, &setup.spline);
     let run_at = |feed: f64| {
-        let parts = setup
-            .parts(&setup.config, |_| {
-                Ok(Box::new(ConstantFeed::new(&setup.spline, feed)))
-            })
-            .expect("the configuration was built once already");
-        let max_s = setup.spline.length() / feed + 1.0;
-        let mut tick = |_| bar.inc(1);
-        let mut t = sim::run(plant, parts, setup.period_ns, max_s, 0.05, &mut tick);
-        let eval = Evaluation {
-            spline: &setup.spline,
-            shift,
-            contour_bound: mpc.contour_bound,
-        };
-        evaluate(&mut t, &eval);
-        let s = summarise(&t, mpc, drive);
+        let (t, s) = constant_feed_run(setup, plant, feed, bar);
         let ok = s.violations.contour == 0
             && s.violations.drive == 0
             && (!keep_velocity || s.violations.velocity == 0)
             && s.cycle_time_s.is_some();
         (ok, t, s)
     };
+    let mpc = setup.mpc();
     // Bracket: lo feasible, hi infeasible.
     let mut lo = mpc.velocity_bound * 0.05;
     let mut hi = mpc.velocity_bound * 2f64.sqrt();
@@ -588,6 +600,16 @@ pub fn baseline(
         }
     }
     (lo, best.1, best.2)
+}
+
+/// Down-sampling ratio for a horizon of `horizon_s` keeping the number of
+/// down-sampled intervals of `mpc` (`ceil(n / alpha)`).
+pub fn sweep_alpha(mpc: &ContourMpcConfig, horizon_s: f64, dt: f64) -> usize {
+    let steps = |h: f64| ((h / dt).round() as usize).max(1);
+    let n0 = steps(mpc.horizon_s);
+    let alpha0 = mpc.downsample.clamp(1, n0);
+    let intervals = n0.div_ceil(alpha0);
+    steps(horizon_s).div_ceil(intervals).max(1)
 }
 
 /// Run everything the issue asks for; print the headline figures.
@@ -655,11 +677,50 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
             "mismatch".into(),
             serde_json::to_value(&s_mis).expect("serialisable"),
         );
+        // Which of the two makes the mismatch run's figures: the model
+        // error alone (no noise) and the noise alone (the model's plant).
+        if !args.quick {
+            let mut parts = serde_json::Map::new();
+            let noise = setup.model.sim.position_noise;
+            for (name, plant) in [
+                (
+                    "model error only",
+                    mismatched(&setup.model, 1.1, 1.1, 0.0, args.seed),
+                ),
+                (
+                    "noise only",
+                    mismatched(&setup.model, 1.0, 1.0, noise, args.seed),
+                ),
+            ] {
+                let b = bar(expect, name);
+                let (mut t, sh, _) = run_mpc(&setup, setup.mpc(), &plant, args.solver, &b)?;
+                b.finish_and_clear();
+                let s = finish(&mut t, sh, setup.mpc());
+                print_run(name, &s);
+                parts.insert(
+                    name.replace(' ', "_"),
+                    serde_json::to_value(&s).expect("serialisable"),
+                );
+            }
+            out.insert("mismatch_parts".into(), Value::Object(parts));
+        }
         let steps = if args.quick { 6 } else { 12 };
         let b = bar(u64::MAX / 2, "constant-feed baseline");
         let (feed, t_base, s_base) = baseline(&setup, &nominal, true, steps, &b);
         let (feed_cd, _, s_cd) = baseline(&setup, &nominal, false, steps, &b);
         b.finish_and_clear();
+        if let Some(Value::Object(parts)) = out.get_mut("mismatch_parts") {
+            // The baseline's feed on the mismatch + noise plant: what the
+            // noise does without the MPC.
+            let b = bar(expect, "constant feed, mismatch + noise");
+            let (_, s) = constant_feed_run(&setup, &noisy, feed, &b);
+            b.finish_and_clear();
+            print_run("constant feed, mismatch + noise", &s);
+            parts.insert(
+                "constant_feed_mismatch_noise".into(),
+                serde_json::to_value(&s).expect("serialisable"),
+            );
+        }
         out.insert(
             "baseline_constant_feed".into(),
             json!({
@@ -713,9 +774,15 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
             let mut cycles = Vec::new();
             let mut errors = Vec::new();
             let mut viol = 0;
+            // Keep the preset's number of down-sampled intervals (4 over
+            // 50 steps at alpha 13): longer horizons get coarser nodes, as
+            // in section 4.8 ("because of the down-sampling effect, contour
+            // error exceeds the assigned boundary" for long horizons).
+            let alpha = sweep_alpha(setup.mpc(), hz, setup.dt());
             for rep in 0..repeats {
                 let mut cfg = setup.mpc().clone();
                 cfg.horizon_s = hz;
+                cfg.downsample = alpha;
                 let plant = mismatched(
                     &setup.model,
                     1.1,
@@ -731,12 +798,13 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
             }
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
             println!(
-                "horizon {hz:.3} s: cycle mean {:.3} s, max contour error mean {:.2} nm, violating ticks {viol} over {repeats} runs",
+                "horizon {hz:.3} s (alpha {alpha}): cycle mean {:.3} s, max contour error mean {:.2} nm, violating ticks {viol} over {repeats} runs",
                 mean(&cycles),
                 mean(&errors) * 1e9
             );
             sweep.push(json!({
                 "horizon_s": hz,
+                "downsample": alpha,
                 "cycle_time_s": cycles,
                 "max_contour_error": errors,
                 "violations": viol,
@@ -905,6 +973,28 @@ fn fmt_opt(v: Option<f64>) -> String {
     v.map_or("unfinished".into(), |t| format!("{t:.3} s"))
 }
 
+/// One line of a run's figures.
+fn print_run(name: &str, s: &Summary) {
+    println!(
+        "{name:18} cycle {:>10}  max contour error {:6.2} nm (bound {:.0})  max axis velocity {:.3} um/s (bound {:.2})  max drive {:.4} V  violations c/v/u {}/{}/{}  QP iterations median {} max {}  solve median {:.1} us max {:.1} us  fallbacks {}",
+        fmt_opt(s.cycle_time_s),
+        s.max_contour_error * 1e9,
+        s.contour_bound * 1e9,
+        s.max_axis_velocity * 1e6,
+        s.velocity_bound * 1e6,
+        s.max_drive,
+        s.violations.contour,
+        s.violations.velocity,
+        s.violations.drive,
+        s.qp.iterations_median,
+        s.qp.iterations_max,
+        s.qp.solve_ns_median * 1e-3,
+        s.qp.solve_ns_max as f64 * 1e-3,
+        s.qp.failures,
+    );
+    println!("{:18} solver status {:?}", "", s.qp.status);
+}
+
 fn print_headline(
     nom: &Summary,
     mis: &Summary,
@@ -913,26 +1003,7 @@ fn print_headline(
     feed_cd: f64,
     cd: &Summary,
 ) {
-    let line = |name: &str, s: &Summary| {
-        println!(
-            "{name:18} cycle {:>10}  max contour error {:6.2} nm (bound {:.0})  max axis velocity {:.3} um/s (bound {:.2})  max drive {:.4} V  violations c/v/u {}/{}/{}  QP iterations median {} max {}  solve median {:.1} us max {:.1} us  fallbacks {}",
-            fmt_opt(s.cycle_time_s),
-            s.max_contour_error * 1e9,
-            s.contour_bound * 1e9,
-            s.max_axis_velocity * 1e6,
-            s.velocity_bound * 1e6,
-            s.max_drive,
-            s.violations.contour,
-            s.violations.velocity,
-            s.violations.drive,
-            s.qp.iterations_median,
-            s.qp.iterations_max,
-            s.qp.solve_ns_median * 1e-3,
-            s.qp.solve_ns_max as f64 * 1e-3,
-            s.qp.failures,
-        );
-        println!("{:18} solver status {:?}", "", s.qp.status);
-    };
+    let line = print_run;
     line("nominal", nom);
     line("mismatch + noise", mis);
     line("constant feed", base);

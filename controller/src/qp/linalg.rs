@@ -73,6 +73,63 @@ pub(crate) fn gemv_t(a: &[f64], lda: usize, rows: usize, cols: usize, x: &[f64],
     }
 }
 
+/// `y += A x` for `A` with `cols = lo.len()` columns, column `j` zero
+/// outside rows `lo[j]..hi[j]`.
+#[inline]
+pub(crate) fn gemv_n_ranged(
+    a: &[f64],
+    lda: usize,
+    lo: &[usize],
+    hi: &[usize],
+    x: &[f64],
+    y: &mut [f64],
+) {
+    for (j, (&l, &h)) in lo.iter().zip(hi).enumerate() {
+        let xj = x[j];
+        if xj != 0.0 && l < h {
+            axpy(xj, &a[j * lda + l..j * lda + h], &mut y[l..h]);
+        }
+    }
+}
+
+/// `y += A' x` for `A` as in [`gemv_n_ranged`].
+#[inline]
+pub(crate) fn gemv_t_ranged(
+    a: &[f64],
+    lda: usize,
+    lo: &[usize],
+    hi: &[usize],
+    x: &[f64],
+    y: &mut [f64],
+) {
+    for (j, (&l, &h)) in lo.iter().zip(hi).enumerate() {
+        if l < h {
+            y[j] += dot(&a[j * lda + l..j * lda + h], &x[l..h]);
+        }
+    }
+}
+
+/// Lower triangle of `C += A'A` for `A` as in [`gemv_n_ranged`]: each dot
+/// product runs over the rows where both columns can be nonzero.
+pub(crate) fn syrk_lower_t_ranged(
+    a: &[f64],
+    lda: usize,
+    lo: &[usize],
+    hi: &[usize],
+    c: &mut [f64],
+    ldc: usize,
+) {
+    let cols = lo.len();
+    for j in 0..cols {
+        for i in j..cols {
+            let (l, h) = (lo[i].max(lo[j]), hi[i].min(hi[j]));
+            if l < h {
+                c[i + j * ldc] += dot(&a[i * lda + l..i * lda + h], &a[j * lda + l..j * lda + h]);
+            }
+        }
+    }
+}
+
 /// Lower triangle of `C += A'A` for `A` `rows x cols` (`C` is `cols x cols`).
 pub(crate) fn syrk_lower_t(
     a: &[f64],
@@ -105,8 +162,25 @@ pub(crate) enum CholError {
 /// below `floor` (near-singular or indefinite by round-off) are replaced
 /// by `floor` — dynamic regularization; returns how many were.
 pub(crate) fn cholesky(a: &mut [f64], lda: usize, n: usize, floor: f64) -> Result<u32, CholError> {
+    cholesky_scaled(a, lda, n, 0.0, floor)
+}
+
+/// [`cholesky`] with a per-column floor `rel * a_jj + abs`, `a_jj` the
+/// column's own diagonal before factoring. A floor relative to the whole
+/// matrix's largest diagonal is not scale-invariant: when a few diagonal
+/// entries are huge (interior-point weights `z_i / s_i` of active bounds
+/// grow like 1 / gap) it overrides every well-conditioned pivot of the
+/// other columns, and the factor is then wrong by O(1).
+pub(crate) fn cholesky_scaled(
+    a: &mut [f64],
+    lda: usize,
+    n: usize,
+    rel: f64,
+    abs: f64,
+) -> Result<u32, CholError> {
     let mut bumped = 0;
     for j in 0..n {
+        let floor = rel * a[j + j * lda].abs() + abs;
         // Left-looking: column j -= sum_k L[j,k] L[j.., k].
         let (done, rest) = a.split_at_mut(j * lda);
         let col = &mut rest[j..n];
@@ -255,6 +329,74 @@ mod tests {
             let r = &a * nalgebra::DVector::from_vec(x) - nalgebra::DVector::from_vec(rhs);
             assert!(r.amax() < 1e-9 * a.amax(), "n={n} residual {}", r.amax());
         }
+    }
+
+    #[test]
+    fn per_column_floor_keeps_small_pivots_next_to_huge_ones() {
+        // An interior-point M late in a solve: one variable whose bound is
+        // active carries a weight z/s ~ 1e16, the others curvature ~1. A
+        // floor relative to the largest diagonal (1e-13 * 1e16 = 1e3)
+        // would replace every O(1) pivot; the per-column floor keeps them.
+        let n = 6;
+        let mut a = spd(n) * 1e-2;
+        a[(0, 0)] += 1e16;
+        let rhs: Vec<f64> = (0..n).map(|i| 1.0 + i as f64).collect();
+        let solve = |rel: f64, abs: f64| {
+            let mut l = a.clone();
+            let bumped = cholesky_scaled(l.as_mut_slice(), n, n, rel, abs).unwrap();
+            let mut x = rhs.clone();
+            trsv_lower(l.as_slice(), n, n, &mut x);
+            trsv_lower_t(l.as_slice(), n, n, &mut x);
+            let r = &a * nalgebra::DVector::from_vec(x) - nalgebra::DVector::from_vec(rhs.clone());
+            (bumped, r.amax())
+        };
+        let (bumped, res) = solve(1e-13, 1e-13);
+        assert_eq!(bumped, 0);
+        assert!(res < 1e-9, "per-column floor: residual {res}");
+        let (bumped, res) = solve(0.0, 1e-13 * 1e16);
+        assert!(
+            bumped > 0 && res > 1e-3,
+            "global floor: {bumped} pivots, residual {res}"
+        );
+    }
+
+    #[test]
+    fn ranged_kernels_match_the_dense_ones() {
+        // Lower block-triangular rows (row k uses the columns before k),
+        // plus a full column, in a scrambled row order.
+        let (rows, cols) = (11, 6);
+        let mut a = DMatrix::zeros(rows, cols);
+        for i in 0..rows {
+            let k = (i * 7) % rows;
+            for j in 0..cols - 1 {
+                if j * 2 < k {
+                    a[(i, j)] = (i as f64 + 0.5 * j as f64).sin();
+                }
+            }
+            a[(i, cols - 1)] = -1.0;
+        }
+        let mut lo = vec![0; cols];
+        let mut hi = vec![0; cols];
+        for j in 0..cols {
+            let nz: Vec<usize> = (0..rows).filter(|&i| a[(i, j)] != 0.0).collect();
+            if let (Some(f), Some(l)) = (nz.first(), nz.last()) {
+                (lo[j], hi[j]) = (*f, l + 1);
+            }
+        }
+        let x: Vec<f64> = (0..cols).map(|j| 0.3 * j as f64 - 0.4).collect();
+        let z: Vec<f64> = (0..rows).map(|i| (i as f64).cos()).collect();
+        let (mut y1, mut y2) = (vec![0.0; rows], vec![0.0; rows]);
+        gemv_n(a.as_slice(), rows, rows, cols, &x, &mut y1);
+        gemv_n_ranged(a.as_slice(), rows, &lo, &hi, &x, &mut y2);
+        assert!(y1.iter().zip(&y2).all(|(u, v)| (u - v).abs() < 1e-14));
+        let (mut w1, mut w2) = (vec![0.0; cols], vec![0.0; cols]);
+        gemv_t(a.as_slice(), rows, rows, cols, &z, &mut w1);
+        gemv_t_ranged(a.as_slice(), rows, &lo, &hi, &z, &mut w2);
+        assert!(w1.iter().zip(&w2).all(|(u, v)| (u - v).abs() < 1e-14));
+        let (mut c1, mut c2) = (DMatrix::zeros(cols, cols), DMatrix::zeros(cols, cols));
+        syrk_lower_t(a.as_slice(), rows, rows, cols, c1.as_mut_slice(), cols);
+        syrk_lower_t_ranged(a.as_slice(), rows, &lo, &hi, c2.as_mut_slice(), cols);
+        assert!((c1 - c2).amax() < 1e-14);
     }
 
     #[test]

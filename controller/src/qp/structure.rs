@@ -4,10 +4,20 @@
 //! block. `Gx`, `G'z` and `G' W^-2 G` then cost `O(m_bounds)` for the
 //! bounds. Analysed once per solve, because callers overwrite `G` in place
 //! between ticks.
+//!
+//! The general rows are packed in order of their number of nonzeros, and
+//! each packed column keeps the range of packed rows between its first and
+//! last nonzero. Condensed MPC constraints are lower block-triangular (the
+//! row of horizon step `k` depends on the inputs before `k` only), so in
+//! this order each input's column is nonzero on a suffix of the rows, and
+//! `Gx`, `G'z` and `G' W^-2 G` restricted to the ranges skip the zero
+//! blocks: about half the work for the products and two thirds for
+//! `G' W^-2 G`. Any `G` gives the same results (ranges cover every nonzero);
+//! only the work saved depends on the pattern.
 
 #![allow(non_snake_case)]
 
-use super::linalg::{gemv_n, gemv_t};
+use super::linalg::{gemv_n_ranged, gemv_t_ranged};
 use nalgebra::allocator::Allocator;
 use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
 
@@ -26,8 +36,15 @@ where
     col: OVector<usize, M>,
     /// Per row: that nonzero (bound rows only).
     coef: OVector<f64, M>,
-    /// Indices of the general rows, `mg` used.
+    /// Indices of the general rows in packed order, `mg` used.
     general: OVector<usize, M>,
+    /// Per row: its number of nonzeros (general rows only).
+    nnz: OVector<usize, M>,
+    /// Per column: first packed row with a nonzero.
+    lo: OVector<usize, N>,
+    /// Per column: one past the last packed row with a nonzero (`lo == hi`:
+    /// none).
+    hi: OVector<usize, N>,
     /// Number of general rows.
     mg: usize,
     /// Indices of the bound rows, `m - mg` used.
@@ -49,6 +66,9 @@ where
             col: OVector::from_element_generic(md, U1, GENERAL),
             coef: OVector::zeros_generic(md, U1),
             general: OVector::from_element_generic(md, U1, 0),
+            nnz: OVector::from_element_generic(md, U1, 0),
+            lo: OVector::from_element_generic(nd, U1, 0),
+            hi: OVector::from_element_generic(nd, U1, md.value()),
             mg: md.value(),
             bounds: OVector::from_element_generic(md, U1, 0),
             Gg: OMatrix::zeros_generic(md, nd),
@@ -56,7 +76,8 @@ where
         }
     }
 
-    /// Classify the rows of `G` and pack the general ones.
+    /// Classify the rows of `G`, pack the general ones (fewest nonzeros
+    /// first) and find each packed column's range of nonzero rows.
     pub(crate) fn analyse(&mut self, G: &OMatrix<f64, M, N>) {
         let (n, m) = (self.n, self.m);
         let g = G.as_slice();
@@ -69,9 +90,6 @@ where
                 if g[i + j * m] != 0.0 {
                     nnz += 1;
                     last = j;
-                    if nnz > 1 {
-                        break;
-                    }
                 }
             }
             if nnz == 1 {
@@ -82,16 +100,31 @@ where
             } else {
                 self.col[i] = GENERAL;
                 self.coef[i] = 0.0;
+                self.nnz[i] = nnz;
                 self.general[mg] = i;
                 mg += 1;
             }
         }
         self.mg = mg;
+        // In place, no allocation; the index breaks ties deterministically.
+        let nnz = &self.nnz;
+        self.general.as_mut_slice()[..mg].sort_unstable_by_key(|&i| (nnz[i], i));
         let gg = self.Gg.as_mut_slice();
         for j in 0..n {
+            let (mut lo, mut hi) = (mg, 0);
             for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
-                gg[k + j * mg] = g[i + j * m];
+                let v = g[i + j * m];
+                gg[k + j * mg] = v;
+                if v != 0.0 {
+                    lo = lo.min(k);
+                    hi = k + 1;
+                }
             }
+            if lo >= hi {
+                (lo, hi) = (0, 0);
+            }
+            self.lo[j] = lo;
+            self.hi[j] = hi;
         }
     }
 
@@ -117,6 +150,12 @@ where
         &self.Gg.as_slice()[..self.mg * self.n]
     }
 
+    /// Per packed column, the packed rows `lo[j]..hi[j]` outside which it
+    /// is zero.
+    pub(crate) fn ranges(&self) -> (&[usize], &[usize]) {
+        (self.lo.as_slice(), self.hi.as_slice())
+    }
+
     /// `out = alpha G x + beta out`.
     pub(crate) fn mul(&mut self, alpha: f64, x: &[f64], beta: f64, out: &mut [f64]) {
         let mg = self.mg;
@@ -127,7 +166,8 @@ where
         if mg > 0 {
             let tmp = &mut self.tmp.as_mut_slice()[..mg];
             tmp.fill(0.0);
-            gemv_n(&self.Gg.as_slice()[..mg * self.n], mg, mg, self.n, x, tmp);
+            let (lo, hi) = (self.lo.as_slice(), self.hi.as_slice());
+            gemv_n_ranged(&self.Gg.as_slice()[..mg * self.n], mg, lo, hi, x, tmp);
             for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
                 out[i] = alpha * tmp[k] + scaled(out[i]);
             }
@@ -145,7 +185,58 @@ where
             for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
                 tmp[k] = alpha * z[i];
             }
-            gemv_t(&self.Gg.as_slice()[..mg * self.n], mg, mg, self.n, tmp, out);
+            let (lo, hi) = (self.lo.as_slice(), self.hi.as_slice());
+            gemv_t_ranged(&self.Gg.as_slice()[..mg * self.n], mg, lo, hi, tmp, out);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector, Dyn};
+
+    #[test]
+    fn packed_rows_reproduce_g_and_order_by_nonzeros() {
+        // Rows of a condensed MPC: row k uses inputs 0..k and a slack;
+        // bound rows mixed in; one all-zero row.
+        let (m, n) = (9, 5);
+        let mut g = DMatrix::zeros(m, n);
+        for (i, k) in [(0, 3), (2, 1), (3, 4), (5, 2), (7, 4)] {
+            for j in 0..k {
+                g[(i, j)] = 1.0 + (i * n + j) as f64 * 0.1;
+            }
+            g[(i, n - 1)] = -1.0;
+        }
+        g[(1, 2)] = 2.0;
+        g[(4, n - 1)] = -1.0;
+        g[(6, 0)] = -3.0;
+        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
+        rows.analyse(&g);
+        assert_eq!(rows.bounds().count(), 3);
+        // Fewest nonzeros first: rows 2 (2), 5 (3), 0 (4), 3 and 7 (5),
+        // then the zero row 8 classed general with 0 nonzeros goes first.
+        assert_eq!(rows.general(), &[8, 2, 5, 0, 3, 7]);
+        let (lo, hi) = rows.ranges();
+        assert_eq!((lo[0], hi[0]), (1, 6));
+        assert_eq!((lo[3], hi[3]), (4, 6));
+        let x = DVector::from_fn(n, |j, _| 0.7 - j as f64 * 0.3);
+        let mut gx = vec![0.0; m];
+        rows.mul(1.0, x.as_slice(), 0.0, &mut gx);
+        let want = &g * &x;
+        assert!(
+            gx.iter()
+                .zip(want.iter())
+                .all(|(a, b)| (a - b).abs() < 1e-14)
+        );
+        let z = DVector::from_fn(m, |i, _| (i as f64).sin());
+        let mut gtz = vec![0.5; n];
+        rows.tmul_add(2.0, z.as_slice(), &mut gtz);
+        let want = g.transpose() * &z * 2.0 + DVector::from_element(n, 0.5);
+        assert!(
+            gtz.iter()
+                .zip(want.iter())
+                .all(|(a, b)| (a - b).abs() < 1e-14)
+        );
     }
 }

@@ -15,7 +15,8 @@
 #![allow(non_snake_case)]
 
 use super::super::linalg::{
-    amax, axpy, cholesky, dot, gemv_t, syrk_lower_t, trsm_lower, trsv_lower, trsv_lower_t,
+    amax, axpy, cholesky, cholesky_scaled, dot, gemv_t, syrk_lower_t, syrk_lower_t_ranged,
+    trsm_lower, trsv_lower, trsv_lower_t,
 };
 use super::super::structure::Rows;
 use super::super::{Problem, QpAllocator, Settings};
@@ -95,28 +96,30 @@ where
         if mg > 0 {
             let gs = &mut self.Gs.as_mut_slice()[..mg * n];
             let gg = rows.packed();
-            let general = rows.general();
+            let root = &mut self.tz.as_mut_slice()[..mg];
+            for (r, &i) in root.iter_mut().zip(rows.general()) {
+                *r = self.dinv[i].sqrt();
+            }
+            let (lo, hi) = rows.ranges();
             for j in 0..n {
-                for (k, &i) in general.iter().enumerate() {
-                    gs[k + j * mg] = gg[k + j * mg] * self.dinv[i].sqrt();
+                let (a, b) = (j * mg + lo[j], j * mg + hi[j]);
+                for ((g, s), r) in gs[a..b].iter_mut().zip(&gg[a..b]).zip(&root[lo[j]..hi[j]]) {
+                    *g = s * r;
                 }
             }
-            syrk_lower_t(gs, mg, mg, n, l, n);
+            syrk_lower_t_ranged(gs, mg, lo, hi, l, n);
         }
         if p > 0 {
             // + A'A: the same solutions, positive definite for singular Q.
             syrk_lower_t(prob.A.as_slice(), p, p, n, l, n);
         }
-        let mut mdiag = 0.0f64;
-        for j in 0..n {
-            mdiag = mdiag.max(l[j * n + j]);
-        }
         let delta = settings.static_reg * (1.0 + qdiag);
         for j in 0..n {
             l[j * n + j] += delta;
         }
-        let floor = 1e-13 * (1.0 + mdiag);
-        cholesky(l, n, n, floor).map_err(|_| KktError::NotFinite)?;
+        // Per-column floor (see `cholesky_scaled`): relative to the
+        // column's own diagonal, plus an absolute part for empty columns.
+        cholesky_scaled(l, n, n, 1e-13, 1e-13 * (1.0 + qdiag)).map_err(|_| KktError::NotFinite)?;
         if p > 0 {
             // B = L^-1 A', S = B'B.
             let b = self.B.as_mut_slice();

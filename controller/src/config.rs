@@ -183,6 +183,9 @@ pub struct GovernorConfig {
     pub kind: String,
     /// `[governor.demo-path]`.
     pub demo_path: DemoPathConfig,
+    /// `[governor.fts]`: the chapter 3 fast tool servo (kinds
+    /// `fts-feedback` and `ffmpc`, see `crate::mpc::fts`).
+    pub fts: crate::mpc::fts::FtsSettings,
 }
 
 impl Default for GovernorConfig {
@@ -190,6 +193,7 @@ impl Default for GovernorConfig {
         Self {
             kind: "demo-path".into(),
             demo_path: DemoPathConfig::default(),
+            fts: Default::default(),
         }
     }
 }

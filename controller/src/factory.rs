@@ -50,7 +50,12 @@ pub type GovernorBuilder = fn(&BuildContext<'_>) -> Result<Box<dyn Governor>, Co
 pub const ESTIMATORS: &[(&str, EstimatorBuilder)] = &[("quantized", quantized)];
 
 /// Registered reference governors, by `governor.kind`.
-pub const GOVERNORS: &[(&str, GovernorBuilder)] = &[("demo-path", demo_path), ("hold", hold)];
+pub const GOVERNORS: &[(&str, GovernorBuilder)] = &[
+    ("demo-path", demo_path),
+    ("hold", hold),
+    ("fts-feedback", crate::mpc::fts_governor::build_feedback),
+    ("ffmpc", crate::mpc::fts_governor::build_ffmpc),
+];
 
 fn quantized(ctx: &BuildContext<'_>) -> Result<Box<dyn Estimator>, ConfigError> {
     let res: Vec<f64> = ctx.plant.outputs.iter().map(|o| o.resolution).collect();

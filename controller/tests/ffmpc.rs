@@ -1,23 +1,36 @@
-//! FF-MPC of chapter 3 on the `fts` preset: prediction, limits, convergence,
-//! allocation-free ticks.
+//! FF-MPC of chapter 3 on the `fts` preset: prediction, convergence, the
+//! on-line solver against Clarabel, and allocation-free governor ticks.
+//! (The closed-loop runs on the sim-plant are in `tools/tests/ffmpc.rs`.)
 
 use std::path::Path;
 
 use controller::alloc_count::{CountingAllocator, count_allocations};
-use controller::mpc::ffmpc::{ClarabelBackend, FfMpc, QpBackend, UnconstrainedBackend};
+use controller::config::ControllerConfig;
+use controller::factory::{self, BuildContext};
+use controller::governor::Setpoint;
+use controller::mpc::ffmpc::FfMpc;
+use controller::mpc::ffmpc_qp::{
+    ClarabelBackend, DynOnlineBackend, QpBackend, UnconstrainedBackend, online_settings,
+};
 use controller::mpc::fts::FtsConfig;
-use controller::mpc::fts_sim::{FeedforwardRun, check_limits, run};
 use controller::mpc::profile::PistonProfile;
 use nalgebra::DVector;
+use shared_msgs::plant::PlantDescription;
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
 
-fn preset() -> FtsConfig {
-    FtsConfig::from_file(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/fts-controller.toml"),
+fn files() -> (ControllerConfig, PlantDescription) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+    (
+        ControllerConfig::from_file(&root.join("fts-controller.toml")).unwrap(),
+        PlantDescription::from_file(&root.join("fts.toml")).unwrap(),
     )
-    .unwrap()
+}
+
+fn preset() -> FtsConfig {
+    let (c, p) = files();
+    FtsConfig::new(&c, &p).unwrap()
 }
 
 #[test]
@@ -61,129 +74,95 @@ fn lifted_whole_system_prediction_matches_direct_simulation() {
     }
 }
 
+/// The daemon's QP sequence on the short profile (our plan applied; the QPs
+/// do not depend on the plant), every 8th solved again by both solvers to
+/// tight tolerances: the plans agree to 1e-6 V.
 #[test]
-fn short_profile_ffmpc_meets_every_limit_and_beats_feedback_only() {
+fn our_solver_agrees_with_clarabel() {
     let cfg = preset();
     let profile = PistonProfile::short().sample(cfg.dt);
-    let fb = run(&cfg, &[0, 1], &profile, None);
     let mut mpc = FfMpc::new(&cfg, &[0, 1], cfg.ffmpc.look_ahead);
-    let mut clarabel = ClarabelBackend::new(&mpc.qp);
-    let tr = run(
-        &cfg,
-        &[0, 1],
-        &profile,
-        Some(FeedforwardRun {
-            mpc: &mut mpc,
-            primary: &mut clarabel,
-            reference: None,
-        }),
-    );
-    let bad: Vec<_> = tr
-        .solves
-        .iter()
-        .enumerate()
-        .filter(|(_, s)| !s.ok)
-        .map(|(k, s)| (k, s.iterations))
-        .collect();
-    assert!(bad.is_empty(), "every QP solved: {bad:?}");
-    for c in check_limits(&cfg, &[0, 1], &tr) {
-        assert_eq!(
-            c.count, 0,
-            "{} {:?}: peak {} limit {}",
-            c.stage, c.quantity, c.peak, c.limit
-        );
+    let mut online = DynOnlineBackend::new(&mpc.qp, online_settings(&cfg.ffmpc)).unwrap();
+    let mut tight = cfg.ffmpc.clone();
+    tight.tolerance = 1e-12;
+    let mut ours = DynOnlineBackend::new(&mpc.qp, online_settings(&tight)).unwrap();
+    let mut clarabel = ClarabelBackend::new(&mpc.qp, 1e-12);
+    let nz = mpc.qp.q.len();
+    let (mut z, mut za, mut zb) = (DVector::zeros(nz), DVector::zeros(nz), DVector::zeros(nz));
+    let mut ff = [0.0; 2];
+    let (mut compared, mut worst, mut active) = (0, 0.0_f64, 0);
+    for k in 0..profile.len() - 21 {
+        mpc.prepare(&profile[k..k + 21]);
+        let s = online.solve(&mpc.qp, &mut z);
+        assert!(s.ok, "on-line solve {k}: {s:?}");
+        if k % 8 == 0 {
+            let a = ours.solve(&mpc.qp, &mut za);
+            let b = clarabel.solve(&mpc.qp, &mut zb);
+            assert!(a.ok && b.ok, "sample {k}: ours {a:?}, clarabel {b:?}");
+            worst = worst.max((&za - &zb).amax());
+            compared += 1;
+            active += usize::from(a.active > 7);
+        }
+        mpc.advance(&z, &mut ff);
     }
-    let fb_checks = check_limits(&cfg, &[0, 1], &fb);
-    let violated = |q| fb_checks.iter().any(|c| c.quantity == q && c.count > 0);
     assert!(
-        violated(controller::mpc::fts::Quantity::Stroke),
-        "feedback-only breaks the stroke"
+        compared >= 40 && active > 0,
+        "{compared} QPs, {active} with active limits"
     );
-    assert!(
-        tr.error_2norm() < 0.1 * fb.error_2norm(),
-        "ffmpc {} vs feedback {}",
-        tr.error_2norm(),
-        fb.error_2norm()
-    );
+    assert!(worst < 1e-6, "largest |z_ours - z_clarabel| = {worst:e}");
 }
 
 /// Section 3.2 on the piezo loop alone (its plant has the two unstable
-/// zeros): the unconstrained FF-MPC inverts the plant and diverges for
-/// `n_d < 2`, and converges for `n_d >= 2`.
+/// zeros): the unconstrained FF-MPC inverts the plant and its feedforward
+/// diverges for `n_d < 2`, and stays bounded for `n_d >= 2`. (The nominal
+/// model is what the feedforward comes from; the plant only follows.)
 #[test]
 fn look_ahead_below_the_unstable_zero_count_diverges() {
-    let mut cfg = preset();
+    let (mut c, plant) = files();
+    c.governor.fts.stage.remove(0);
     // The pure eq. 3.6 optimum: regularised only enough to be unique.
-    cfg.ffmpc.input_weight = 1e-9;
+    c.governor.fts.ffmpc.input_weight = 1e-9;
+    let cfg = FtsConfig::new(&c, &plant).unwrap();
     let profile: Vec<f64> = PistonProfile::short()
         .sample(cfg.dt)
         .iter()
         .map(|r| 0.05 * r)
         .collect();
-    let profile = &profile[..250];
-    let peak = |nd: usize| {
-        let mut mpc = FfMpc::new(&cfg, &[1], nd);
-        let nu = mpc.horizon();
-        let mut solver = UnconstrainedBackend::new(&mpc.qp, nu);
-        let tr = run(
-            &cfg,
-            &[1],
-            profile,
-            Some(FeedforwardRun {
-                mpc: &mut mpc,
-                primary: &mut solver,
-                reference: None,
-            }),
-        );
-        let late = tr.ff[0][200..].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-        (
-            late,
-            tr.error[200..].iter().fold(0.0_f64, |a, v| a.max(v.abs())),
-        )
+    let late_peak = |nd: usize| {
+        let mut mpc = FfMpc::new(&cfg, &[0], nd);
+        let mut solver = UnconstrainedBackend::new(&mpc.qp, mpc.horizon());
+        let mut z = DVector::zeros(mpc.qp.q.len());
+        let mut ff = [0.0];
+        let mut peak = 0.0_f64;
+        for k in 0..250 {
+            mpc.prepare(&profile[k..k + 21]);
+            solver.solve(&mpc.qp, &mut z);
+            mpc.advance(&z, &mut ff);
+            if k >= 200 {
+                peak = peak.max(ff[0].abs());
+            }
+        }
+        peak
     };
-    let (u1, _) = peak(1);
-    let (u2, e2) = peak(2);
+    let u1 = late_peak(1);
+    let u2 = late_peak(2);
     assert!(u1 > 1e6 || !u1.is_finite(), "n_d = 1 diverges: {u1}");
     assert!(u2 < 10.0, "n_d = 2 converges: {u2}");
-    assert!(e2 < 1e-7, "and tracks: {e2}");
 }
 
+/// The `ffmpc` governor as the factory builds it for the daemon (on-line
+/// solver, warm-started): ticks allocate nothing.
 #[test]
-fn ffmpc_tick_allocates_nothing() {
-    let cfg = preset();
-    let mut mpc = FfMpc::new(&cfg, &[0, 1], 2);
-    let mut solver = UnconstrainedBackend::new(&mpc.qp, 2 * mpc.horizon());
-    let mut cascade = cfg.cascade(&[0, 1]);
-    let profile = PistonProfile::short().sample(cfg.dt);
-    let mut z = DVector::zeros(mpc.qp.q.len());
-    let (mut ff, mut u) = ([0.0; 2], [0.0; 2]);
-    let mut tick = |k: usize| {
-        mpc.prepare(&profile[k..k + 21]);
-        solver.solve(&mpc.qp, &mut z);
-        mpc.advance(&z, &mut ff);
-        cascade.step(profile[k], &[0.0, 0.0], &ff, &mut u);
+fn ffmpc_governor_ticks_allocate_nothing() {
+    let (c, plant) = files();
+    let ctx = BuildContext {
+        config: &c,
+        plant: &plant,
+        period_s: 1e-4,
     };
-    for k in 0..10 {
-        tick(k);
-    }
-    let (n, _) = count_allocations(|| {
-        for k in 10..200 {
-            tick(k);
-        }
-    });
-    assert_eq!(n, 0);
-}
-
-#[test]
-fn governor_feeds_forward_the_plan_without_allocating() {
-    use controller::governor::{Governor, Setpoint};
-    use controller::mpc::ffmpc::FfMpcGovernor;
-    let cfg = preset();
-    let profile = PistonProfile::short().sample(cfg.dt);
-    let mpc = FfMpc::new(&cfg, &[0, 1], 2);
-    let solver = UnconstrainedBackend::new(&mpc.qp, 2 * mpc.horizon());
-    let mut gov = FfMpcGovernor::new(&cfg, &[0, 1], &profile, solver);
-    let est = Default::default();
+    let mut gov = factory::build_governor(&ctx).unwrap();
+    assert_eq!(gov.name(), "ffmpc");
+    let mut est = Default::default();
     gov.reset(0, &est);
     let mut sp = Setpoint::default();
     for k in 0..10 {
@@ -191,11 +170,40 @@ fn governor_feeds_forward_the_plan_without_allocating() {
     }
     let (n, _) = count_allocations(|| {
         for k in 10..300 {
+            // The estimate follows the reference, as in the loop.
+            est.position[0] = sp.position[0];
             gov.step(k, k * 100_000, &est, &mut sp);
         }
     });
     assert_eq!(n, 0);
+    let profile = PistonProfile::piston().sample(1e-4);
     assert_eq!(sp.position[0], profile[299]);
+    assert_eq!(sp.qp.status, 1, "{:?}", sp.qp);
     assert!(sp.feedforward[0] != 0.0 && sp.feedforward[1].is_finite());
     assert!(!sp.done && !sp.fallback);
+}
+
+#[test]
+fn preset_builds_both_governor_kinds_and_refuses_bad_settings() {
+    let (mut c, plant) = files();
+    for kind in ["fts-feedback", "ffmpc"] {
+        c.governor.kind = kind.into();
+        let ctx = BuildContext {
+            config: &c,
+            plant: &plant,
+            period_s: 1e-4,
+        };
+        assert_eq!(factory::build_governor(&ctx).unwrap().name(), kind);
+    }
+    c.governor.fts.ffmpc.horizon = 1;
+    let ctx = BuildContext {
+        config: &c,
+        plant: &plant,
+        period_s: 1e-4,
+    };
+    let e = factory::build_governor(&ctx).err().unwrap().to_string();
+    assert!(
+        e.contains("governor.fts.ffmpc.horizon") && e.contains("2 to 200"),
+        "{e}"
+    );
 }

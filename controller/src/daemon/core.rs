@@ -83,6 +83,7 @@ pub struct ControlCore {
     estimate: Estimate,
     setpoint: Setpoint,
     u: [f64; MAX_AXES],
+    demanded: [f64; MAX_AXES],
     command_seq: u64,
     telemetry_seq: u64,
     /// Counters since start.
@@ -141,6 +142,7 @@ impl ControlCore {
             estimate: Estimate::default(),
             setpoint: Setpoint::default(),
             u: [0.0; MAX_AXES],
+            demanded: [0.0; MAX_AXES],
             command_seq: 0,
             telemetry_seq: 0,
             counters: Counters::default(),
@@ -175,6 +177,17 @@ impl ControlCore {
     /// Newest edge time (or frame time if no edge) of this tick's input.
     pub fn newest_input_ns(&self) -> u64 {
         self.newest_edge_ns
+    }
+
+    /// This tick's setpoint (what the governor wrote).
+    pub fn setpoint(&self) -> &Setpoint {
+        &self.setpoint
+    }
+
+    /// This tick's command per input before the clamp (feedback plus
+    /// feedforward): what the law asked the amplifier for.
+    pub fn demanded(&self) -> &[f64] {
+        &self.demanded[..self.n]
     }
 
     /// Validate `f` and take its edges into the tick's batch. A refused
@@ -290,6 +303,7 @@ impl ControlCore {
         self.pid.step(&e[..n], &mut u[..n]);
         for i in 0..n {
             let raw = u[i] + self.setpoint.feedforward[i];
+            self.demanded[i] = raw;
             let l = self.limit[i];
             // A non-finite command (a diverged estimator) becomes zero.
             let v = if raw.is_finite() {

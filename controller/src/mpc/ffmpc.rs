@@ -32,11 +32,22 @@
 //!   penalty: when the hard problem is feasible the solution is the same,
 //!   and when the horizon is too short to avoid a violation the controller
 //!   still commands the least-violating plan instead of failing.
-//! * Limits are tightened by `margin` so that the real loop, which sees
-//!   quantised encoders, stays inside the untightened limits.
-//! * A small input weight `eps` makes the optimum unique (two inputs, one
-//!   tool-tip output: without it the split between stages is free wherever
-//!   no limit is active), so that two solvers can be compared.
+//! * Limits are tightened by `margin` and by one encoder count as the
+//!   quantity sees it (`res` for stroke and mean, `2 res / dt` for the
+//!   velocity, `4 res / dt^2` for the acceleration), so that the real loop,
+//!   which tracks quantised measurements (up to one count below the truth),
+//!   stays inside the untightened limits. The piezo's mean limit (10 nm)
+//!   is only ten of its 1 nm counts.
+//! * An input weight `eps` makes the optimum unique and well conditioned:
+//!   with two inputs and one tool-tip output the split between the stages
+//!   is free wherever no limit is active, and the last inputs of the
+//!   horizon reach no weighted output, so `Q` has `eps` as 22 of its 47
+//!   eigenvalues. The preset's 0.1 um^2/V^2 costs little tracking (see
+//!   `config/fts-controller.toml`) and fixes the plan to ~1e-7 V, so that
+//!   the on-line solver and Clarabel can be compared.
+//! * The QPs depend on the profile and the nominal model only, not on the
+//!   measurements (a feedforward, figure 3.2): the same sequence of QPs is
+//!   solved in the daemon and in the in-process experiment.
 //! * Errors are scaled to micrometres and every constraint row to its limit,
 //!   so the QP's numbers are O(1).
 //!
@@ -152,9 +163,8 @@ impl FfMpc {
     /// `cfg.stages`, slowest first) with look-ahead `nd`.
     pub fn new(cfg: &FtsConfig, active: &[usize], nd: usize) -> Self {
         let f = &cfg.ffmpc;
-        let (n, dt, mw_len) = (f.horizon, cfg.dt, f.mean_window);
-        let cascade = cfg.cascade(active);
-        let ws = WholeSystem::new(&cfg.discrete_plant(), &cascade);
+        let (n, dt, mw_len) = (f.horizon, cfg.dt, cfg.mean_window);
+        let ws = cfg.whole_system(active);
         let ns = active.len();
         let (nx, mw, pw) = (ws.n(), 2 * ns + 1, 2 * ns);
         let lifted = lift(&ws.a, &ws.b, &ws.c, &ws.d, n + 1);
@@ -210,11 +220,21 @@ impl FfMpc {
         // Constraint groups and their rows.
         let mut groups = Vec::new();
         for (ai, &s) in active.iter().enumerate() {
+            let res = cfg.plant.outputs[cfg.stages[s].axis].resolution;
             for limit in cfg.limits(s) {
+                // The loop tracks the quantised measurement, which lies up to
+                // one count below the true position: the true position
+                // quantities can differ from the plan by that much.
+                let count = match limit.quantity {
+                    Quantity::Stroke | Quantity::Mean => res,
+                    Quantity::Velocity => 2.0 * res / dt,
+                    Quantity::Acceleration => 4.0 * res / (dt * dt),
+                    Quantity::Drive | Quantity::DriveRate => 0.0,
+                };
                 groups.push(Group {
                     limit,
                     active_index: ai,
-                    tightened: limit.value * (1.0 - f.margin),
+                    tightened: limit.value * (1.0 - f.margin) - count,
                 });
             }
         }
@@ -327,11 +347,7 @@ impl FfMpc {
                     .copy_from(&pos[s][k].xi.transpose());
             }
         }
-        let reps = cascade
-            .stages
-            .iter()
-            .map(|s| s.repetitive.clone())
-            .collect();
+        let reps = cfg.repetitive(active);
         Self {
             n,
             nd,
@@ -507,262 +523,5 @@ impl FfMpc {
     pub fn max_slack(&self, z: &DVector<f64>) -> f64 {
         let nu = self.ns * self.n;
         (nu..z.len()).map(|i| z[i]).fold(0.0, f64::max)
-    }
-}
-
-/// The result of one QP solve.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Solve {
-    /// The solver reports success.
-    pub ok: bool,
-    /// Iterations.
-    pub iterations: u32,
-    /// Wall time of the solve itself, ns.
-    pub solve_ns: u64,
-}
-
-/// A QP solver for the FF-MPC's problems.
-pub trait QpBackend {
-    /// Name in reports.
-    fn name(&self) -> &'static str;
-    /// Solve `data` into `z`.
-    fn solve(&mut self, data: &QpData, z: &mut DVector<f64>) -> Solve;
-}
-
-/// Clarabel (interior point, sparse, independent of this project): the
-/// offline reference. `Q` and `G` are set up once; each solve updates `q`
-/// and `h` in place.
-pub struct ClarabelBackend {
-    solver: clarabel::solver::DefaultSolver<f64>,
-    qv: Vec<f64>,
-    hv: Vec<f64>,
-}
-
-impl std::fmt::Debug for ClarabelBackend {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("ClarabelBackend")
-    }
-}
-
-fn csc(m: &DMatrix<f64>, upper_only: bool) -> clarabel::algebra::CscMatrix<f64> {
-    let (rows, cols) = m.shape();
-    let (mut colptr, mut rowval, mut nzval) = (vec![0], vec![], vec![]);
-    for j in 0..cols {
-        for i in 0..rows {
-            if upper_only && i > j {
-                break;
-            }
-            let v = m[(i, j)];
-            if v != 0.0 {
-                rowval.push(i);
-                nzval.push(v);
-            }
-        }
-        colptr.push(rowval.len());
-    }
-    clarabel::algebra::CscMatrix::new(rows, cols, colptr, rowval, nzval)
-}
-
-impl ClarabelBackend {
-    /// Set up for the structure of `data` (its `q`, `h` are replaced each solve).
-    pub fn new(data: &QpData) -> Self {
-        use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, NonnegativeConeT};
-        let settings = DefaultSettingsBuilder::default()
-            .verbose(false)
-            .presolve_enable(false)
-            .input_sparse_dropzeros(false)
-            .tol_gap_abs(1e-10)
-            .tol_gap_rel(1e-10)
-            .tol_feas(1e-10)
-            .tol_ktratio(1e-9)
-            .max_iter(200)
-            .build()
-            .expect("valid Clarabel settings");
-        let P = csc(&data.Q, true);
-        let A = csc(&data.G, false);
-        let cones = [NonnegativeConeT(data.h.len())];
-        let solver = DefaultSolver::new(
-            &P,
-            data.q.as_slice(),
-            &A,
-            data.h.as_slice(),
-            &cones,
-            settings,
-        )
-        .expect("FF-MPC QP has consistent dimensions");
-        Self {
-            solver,
-            qv: data.q.as_slice().to_vec(),
-            hv: data.h.as_slice().to_vec(),
-        }
-    }
-}
-
-impl QpBackend for ClarabelBackend {
-    fn name(&self) -> &'static str {
-        "clarabel"
-    }
-
-    fn solve(&mut self, data: &QpData, z: &mut DVector<f64>) -> Solve {
-        use clarabel::solver::{IPSolver, SolverStatus};
-        self.qv.copy_from_slice(data.q.as_slice());
-        self.hv.copy_from_slice(data.h.as_slice());
-        let ok_update =
-            self.solver.update_q(&self.qv).is_ok() && self.solver.update_b(&self.hv).is_ok();
-        let t0 = std::time::Instant::now();
-        self.solver.solve();
-        let solve_ns = t0.elapsed().as_nanos() as u64;
-        let sol = &self.solver.solution;
-        z.copy_from_slice(&sol.x);
-        Solve {
-            ok: ok_update
-                && matches!(
-                    sol.status,
-                    SolverStatus::Solved | SolverStatus::AlmostSolved
-                ),
-            iterations: sol.iterations,
-            solve_ns,
-        }
-    }
-}
-
-/// The unconstrained optimum (eq. 3.6): `Q_uu u = -q_u`, slacks zero.
-/// Used for the convergence check of section 3.2.
-#[derive(Debug)]
-pub struct UnconstrainedBackend {
-    chol: nalgebra::Cholesky<f64, nalgebra::Dyn>,
-    rhs: DVector<f64>,
-    nu: usize,
-}
-
-impl UnconstrainedBackend {
-    /// Factor the input block of `Q` once.
-    ///
-    /// # Panics
-    /// If `Q` is not positive definite (it is by construction).
-    pub fn new(data: &QpData, nu: usize) -> Self {
-        let quu = data.Q.view((0, 0), (nu, nu)).into_owned();
-        Self {
-            chol: quu.cholesky().expect("Q is positive definite"),
-            rhs: DVector::zeros(nu),
-            nu,
-        }
-    }
-}
-
-impl QpBackend for UnconstrainedBackend {
-    fn name(&self) -> &'static str {
-        "unconstrained"
-    }
-
-    fn solve(&mut self, data: &QpData, z: &mut DVector<f64>) -> Solve {
-        let t0 = std::time::Instant::now();
-        self.rhs.copy_from(&data.q.rows(0, self.nu));
-        self.rhs.neg_mut();
-        self.chol.solve_mut(&mut self.rhs);
-        z.fill(0.0);
-        z.rows_mut(0, self.nu).copy_from(&self.rhs);
-        Solve {
-            ok: true,
-            iterations: 1,
-            solve_ns: t0.elapsed().as_nanos() as u64,
-        }
-    }
-}
-
-/// The FF-MPC as the loop's reference governor: the profile is the position
-/// reference of the slow loop and the FF-MPC's first elements are the
-/// feedforward of each stage's input (figure 3.2). Generic over the solver:
-/// the on-line fixed-size solver in the daemon, Clarabel offline.
-#[derive(Debug)]
-pub struct FfMpcGovernor<B: QpBackend> {
-    mpc: FfMpc,
-    solver: B,
-    profile: Box<[f64]>,
-    z: DVector<f64>,
-    ff: Vec<f64>,
-    inputs: Vec<usize>,
-    output: usize,
-    tick0: u64,
-}
-
-impl<B: QpBackend> FfMpcGovernor<B> {
-    /// A governor over the active stages of `cfg`, following `profile`
-    /// (one sample per period; it holds the last sample when done).
-    ///
-    /// # Panics
-    /// If `profile` is empty.
-    pub fn new(cfg: &FtsConfig, active: &[usize], profile: &[f64], solver: B) -> Self {
-        assert!(!profile.is_empty(), "a profile needs at least one sample");
-        let mpc = FfMpc::new(cfg, active, cfg.ffmpc.look_ahead);
-        let nz = mpc.qp.q.len();
-        Self {
-            mpc,
-            solver,
-            profile: profile.into(),
-            z: DVector::zeros(nz),
-            ff: vec![0.0; active.len()],
-            inputs: active.iter().map(|&s| cfg.stages[s].input).collect(),
-            output: cfg.stages[active[0]].output,
-            tick0: 0,
-        }
-    }
-
-    /// The FF-MPC inside.
-    pub fn mpc(&self) -> &FfMpc {
-        &self.mpc
-    }
-}
-
-impl<B: QpBackend + Send> crate::governor::Governor for FfMpcGovernor<B> {
-    fn name(&self) -> &'static str {
-        "ffmpc"
-    }
-
-    fn reset(&mut self, _t_ns: u64, _estimate: &crate::estimator::Estimate) {
-        // Feedforward: the nominal model restarts at rest, like the profile.
-        self.mpc.reset();
-        self.tick0 = u64::MAX;
-    }
-
-    fn step(
-        &mut self,
-        tick: u64,
-        _t_ns: u64,
-        _estimate: &crate::estimator::Estimate,
-        out: &mut crate::governor::Setpoint,
-    ) {
-        if self.tick0 == u64::MAX {
-            self.tick0 = tick;
-        }
-        let k = (tick.saturating_sub(self.tick0) as usize).min(self.profile.len() - 1);
-        let end = (k + self.mpc.horizon() + 1).min(self.profile.len());
-        self.mpc.prepare(&self.profile[k..end]);
-        let s = self.solver.solve(&self.mpc.qp, &mut self.z);
-        if !s.ok {
-            // Keep the nominal model consistent with what is applied: the
-            // least-violating plan the solver returned is still applied, and
-            // the telemetry says the solve did not converge.
-            out.fallback = true;
-        } else {
-            out.fallback = false;
-        }
-        self.mpc.advance(&self.z, &mut self.ff);
-        *out = crate::governor::Setpoint {
-            fallback: out.fallback,
-            ..Default::default()
-        };
-        out.position[self.output] = self.profile[k];
-        for (s, &i) in self.inputs.iter().enumerate() {
-            out.feedforward[i] = self.ff[s];
-        }
-        out.path_param = k as f64 * self.mpc.dt();
-        out.qp = crate::governor::QpStats {
-            status: if s.ok { 1 } else { 2 },
-            iterations: s.iterations,
-            active: 0,
-            solve_ns: s.solve_ns,
-        };
-        out.done = k + 1 >= self.profile.len();
     }
 }

@@ -1,9 +1,14 @@
-//! The dual-stage fast tool servo of chapter 3: its controller preset
-//! (`config/fts-controller.toml`), the loops built from it, and the
-//! closed-loop "whole system" of eq. 3.2 that the FF-MPC predicts.
+//! The dual-stage fast tool servo of chapter 3 (section 3.1): its settings
+//! (`[governor.fts]` in the controller configuration, see
+//! `config/fts-controller.toml`), the limits of eq. 3.4, and the closed-loop
+//! "whole system" of eq. 3.2 that the FF-MPC predicts.
 //!
-//! Whole system, per sample, for the active stages `s = 0..S` (slowest
-//! first):
+//! Stage `s` of `[[governor.fts.stage]]` is one loop of the master-slave
+//! cascade (slowest first) on plant axis `axis` (input = output = axis, as
+//! the daemon's PID pairs them), with robust law `[[feedback.axis]]` of that
+//! axis and the stage's limits.
+//!
+//! Whole system, per sample, for the active stages `s = 0..S`:
 //!
 //! ```text
 //! inputs  w = [ff_0 .. ff_S-1, r, d_0 .. d_S-1]   (u3, u4, r of eq. 3.2 and
@@ -12,54 +17,24 @@
 //!                                                   positions, then drives)
 //! ```
 //!
-//! with `e_s = r - sum_(t<=s) y_t`, `u_s = K_s(e_s) + d_s + ff_s`, the plant
-//! discretised exactly (zero-order hold) and the laws by Tustin.
+//! with `e_s = r - sum_(t<=s) y_t`, `u_s = K_s(e_s + d_s) + ff_s` (the
+//! repetitive output `d_s` enters the law's input, plug-in repetitive
+//! control), the plant discretised exactly (zero-order hold, as the
+//! sim-plant propagates it) and `K_s` the daemon's discrete PID
+//! ([`super::loops::StageLaw`]).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{DMatrix, DVector};
 use serde::Deserialize;
 use shared_msgs::plant::{Discrete, PlantDescription};
 
-use super::loops::{Cascade, Repetitive, Siso, Stage};
+use super::loops::{Repetitive, StageLaw};
+use super::profile::{PistonProfile, read_profile};
+use crate::config::{ConfigError, ControllerConfig, invalid};
+use crate::feedback::PidGains;
 
-/// Anything wrong with the FTS controller preset.
-#[derive(Debug, thiserror::Error)]
-pub enum FtsConfigError {
-    /// File could not be read.
-    #[error("cannot read {path}: {reason}")]
-    Io {
-        /// File.
-        path: String,
-        /// OS message.
-        reason: String,
-    },
-    /// TOML syntax, unknown key or wrong type.
-    #[error("{path}: {reason}")]
-    Syntax {
-        /// File.
-        path: String,
-        /// Parser message.
-        reason: String,
-    },
-    /// A value outside its range.
-    #[error("{path}: `{key}` = {value}: {allowed}")]
-    Invalid {
-        /// File.
-        path: String,
-        /// Dotted key.
-        key: String,
-        /// Value as given.
-        value: String,
-        /// What is allowed.
-        allowed: String,
-    },
-    /// The plant description named by `plant` is wrong.
-    #[error(transparent)]
-    Plant(#[from] shared_msgs::plant::PlantFileError),
-}
-
-/// Optional repetitive compensator of a stage.
+/// Optional repetitive compensator of a stage (`[governor.fts.stage.repetitive]`).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
 pub struct RepetitiveConfig {
@@ -79,47 +54,34 @@ fn default_q() -> Vec<f64> {
     vec![0.25, 0.5, 0.25]
 }
 
-/// One loop of the cascade and the limits of its actuator.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+/// One loop of the cascade and the limits of its actuator
+/// (`[[governor.fts.stage]]`).
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct StageConfig {
     /// Name in reports.
     pub name: String,
-    /// Plant input driven.
-    pub input: usize,
-    /// Plant output measured.
-    pub output: usize,
-    /// Robust law numerator, descending powers of s (V per length unit).
-    pub num: Vec<f64>,
-    /// Robust law denominator, descending powers of s.
-    pub den: Vec<f64>,
+    /// Plant axis: the input this loop drives and the output it measures.
+    pub axis: usize,
     /// Acceleration limit `a`, length/s^2.
-    #[serde(default)]
     pub acceleration_limit: Option<f64>,
     /// Velocity limit `v`, length/s.
-    #[serde(default)]
     pub velocity_limit: Option<f64>,
     /// Stroke limit `d`, length.
-    #[serde(default)]
     pub stroke_limit: Option<f64>,
     /// Mean-position limit `m`, length.
-    #[serde(default)]
     pub mean_limit: Option<f64>,
     /// Drive current limit `i2`, A (needs `amplifier-gain`, `capacitance`).
-    #[serde(default)]
     pub current_limit: Option<f64>,
     /// Amplifier gain `Kp`.
-    #[serde(default)]
     pub amplifier_gain: Option<f64>,
     /// Actuator capacitance `Cp`, F.
-    #[serde(default)]
     pub capacitance: Option<f64>,
     /// Optional repetitive compensator.
-    #[serde(default)]
     pub repetitive: Option<RepetitiveConfig>,
 }
 
-/// FF-MPC settings (section 3.2).
+/// FF-MPC settings (section 3.2), `[governor.fts.ffmpc]`.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct FfMpcConfig {
@@ -127,14 +89,16 @@ pub struct FfMpcConfig {
     pub horizon: usize,
     /// Look-ahead delay `n_d` of eq. 3.7.
     pub look_ahead: usize,
-    /// Window of the mean-position filter `H_m`, samples.
-    pub mean_window: usize,
     /// Fraction by which the QP tightens every limit.
     pub margin: f64,
     /// Input regularisation (cost units per V^2; errors are in um).
     pub input_weight: f64,
     /// Linear penalty of a unit slack (one limit's worth of violation).
     pub slack_penalty: f64,
+    /// Iteration cap of the on-line solver per tick.
+    pub max_iterations: u32,
+    /// Feasibility and gap tolerance of the on-line solver (scaled QP).
+    pub tolerance: f64,
 }
 
 impl Default for FfMpcConfig {
@@ -142,22 +106,41 @@ impl Default for FfMpcConfig {
         Self {
             horizon: 20,
             look_ahead: 2,
-            mean_window: 1000,
             margin: 0.02,
-            input_weight: 1e-6,
-            slack_penalty: 1e7,
+            input_weight: 0.1,
+            slack_penalty: 1e3,
+            max_iterations: 50,
+            tolerance: 1e-8,
         }
     }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields, rename_all = "kebab-case")]
-struct FtsFile {
-    plant: PathBuf,
-    sample_rate_hz: f64,
-    stage: Vec<StageConfig>,
-    #[serde(default)]
-    ffmpc: FfMpcConfig,
+/// `[governor.fts]`: the fast tool servo's cascade, limits, profile and
+/// FF-MPC (read by the governor kinds `fts-feedback` and `ffmpc`).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct FtsSettings {
+    /// `"piston"` (figure 3.4, 0.4 s), `"short"` (its 40 ms test form) or a
+    /// file of samples at the loop period (see
+    /// [`super::profile::read_profile`]; relative to the working directory).
+    pub profile: String,
+    /// Window of the mean-position filter `H_m`, samples.
+    pub mean_window: usize,
+    /// The loops, slowest first.
+    pub stage: Vec<StageConfig>,
+    /// FF-MPC settings.
+    pub ffmpc: FfMpcConfig,
+}
+
+impl Default for FtsSettings {
+    fn default() -> Self {
+        Self {
+            profile: "piston".into(),
+            mean_window: 1000,
+            stage: Vec::new(),
+            ffmpc: FfMpcConfig::default(),
+        }
+    }
 }
 
 /// A limited quantity of one stage (the rows of eq. 3.4).
@@ -194,7 +177,7 @@ impl Quantity {
 /// A limit on one stage's quantity.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Limit {
-    /// Stage index (in the preset).
+    /// Stage index (in the settings).
     pub stage: usize,
     /// What is limited.
     pub quantity: Quantity,
@@ -202,7 +185,17 @@ pub struct Limit {
     pub value: f64,
 }
 
-/// A validated FTS preset with its plant.
+/// One active loop: its plant axis and its law.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoopStage {
+    /// Plant axis (input = output).
+    pub axis: usize,
+    /// Robust law.
+    pub law: StageLaw,
+}
+
+/// Validated FTS settings with the plant, the loop period and the robust
+/// laws of the controller configuration.
 #[derive(Clone, Debug)]
 pub struct FtsConfig {
     /// The plant.
@@ -211,75 +204,72 @@ pub struct FtsConfig {
     pub dt: f64,
     /// Loops, slowest first.
     pub stages: Vec<StageConfig>,
+    /// `[[feedback.axis]]`, one per plant axis.
+    pub gains: Vec<PidGains>,
+    /// The profile source (`governor.fts.profile`).
+    pub profile: String,
+    /// Window of the mean filter, samples.
+    pub mean_window: usize,
     /// FF-MPC settings.
     pub ffmpc: FfMpcConfig,
 }
 
-impl FtsConfig {
-    /// Read and validate a preset; its `plant` path is relative to the file.
-    pub fn from_file(path: &Path) -> Result<Self, FtsConfigError> {
-        let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| FtsConfigError::Io {
-            path: p.clone(),
-            reason: e.to_string(),
-        })?;
-        let file: FtsFile = toml::from_str(&text).map_err(|e| FtsConfigError::Syntax {
-            path: p.clone(),
-            reason: e.to_string(),
-        })?;
-        let plant_path = path.parent().unwrap_or(Path::new(".")).join(&file.plant);
-        let plant = PlantDescription::from_file(&plant_path)?;
-        let cfg = Self {
-            plant,
-            dt: 1.0 / file.sample_rate_hz,
-            stages: file.stage,
-            ffmpc: file.ffmpc,
-        };
-        cfg.validate(&p, file.sample_rate_hz)?;
-        Ok(cfg)
-    }
+/// A controller and a plant file could not be used together.
+#[derive(Debug, thiserror::Error)]
+pub enum FtsFileError {
+    /// The controller configuration file.
+    #[error(transparent)]
+    Controller(#[from] crate::config::ConfigFileError),
+    /// The plant description file.
+    #[error(transparent)]
+    Plant(#[from] shared_msgs::plant::PlantFileError),
+    /// The `[governor.fts]` settings against that plant.
+    #[error("{path}: {source}")]
+    Settings {
+        /// Controller file.
+        path: String,
+        /// What is wrong.
+        source: ConfigError,
+    },
+}
 
-    fn validate(&self, path: &str, rate: f64) -> Result<(), FtsConfigError> {
-        let bad = |key: String, value: String, allowed: &str| FtsConfigError::Invalid {
-            path: path.to_string(),
-            key,
-            value,
-            allowed: allowed.to_string(),
-        };
-        if !(rate.is_finite() && (10.0..=1e6).contains(&rate)) {
-            return Err(bad("sample-rate-hz".into(), rate.to_string(), "10 to 1e6"));
-        }
-        let (_, m, p) = self.plant.dims();
-        if self.stages.is_empty() || self.stages.len() > 2 {
+impl FtsConfig {
+    /// Check `[governor.fts]` of `ctrl` against `plant`; errors name the key.
+    pub fn new(ctrl: &ControllerConfig, plant: &PlantDescription) -> Result<Self, ConfigError> {
+        let f = &ctrl.governor.fts;
+        let (_, m, p) = plant.dims();
+        let bad = |key: String, value: String, allowed: &str| invalid(key, value, allowed);
+        if m != p {
             return Err(bad(
-                "stage".into(),
-                format!("{} tables", self.stages.len()),
-                "one or two [[stage]] tables (single or dual stage)",
+                "governor.fts".into(),
+                format!("plant {:?} with {m} inputs and {p} outputs", plant.name),
+                "a plant with one input per output (stage axis i drives input i, measures output i)",
             ));
         }
-        for (i, s) in self.stages.iter().enumerate() {
-            if s.input >= m {
+        if ctrl.feedback.axis.len() != p {
+            return Err(bad(
+                "feedback.axis".into(),
+                format!("{} tables", ctrl.feedback.axis.len()),
+                &format!("one per plant output ({p})"),
+            ));
+        }
+        if f.stage.is_empty() || f.stage.len() > 2 {
+            return Err(bad(
+                "governor.fts.stage".into(),
+                format!("{} tables", f.stage.len()),
+                "one or two [[governor.fts.stage]] tables (single or dual stage)",
+            ));
+        }
+        for (i, s) in f.stage.iter().enumerate() {
+            let key = |k: &str| format!("governor.fts.stage[{i}].{k}");
+            if s.axis >= p || f.stage[..i].iter().any(|o| o.axis == s.axis) {
                 return Err(bad(
-                    format!("stage[{i}].input"),
-                    s.input.to_string(),
-                    &format!("a plant input index below {m}"),
+                    key("axis"),
+                    s.axis.to_string(),
+                    &format!("a plant axis below {p}, one per stage"),
                 ));
             }
-            if s.output >= p {
-                return Err(bad(
-                    format!("stage[{i}].output"),
-                    s.output.to_string(),
-                    &format!("a plant output index below {p}"),
-                ));
-            }
-            if let Err(e) = Siso::tustin(&s.num, &s.den, self.dt) {
-                return Err(bad(
-                    format!("stage[{i}].num/den"),
-                    e.to_string(),
-                    "a proper transfer function",
-                ));
-            }
-            for (key, v) in [
+            for (k, v) in [
                 ("acceleration-limit", s.acceleration_limit),
                 ("velocity-limit", s.velocity_limit),
                 ("stroke-limit", s.stroke_limit),
@@ -291,70 +281,110 @@ impl FtsConfig {
                 if let Some(v) = v
                     && !(v.is_finite() && v > 0.0)
                 {
-                    return Err(bad(
-                        format!("stage[{i}].{key}"),
-                        v.to_string(),
-                        "a finite number > 0",
-                    ));
+                    return Err(bad(key(k), v.to_string(), "a finite number > 0"));
                 }
             }
             if s.current_limit.is_some() && (s.amplifier_gain.is_none() || s.capacitance.is_none())
             {
                 return Err(bad(
-                    format!("stage[{i}].current-limit"),
+                    key("current-limit"),
                     "set".into(),
                     "needs amplifier-gain and capacitance too (v2 = i2 / (Kp Cp))",
                 ));
             }
             if let Some(r) = &s.repetitive
-                && let Err(e) =
-                    Repetitive::new(r.period, r.lead, r.gain, &r.q, self.ffmpc.horizon + 1)
+                && let Err(e) = Repetitive::new(r.period, r.lead, r.gain, &r.q, f.ffmpc.horizon + 1)
             {
                 return Err(bad(
-                    format!("stage[{i}].repetitive"),
+                    key("repetitive"),
                     e.to_string(),
                     "a causal compensator",
                 ));
             }
         }
-        let f = &self.ffmpc;
-        if !(2..=200).contains(&f.horizon) {
-            return Err(bad(
-                "ffmpc.horizon".into(),
-                f.horizon.to_string(),
-                "2 to 200",
-            ));
-        }
-        if f.look_ahead >= f.horizon {
-            return Err(bad(
-                "ffmpc.look-ahead".into(),
-                f.look_ahead.to_string(),
-                "0 to horizon - 1",
-            ));
-        }
         if f.mean_window < 2 {
             return Err(bad(
-                "ffmpc.mean-window".into(),
+                "governor.fts.mean-window".into(),
                 f.mean_window.to_string(),
                 ">= 2 samples",
             ));
         }
-        if !(f.margin.is_finite() && (0.0..0.5).contains(&f.margin)) {
+        let c = &f.ffmpc;
+        let key = |k: &str| format!("governor.fts.ffmpc.{k}");
+        if !(2..=200).contains(&c.horizon) {
+            return Err(bad(key("horizon"), c.horizon.to_string(), "2 to 200"));
+        }
+        if c.look_ahead >= c.horizon {
             return Err(bad(
-                "ffmpc.margin".into(),
-                f.margin.to_string(),
+                key("look-ahead"),
+                c.look_ahead.to_string(),
+                "0 to horizon - 1",
+            ));
+        }
+        if !(c.margin.is_finite() && (0.0..0.5).contains(&c.margin)) {
+            return Err(bad(
+                key("margin"),
+                c.margin.to_string(),
                 "0 <= margin < 0.5",
             ));
         }
-        for (key, v) in [
-            ("ffmpc.input-weight", f.input_weight),
-            ("ffmpc.slack-penalty", f.slack_penalty),
+        for (k, v) in [
+            ("input-weight", c.input_weight),
+            ("slack-penalty", c.slack_penalty),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(bad(key.into(), v.to_string(), "a finite number > 0"));
+                return Err(bad(key(k), v.to_string(), "a finite number > 0"));
             }
         }
-        Ok(())
+        if !(1..=1000).contains(&c.max_iterations) {
+            return Err(bad(
+                key("max-iterations"),
+                c.max_iterations.to_string(),
+                "1 to 1000",
+            ));
+        }
+        if !(c.tolerance.is_finite() && c.tolerance > 0.0 && c.tolerance < 1e-2) {
+            return Err(bad(
+                key("tolerance"),
+                c.tolerance.to_string(),
+                "0 < tolerance < 0.01",
+            ));
+        }
+        Ok(Self {
+            plant: plant.clone(),
+            dt: 1.0 / ctrl.loop_.rate_hz,
+            stages: f.stage.clone(),
+            gains: ctrl.feedback.axis.clone(),
+            profile: f.profile.clone(),
+            mean_window: f.mean_window,
+            ffmpc: c.clone(),
+        })
+    }
+
+    /// Read a controller configuration and a plant description and check
+    /// them together.
+    pub fn from_files(controller: &Path, plant: &Path) -> Result<Self, FtsFileError> {
+        let ctrl = ControllerConfig::from_file(controller)?;
+        let plant = PlantDescription::from_file(plant)?;
+        Self::new(&ctrl, &plant).map_err(|source| FtsFileError::Settings {
+            path: controller.display().to_string(),
+            source,
+        })
+    }
+
+    /// The profile, one sample per period.
+    pub fn profile(&self) -> Result<Vec<f64>, ConfigError> {
+        match self.profile.as_str() {
+            "piston" => Ok(PistonProfile::piston().sample(self.dt)),
+            "short" => Ok(PistonProfile::short().sample(self.dt)),
+            file => read_profile(Path::new(file), self.dt).map_err(|e| {
+                invalid(
+                    "governor.fts.profile",
+                    format!("{file:?}"),
+                    format!("\"piston\", \"short\" or a readable profile file ({e})"),
+                )
+            }),
+        }
     }
 
     /// Exact ZOH discretisation of the plant at the loop rate.
@@ -379,7 +409,7 @@ impl FtsConfig {
         push(Quantity::Velocity, st.velocity_limit);
         push(Quantity::Stroke, st.stroke_limit);
         push(Quantity::Mean, st.mean_limit);
-        push(Quantity::Drive, Some(self.plant.inputs[st.input].limit));
+        push(Quantity::Drive, Some(self.plant.inputs[st.axis].limit));
         // eq. 3.4: v2 = i2 / (Kp Cp), a limit on the drive's rate of change.
         push(
             Quantity::DriveRate,
@@ -390,31 +420,37 @@ impl FtsConfig {
         out
     }
 
-    /// The feedback cascade over the selected stages (indices into
-    /// `stages`, slowest first).
-    pub fn cascade(&self, active: &[usize]) -> Cascade {
-        Cascade {
-            stages: active
-                .iter()
-                .map(|&s| {
-                    let c = &self.stages[s];
-                    Stage {
-                        input: c.input,
-                        output: c.output,
-                        law: Siso::tustin(&c.num, &c.den, self.dt).expect("validated at load"),
-                        repetitive: c.repetitive.as_ref().map(|r| {
-                            Repetitive::new(r.period, r.lead, r.gain, &r.q, self.ffmpc.horizon + 1)
-                                .expect("validated at load")
-                        }),
-                    }
+    /// The loops of the selected stages (indices into `stages`, slowest
+    /// first).
+    pub fn loop_stages(&self, active: &[usize]) -> Vec<LoopStage> {
+        active
+            .iter()
+            .map(|&s| {
+                let axis = self.stages[s].axis;
+                LoopStage {
+                    axis,
+                    law: StageLaw::pid(&self.gains[axis], self.dt),
+                }
+            })
+            .collect()
+    }
+
+    /// The repetitive compensators of the selected stages, at rest.
+    pub fn repetitive(&self, active: &[usize]) -> Vec<Option<Repetitive>> {
+        active
+            .iter()
+            .map(|&s| {
+                self.stages[s].repetitive.as_ref().map(|r| {
+                    Repetitive::new(r.period, r.lead, r.gain, &r.q, self.ffmpc.horizon + 1)
+                        .expect("validated at load")
                 })
-                .collect(),
-        }
+            })
+            .collect()
     }
 
     /// The closed-loop whole system of eq. 3.2 for the selected stages.
     pub fn whole_system(&self, active: &[usize]) -> WholeSystem {
-        WholeSystem::new(&self.discrete_plant(), &self.cascade(active))
+        WholeSystem::new(&self.discrete_plant(), &self.loop_stages(active))
     }
 }
 
@@ -438,11 +474,10 @@ pub struct WholeSystem {
 
 impl WholeSystem {
     /// Compose plant and cascade (the repetitive parts enter as inputs `d`).
-    pub fn new(plant: &Discrete, cascade: &Cascade) -> Self {
+    pub fn new(plant: &Discrete, stages: &[LoopStage]) -> Self {
         let np = plant.ad.nrows();
-        let ns = cascade.stages.len();
-        let orders: Vec<usize> = cascade.stages.iter().map(|s| s.law.order()).collect();
-        let n = np + orders.iter().sum::<usize>();
+        let ns = stages.len();
+        let n = np + stages.iter().map(|s| s.law.order()).sum::<usize>();
         let mw = 2 * ns + 1;
         let r_col = ns;
         let mut a = DMatrix::zeros(n, n);
@@ -455,31 +490,33 @@ impl WholeSystem {
         let mut ew = DVector::<f64>::zeros(mw);
         ew[r_col] = 1.0;
         let mut off = np;
-        for (s, st) in cascade.stages.iter().enumerate() {
+        for (s, st) in stages.iter().enumerate() {
             for j in 0..np {
-                ex[j] -= plant.c[(st.output, j)];
+                ex[j] -= plant.c[(st.axis, j)];
             }
-            let (law, k) = (&st.law, orders[s]);
-            // u_s = C_s xc_s + D_s e_s + d_s + ff_s
+            let (law, k) = (&st.law, st.law.order());
+            // The law sees e_s + d_s (plug-in repetitive control):
+            // u_s = C_s xc_s + D_s (e_s + d_s) + ff_s
+            let mut inw = ew.clone();
+            inw[ns + 1 + s] += 1.0;
             let mut ux = &ex * law.d;
             for j in 0..k {
                 ux[off + j] += law.c[j];
             }
-            let mut uw = &ew * law.d;
+            let mut uw = &inw * law.d;
             uw[s] += 1.0;
-            uw[ns + 1 + s] += 1.0;
-            // plant: x+ += B_(input) u_s
-            let bcol = plant.bd.column(st.input);
+            // plant: x+ += B_(axis) u_s
+            let bcol = plant.bd.column(st.axis);
             a.view_mut((0, 0), (np, n)).ger(1.0, &bcol, &ux, 1.0);
             b.view_mut((0, 0), (np, mw)).ger(1.0, &bcol, &uw, 1.0);
-            // law: xc+ = A_s xc + B_s e_s
+            // law: xc+ = A_s xc + B_s (e_s + d_s)
             if k > 0 {
                 a.view_mut((off, off), (k, k)).copy_from(&law.a);
                 a.view_mut((off, 0), (k, n)).ger(1.0, &law.b, &ex, 1.0);
-                b.view_mut((off, 0), (k, mw)).ger(1.0, &law.b, &ew, 1.0);
+                b.view_mut((off, 0), (k, mw)).ger(1.0, &law.b, &inw, 1.0);
             }
             for j in 0..np {
-                c[(s, j)] = plant.c[(st.output, j)];
+                c[(s, j)] = plant.c[(st.axis, j)];
             }
             c.row_mut(ns + s).copy_from(&ux.transpose());
             d.row_mut(ns + s).copy_from(&uw.transpose());
@@ -551,10 +588,11 @@ pub fn siso_zeros(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::feedback::Pid;
 
     pub(crate) fn preset() -> FtsConfig {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/fts-controller.toml");
-        FtsConfig::from_file(&root).unwrap()
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+        FtsConfig::from_files(&root.join("fts-controller.toml"), &root.join("fts.toml")).unwrap()
     }
 
     #[test]
@@ -597,14 +635,81 @@ mod tests {
         assert!((get(1, Quantity::DriveRate) - 0.1 / (100.0 * 30e-9)).abs() < 1e-6);
         assert_eq!(cfg.ffmpc.horizon, 20);
         assert_eq!(cfg.ffmpc.look_ahead, 2);
+        assert_eq!(cfg.dt, 1e-4);
+    }
+
+    /// Gain crossover and phase margin of the loop `law * plant(axis)`.
+    fn margins(cfg: &FtsConfig, s: usize) -> (f64, f64) {
+        use nalgebra::Complex;
+        let plant = cfg.discrete_plant();
+        let st = &cfg.loop_stages(&[s])[0];
+        let n = plant.ad.nrows();
+        let p = |f: f64| {
+            let z = Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * f * cfg.dt);
+            let m = DMatrix::<Complex<f64>>::from_fn(n, n, |i, j| {
+                (if i == j { z } else { Complex::new(0.0, 0.0) })
+                    - Complex::new(plant.ad[(i, j)], 0.0)
+            });
+            let b = DVector::<Complex<f64>>::from_fn(n, |i, _| {
+                Complex::new(plant.bd[(i, st.axis)], 0.0)
+            });
+            let x = m.lu().solve(&b).unwrap();
+            (0..n).fold(Complex::new(0.0, 0.0), |a, i| {
+                a + Complex::new(plant.c[(st.axis, i)], 0.0) * x[i]
+            })
+        };
+        let l = |f: f64| st.law.response(f, cfg.dt) * p(f);
+        let (mut lo, mut hi) = (1.0, 4000.0);
+        for _ in 0..60 {
+            let mid = (lo * hi as f64).sqrt();
+            if l(mid).norm() > 1.0 {
+                lo = mid
+            } else {
+                hi = mid
+            }
+        }
+        let pm = 180.0 + l(lo).arg().to_degrees();
+        (lo, pm)
+    }
+
+    #[test]
+    fn preset_loops_are_stable_with_the_stated_margins() {
+        let cfg = preset();
+        let ws = cfg.whole_system(&[0, 1]);
+        let rho =
+            ws.a.complex_eigenvalues()
+                .iter()
+                .fold(0.0_f64, |a, e| a.max(e.norm()));
+        assert!(rho < 1.0, "closed-loop spectral radius {rho}");
+        let (fc, pm) = margins(&cfg, 0);
+        assert!(
+            (120.0..180.0).contains(&fc) && pm > 60.0,
+            "motor: {fc} Hz, {pm} deg"
+        );
+        let (fc, pm) = margins(&cfg, 1);
+        assert!(
+            (200.0..300.0).contains(&fc) && pm > 55.0,
+            "piezo: {fc} Hz, {pm} deg"
+        );
     }
 
     #[test]
     fn whole_system_matches_the_cascade_run_on_the_plant() {
+        // The cascade as the daemon runs it: PID per axis, the piezo loop's
+        // reference the motor loop's error (module docs of `loops`).
         let cfg = preset();
         let plant = cfg.discrete_plant();
-        let mut cascade = cfg.cascade(&[0, 1]);
-        let ws = WholeSystem::new(&plant, &cascade);
+        let ws = cfg.whole_system(&[0, 1]);
+        // The model is the law without its anti-windup clamp.
+        let linear: Vec<PidGains> = cfg
+            .gains
+            .iter()
+            .map(|g| PidGains {
+                integrator_limit: f64::INFINITY,
+                ..*g
+            })
+            .collect();
+        let mut pid = Pid::new(&linear, cfg.dt);
         let mut xp = DVector::zeros(plant.ad.nrows());
         let mut xw = DVector::zeros(ws.n());
         let mut u = [0.0; 2];
@@ -612,7 +717,10 @@ mod tests {
             let r = 20e-6 * (k as f64 * 0.02).sin();
             let ff = [0.3 * (k as f64 * 0.1).cos(), 0.2 * (k as f64 * 0.05).sin()];
             let y = &plant.c * &xp;
-            cascade.step(r, y.as_slice(), &ff, &mut u);
+            let e = [r - y[0], r - y[0] - y[1]];
+            pid.step(&e, &mut u);
+            u[0] += ff[0];
+            u[1] += ff[1];
             let w = DVector::from_column_slice(&[ff[0], ff[1], r, 0.0, 0.0]);
             let yw = &ws.c * &xw + &ws.d * &w;
             for i in 0..2 {
@@ -631,18 +739,37 @@ mod tests {
     }
 
     #[test]
-    fn bad_preset_values_are_named() {
-        let dir = std::env::temp_dir().join(format!("fts-cfg-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+    fn bad_settings_are_named() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
-        std::fs::copy(root.join("fts.toml"), dir.join("fts.toml")).unwrap();
+        let plant = PlantDescription::from_file(&root.join("fts.toml")).unwrap();
         let text = std::fs::read_to_string(root.join("fts-controller.toml")).unwrap();
-        let f = dir.join("c.toml");
-        std::fs::write(&f, text.replace("look-ahead = 2", "look-ahead = 40")).unwrap();
-        let e = FtsConfig::from_file(&f).unwrap_err().to_string();
-        assert!(e.contains("ffmpc.look-ahead") && e.contains("40"), "{e}");
-        std::fs::write(&f, text.replace("input = 1", "input = 7")).unwrap();
-        let e = FtsConfig::from_file(&f).unwrap_err().to_string();
-        assert!(e.contains("stage[1].input"), "{e}");
+        let err = |from: &str, to: &str| {
+            assert!(text.contains(from), "preset has {from:?}");
+            let c = ControllerConfig::from_toml_str(&text.replacen(from, to, 1)).unwrap();
+            FtsConfig::new(&c, &plant).unwrap_err().to_string()
+        };
+        let e = err("look-ahead = 2", "look-ahead = 40");
+        assert!(
+            e.contains("governor.fts.ffmpc.look-ahead") && e.contains("40"),
+            "{e}"
+        );
+        let e = err("axis = 1", "axis = 7");
+        assert!(
+            e.contains("governor.fts.stage[1].axis") && e.contains('7'),
+            "{e}"
+        );
+        let e = err("stroke-limit = 10.0e-6", "stroke-limit = -1.0");
+        assert!(e.contains("stroke-limit") && e.contains("> 0"), "{e}");
+        let mut c = ControllerConfig::from_toml_str(&text).unwrap();
+        c.governor.fts.profile = "/nonexistent/profile.txt".into();
+        let e = FtsConfig::new(&c, &plant)
+            .unwrap()
+            .profile()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("governor.fts.profile") && e.contains("piston"),
+            "{e}"
+        );
     }
 }

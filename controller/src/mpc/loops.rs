@@ -3,25 +3,41 @@
 //! loop's reference, each loop a robust linear feedback law with an optional
 //! repetitive (periodic) compensator.
 //!
+//! How it runs in the daemon: the robust law of each loop is the daemon's
+//! own per-axis PID ([`crate::feedback::Pid`], `[[feedback.axis]]`), and the
+//! FTS governor ([`super::fts_governor`]) wires the cascade. It gives the
+//! slow loop the profile `r` as its reference and the fast loop the slow
+//! loop's measured tracking error `r - y1` (so the fast loop's error is the
+//! tool-tip error `r - y1 - y2`, exactly the wiring of figure 3.1), and adds
+//! each stage's repetitive output to that stage's reference (plug-in
+//! repetitive control: the law sees its error plus the compensator's
+//! output, and the compensator learns from the error).
+//! [`StageLaw`] is one loop's PID as the discrete state space the FF-MPC's
+//! whole-system model needs (eq. 3.2).
+//!
 //! Relation to TPRRC (two-parameter robust repetitive control, section 3.1):
 //! TPRRC uses the same structure per loop, a robust compensator `K_i2` in
 //! parallel with a positive-feedback repetitive loop, and designs both by
-//! mu-synthesis. Here the robust compensator is any continuous-time transfer
-//! function the user gives (the preset ships loop-shaped PI-lead and integral
-//! laws with stated margins; a mu-synthesis controller can be pasted in as
-//! its numerator and denominator) discretised by Tustin, and the repetitive
+//! mu-synthesis. Here the robust compensator is a PID with a filtered
+//! derivative (the preset's PI-lead motor law and integral piezo law are of
+//! that form, with the margins stated in the preset) and the repetitive
 //! part is the plug-in compensator of [`Repetitive`] with a zero-phase
-//! low-pass `Q` filter. What TPRRC adds beyond this is the joint synthesis of
-//! the two parameters against an uncertainty model, which is not reproduced.
+//! low-pass `Q` filter. What TPRRC adds beyond this is the joint synthesis
+//! of the two parameters against an uncertainty model, which is not
+//! reproduced.
 //!
-//! Everything is allocated in the constructors; `step` methods only write
-//! into preallocated buffers.
+//! Everything is allocated in the constructors; `step`-like methods only
+//! write into preallocated buffers.
 
 use nalgebra::{DMatrix, DVector};
 
-/// Discrete SISO state-space law `x+ = A x + B e`, `u = C x + D e`.
+use crate::feedback::{Pid, PidGains};
+
+/// One loop's robust law as a discrete SISO state space,
+/// `x+ = A x + B e`, `u = C x + D e`: the daemon's PID exactly
+/// ([`Pid::state_space`]) while its integrator clamp is inactive.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Siso {
+pub struct StageLaw {
     /// State matrix.
     pub a: DMatrix<f64>,
     /// Input vector.
@@ -30,98 +46,17 @@ pub struct Siso {
     pub c: DVector<f64>,
     /// Feedthrough.
     pub d: f64,
-    x: DVector<f64>,
-    scratch: DVector<f64>,
 }
 
-/// A continuous transfer function cannot be discretised.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum TransferFunctionError {
-    /// The denominator is empty or its leading coefficient is zero.
-    #[error("denominator {0:?}: needs at least one coefficient and a non-zero leading one")]
-    BadDenominator(Vec<f64>),
-    /// More zeros than poles.
-    #[error("numerator {num:?} has higher degree than denominator {den:?} (improper law)")]
-    Improper {
-        /// Numerator, descending powers of s.
-        num: Vec<f64>,
-        /// Denominator, descending powers of s.
-        den: Vec<f64>,
-    },
-    /// A coefficient is not finite.
-    #[error("coefficient {0} is not finite")]
-    NotFinite(f64),
-}
-
-impl Siso {
-    /// Tustin (bilinear) discretisation over `dt` of `num(s) / den(s)`,
-    /// coefficients in descending powers of `s`. Uses the controllable
-    /// canonical realisation and `Ad = M (I + A dt/2)`, `Bd = M B dt`,
-    /// `Cd = C M`, `Dd = D + C M B dt/2` with `M = (I - A dt/2)^-1`.
-    pub fn tustin(num: &[f64], den: &[f64], dt: f64) -> Result<Self, TransferFunctionError> {
-        if let Some(v) = num.iter().chain(den).find(|v| !v.is_finite()) {
-            return Err(TransferFunctionError::NotFinite(*v));
-        }
-        let first = den.iter().position(|v| *v != 0.0);
-        let Some(first) = first else {
-            return Err(TransferFunctionError::BadDenominator(den.to_vec()));
-        };
-        let den = &den[first..];
-        let num_first = num.iter().position(|v| *v != 0.0).unwrap_or(num.len());
-        let num = &num[num_first..];
-        let order = den.len() - 1;
-        if num.len() > den.len() {
-            return Err(TransferFunctionError::Improper {
-                num: num.to_vec(),
-                den: den.to_vec(),
-            });
-        }
-        let a0 = den[0];
-        let a: Vec<f64> = den.iter().map(|v| v / a0).collect();
-        let mut bnum = vec![0.0; order + 1];
-        for (i, v) in num.iter().enumerate() {
-            bnum[order + 1 - num.len() + i] = v / a0;
-        }
-        let d = bnum[0];
-        if order == 0 {
-            return Ok(Self::new(
-                DMatrix::zeros(0, 0),
-                DVector::zeros(0),
-                DVector::zeros(0),
-                d,
-            ));
-        }
-        let mut ac = DMatrix::zeros(order, order);
-        for j in 0..order {
-            ac[(0, j)] = -a[j + 1];
-        }
-        for i in 1..order {
-            ac[(i, i - 1)] = 1.0;
-        }
-        let mut bc = DVector::zeros(order);
-        bc[0] = 1.0;
-        let cc = DVector::from_fn(order, |i, _| bnum[i + 1] - d * a[i + 1]);
-        let eye = DMatrix::<f64>::identity(order, order);
-        let m = (&eye - &ac * (dt / 2.0))
-            .try_inverse()
-            .ok_or(TransferFunctionError::BadDenominator(den.to_vec()))?;
-        let ad = &m * (&eye + &ac * (dt / 2.0));
-        let bd = &m * &bc * dt;
-        let cd = (cc.transpose() * &m).transpose();
-        let dd = d + cc.dot(&(&m * &bc)) * dt / 2.0;
-        Ok(Self::new(ad, bd, cd, dd))
-    }
-
-    /// A law from its discrete matrices, at rest.
-    pub fn new(a: DMatrix<f64>, b: DVector<f64>, c: DVector<f64>, d: f64) -> Self {
-        let n = a.nrows();
+impl StageLaw {
+    /// The PID with `gains` at period `dt`, as the loop runs it.
+    pub fn pid(gains: &PidGains, dt: f64) -> Self {
+        let (a, b, c, d) = Pid::new(std::slice::from_ref(gains), dt).state_space();
         Self {
+            b: b.column(0).into_owned(),
+            c: c.row(0).transpose(),
+            d: d[(0, 0)],
             a,
-            b,
-            c,
-            d,
-            x: DVector::zeros(n),
-            scratch: DVector::zeros(n),
         }
     }
 
@@ -130,28 +65,11 @@ impl Siso {
         self.a.nrows()
     }
 
-    /// Back to rest.
-    pub fn reset(&mut self) {
-        self.x.fill(0.0);
-    }
-
-    /// One sample: the output for error `e`, then the state update.
-    pub fn step(&mut self, e: f64) -> f64 {
-        let u = self.c.dot(&self.x) + self.d * e;
-        self.scratch.gemv(1.0, &self.a, &self.x, 0.0);
-        self.scratch.axpy(e, &self.b, 1.0);
-        std::mem::swap(&mut self.x, &mut self.scratch);
-        u
-    }
-
     /// Frequency response at `f` Hz for sampling period `dt`.
     pub fn response(&self, f: f64, dt: f64) -> nalgebra::Complex<f64> {
         use nalgebra::Complex;
         let n = self.order();
         let z = Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * f * dt);
-        if n == 0 {
-            return Complex::new(self.d, 0.0);
-        }
         let m = DMatrix::<Complex<f64>>::from_fn(n, n, |i, j| {
             let eye = if i == j { z } else { Complex::new(0.0, 0.0) };
             eye - Complex::new(self.a[(i, j)], 0.0)
@@ -167,7 +85,7 @@ impl Siso {
 }
 
 /// Plug-in repetitive compensator (positive feedback through one period),
-/// added to the robust law's output:
+/// added to the robust law's input (its error, in length units):
 ///
 /// ```text
 /// v(k) = sum_i q_i [ v(k - N + i) + kr e(k - N + l + i) ],  i = -L..L
@@ -294,79 +212,38 @@ impl Repetitive {
     }
 }
 
-/// One loop of the cascade.
-#[derive(Clone, Debug)]
-pub struct Stage {
-    /// Plant input this loop drives.
-    pub input: usize,
-    /// Plant output this loop measures.
-    pub output: usize,
-    /// Robust feedback law on the loop's error.
-    pub law: Siso,
-    /// Optional repetitive compensator, added to the law's output.
-    pub repetitive: Option<Repetitive>,
-}
-
-/// The master-slave cascade of figure 3.1 (one stage: single-stage loop).
-///
-/// Stage 0 tracks `e0 = r - y0`; stage `s` tracks `e_s = e_(s-1) - y_s`, so
-/// the last stage's error is the tool-tip error `r - sum y`. Each drive is
-/// `u_s = K_s(e_s) + rep_s + ff_s` before the plant's clamp.
-#[derive(Clone, Debug)]
-pub struct Cascade {
-    /// The loops, slowest first.
-    pub stages: Vec<Stage>,
-}
-
-impl Cascade {
-    /// Back to rest.
-    pub fn reset(&mut self) {
-        for s in &mut self.stages {
-            s.law.reset();
-            if let Some(r) = &mut s.repetitive {
-                r.reset();
-            }
-        }
-    }
-
-    /// One sample: reference `r`, measured outputs `y` (indexed by plant
-    /// output), feedforward per stage `ff`, drives per plant input written
-    /// into `u` (inputs no stage drives are left unchanged).
-    pub fn step(&mut self, r: f64, y: &[f64], ff: &[f64], u: &mut [f64]) {
-        let mut e = r;
-        for (s, st) in self.stages.iter_mut().enumerate() {
-            e -= y[st.output];
-            let rep = st.repetitive.as_ref().map_or(0.0, |rc| rc.predict(0));
-            if let Some(rc) = &mut st.repetitive {
-                rc.push(rep, e);
-            }
-            u[st.input] = st.law.step(e) + rep + ff.get(s).copied().unwrap_or(0.0);
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn tustin_matches_the_bilinear_map_of_a_lag() {
-        // 1 / (s + a): Tustin gives T (z + 1) / (2 (z - 1) + a T (z + 1)).
-        let (a, dt) = (300.0, 1e-4);
-        let law = Siso::tustin(&[1.0], &[1.0, a], dt).unwrap();
-        for f in [1.0, 100.0, 2000.0] {
-            let z = nalgebra::Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * f * dt);
-            let expect = (z + 1.0) * dt / ((z - 1.0) * 2.0 + (z + 1.0) * a * dt);
-            assert!((law.response(f, dt) - expect).norm() < 1e-12 * expect.norm());
+    fn stage_law_reproduces_the_daemon_pid() {
+        let g = PidGains {
+            kp: 1.2e4,
+            ki: 1.4e6,
+            kd: 26.0,
+            derivative_filter_s: 2.8e-4,
+            ..Default::default()
+        };
+        let dt = 1e-4;
+        let law = StageLaw::pid(&g, dt);
+        let mut pid = Pid::new(&[g], dt);
+        let mut x = DVector::zeros(law.order());
+        let mut u = [0.0];
+        for k in 0..300 {
+            let e = 1e-5 * (k as f64 * 0.05).sin() + if k > 100 { 2e-6 } else { 0.0 };
+            pid.step(&[e], &mut u);
+            let u_ss = law.c.dot(&x) + law.d * e;
+            assert!(
+                (u[0] - u_ss).abs() <= 1e-12 * (1.0 + u[0].abs()),
+                "tick {k}"
+            );
+            x = &law.a * &x + &law.b * e;
         }
-        // Step response of the discrete law converges to the DC gain 1/a.
-        let mut law = law;
-        let mut u = 0.0;
-        for _ in 0..20000 {
-            u = law.step(1.0);
-        }
-        assert!((u - 1.0 / a).abs() < 1e-9);
-        assert!(Siso::tustin(&[1.0, 0.0, 0.0], &[1.0, 1.0], dt).is_err());
+        // At 1 Hz the law is kp + ki / (j w) (the derivative is negligible).
+        let w = 2.0 * std::f64::consts::PI;
+        let want = (g.kp * g.kp + (g.ki / w).powi(2)).sqrt();
+        assert!((law.response(1.0, dt).norm() / want - 1.0).abs() < 1e-3);
     }
 
     #[test]

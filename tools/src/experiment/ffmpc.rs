@@ -2,30 +2,43 @@
 //! stage, feedback only (the master-slave cascade of figure 3.1) against
 //! feedback + FF-MPC (figure 3.2) on the piston profile (figure 3.4): tool-tip
 //! error (figure 3.8), every constrained quantity against its limit (figures
-//! 3.9-3.13), the look-ahead convergence check of section 3.2, and per-solve
-//! times of the solvers. Writes a JSON summary with stable keys and PNG/SVG
-//! plots.
+//! 3.9-3.13), the look-ahead convergence check of section 3.2, the baseline
+//! variants (repetitive compensator, anti-windup), and per-solve times of
+//! the on-line solver and Clarabel on the same QPs. Every closed-loop run is
+//! the daemon's tick on the sim-plant library in lockstep ([`sim`]). Writes
+//! a JSON summary with stable keys and PNG/SVG plots.
+
+pub mod sim;
 
 use std::path::{Path, PathBuf};
 
-use controller::mpc::ffmpc::{ClarabelBackend, FfMpc, Solve, UnconstrainedBackend};
-use controller::mpc::fts::{FtsConfig, Quantity};
-use controller::mpc::fts_sim::{Check, FeedforwardRun, Trajectory, check_limits, run as run_loop};
-use controller::mpc::profile::{PistonProfile, read_profile};
+use controller::config::ControllerConfig;
+use controller::mpc::ffmpc::FfMpc;
+use controller::mpc::ffmpc_qp::{
+    ClarabelBackend, DynOnlineBackend, QpBackend, Solve, UnconstrainedBackend, online_settings,
+};
+use controller::mpc::fts::{FtsConfig, Quantity, RepetitiveConfig};
+use controller::mpc::fts_governor::FtsGovernor;
+use controller::mpc::profile::PistonProfile;
 use serde_json::{Value, json};
+use shared_msgs::plant::PlantDescription;
 
+use self::sim::{Check, Trajectory, Variant, check_limits, configure};
 use crate::plot::Figure;
 
 /// Command-line arguments.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Profile file (one value in metres per line, or `time value`), sampled
-    /// at the loop period; default: the generated piston profile.
+    /// at the loop period; default: the preset's (the piston profile).
     #[arg(long)]
     pub profile: Option<PathBuf>,
-    /// Controller preset.
+    /// Controller configuration.
     #[arg(long, default_value = "config/fts-controller.toml")]
     pub config: PathBuf,
+    /// Plant description.
+    #[arg(long, default_value = "config/fts.toml")]
+    pub plant: PathBuf,
     /// Write the JSON summary here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -37,11 +50,44 @@ pub struct Args {
     pub short: bool,
 }
 
-struct Case {
-    fb: Trajectory,
-    ff: Trajectory,
-    fb_checks: Vec<Check>,
-    ff_checks: Vec<Check>,
+/// Feedback only and FF-MPC on the same stages.
+#[derive(Debug)]
+pub struct Case {
+    /// Feedback only.
+    pub fb: Trajectory,
+    /// Feedback + FF-MPC.
+    pub ff: Trajectory,
+    /// Limits of the feedback-only run.
+    pub fb_checks: Vec<Check>,
+    /// Limits of the FF-MPC run.
+    pub ff_checks: Vec<Check>,
+}
+
+impl Case {
+    /// FF-MPC error 2-norm over feedback only.
+    pub fn ratio(&self) -> f64 {
+        self.ff.error_2norm() / self.fb.error_2norm()
+    }
+}
+
+/// Run both variants of `ctrl` on the stages `active`, `ticks` ticks.
+pub fn case(
+    ctrl: &ControllerConfig,
+    plant: &PlantDescription,
+    active: &[usize],
+    ticks: usize,
+) -> Result<Case, Box<dyn std::error::Error>> {
+    let fb_cfg = configure(ctrl, Variant::FeedbackOnly, active);
+    let ff_cfg = configure(ctrl, Variant::Ffmpc, active);
+    let fb = sim::run(&fb_cfg, plant, ticks, None, None)?;
+    let ff = sim::run(&ff_cfg, plant, ticks, None, None)?;
+    let cfg = FtsConfig::new(&fb_cfg, plant)?;
+    Ok(Case {
+        fb_checks: check_limits(&cfg, &fb),
+        ff_checks: check_limits(&cfg, &ff),
+        fb,
+        ff,
+    })
 }
 
 fn stats(solves: &[Solve]) -> Value {
@@ -50,14 +96,16 @@ fn stats(solves: &[Solve]) -> Value {
     }
     let mut t: Vec<u64> = solves.iter().map(|s| s.solve_ns).collect();
     t.sort_unstable();
-    let it: Vec<u32> = solves.iter().map(|s| s.iterations).collect();
+    let mut it: Vec<u32> = solves.iter().map(|s| s.iterations).collect();
+    it.sort_unstable();
     json!({
         "count": t.len(),
         "median": t[t.len() / 2],
         "p99": t[(t.len() * 99 / 100).min(t.len() - 1)],
         "max": t[t.len() - 1],
         "failed": solves.iter().filter(|s| !s.ok).count(),
-        "iterations_max": it.iter().max(),
+        "iterations_median": it[it.len() / 2],
+        "iterations_max": it[it.len() - 1],
     })
 }
 
@@ -73,29 +121,8 @@ fn summary(tr: &Trajectory, checks: &[Check]) -> Value {
         "error_2norm": tr.error_2norm(),
         "error_max": tr.error_max(),
         "violations": v,
+        "unsolved_qps": tr.unsolved(),
     })
-}
-
-fn case(cfg: &FtsConfig, active: &[usize], profile: &[f64]) -> Case {
-    let fb = run_loop(cfg, active, profile, None);
-    let mut mpc = FfMpc::new(cfg, active, cfg.ffmpc.look_ahead);
-    let mut clarabel = ClarabelBackend::new(&mpc.qp);
-    let ff = run_loop(
-        cfg,
-        active,
-        profile,
-        Some(FeedforwardRun {
-            mpc: &mut mpc,
-            primary: &mut clarabel,
-            reference: None,
-        }),
-    );
-    Case {
-        fb_checks: check_limits(cfg, active, &fb),
-        ff_checks: check_limits(cfg, active, &ff),
-        fb,
-        ff,
-    }
 }
 
 fn print_table(title: &str, c: &Case) {
@@ -104,7 +131,7 @@ fn print_table(title: &str, c: &Case) {
         "  tool-tip error 2-norm: feedback only {:.4e} m, FF-MPC {:.4e} m, ratio {:.2} %",
         c.fb.error_2norm(),
         c.ff.error_2norm(),
-        100.0 * c.ff.error_2norm() / c.fb.error_2norm()
+        100.0 * c.ratio()
     );
     println!(
         "  tool-tip error max:    feedback only {:.4e} m, FF-MPC {:.4e} m",
@@ -128,90 +155,232 @@ fn print_table(title: &str, c: &Case) {
             b.worst_excess
         );
     }
-    println!("  FF-MPC largest plan slack {:.3e}", c.ff.max_slack);
+    println!(
+        "  FF-MPC QPs not converged within the cap: {} of {}",
+        c.ff.unsolved(),
+        c.ff.qp.len()
+    );
 }
 
-/// Section 3.2: the unconstrained FF-MPC on the piezo loop alone, look-ahead
-/// 0..=4, on the profile scaled to the piezo's stroke.
-fn nd_sweep(cfg: &FtsConfig, profile: &[f64]) -> Vec<Value> {
-    let mut cfg = cfg.clone();
+/// The FF-MPC's QP sequence (the daemon's: our plan applied) solved by
+/// both solvers on the same data, interleaved so that both see the same
+/// machine load. Clarabel at tolerance `tol` like ours.
+#[derive(Debug)]
+pub struct SolverStudy {
+    /// Ours, warm-started.
+    pub ours: Vec<Solve>,
+    /// Clarabel.
+    pub clarabel: Vec<Solve>,
+    /// Largest `|z_ours - z_clarabel|` over the sequence.
+    pub max_disagreement: f64,
+    /// QP sizes `(variables, inequalities)`.
+    pub size: (usize, usize),
+}
+
+/// Solve the dual-stage FF-MPC's QPs along `profile` with both solvers.
+pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
+    let active: Vec<usize> = (0..cfg.stages.len()).collect();
+    let mut mpc = FfMpc::new(cfg, &active, cfg.ffmpc.look_ahead);
+    let settings = online_settings(&cfg.ffmpc);
+    let mut ours = DynOnlineBackend::new(&mpc.qp, settings).expect("valid solver settings");
+    let mut clarabel = ClarabelBackend::new(&mpc.qp, cfg.ffmpc.tolerance);
+    let (nz, m, _) = mpc.sizes();
+    let (mut z, mut zc) = (nalgebra::DVector::zeros(nz), nalgebra::DVector::zeros(nz));
+    let mut ff = vec![0.0; active.len()];
+    let mut st = SolverStudy {
+        ours: Vec::with_capacity(profile.len()),
+        clarabel: Vec::with_capacity(profile.len()),
+        max_disagreement: 0.0,
+        size: (nz, m),
+    };
+    for k in 0..profile.len() {
+        let end = (k + mpc.horizon() + 1).min(profile.len());
+        mpc.prepare(&profile[k..end]);
+        st.ours.push(ours.solve(&mpc.qp, &mut z));
+        st.clarabel.push(clarabel.solve(&mpc.qp, &mut zc));
+        st.max_disagreement = st.max_disagreement.max((&z - &zc).amax());
+        mpc.advance(&z, &mut ff);
+    }
+    st
+}
+
+/// Section 3.2: the unconstrained FF-MPC on the piezo loop alone on the
+/// plant, look-ahead 0..=4, on the profile scaled to the piezo's stroke.
+fn nd_sweep(
+    ctrl: &ControllerConfig,
+    plant: &PlantDescription,
+    profile: &[f64],
+) -> Result<Vec<Value>, Box<dyn std::error::Error>> {
+    let piezo = ctrl.governor.fts.stage.len() - 1;
+    let mut c = configure(ctrl, Variant::Ffmpc, &[piezo]);
     // The pure eq. 3.6 optimum: regularised only enough to be unique.
-    cfg.ffmpc.input_weight = 1e-9;
+    c.governor.fts.ffmpc.input_weight = 1e-9;
+    let cfg = FtsConfig::new(&c, plant)?;
     let peak = profile
         .iter()
         .fold(0.0_f64, |a, v| a.max(v.abs()))
         .max(1e-12);
-    let scale = 5e-6 / peak;
     let len = profile.len().min(2000);
-    let small: Vec<f64> = profile[..len].iter().map(|v| v * scale).collect();
-    let piezo = cfg.stages.len() - 1;
-    (0..=4)
-        .map(|nd| {
-            let mut mpc = FfMpc::new(&cfg, &[piezo], nd);
-            let nu = mpc.horizon();
-            let mut solver = UnconstrainedBackend::new(&mpc.qp, nu);
-            let tr = run_loop(
-                &cfg,
-                &[piezo],
-                &small,
-                Some(FeedforwardRun {
-                    mpc: &mut mpc,
-                    primary: &mut solver,
-                    reference: None,
-                }),
-            );
-            let tail = len * 3 / 4;
-            let ff_late = tr.ff[0][tail..].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-            let e_late = tr.error[tail..].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-            let converged = ff_late.is_finite() && ff_late < 1e3;
-            println!(
-                "  n_d = {nd}: feedforward peak (last quarter) {ff_late:.3e} V, error peak {e_late:.3e} m -> {}",
-                if converged { "converges" } else { "DIVERGES" }
-            );
-            json!({"nd": nd, "converged": converged, "ff_peak_late": if ff_late.is_finite() { json!(ff_late) } else { Value::Null },
-                   "error_max_late": if e_late.is_finite() { json!(e_late) } else { Value::Null }})
-        })
-        .collect()
+    let small: Vec<f64> = profile[..len].iter().map(|v| v * 5e-6 / peak).collect();
+    let mut out = Vec::new();
+    for nd in 0..=4 {
+        let mpc = FfMpc::new(&cfg, &[0], nd);
+        let solver = UnconstrainedBackend::new(&mpc.qp, mpc.horizon());
+        let gov = FtsGovernor::with_ffmpc(&cfg, &[0], &small, mpc, Box::new(solver));
+        let tr = sim::run(&c, plant, len, Some(&small), Some(Box::new(gov)))?;
+        let tail = len * 3 / 4;
+        let ff_late = tr.ff[0][tail..].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let e_late = tr.error[tail..].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let converged = ff_late.is_finite() && ff_late < 1e3;
+        println!(
+            "  n_d = {nd}: feedforward peak (last quarter) {ff_late:.3e} V, error peak {e_late:.3e} m -> {}",
+            if converged { "converges" } else { "DIVERGES" }
+        );
+        let finite = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+        out.push(json!({"nd": nd, "converged": converged,
+            "ff_peak_late": finite(ff_late), "error_max_late": finite(e_late)}));
+    }
+    Ok(out)
+}
+
+/// The feedback loops with and without the repetitive compensator and the
+/// integrators' anti-windup, each with and without the FF-MPC (item: is the
+/// baseline fair?).
+fn baseline_study(
+    ctrl: &ControllerConfig,
+    plant: &PlantDescription,
+    ticks: usize,
+) -> Result<Vec<Value>, Box<dyn std::error::Error>> {
+    let rep = RepetitiveConfig {
+        // One spindle revolution.
+        period: (ctrl.loop_.rate_hz / PistonProfile::piston().spindle_hz).round() as usize,
+        gain: 0.3,
+        lead: 3,
+        q: vec![0.25, 0.5, 0.25],
+    };
+    let mut out = Vec::new();
+    println!(
+        "\n  {:<34} | {:>11} {:>6} {:>6} {:>6} | {:>11} {:>7} {:>6}",
+        "baseline variant",
+        "fb 2-norm",
+        "stroke",
+        "accel",
+        "drive",
+        "ff 2-norm",
+        "ratio",
+        "ff viol"
+    );
+    for (name, windup, repetitive) in [
+        ("no anti-windup, no repetitive", false, false),
+        ("anti-windup, no repetitive", true, false),
+        ("no anti-windup, repetitive", false, true),
+        ("anti-windup, repetitive", true, true),
+    ] {
+        let mut c = ctrl.clone();
+        for (ax, g) in c.feedback.axis.iter_mut().enumerate() {
+            g.integrator_limit = if windup {
+                plant.inputs[ax].limit
+            } else {
+                f64::INFINITY
+            };
+        }
+        for s in &mut c.governor.fts.stage {
+            s.repetitive = repetitive.then(|| rep.clone());
+        }
+        let active: Vec<usize> = (0..c.governor.fts.stage.len()).collect();
+        let cs = case(&c, plant, &active, ticks)?;
+        let count = |q: Quantity| -> usize {
+            cs.fb_checks
+                .iter()
+                .filter(|x| x.quantity == q)
+                .map(|x| x.count)
+                .sum()
+        };
+        let ff_viol: usize = cs.ff_checks.iter().map(|x| x.count).sum();
+        println!(
+            "  {:<34} | {:>11.4e} {:>6} {:>6} {:>6} | {:>11.4e} {:>6.2}% {:>6}",
+            name,
+            cs.fb.error_2norm(),
+            count(Quantity::Stroke),
+            count(Quantity::Acceleration),
+            count(Quantity::Drive),
+            cs.ff.error_2norm(),
+            100.0 * cs.ratio(),
+            ff_viol
+        );
+        out.push(json!({
+            "variant": name,
+            "anti_windup": windup,
+            "repetitive": repetitive,
+            "feedback_only": summary(&cs.fb, &cs.fb_checks),
+            "ffmpc": summary(&cs.ff, &cs.ff_checks),
+            "ratio_error_2norm": cs.ratio(),
+        }));
+    }
+    Ok(out)
 }
 
 /// Run the experiment.
 pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
-    let cfg = FtsConfig::from_file(&args.config)?;
-    let profile = match (&args.profile, args.short) {
-        (Some(p), _) => read_profile(p, cfg.dt)?,
-        (None, true) => PistonProfile::short().sample(cfg.dt),
-        (None, false) => PistonProfile::piston().sample(cfg.dt),
-    };
+    let mut ctrl = ControllerConfig::from_file(&args.config)?;
+    let plant = PlantDescription::from_file(&args.plant)?;
+    if let Some(p) = &args.profile {
+        ctrl.governor.fts.profile = p.display().to_string();
+    } else if args.short {
+        ctrl.governor.fts.profile = "short".into();
+    }
+    let cfg = FtsConfig::new(&ctrl, &plant)?;
+    let profile = cfg.profile()?;
+    let ticks = profile.len();
     println!(
-        "FF-MPC experiment: {} samples at {:.0} Hz, horizon {}, look-ahead {}",
-        profile.len(),
+        "FF-MPC experiment: {} samples at {:.0} Hz, horizon {}, look-ahead {}, on sim-plant in lockstep",
+        ticks,
         1.0 / cfg.dt,
         cfg.ffmpc.horizon,
         cfg.ffmpc.look_ahead
     );
-    let single = case(&cfg, &[0], &profile);
+    let single = case(&ctrl, &plant, &[0], ticks)?;
     print_table("single stage (linear motor)", &single);
     let dual_active: Vec<usize> = (0..cfg.stages.len()).collect();
-    let dual = case(&cfg, &dual_active, &profile);
+    let dual = case(&ctrl, &plant, &dual_active, ticks)?;
     print_table("dual stage (linear motor + piezo)", &dual);
     println!("\nconvergence check (section 3.2), piezo loop alone, unconstrained:");
-    let sweep = nd_sweep(&cfg, &profile);
+    let sweep = nd_sweep(&ctrl, &plant, &profile)?;
+    println!("\nbaseline variants (dual stage):");
+    let baselines = baseline_study(&ctrl, &plant, ticks)?;
 
-    let ratio = dual.ff.error_2norm() / dual.fb.error_2norm();
+    let study = solver_study(&cfg, &profile);
+    let (ours, clar) = (stats(&study.ours), stats(&study.clarabel));
+    let med = |v: &Value| v["median"].as_f64().unwrap_or(f64::NAN);
+    let max = |v: &Value| v["max"].as_f64().unwrap_or(f64::NAN);
+    let speedup = med(&clar) / med(&ours);
+    println!(
+        "\nper-solve time, dual-stage QPs ({} x {}), same QPs, interleaved, tolerance {:.0e}:",
+        study.size.0, study.size.1, cfg.ffmpc.tolerance
+    );
+    println!(
+        "  {:<22} {:>12} {:>12} {:>12} {:>8} {:>8}",
+        "solver", "median ns", "p99 ns", "max ns", "it med", "failed"
+    );
+    for (name, v) in [("ours (controller::qp)", &ours), ("clarabel", &clar)] {
+        println!(
+            "  {:<22} {:>12} {:>12} {:>12} {:>8} {:>8}",
+            name, v["median"], v["p99"], v["max"], v["iterations_median"], v["failed"]
+        );
+    }
+    println!(
+        "  median speed-up {speedup:.1}x (max {:.1}x); largest |z_ours - z_clarabel| {:.2e}",
+        max(&clar) / max(&ours),
+        study.max_disagreement
+    );
+
+    let ratio = dual.ratio();
     let ff_clean = dual.ff_checks.iter().all(|c| c.count == 0);
     let fb_breaks = |q| {
         dual.fb_checks
             .iter()
             .any(|c| c.quantity == q && c.count > 0)
     };
-    let clar = stats(&dual.ff.solves);
-    println!(
-        "\nper-solve time, dual-stage QPs ({} x {}):",
-        dual_qp_sizes(&cfg).0,
-        dual_qp_sizes(&cfg).1
-    );
-    println!("  clarabel: {clar}");
-    println!("  ours (controller::qp): not on main yet; the on-line solver comparison is pending");
     println!("\ntargets:");
     println!(
         "  FF-MPC error 2-norm <= 5 % of feedback only: {:.2} % -> {}",
@@ -223,13 +392,22 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         if ff_clean { "met" } else { "NOT met" }
     );
     println!(
-        "  feedback only violates stroke and acceleration: stroke {}, acceleration {}",
+        "  feedback only violates stroke and acceleration: stroke {}, acceleration {} -> {}",
         fb_breaks(Quantity::Stroke),
-        fb_breaks(Quantity::Acceleration)
+        fb_breaks(Quantity::Acceleration),
+        if fb_breaks(Quantity::Stroke) && fb_breaks(Quantity::Acceleration) {
+            "met"
+        } else {
+            "NOT met"
+        }
+    );
+    println!(
+        "  our solver >= 20x faster than Clarabel (median per solve): {speedup:.1}x -> {}",
+        if speedup >= 20.0 { "met" } else { "NOT met" }
     );
 
     let out = json!({
-        "samples": profile.len(),
+        "samples": ticks,
         "dt": cfg.dt,
         "horizon": cfg.ffmpc.horizon,
         "look_ahead": cfg.ffmpc.look_ahead,
@@ -239,11 +417,18 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         "single_stage": {
             "feedback_only": summary(&single.fb, &single.fb_checks),
             "ffmpc": summary(&single.ff, &single.ff_checks),
-            "ratio_error_2norm": single.ff.error_2norm() / single.fb.error_2norm(),
+            "ratio_error_2norm": single.ratio(),
         },
-        "ffmpc_max_slack": dual.ff.max_slack,
         "nd_sweep": sweep,
-        "solve_ns": {"clarabel": clar, "ours": Value::Null},
+        "baseline_variants": baselines,
+        "solve_ns": {
+            "ours": ours,
+            "clarabel": clar,
+            "speedup_median": speedup,
+            "max_disagreement": study.max_disagreement,
+            "qp_size": [study.size.0, study.size.1],
+            "tolerance": cfg.ffmpc.tolerance,
+        },
     });
     if let Some(p) = &args.json {
         if let Some(d) = p.parent() {
@@ -257,12 +442,6 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         println!("wrote plots to {}", dir.display());
     }
     Ok(())
-}
-
-fn dual_qp_sizes(cfg: &FtsConfig) -> (usize, usize) {
-    let ng: usize = (0..cfg.stages.len()).map(|s| cfg.limits(s).len()).sum();
-    let n = cfg.ffmpc.horizon;
-    (cfg.stages.len() * n + ng, 2 * ng * n + ng)
 }
 
 fn plots(

@@ -8,3 +8,4 @@ pub mod jitter;
 pub mod launch;
 pub mod plot;
 pub mod procs;
+pub mod qp;

@@ -33,6 +33,11 @@ enum Command {
         #[command(subcommand)]
         which: tools::experiment::ExperimentCommand,
     },
+    /// Solve QP problem files and benchmark the QP solver (section 4.7).
+    Qp {
+        #[command(subcommand)]
+        which: tools::qp::QpCommand,
+    },
     /// Write a demo figure (PNG and SVG) to check plotting works here.
     PlotDemo {
         /// Output directory.
@@ -45,6 +50,8 @@ enum Command {
 enum BenchCommand {
     /// Controller-plant round trip over the loop's services.
     Ipc(tools::bench_ipc::IpcBenchArgs),
+    /// Estimator per-tick compute time (chapter 2 estimators).
+    Estimator(tools::experiment::subcount::EstimatorBenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -55,8 +62,12 @@ fn main() -> ExitCode {
         Command::Bench {
             which: BenchCommand::Ipc(a),
         } => tools::bench_ipc::run(&a).map_err(Into::into),
+        Command::Bench {
+            which: BenchCommand::Estimator(a),
+        } => tools::experiment::subcount::bench(&a).map_err(Into::into),
         Command::PlotDemo { dir } => plot_demo(&dir),
         Command::Experiment { which } => tools::experiment::run(which),
+        Command::Qp { which } => tools::qp::run(which),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,18 +1,29 @@
 //! `tools experiment ...`: the studies that reproduce the dissertation's
-//! results, one module each.
+//! results, one module each. Each runs in lockstep with the real sim-plant
+//! code in-process, deterministic by seed, and writes a JSON summary and
+//! PNG/SVG plots.
 
 pub mod ffmpc;
+pub mod subcount;
 
 /// The experiments.
 #[derive(clap::Subcommand, Debug)]
 pub enum ExperimentCommand {
     /// Chapter 3: FF-MPC vs feedback only on the dual-stage fast tool servo.
     Ffmpc(ffmpc::Args),
+    /// Chapter 2: sub-count estimation with continuity constraints (speed
+    /// sweep, continuity order, closed loop, quantization sweep).
+    Subcount(subcount::SubcountArgs),
 }
 
 /// Run one experiment.
 pub fn run(cmd: ExperimentCommand) -> Result<(), Box<dyn std::error::Error>> {
     match cmd {
         ExperimentCommand::Ffmpc(a) => ffmpc::run(&a),
+        ExperimentCommand::Subcount(a) => {
+            let report = subcount::run(&a)?;
+            subcount::print_summary(&report);
+            Ok(())
+        }
     }
 }

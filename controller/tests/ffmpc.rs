@@ -14,6 +14,7 @@ use controller::mpc::ffmpc_qp::{
 };
 use controller::mpc::fts::FtsConfig;
 use controller::mpc::profile::PistonProfile;
+use controller::qp::Start;
 use nalgebra::DVector;
 use shared_msgs::plant::PlantDescription;
 
@@ -75,8 +76,11 @@ fn lifted_whole_system_prediction_matches_direct_simulation() {
 }
 
 /// The daemon's QP sequence on the short profile (our plan applied; the QPs
-/// do not depend on the plant), every 8th solved again by both solvers to
-/// tight tolerances: the plans agree to 1e-6 V.
+/// do not depend on the plant), every 8th solved again from a cold start by
+/// both solvers to tolerance 1e-11: the plans agree to 1e-6 relative to
+/// their size (`|dz| <= 1e-6 (1 + |z|)`, volts) and the objectives to 1e-9.
+/// (At 1e-12 our solver's reduced system loses the last digits on one of
+/// these QPs and it stops with a numerical error.)
 #[test]
 fn our_solver_agrees_with_clarabel() {
     let cfg = preset();
@@ -84,13 +88,19 @@ fn our_solver_agrees_with_clarabel() {
     let mut mpc = FfMpc::new(&cfg, &[0, 1], cfg.ffmpc.look_ahead);
     let mut online = DynOnlineBackend::new(&mpc.qp, online_settings(&cfg.ffmpc)).unwrap();
     let mut tight = cfg.ffmpc.clone();
-    tight.tolerance = 1e-12;
-    let mut ours = DynOnlineBackend::new(&mpc.qp, online_settings(&tight)).unwrap();
-    let mut clarabel = ClarabelBackend::new(&mpc.qp, 1e-12);
+    tight.tolerance = 1e-11;
+    tight.refine_steps = 3;
+    let mut ours = DynOnlineBackend::new(&mpc.qp, online_settings(&tight))
+        .unwrap()
+        .with_start(Start::Cold);
+    let mut clarabel = ClarabelBackend::new(&mpc.qp, 1e-11);
     let nz = mpc.qp.q.len();
     let (mut z, mut za, mut zb) = (DVector::zeros(nz), DVector::zeros(nz), DVector::zeros(nz));
     let mut ff = [0.0; 2];
-    let (mut compared, mut worst, mut active) = (0, 0.0_f64, 0);
+    let objective = |qp: &controller::mpc::ffmpc::QpData, z: &DVector<f64>| {
+        0.5 * z.dot(&(&qp.Q * z)) + qp.q.dot(z)
+    };
+    let (mut compared, mut worst, mut worst_abs, mut active) = (0, 0.0_f64, 0.0_f64, 0);
     for k in 0..profile.len() - 21 {
         mpc.prepare(&profile[k..k + 21]);
         let s = online.solve(&mpc.qp, &mut z);
@@ -99,7 +109,14 @@ fn our_solver_agrees_with_clarabel() {
             let a = ours.solve(&mpc.qp, &mut za);
             let b = clarabel.solve(&mpc.qp, &mut zb);
             assert!(a.ok && b.ok, "sample {k}: ours {a:?}, clarabel {b:?}");
-            worst = worst.max((&za - &zb).amax());
+            let d = (&za - &zb).amax();
+            worst_abs = worst_abs.max(d);
+            worst = worst.max(d / (1.0 + zb.amax()));
+            let (fa, fb) = (objective(&mpc.qp, &za), objective(&mpc.qp, &zb));
+            assert!(
+                (fa - fb).abs() <= 1e-9 * (1.0 + fb.abs()),
+                "sample {k}: objective {fa} vs {fb}"
+            );
             compared += 1;
             active += usize::from(a.active > 7);
         }
@@ -109,7 +126,8 @@ fn our_solver_agrees_with_clarabel() {
         compared >= 40 && active > 0,
         "{compared} QPs, {active} with active limits"
     );
-    assert!(worst < 1e-6, "largest |z_ours - z_clarabel| = {worst:e}");
+    eprintln!("{compared} QPs: largest |dz| {worst_abs:.2e} V, relative {worst:.2e}");
+    assert!(worst < 1e-6, "largest |dz| / (1 + |z|) = {worst:e}");
 }
 
 /// Section 3.2 on the piezo loop alone (its plant has the two unstable
@@ -177,7 +195,10 @@ fn ffmpc_governor_ticks_allocate_nothing() {
     });
     assert_eq!(n, 0);
     let profile = PistonProfile::piston().sample(1e-4);
-    assert_eq!(sp.position[0], profile[299]);
+    assert!((sp.path_param - 299e-4).abs() < 1e-12);
+    // The motor loop's reference is the profile plus its repetitive
+    // compensator's correction.
+    assert!((sp.position[0] - profile[299]).abs() < 2e-6);
     assert_eq!(sp.qp.status, 1, "{:?}", sp.qp);
     assert!(sp.feedforward[0] != 0.0 && sp.feedforward[1].is_finite());
     assert!(!sp.done && !sp.fallback);

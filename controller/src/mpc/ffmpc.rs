@@ -400,6 +400,18 @@ impl FfMpc {
     pub fn sizes(&self) -> (usize, usize, usize) {
         (self.qp.q.len(), self.qp.h.len(), self.ns * self.n)
     }
+    /// How the QP moves one sample along the horizon (for shifted warm
+    /// starts): the feedforward plan is one block of `n` per stage, the rows
+    /// two blocks (upper, lower) per constraint group; the slacks and their
+    /// bounds follow.
+    pub fn horizon_layout(&self) -> super::ffmpc_qp::Horizon {
+        super::ffmpc_qp::Horizon {
+            n: self.n,
+            plan_blocks: self.ns,
+            row_blocks: 2 * self.groups.len(),
+        }
+    }
+
     /// The constraint groups, in QP order.
     pub fn groups(&self) -> &[Group] {
         &self.groups

@@ -51,7 +51,8 @@ pub trait QpBackend {
 }
 
 /// Settings of the on-line solver for the FF-MPC's QPs: `tolerance` for
-/// feasibility and gap, `max-iterations` as the cap of one tick.
+/// feasibility and gap, `max-iterations` as the cap of one tick,
+/// `refine-steps` of iterative refinement per Newton solve.
 ///
 /// The problems are scaled (errors in micrometres, every constraint row
 /// divided by its limit, see [`super::ffmpc`]), so the tolerances apply as
@@ -63,13 +64,39 @@ pub fn online_settings(c: &FfMpcConfig) -> qp::Settings {
         feastol: c.tolerance,
         abstol: c.tolerance,
         reltol: c.tolerance,
+        refine_steps: c.refine_steps,
         ..qp::Settings::default()
     }
 }
 
+/// How a receding-horizon QP's variables and rows move one sample on: the
+/// first `plan_blocks` blocks of `n` variables and the first `row_blocks`
+/// blocks of `n` inequality rows are time series over the horizon (what was
+/// planned for step `j + 1` becomes the guess for step `j`; the last step
+/// repeats); everything after them (slacks, their bounds) stays.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Horizon {
+    /// Steps per block.
+    pub n: usize,
+    /// Time-series blocks at the start of `x`.
+    pub plan_blocks: usize,
+    /// Time-series blocks at the start of the rows of `G` (`z`, `s`).
+    pub row_blocks: usize,
+}
+
+impl Horizon {
+    fn shift(n: usize, blocks: usize, v: &mut [f64]) {
+        for b in 0..blocks {
+            v.copy_within(b * n + 1..(b + 1) * n, b * n);
+        }
+    }
+}
+
 /// This project's solver ([`crate::qp`]) on the FF-MPC's QPs, warm-started
-/// (eq. 4.15) from its previous solution. `Q` and `G` are copied once in
-/// [`OnlineBackend::new`]; each solve copies `q` and `h` in place.
+/// (eq. 4.15, residual regulation) from its previous solution, or, with
+/// [`OnlineBackend::shifted`], from that solution moved one sample along
+/// the horizon. `Q` and `G` are copied once in [`OnlineBackend::new`]; each
+/// solve copies `q` and `h` in place.
 #[derive(Debug)]
 pub struct OnlineBackend<N: Dim, M: Dim>
 where
@@ -78,6 +105,12 @@ where
     problem: qp::Problem<N, M, U0>,
     solver: qp::Solver<N, M, U0>,
     start: qp::Start,
+    horizon: Option<Horizon>,
+    have_previous: bool,
+    x: nalgebra::OVector<f64, N>,
+    y: nalgebra::OVector<f64, U0>,
+    z: nalgebra::OVector<f64, M>,
+    s: nalgebra::OVector<f64, M>,
 }
 
 /// The on-line solver with sizes known at run time.
@@ -93,16 +126,29 @@ where
         let mut problem = qp::Problem::<N, M, U0>::zeros(n, m, 0)?;
         problem.Q.as_mut_slice().copy_from_slice(data.Q.as_slice());
         problem.G.as_mut_slice().copy_from_slice(data.G.as_slice());
+        let (x, y, z) = (problem.q.clone(), problem.b.clone(), problem.h.clone());
         Ok(Self {
-            problem,
             solver: qp::Solver::new(n, m, 0, settings)?,
             start: qp::Start::Warm,
+            horizon: None,
+            have_previous: false,
+            s: z.clone(),
+            x,
+            y,
+            z,
+            problem,
         })
     }
 
     /// Start every solve from `start` instead (default: [`qp::Start::Warm`]).
     pub fn with_start(mut self, start: qp::Start) -> Self {
         self.start = start;
+        self
+    }
+
+    /// Warm-start from the previous solution shifted along `horizon`.
+    pub fn shifted(mut self, horizon: Horizon) -> Self {
+        self.horizon = Some(horizon);
         self
     }
 
@@ -122,6 +168,7 @@ where
 
     fn reset(&mut self) {
         self.solver.reset();
+        self.have_previous = false;
     }
 
     fn solve(&mut self, data: &QpData, z: &mut DVector<f64>) -> Solve {
@@ -133,7 +180,21 @@ where
             .h
             .as_mut_slice()
             .copy_from_slice(data.h.as_slice());
+        if let (Some(hz), true, qp::Start::Warm) = (self.horizon, self.have_previous, self.start) {
+            self.x.copy_from(self.solver.x());
+            self.z.copy_from(self.solver.z());
+            self.s.copy_from(self.solver.s());
+            Horizon::shift(hz.n, hz.plan_blocks, self.x.as_mut_slice());
+            Horizon::shift(hz.n, hz.row_blocks, self.z.as_mut_slice());
+            Horizon::shift(hz.n, hz.row_blocks, self.s.as_mut_slice());
+            self.solver
+                .set_warm_start(&self.x, &self.y, &self.z, &self.s);
+        }
         let info = self.solver.solve(&self.problem, self.start);
+        self.have_previous = matches!(
+            info.status,
+            qp::Status::Solved | qp::Status::MaxIterations | qp::Status::Deadline
+        );
         z.as_mut_slice().copy_from_slice(self.solver.x().as_slice());
         Solve {
             ok: info.status.is_solved(),

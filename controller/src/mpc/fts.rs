@@ -99,6 +99,8 @@ pub struct FfMpcConfig {
     pub max_iterations: u32,
     /// Feasibility and gap tolerance of the on-line solver (scaled QP).
     pub tolerance: f64,
+    /// Iterative-refinement steps per Newton solve of the on-line solver.
+    pub refine_steps: u32,
 }
 
 impl Default for FfMpcConfig {
@@ -111,6 +113,7 @@ impl Default for FfMpcConfig {
             slack_penalty: 1e3,
             max_iterations: 50,
             tolerance: 1e-8,
+            refine_steps: 0,
         }
     }
 }
@@ -341,6 +344,13 @@ impl FtsConfig {
                 key("max-iterations"),
                 c.max_iterations.to_string(),
                 "1 to 1000",
+            ));
+        }
+        if c.refine_steps > 20 {
+            return Err(bad(
+                key("refine-steps"),
+                c.refine_steps.to_string(),
+                "0 to 20",
             ));
         }
         if !(c.tolerance.is_finite() && c.tolerance > 0.0 && c.tolerance < 1e-2) {

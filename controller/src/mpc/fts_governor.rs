@@ -15,7 +15,7 @@
 //! * FF-MPC (`ffmpc` only): the first element of the plan of each stage,
 //!   `u3`, `u4`, is added to the stage's drive. The QP is solved by the
 //!   on-line solver ([`super::ffmpc_qp::OnlineBackend`], warm-started by
-//!   residual regulation). A solve that does not converge applies the
+//!   residual regulation from the previous plan shifted one sample). A solve that does not converge applies the
 //!   solver's best iterate (the nominal model stays consistent with what
 //!   was applied) and sets `fallback`; a non-finite one applies no
 //!   feedforward.
@@ -200,13 +200,15 @@ pub fn build_feedback(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, Confi
 pub fn build_ffmpc(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
     let (cfg, profile, active) = setup(ctx)?;
     let mpc = FfMpc::new(&cfg, &active, cfg.ffmpc.look_ahead);
-    let solver = DynOnlineBackend::new(&mpc.qp, online_settings(&cfg.ffmpc)).map_err(|e| {
-        invalid(
-            "governor.fts.ffmpc",
-            e.to_string(),
-            "solver settings the QP solver accepts",
-        )
-    })?;
+    let solver = DynOnlineBackend::new(&mpc.qp, online_settings(&cfg.ffmpc))
+        .map_err(|e| {
+            invalid(
+                "governor.fts.ffmpc",
+                e.to_string(),
+                "solver settings the QP solver accepts",
+            )
+        })?
+        .shifted(mpc.horizon_layout());
     Ok(Box::new(FtsGovernor::with_ffmpc(
         &cfg,
         &active,

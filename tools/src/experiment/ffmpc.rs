@@ -162,13 +162,17 @@ fn print_table(title: &str, c: &Case) {
     );
 }
 
-/// The FF-MPC's QP sequence (the daemon's: our plan applied) solved by
-/// both solvers on the same data, interleaved so that both see the same
-/// machine load. Clarabel at tolerance `tol` like ours.
+/// The FF-MPC's QP sequence (the daemon's: our plan applied) solved on the
+/// same data by our solver as the daemon runs it (warm start from the
+/// shifted previous plan), by our solver warm-started from the unshifted
+/// previous solution, and by Clarabel, interleaved so that all see the same
+/// machine load. All at tolerance `governor.fts.ffmpc.tolerance`.
 #[derive(Debug)]
 pub struct SolverStudy {
-    /// Ours, warm-started.
+    /// Ours, shifted warm start (applied).
     pub ours: Vec<Solve>,
+    /// Ours, unshifted warm start.
+    pub ours_unshifted: Vec<Solve>,
     /// Clarabel.
     pub clarabel: Vec<Solve>,
     /// Largest `|z_ours - z_clarabel|` over the sequence.
@@ -177,18 +181,23 @@ pub struct SolverStudy {
     pub size: (usize, usize),
 }
 
-/// Solve the dual-stage FF-MPC's QPs along `profile` with both solvers.
+/// Solve the dual-stage FF-MPC's QPs along `profile` with the solvers.
 pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
     let active: Vec<usize> = (0..cfg.stages.len()).collect();
     let mut mpc = FfMpc::new(cfg, &active, cfg.ffmpc.look_ahead);
     let settings = online_settings(&cfg.ffmpc);
-    let mut ours = DynOnlineBackend::new(&mpc.qp, settings).expect("valid solver settings");
+    let mut ours = DynOnlineBackend::new(&mpc.qp, settings)
+        .expect("valid solver settings")
+        .shifted(mpc.horizon_layout());
+    let mut plain = DynOnlineBackend::new(&mpc.qp, settings).expect("valid solver settings");
     let mut clarabel = ClarabelBackend::new(&mpc.qp, cfg.ffmpc.tolerance);
     let (nz, m, _) = mpc.sizes();
-    let (mut z, mut zc) = (nalgebra::DVector::zeros(nz), nalgebra::DVector::zeros(nz));
+    let mut z = nalgebra::DVector::zeros(nz);
+    let (mut zp, mut zc) = (z.clone(), z.clone());
     let mut ff = vec![0.0; active.len()];
     let mut st = SolverStudy {
         ours: Vec::with_capacity(profile.len()),
+        ours_unshifted: Vec::with_capacity(profile.len()),
         clarabel: Vec::with_capacity(profile.len()),
         max_disagreement: 0.0,
         size: (nz, m),
@@ -197,6 +206,7 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
         let end = (k + mpc.horizon() + 1).min(profile.len());
         mpc.prepare(&profile[k..end]);
         st.ours.push(ours.solve(&mpc.qp, &mut z));
+        st.ours_unshifted.push(plain.solve(&mpc.qp, &mut zp));
         st.clarabel.push(clarabel.solve(&mpc.qp, &mut zc));
         st.max_disagreement = st.max_disagreement.max((&z - &zc).amax());
         mpc.advance(&z, &mut ff);
@@ -243,21 +253,31 @@ fn nd_sweep(
     Ok(out)
 }
 
-/// The feedback loops with and without the repetitive compensator and the
-/// integrators' anti-windup, each with and without the FF-MPC (item: is the
-/// baseline fair?).
+/// The feedback loops with and without the repetitive compensators and the
+/// integrators' anti-windup, each with and without the FF-MPC: is the
+/// baseline fair? "Repetitive" uses the configured compensators (or, if
+/// none is configured, one on the slowest loop, gain 0.8, lead 10).
 fn baseline_study(
     ctrl: &ControllerConfig,
     plant: &PlantDescription,
     ticks: usize,
 ) -> Result<Vec<Value>, Box<dyn std::error::Error>> {
-    let rep = RepetitiveConfig {
-        // One spindle revolution.
-        period: (ctrl.loop_.rate_hz / PistonProfile::piston().spindle_hz).round() as usize,
-        gain: 0.3,
-        lead: 3,
-        q: vec![0.25, 0.5, 0.25],
-    };
+    let mut reps: Vec<Option<RepetitiveConfig>> = ctrl
+        .governor
+        .fts
+        .stage
+        .iter()
+        .map(|s| s.repetitive.clone())
+        .collect();
+    if reps.iter().all(Option::is_none) {
+        reps[0] = Some(RepetitiveConfig {
+            // One spindle revolution.
+            period: (ctrl.loop_.rate_hz / PistonProfile::piston().spindle_hz).round() as usize,
+            gain: 0.8,
+            lead: 10,
+            q: vec![0.25, 0.5, 0.25],
+        });
+    }
     let mut out = Vec::new();
     println!(
         "\n  {:<34} | {:>11} {:>6} {:>6} {:>6} | {:>11} {:>7} {:>6}",
@@ -284,8 +304,8 @@ fn baseline_study(
                 f64::INFINITY
             };
         }
-        for s in &mut c.governor.fts.stage {
-            s.repetitive = repetitive.then(|| rep.clone());
+        for (s, r) in c.governor.fts.stage.iter_mut().zip(&reps) {
+            s.repetitive = if repetitive { r.clone() } else { None };
         }
         let active: Vec<usize> = (0..c.governor.fts.stage.len()).collect();
         let cs = case(&c, plant, &active, ticks)?;
@@ -350,7 +370,11 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let baselines = baseline_study(&ctrl, &plant, ticks)?;
 
     let study = solver_study(&cfg, &profile);
-    let (ours, clar) = (stats(&study.ours), stats(&study.clarabel));
+    let (ours, plain, clar) = (
+        stats(&study.ours),
+        stats(&study.ours_unshifted),
+        stats(&study.clarabel),
+    );
     let med = |v: &Value| v["median"].as_f64().unwrap_or(f64::NAN);
     let max = |v: &Value| v["max"].as_f64().unwrap_or(f64::NAN);
     let speedup = med(&clar) / med(&ours);
@@ -362,7 +386,11 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         "  {:<22} {:>12} {:>12} {:>12} {:>8} {:>8}",
         "solver", "median ns", "p99 ns", "max ns", "it med", "failed"
     );
-    for (name, v) in [("ours (controller::qp)", &ours), ("clarabel", &clar)] {
+    for (name, v) in [
+        ("ours (shifted warm)", &ours),
+        ("ours (unshifted warm)", &plain),
+        ("clarabel", &clar),
+    ] {
         println!(
             "  {:<22} {:>12} {:>12} {:>12} {:>8} {:>8}",
             name, v["median"], v["p99"], v["max"], v["iterations_median"], v["failed"]
@@ -423,6 +451,7 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         "baseline_variants": baselines,
         "solve_ns": {
             "ours": ours,
+            "ours_unshifted": plain,
             "clarabel": clar,
             "speedup_median": speedup,
             "max_disagreement": study.max_disagreement,

@@ -1,0 +1,120 @@
+//! The chapter 3 experiment in its short form (40 ms profile), as CI runs
+//! it: the daemon's tick on the sim-plant library in lockstep. The FF-MPC
+//! meets every limit and beats feedback only, feedback only breaks the
+//! piezo stroke, a tick allocates nothing, and the JSON has its stable keys.
+
+use std::path::{Path, PathBuf};
+
+use controller::alloc_count::{CountingAllocator, count_allocations};
+use controller::config::ControllerConfig;
+use controller::mpc::fts::{FtsConfig, Quantity};
+use shared_msgs::plant::PlantDescription;
+use tools::experiment::ffmpc::sim::{self, Lockstep, Variant, check_limits, configure};
+use tools::experiment::ffmpc::{Args, case, run};
+
+#[global_allocator]
+static ALLOC: CountingAllocator = CountingAllocator;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn short_preset() -> (ControllerConfig, PlantDescription) {
+    let mut c = ControllerConfig::from_file(&root().join("config/fts-controller.toml")).unwrap();
+    c.governor.fts.profile = "short".into();
+    let p = PlantDescription::from_file(&root().join("config/fts.toml")).unwrap();
+    (c, p)
+}
+
+#[test]
+fn short_profile_ffmpc_meets_every_limit_and_beats_feedback_only() {
+    let (c, p) = short_preset();
+    let cs = case(&c, &p, &[0, 1], 400).unwrap();
+    assert_eq!(cs.ff.unsolved(), 0, "every QP solved within the cap");
+    assert!(cs.ff.qp.iter().all(|q| q.0 == 1));
+    for ch in &cs.ff_checks {
+        assert_eq!(
+            ch.count, 0,
+            "FF-MPC {} {:?}: peak {} limit {}",
+            ch.stage, ch.quantity, ch.peak, ch.limit
+        );
+    }
+    let broken = |q| cs.fb_checks.iter().any(|c| c.quantity == q && c.count > 0);
+    assert!(broken(Quantity::Stroke), "feedback only breaks the stroke");
+    assert!(
+        cs.ratio() < 0.05,
+        "FF-MPC {} vs feedback only {}",
+        cs.ff.error_2norm(),
+        cs.fb.error_2norm()
+    );
+    // Feedback only is the same loop without the feedforward.
+    assert!(cs.fb.qp.iter().all(|q| q.0 == 0));
+    assert!(cs.fb.ff.iter().flatten().all(|v| *v == 0.0));
+}
+
+#[test]
+fn single_stage_runs_with_the_piezo_at_rest() {
+    let (c, p) = short_preset();
+    let cfg = configure(&c, Variant::FeedbackOnly, &[0]);
+    assert_eq!(cfg.feedback.axis[1].ki, 0.0);
+    let tr = sim::run(&cfg, &p, 100, None, None).unwrap();
+    assert_eq!(tr.y.len(), 1);
+    let fts = FtsConfig::new(&cfg, &p).unwrap();
+    let checks = check_limits(&fts, &tr);
+    assert_eq!(checks.len(), 3, "motor: acceleration, velocity, drive");
+    assert!(tr.error_2norm() > 0.0 && tr.error_2norm().is_finite());
+}
+
+#[test]
+fn a_lockstep_tick_with_the_ffmpc_allocates_nothing() {
+    let (c, p) = short_preset();
+    let mut ls = Lockstep::new(&c, &p, None).unwrap();
+    for _ in 0..20 {
+        ls.controller_tick();
+    }
+    let (n, _) = count_allocations(|| {
+        for _ in 0..200 {
+            ls.controller_tick();
+        }
+    });
+    assert_eq!(n, 0);
+    assert_eq!(ls.telemetry().qp_status, 1);
+    assert_eq!(ls.core().counters.frames_invalid, 0);
+}
+
+#[test]
+fn short_experiment_writes_its_json_with_the_stable_keys() {
+    let dir = std::env::temp_dir().join(format!("ffmpc-test-{}", std::process::id()));
+    let json = dir.join("ffmpc.json");
+    let args = Args {
+        profile: None,
+        config: root().join("config/fts-controller.toml"),
+        plant: root().join("config/fts.toml"),
+        json: Some(json.clone()),
+        plots: None,
+        short: true,
+    };
+    run(&args).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in ["feedback_only", "ffmpc"] {
+        assert!(v[key]["error_2norm"].as_f64().unwrap() > 0.0, "{key}");
+        assert!(v[key]["error_max"].as_f64().is_some(), "{key}");
+        let stroke = &v[key]["violations"]["piezo.stroke"];
+        assert!(stroke["count"].is_u64() && stroke["worst_excess"].is_f64());
+    }
+    assert!(v["ratio_error_2norm"].as_f64().unwrap() < 0.05);
+    let sweep = v["nd_sweep"].as_array().unwrap();
+    assert_eq!(sweep.len(), 5);
+    assert_eq!(sweep[1]["converged"], false);
+    assert_eq!(sweep[2]["converged"], true);
+    for solver in ["ours", "clarabel"] {
+        let s = &v["solve_ns"][solver];
+        assert!(
+            s["median"].as_u64().unwrap() > 0 && s["max"].is_u64(),
+            "{solver}"
+        );
+        assert_eq!(s["failed"], 0, "{solver}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -204,6 +204,9 @@ pub struct GovernorConfig {
     /// `[governor.fts]`: the chapter 3 fast tool servo (kinds
     /// `fts-feedback` and `ffmpc`, see `crate::mpc::fts`).
     pub fts: crate::mpc::fts::FtsSettings,
+    /// `[governor.contour-mpc]`: the chapter 4 contour MPC
+    /// (see [`crate::mpc::contour_governor`]).
+    pub contour_mpc: crate::mpc::contour_governor::ContourMpcConfig,
 }
 
 impl Default for GovernorConfig {
@@ -212,6 +215,7 @@ impl Default for GovernorConfig {
             kind: "demo-path".into(),
             demo_path: DemoPathConfig::default(),
             fts: Default::default(),
+            contour_mpc: Default::default(),
         }
     }
 }

@@ -177,6 +177,7 @@ fn ffmpc_governor_ticks_allocate_nothing() {
         config: &c,
         plant: &plant,
         period_s: 1e-4,
+        lockstep: true,
     };
     let mut gov = factory::build_governor(&ctx).unwrap();
     assert_eq!(gov.name(), "ffmpc");
@@ -213,6 +214,7 @@ fn preset_builds_both_governor_kinds_and_refuses_bad_settings() {
             config: &c,
             plant: &plant,
             period_s: 1e-4,
+            lockstep: true,
         };
         assert_eq!(factory::build_governor(&ctx).unwrap().name(), kind);
     }
@@ -221,6 +223,7 @@ fn preset_builds_both_governor_kinds_and_refuses_bad_settings() {
         config: &c,
         plant: &plant,
         period_s: 1e-4,
+        lockstep: true,
     };
     let e = factory::build_governor(&ctx).err().unwrap().to_string();
     assert!(

@@ -112,6 +112,8 @@ pub fn control_core(
         config: ctrl,
         plant,
         period_s: period_ns as f64 * 1e-9,
+        // The experiment is simulated time: no wall-clock budgets.
+        lockstep: true,
     };
     let estimator = factory::build_estimator(&ctx)?;
     let governor = match governor {

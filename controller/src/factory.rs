@@ -109,6 +109,8 @@ fn subcount<const K: u8>(ctx: &BuildContext<'_>) -> Result<Box<dyn Estimator>, C
 pub const GOVERNORS: &[(&str, GovernorBuilder)] = &[
     ("demo-path", demo_path),
     ("hold", hold),
+    ("fts-feedback", crate::mpc::fts_governor::build_feedback),
+    ("ffmpc", crate::mpc::fts_governor::build_ffmpc),
     ("contour-mpc", contour_mpc),
 ];
 

@@ -145,7 +145,8 @@ pub struct ContourQpSpec {
 /// The three slack variables.
 pub const SLACKS: usize = 3;
 
-/// Per-family tightening factors `max(1, K_s + beta_dt / beta_DT)`.
+/// Per-family tightening factors `K_s + beta_dt / beta_DT`, between 1
+/// and alpha.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Tightening {
     /// Contour error (position output).
@@ -461,7 +462,7 @@ impl ContourQp {
         Ok(())
     }
 
-    /// Eqs. 4.12-4.14: `max(1, K_s + beta_dt / beta_DT)`, `K_s = 1 - dt / DT`,
+    /// Eqs. 4.12-4.14: `K_s + beta_dt / beta_DT` in `[1, alpha]`, `K_s = 1 - dt / DT`,
     /// per family from the loop's step responses `beta(t)` (per channel,
     /// worst channel).
     fn tightening(lp: &ClosedLoop, spec: &ContourQpSpec) -> Tightening {
@@ -483,11 +484,25 @@ impl ContourQp {
             ai_b = &lp.a * &ai_b;
         }
         let ks = 1.0 - 1.0 / alpha as f64;
+        // Capped at alpha. Eq. 4.13 trades `dt / DT` for `beta_dt /
+        // beta_DT`, which is only informative while `beta_DT` is not small:
+        // the velocity step response of a position loop decays once the
+        // loop settles, and where it crosses zero (MAPS: alpha = 15, ratio
+        // 324) the factor measures the division, not the inter-sample
+        // response, and the far nodes' bound would demand a standstill.
+        // A cap of alpha lets a node stand for no less than `h / alpha`,
+        // the interval's bound spread evenly over its samples; the dense
+        // samples keep the exact bound and the plan is re-solved every
+        // tick. Uncapped factors of the preset (alpha 13): contour 1.00,
+        // velocity 13.9, drive 1.46.
+        let cap = alpha as f64;
         let factor = |b_dt: f64, b_big: f64| {
             if b_big.abs() > 0.0 {
-                (ks + (b_dt / b_big).abs()).max(1.0)
-            } else {
+                (ks + (b_dt / b_big).abs()).clamp(1.0, cap)
+            } else if b_dt == 0.0 {
                 1.0
+            } else {
+                cap
             }
         };
         let mut t = no_tightening();

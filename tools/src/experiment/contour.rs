@@ -35,6 +35,7 @@ use std::path::{Path, PathBuf};
 use controller::config::ControllerConfig;
 use controller::contour::{Point, Spline};
 use controller::factory::{self, BuildContext};
+use controller::mpc::contour::Tightening;
 use controller::mpc::contour_governor::{ContourMpc, ContourMpcConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
@@ -214,6 +215,25 @@ impl Setup {
             governor: governor(&ctx)?,
             pid: factory::build_feedback(&ctx).map_err(err)?,
         })
+    }
+
+    /// The inter-sample tightening factors (eqs. 4.12-4.14) the planner of
+    /// `mpc` uses on the controller's model.
+    pub fn tightening(&self, mpc: &ContourMpcConfig) -> Result<Tightening, ExperimentError> {
+        let ctx = BuildContext {
+            config: &self.config,
+            plant: &self.model,
+            period_s: self.dt(),
+            lockstep: true,
+        };
+        let (ac, bc, cc, dc) = factory::build_feedback(&ctx)
+            .map_err(|e| ExperimentError::Controller {
+                path: self.config_path.display().to_string(),
+                source: e,
+            })?
+            .state_space();
+        let planner = mpc.planner(&self.model, (&ac, &bc, &cc, &dc), self.dt())?;
+        Ok(planner.qp().tightening_factors())
     }
 }
 
@@ -779,6 +799,12 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
             // in section 4.8 ("because of the down-sampling effect, contour
             // error exceeds the assigned boundary" for long horizons).
             let alpha = sweep_alpha(setup.mpc(), hz, setup.dt());
+            let tight = {
+                let mut cfg = setup.mpc().clone();
+                cfg.horizon_s = hz;
+                cfg.downsample = alpha;
+                setup.tightening(&cfg)?
+            };
             for rep in 0..repeats {
                 let mut cfg = setup.mpc().clone();
                 cfg.horizon_s = hz;
@@ -798,7 +824,10 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
             }
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
             println!(
-                "horizon {hz:.3} s (alpha {alpha}): cycle mean {:.3} s, max contour error mean {:.2} nm, violating ticks {viol} over {repeats} runs",
+                "horizon {hz:.3} s (alpha {alpha}, tightening c/v/u {:.2}/{:.2}/{:.2}): cycle mean {:.3} s, max contour error mean {:.2} nm, violating ticks {viol} over {repeats} runs",
+                tight.contour,
+                tight.velocity,
+                tight.drive,
                 mean(&cycles),
                 mean(&errors) * 1e9
             );

@@ -229,12 +229,15 @@ fn sizes_and_row_layout() {
 fn tightening_factors_follow_eq_4_14() {
     let s = setup(5);
     let t = s.qp.tightening_factors();
-    // All at least 1; the drive of a PID loop peaks right after a reference
+    // Between 1 and alpha; the drive of a PID loop peaks right after a reference
     // change (beta_dt > beta_DT), so it is tightened.
     assert!(
         t.contour >= 1.0 && t.velocity >= 1.0 && t.drive > 1.0,
         "{t:?}"
     );
+    for x in [t.contour, t.velocity, t.drive] {
+        assert!(x <= 5.0, "capped at alpha: {t:?}");
+    }
     let f = setup(1).qp.tightening_factors();
     assert_eq!((f.contour, f.velocity, f.drive), (1.0, 1.0, 1.0));
 }

@@ -23,6 +23,7 @@ fn setup() -> Setup {
         quick: true,
         solver: SolverChoice::Qp,
         only: Vec::new(),
+        telemetry: None,
     };
     let mut s = Setup::load(&args).unwrap();
     // A 0.15 um diamond (0.8 um around); no solver deadline: the CI
@@ -104,4 +105,46 @@ fn projection_and_exact_contour_error_agree_on_the_run() {
         worst < 1e-9,
         "linearised vs exact contour error differ by {worst:e}"
     );
+}
+
+#[test]
+fn a_recorded_launch_is_summarised_and_a_foreign_csv_refused() {
+    use shared_msgs::status_bits::{DONE, QP_FALLBACK};
+    let dir = std::env::temp_dir().join(format!("contour-telemetry-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("run.csv");
+    // 1 ms ticks: two MPC ticks (one a fallback, one over 20 % of the
+    // period), then done at tick 3.
+    let mut text = String::from(
+        "seq,tick,t_ns,compute_ns,status,qp_status,qp_iterations,qp_solve_ns,contour_error\n",
+    );
+    let rows = [
+        (0u64, 50_000u64, 0u32, 1u32, 7u32, 40_000u64, 1e-9),
+        (1, 250_000, QP_FALLBACK, 2, 30, 240_000, -3e-9),
+        (2, 10_000, 0, 0, 0, 0, 0.0),
+        (3, 10_000, DONE, 0, 0, 0, 0.0),
+    ];
+    for (k, c, st, qs, it, ns, e) in rows {
+        text += &format!(
+            "{k},{k},{},{c},{st},{qs},{it},{ns},{e}\n",
+            5_000_000 + k * 1_000_000
+        );
+    }
+    std::fs::write(&path, text).unwrap();
+    let r = contour::telemetry::summarise(&path, 1_000_000).unwrap();
+    assert_eq!((r.ticks, r.mpc_ticks, r.fallbacks), (4, 2, 1));
+    assert!((r.cycle_time_s.unwrap() - 3e-3).abs() < 1e-12);
+    assert_eq!((r.over_target, r.over_period), (1, 0));
+    assert_eq!(r.iterations_max, 30.0);
+    assert!((r.max_contour_error_estimate - 3e-9).abs() < 1e-18);
+
+    std::fs::write(&path, "x,y\n1,2\n").unwrap();
+    let e = contour::telemetry::summarise(&path, 1_000_000)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("t_ns") && e.contains("tools launch --record"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -29,6 +29,7 @@
 pub mod reference;
 pub mod sim;
 pub mod table41;
+pub mod telemetry;
 
 use std::path::{Path, PathBuf};
 
@@ -85,6 +86,11 @@ pub struct Args {
     /// Run only these parts (default: all).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub only: Vec<Part>,
+    /// Instead of running: summarise this `tools launch --record` CSV of a
+    /// contour-MPC run (cycle time, fallbacks, QP and tick compute against
+    /// 20 % of the configuration's period); with `--json`, write it there.
+    #[arg(long)]
+    pub telemetry: Option<PathBuf>,
 }
 
 /// The parts of the experiment.
@@ -635,6 +641,14 @@ pub fn sweep_alpha(mpc: &ContourMpcConfig, horizon_s: f64, dt: f64) -> usize {
 /// Run everything the issue asks for; print the headline figures.
 pub fn run(args: &Args) -> Result<(), ExperimentError> {
     let setup = Setup::load(args)?;
+    if let Some(path) = &args.telemetry {
+        let r = telemetry::summarise(path, setup.period_ns)?;
+        telemetry::print(&r);
+        if let Some(out) = &args.json {
+            write_json(out, &serde_json::to_value(&r).expect("serialisable"))?;
+        }
+        return Ok(());
+    }
     // Check the configuration builds before the long runs.
     setup.parts(&setup.config, |ctx| {
         factory::build_governor(ctx).map_err(|e| ExperimentError::Controller {
@@ -852,13 +866,18 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
         plots(dir, &setup, runs.as_ref(), &fmax_runs, &sweep)?;
     }
     if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(&Value::Object(out)).expect("serialisable");
-        std::fs::write(path, text).map_err(|e| ExperimentError::Output {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        println!("wrote {}", path.display());
+        write_json(path, &Value::Object(out))?;
     }
+    Ok(())
+}
+
+fn write_json(path: &Path, v: &Value) -> Result<(), ExperimentError> {
+    let text = serde_json::to_string_pretty(v).expect("serialisable");
+    std::fs::write(path, text).map_err(|e| ExperimentError::Output {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    println!("wrote {}", path.display());
     Ok(())
 }
 

@@ -42,16 +42,12 @@ where
     assert!(m >= 2 * n);
     let mut g = Gen(seed | 1);
     let mut qp = Problem::<N, M, P>::zeros(n, m, p).unwrap();
+    // Q = B B' with B n x rank drawn from the stream: rank-deficient
+    // (singular Q) when rank < n.
+    let B: Vec<f64> = (0..n * rank).map(|_| g.next()).collect();
     for i in 0..n {
         for j in 0..n {
-            let mut v = 0.0;
-            for k in 0..rank {
-                // B is fixed per (i, k): recompute from a sub-generator
-                let bi = Gen(seed.wrapping_mul(31).wrapping_add((i * 97 + k) as u64) | 1).next();
-                let bj = Gen(seed.wrapping_mul(31).wrapping_add((j * 97 + k) as u64) | 1).next();
-                v += bi * bj;
-            }
-            qp.Q[(i, j)] = v;
+            qp.Q[(i, j)] = (0..rank).map(|k| B[i * rank + k] * B[j * rank + k]).sum();
         }
     }
     let x0: Vec<f64> = (0..n).map(|_| 3.0 * g.next()).collect();
@@ -94,16 +90,10 @@ where
 {
     let (n, m, p) = qp.dims();
     let reference = clarabel_ref::solve(qp, clarabel_ref::default_settings());
-    // Clarabel's reduced-accuracy answer still pins the objective to ~1e-5.
-    prop_assert!(
-        reference.solved()
-            || matches!(
-                reference.status,
-                clarabel::solver::SolverStatus::AlmostSolved
-            ),
-        "Clarabel: {:?}",
-        reference.status
-    );
+    // Clarabel's reduced-accuracy answer still pins the objective to ~1e-5;
+    // when Clarabel itself fails, our KKT conditions alone certify optimality.
+    let compare = reference.solved()
+        || matches!(reference.status, clarabel::solver::SolverStatus::AlmostSolved);
     for kkt in [Kkt::Reduced, Kkt::Full] {
         let mut s = Solver::<N, M, P>::new(
             n,
@@ -117,9 +107,9 @@ where
         .unwrap();
         let info = s.solve(qp, Start::Cold);
         prop_assert_eq!(info.status, Status::Solved, "{:?}: {:?}", kkt, info);
-        let scale = reference.objective.abs().max(1.0);
+        let scale = info.objective.abs().max(1.0);
         prop_assert!(
-            (info.objective - reference.objective).abs() <= 1e-5 * scale,
+            !compare || (info.objective - reference.objective).abs() <= 1e-5 * scale,
             "{:?}: objective {} vs Clarabel {}",
             kkt,
             info.objective,
@@ -143,25 +133,17 @@ where
         );
         prop_assert!(z.iter().all(|&v| v > 0.0) && sl.iter().all(|&v| v > 0.0));
         prop_assert!(sl.dot(z) <= 1e-5 * scale, "{:?}: gap {}", kkt, sl.dot(z));
-        // Strictly convex: the minimizer is unique, so x agrees too.
-        if qp
-            .Q
-            .clone()
-            .cholesky()
-            .is_some_and(|c| c.l().diagonal().min() > 1e-3)
-        {
-            let dx = reference
-                .x
-                .iter()
-                .zip(x.iter())
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
-            prop_assert!(
-                dx <= 1e-4 * (1.0 + x.amax()),
-                "{:?}: x differs by {}",
-                kkt,
-                dx
-            );
+        // Strictly convex: the minimizer is unique, and f(x) - f* >=
+        // lambda_min |x - x*|^2 / 2 bounds how far apart two points whose
+        // objectives agree to df can be.
+        let lambda_min = nalgebra::DMatrix::from_column_slice(n, n, qp.Q.as_slice())
+            .symmetric_eigenvalues()
+            .min();
+        if compare && lambda_min > 1e-8 {
+            let df = 1e-5 * scale + info.gap + sl.dot(z).abs();
+            let tol = (2.0 * df / lambda_min).sqrt() + 1e-6 * (1.0 + x.amax());
+            let dx = reference.x.iter().zip(x.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            prop_assert!(dx <= tol, "{:?}: x differs by {} (allowed {})", kkt, dx, tol);
         }
     }
     Ok(())

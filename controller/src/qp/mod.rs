@@ -106,6 +106,7 @@ use nalgebra::{Const, Dim, Dyn};
 pub trait QpAllocator<N: Dim, M: Dim, P: Dim>:
     Allocator<N, N>
     + Allocator<M, N>
+    + Allocator<N, M>
     + Allocator<P, N>
     + Allocator<N, P>
     + Allocator<P, P>
@@ -118,6 +119,7 @@ pub trait QpAllocator<N: Dim, M: Dim, P: Dim>:
 impl<N: Dim, M: Dim, P: Dim, T> QpAllocator<N, M, P> for T where
     T: Allocator<N, N>
         + Allocator<M, N>
+        + Allocator<N, M>
         + Allocator<P, N>
         + Allocator<N, P>
         + Allocator<P, P>

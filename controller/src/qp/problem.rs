@@ -116,15 +116,16 @@ where
     }
 
     /// Every number finite?
+    #[inline(always)]
     pub fn is_finite(&self) -> bool {
-        let f = |s: &[f64]| s.iter().all(|v| v.is_finite());
+        let f = super::linalg::all_finite;
         f(self.Q.as_slice())
-            && f(self.q.as_slice())
-            && f(self.G.as_slice())
-            && f(self.h.as_slice())
-            && f(self.A.as_slice())
-            && f(self.b.as_slice())
-            && self.r.is_finite()
+            & f(self.q.as_slice())
+            & f(self.G.as_slice())
+            & f(self.h.as_slice())
+            & f(self.A.as_slice())
+            & f(self.b.as_slice())
+            & self.r.is_finite()
     }
 
     /// `1/2 x'Qx + q'x + r`.

@@ -69,7 +69,7 @@ impl Default for Settings {
             kkt: Kkt::Reduced,
             deadline_ns: None,
             static_reg: 1e-11,
-            refine_steps: 3,
+            refine_steps: 0,
             step_fraction: 0.99,
             infeasibility_tol: 1e-8,
         }

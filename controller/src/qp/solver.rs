@@ -8,7 +8,7 @@
 #![allow(non_snake_case)]
 
 use super::kkt::{KktSystem, Newton, Refine};
-use super::linalg::{amax, dot, gemv_n, gemv_t, nrm2};
+use super::linalg::{all_finite, amax, dot, gemv_n, gemv_t, nrm2};
 use super::problem::dim;
 use super::start::WarmMemory;
 use super::structure::Rows;
@@ -45,6 +45,15 @@ where
     rhs: Newton<N, M, P>,
     aff: Newton<N, M, P>,
     dir: Newton<N, M, P>,
+    /// `1 ./ s`, `1 ./ z` of the current iterate.
+    inv_s: OVector<f64, M>,
+    inv_z: OVector<f64, M>,
+    /// `max(1, ||q||)`, `max(1, ||b||)`, `max(1, ||h||)` of this solve's data.
+    norms: [f64; 3],
+    /// Instruction set the loop runs with (detected in `new()`).
+    isa: Isa,
+    /// Measures of the current iterate (from the last `residuals`).
+    last: Measures,
     /// Scratch for certificates.
     tn: OVector<f64, N>,
     tm: OVector<f64, M>,
@@ -54,6 +63,25 @@ where
     rows: Rows<N, M>,
     warm: WarmMemory<N, M>,
     info: Info,
+}
+
+/// Which compiled copy of the loop runs: the same code, built for the
+/// baseline target or with AVX2 + FMA (chosen once, in `new()`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Isa {
+    Baseline,
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma,
+}
+
+impl Isa {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return Isa::Avx2Fma;
+        }
+        Isa::Baseline
+    }
 }
 
 /// Figures of the current iterate.
@@ -95,6 +123,11 @@ where
             rhs: Newton::zeros(nd, md, pd),
             aff: Newton::zeros(nd, md, pd),
             dir: Newton::zeros(nd, md, pd),
+            inv_s: OVector::zeros_generic(md, U1),
+            inv_z: OVector::zeros_generic(md, U1),
+            norms: [1.0; 3],
+            isa: Isa::detect(),
+            last: Measures::default(),
             tn: OVector::zeros_generic(nd, U1),
             tm: OVector::zeros_generic(md, U1),
             tp: OVector::zeros_generic(pd, U1),
@@ -187,19 +220,57 @@ where
     /// [`Status`] in the returned [`Info`]. Allocates nothing.
     pub fn solve(&mut self, problem: &Problem<N, M, P>, start: Start) -> Info {
         let t0 = Instant::now();
-        let status = self.run(problem, start, &t0);
-        let info = self.finish(problem, status, &t0);
+        #[cfg(target_arch = "x86_64")]
+        let info = if self.isa == Isa::Avx2Fma {
+            // SAFETY: `isa` is `Avx2Fma` only if `new()` detected AVX2 and
+            // FMA on this CPU, which is all `solve_avx2` requires.
+            unsafe { self.solve_avx2(problem, start, &t0) }
+        } else {
+            self.solve_body(problem, start, &t0)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let info = self.solve_body(problem, start, &t0);
         self.info = info;
         info
     }
 
-    fn run(&mut self, prob: &Problem<N, M, P>, start: Start, t0: &Instant) -> Status {
+    /// The whole solve compiled with AVX2 and FMA (everything it calls is
+    /// `#[inline(always)]`, so the kernels are vectorized for them too).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn solve_avx2(&mut self, prob: &Problem<N, M, P>, start: Start, t0: &Instant) -> Info {
+        self.solve_body(prob, start, t0)
+    }
+
+    #[inline(always)]
+    fn solve_body(&mut self, prob: &Problem<N, M, P>, start: Start, t0: &Instant) -> Info {
+        let mut status = self.run_body(prob, start, t0);
+        if status == Status::NumericalError && !prob.is_finite() {
+            status = Status::InvalidInput;
+        }
+        self.finish(prob, status, t0)
+    }
+
+    #[inline(always)]
+    fn run_body(&mut self, prob: &Problem<N, M, P>, start: Start, t0: &Instant) -> Status {
         self.info.iterations = 0;
-        if !prob.shapes_match(self.n, self.m, self.p) || !prob.is_finite() {
+        // The vectors are checked here; the matrices only if the loop meets
+        // a non-finite number (see `solve`), which is where NaN in Q, G or A
+        // would show — scanning them every tick costs more than a step.
+        let vectors_finite = all_finite(prob.q.as_slice())
+            & all_finite(prob.h.as_slice())
+            & all_finite(prob.b.as_slice())
+            & prob.r.is_finite();
+        if !prob.shapes_match(self.n, self.m, self.p) || !vectors_finite {
             self.warm.valid = false;
             return Status::InvalidInput;
         }
         self.rows.analyse(&prob.G);
+        self.norms = [
+            nrm2(prob.q.as_slice()).max(1.0),
+            nrm2(prob.b.as_slice()).max(1.0),
+            nrm2(prob.h.as_slice()).max(1.0),
+        ];
         let started = match start {
             Start::Warm if self.warm.valid => {
                 self.residuals(prob);
@@ -228,6 +299,7 @@ where
         let mut k: u32 = 0;
         loop {
             let meas = self.residuals(prob);
+            self.last = meas;
             if !meas.pres.is_finite()
                 || !meas.dres.is_finite()
                 || !meas.gap.is_finite()
@@ -269,12 +341,16 @@ where
     /// CVXOPT's initial point: solve `[Q A' G'; A 0 0; G 0 -I] [x; y; z] =
     /// [-q; b; h]` (the step system at `s = z = 1` with `r4 = 0`), then
     /// `s = -z` and both shifted into the interior.
+    #[inline(always)]
     fn cold_start(&mut self, prob: &Problem<N, M, P>) -> Result<(), ()> {
         self.it.s.fill(1.0);
         self.it.z.fill(1.0);
-        self.kkt
-            .factor(prob, &self.rows, &self.it.s, &self.it.z, &self.settings)
+        self.inv_s.fill(1.0);
+        let bumped = self
+            .kkt
+            .factor(prob, &self.rows, &self.it.s, &self.inv_s, &self.it.z, &self.settings)
             .map_err(|_| ())?;
+        let steps = if bumped > 0 { self.settings.refine_steps } else { 0 };
         self.rhs.x.copy_from(&prob.q);
         self.rhs.x.neg_mut();
         self.rhs.y.copy_from(&prob.b);
@@ -285,10 +361,11 @@ where
             prob,
             &mut self.rows,
             &self.it.s,
+            &self.inv_s,
             &self.it.z,
             &self.rhs,
             &mut self.dir,
-            self.settings.refine_steps,
+            steps,
         );
         if !err.is_finite() {
             return Err(());
@@ -306,6 +383,7 @@ where
 
     /// Residuals `rx = Qx + q + A'y + G'z`, `ry = Ax - b`,
     /// `rz = Gx + s - h` and the convergence measures.
+    #[inline(always)]
     fn residuals(&mut self, prob: &Problem<N, M, P>) -> Measures {
         let (n, m, p) = (self.n, self.m, self.p);
         let x = self.it.x.as_slice();
@@ -343,9 +421,9 @@ where
         } else {
             f64::INFINITY
         };
-        let pres = (nrm2(self.res.y.as_slice()) / nrm2(prob.b.as_slice()).max(1.0))
-            .max(nrm2(self.res.z.as_slice()) / nrm2(prob.h.as_slice()).max(1.0));
-        let dres = nrm2(self.res.x.as_slice()) / nrm2(prob.q.as_slice()).max(1.0);
+        let pres = (nrm2(self.res.y.as_slice()) / self.norms[1])
+            .max(nrm2(self.res.z.as_slice()) / self.norms[2]);
+        let dres = nrm2(self.res.x.as_slice()) / self.norms[0];
         Measures {
             pres,
             dres,
@@ -356,12 +434,20 @@ where
     }
 
     /// One Mehrotra predictor-corrector step.
+    #[inline(always)]
     fn step(&mut self, prob: &Problem<N, M, P>, gap: f64) -> Result<(), ()> {
         let m = self.m;
         let s = self.settings;
-        self.kkt
-            .factor(prob, &self.rows, &self.it.s, &self.it.z, &s)
+        for i in 0..m {
+            self.inv_s[i] = 1.0 / self.it.s[i];
+            self.inv_z[i] = 1.0 / self.it.z[i];
+        }
+        let bumped = self
+            .kkt
+            .factor(prob, &self.rows, &self.it.s, &self.inv_s, &self.it.z, &s)
             .map_err(|_| ())?;
+        // Refine only a dynamically regularized factorization.
+        let steps = if bumped > 0 { s.refine_steps } else { 0 };
         // Predictor (affine scaling): r4 = -lambda o lambda = -s o z.
         self.rhs.x.copy_from(&self.res.x);
         self.rhs.x.neg_mut();
@@ -377,16 +463,17 @@ where
             prob,
             &mut self.rows,
             &self.it.s,
+            &self.inv_s,
             &self.it.z,
             &self.rhs,
             &mut self.aff,
-            s.refine_steps,
+            steps,
         );
         if !err.is_finite() {
             return Err(());
         }
         let mu = if m > 0 { gap / m as f64 } else { 0.0 };
-        let a_aff = max_step(&self.it, &self.aff).min(1.0);
+        let a_aff = max_step(&self.inv_s, &self.inv_z, &self.aff).min(1.0);
         // sigma = ((s + a ds)'(z + a dz) / s'z)^3
         let sigma = if m > 0 && gap > 0.0 {
             let dsdz = dot(self.aff.s.as_slice(), self.aff.z.as_slice());
@@ -406,21 +493,23 @@ where
             prob,
             &mut self.rows,
             &self.it.s,
+            &self.inv_s,
             &self.it.z,
             &self.rhs,
             &mut self.dir,
-            s.refine_steps,
+            steps,
         );
         if !err.is_finite() {
             return Err(());
         }
-        let alpha = (s.step_fraction * max_step(&self.it, &self.dir)).min(1.0);
+        let alpha = (s.step_fraction * max_step(&self.inv_s, &self.inv_z, &self.dir)).min(1.0);
         self.it.axpy(alpha, &self.dir);
         Ok(())
     }
 
     /// `(y, z)` certifies primal infeasibility: `z >= 0`,
     /// `||A'y + G'z|| <= tol * -(h'z + b'y)`.
+    #[inline(always)]
     fn primal_infeasible(&mut self, prob: &Problem<N, M, P>) -> bool {
         let (n, _, p) = (self.n, self.m, self.p);
         let hzby = dot(prob.h.as_slice(), self.it.z.as_slice())
@@ -438,6 +527,7 @@ where
     /// The last step `dx` certifies dual infeasibility (a ray along which
     /// the objective decreases without bound): `q'dx < 0` and
     /// `||Q dx||, (G dx)+, ||A dx|| <= tol * -q'dx`.
+    #[inline(always)]
     fn dual_infeasible(&mut self, prob: &Problem<N, M, P>) -> bool {
         let (n, _, p) = (self.n, self.m, self.p);
         let d = self.dir.x.as_slice();
@@ -464,6 +554,7 @@ where
     }
 
     /// Pick the returned point, measure it, remember it for warm starts.
+    #[inline(always)]
     fn finish(&mut self, prob: &Problem<N, M, P>, status: Status, t0: &Instant) -> Info {
         let mut info = Info {
             status,
@@ -479,6 +570,8 @@ where
             info.solve_ns = t0.elapsed().as_nanos() as u64;
             return info;
         }
+        // `res` and `last` describe the current iterate unless it changes here.
+        let mut meas = self.last;
         match status {
             Status::Solved => {}
             Status::DualInfeasible => {
@@ -491,7 +584,9 @@ where
             Status::PrimalInfeasible => {}
             _ => self.it.copy_from(&self.best),
         }
-        let meas = self.residuals(prob);
+        if status != Status::Solved {
+            meas = self.residuals(prob);
+        }
         // Primal violation max(Gx - h)+ and |Ax - b| at x.
         let tm = self.tm.as_mut_slice();
         for i in 0..self.m {
@@ -544,19 +639,27 @@ fn shift_into_interior(v: &mut [f64]) {
     }
 }
 
-/// Largest `a` with `s + a ds >= 0` and `z + a dz >= 0` (infinite if none binds).
-fn max_step<N: Dim, M: Dim, P: Dim>(it: &Newton<N, M, P>, d: &Newton<N, M, P>) -> f64
+/// Largest `a` with `s + a ds >= 0` and `z + a dz >= 0` (infinite if none
+/// binds), from `inv_s = 1 ./ s`, `inv_z = 1 ./ z`: `1 / max(-ds ./ s, -dz ./ z)`.
+#[inline(always)]
+fn max_step<N: Dim, M: Dim, P: Dim>(inv_s: &OVector<f64, M>, inv_z: &OVector<f64, M>, d: &Newton<N, M, P>) -> f64
 where
     DefaultAllocator: QpAllocator<N, M, P>,
 {
-    let mut a = f64::INFINITY;
-    for i in 0..it.s.len() {
-        if d.s[i] < 0.0 {
-            a = a.min(-it.s[i] / d.s[i]);
-        }
-        if d.z[i] < 0.0 {
-            a = a.min(-it.z[i] / d.z[i]);
+    // Four independent lanes so the maximum vectorizes.
+    let mut t = [0.0f64; 4];
+    let (is, iz, ds, dz) = (inv_s.as_slice(), inv_z.as_slice(), d.s.as_slice(), d.z.as_slice());
+    let sel = |a: f64, b: f64| if a > b { a } else { b };
+    let n4 = is.len() / 4 * 4;
+    for i in (0..n4).step_by(4) {
+        for k in 0..4 {
+            let v = sel(-ds[i + k] * is[i + k], -dz[i + k] * iz[i + k]);
+            t[k] = sel(v, t[k]);
         }
     }
-    a
+    for i in n4..is.len() {
+        t[0] = sel(sel(-ds[i] * is[i], -dz[i] * iz[i]), t[0]);
+    }
+    let t = sel(sel(t[0], t[1]), sel(t[2], t[3]));
+    if t > 0.0 { 1.0 / t } else { f64::INFINITY }
 }

@@ -78,7 +78,7 @@ impl Start {
 #[derive(Clone, Debug)]
 pub(crate) struct WarmMemory<N: Dim, M: Dim>
 where
-    DefaultAllocator: Allocator<N, N> + Allocator<M, N> + Allocator<N> + Allocator<M>,
+    DefaultAllocator: Allocator<N, N> + Allocator<M, N> + Allocator<N, M> + Allocator<N> + Allocator<M>,
 {
     /// A finite, usable previous solution is in the solver's iterate.
     pub(crate) valid: bool,
@@ -99,7 +99,7 @@ where
 
 impl<N: Dim, M: Dim> WarmMemory<N, M>
 where
-    DefaultAllocator: Allocator<N, N> + Allocator<M, N> + Allocator<N> + Allocator<M>,
+    DefaultAllocator: Allocator<N, N> + Allocator<M, N> + Allocator<N, M> + Allocator<N> + Allocator<M>,
 {
     pub(crate) fn new(nd: N, md: M) -> Self {
         Self {

@@ -7,7 +7,7 @@
 
 #![allow(non_snake_case)]
 
-use super::linalg::{gemv_n, gemv_t};
+use super::linalg::gemv_n;
 use nalgebra::allocator::Allocator;
 use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
 
@@ -18,7 +18,7 @@ const GENERAL: usize = usize::MAX;
 #[derive(Clone, Debug)]
 pub(crate) struct Rows<N: Dim, M: Dim>
 where
-    DefaultAllocator: Allocator<N, N> + Allocator<M, N> + Allocator<N> + Allocator<M>,
+    DefaultAllocator: Allocator<N, N> + Allocator<M, N> + Allocator<N, M> + Allocator<N> + Allocator<M>,
 {
     n: usize,
     m: usize,
@@ -34,13 +34,15 @@ where
     bounds: OVector<usize, M>,
     /// General rows packed, `mg x n` column-major with leading dim `mg`.
     Gg: OMatrix<f64, M, N>,
+    /// The same rows transposed, `n x mg`: row `k` is column `k`.
+    Ggt: OMatrix<f64, N, M>,
     /// Scratch of length `m` for gathers and scatters.
     tmp: OVector<f64, M>,
 }
 
 impl<N: Dim, M: Dim> Rows<N, M>
 where
-    DefaultAllocator: Allocator<N, N> + Allocator<M, N> + Allocator<N> + Allocator<M>,
+    DefaultAllocator: Allocator<N, N> + Allocator<M, N> + Allocator<N, M> + Allocator<N> + Allocator<M>,
 {
     pub(crate) fn new(nd: N, md: M) -> Self {
         Self {
@@ -52,45 +54,54 @@ where
             mg: md.value(),
             bounds: OVector::from_element_generic(md, U1, 0),
             Gg: OMatrix::zeros_generic(md, nd),
+            Ggt: OMatrix::zeros_generic(nd, md),
             tmp: OVector::zeros_generic(md, U1),
         }
     }
 
-    /// Classify the rows of `G` and pack the general ones.
+    /// Classify the rows of `G` and pack the general ones. One pass down
+    /// the columns (contiguous), counting each row's nonzeros with selects.
+    #[inline(always)]
     pub(crate) fn analyse(&mut self, G: &OMatrix<f64, M, N>) {
         let (n, m) = (self.n, self.m);
         let g = G.as_slice();
+        // `general` counts nonzeros per row, `col` remembers the last one.
+        let cnt = &mut self.general.as_mut_slice()[..m];
+        let last = &mut self.col.as_mut_slice()[..m];
+        cnt.fill(0);
+        last.fill(0);
+        for j in 0..n {
+            let gc = &g[j * m..(j + 1) * m];
+            for i in 0..m {
+                let nz = gc[i] != 0.0;
+                cnt[i] += usize::from(nz);
+                last[i] = if nz { j } else { last[i] };
+            }
+        }
         let mut mg = 0;
         let mut mb = 0;
         for i in 0..m {
-            let mut nnz = 0;
-            let mut last = 0;
-            for j in 0..n {
-                if g[i + j * m] != 0.0 {
-                    nnz += 1;
-                    last = j;
-                    if nnz > 1 {
-                        break;
-                    }
-                }
-            }
-            if nnz == 1 {
-                self.col[i] = last;
-                self.coef[i] = g[i + last * m];
+            if self.general[i] == 1 {
+                let c = self.col[i];
+                self.coef[i] = g[i + c * m];
                 self.bounds[mb] = i;
                 mb += 1;
             } else {
                 self.col[i] = GENERAL;
                 self.coef[i] = 0.0;
+                // Safe to overwrite: entry mg <= i was already read.
                 self.general[mg] = i;
                 mg += 1;
             }
         }
         self.mg = mg;
         let gg = self.Gg.as_mut_slice();
+        let ggt = self.Ggt.as_mut_slice();
         for j in 0..n {
             for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
-                gg[k + j * mg] = g[i + j * m];
+                let v = g[i + j * m];
+                gg[k + j * mg] = v;
+                ggt[j + k * n] = v;
             }
         }
     }
@@ -106,6 +117,7 @@ where
     }
 
     /// Bound rows as `(row, column, coefficient)`.
+    #[inline(always)]
     pub(crate) fn bounds(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
         self.bounds.as_slice()[..self.m - self.mg]
             .iter()
@@ -117,7 +129,13 @@ where
         &self.Gg.as_slice()[..self.mg * self.n]
     }
 
+    /// The packed general rows transposed (`n x mg`, leading dimension `n`).
+    pub(crate) fn packed_t(&self) -> &[f64] {
+        &self.Ggt.as_slice()[..self.mg * self.n]
+    }
+
     /// `out = alpha G x + beta out`.
+    #[inline(always)]
     pub(crate) fn mul(&mut self, alpha: f64, x: &[f64], beta: f64, out: &mut [f64]) {
         let mg = self.mg;
         let scaled = |o: f64| if beta == 0.0 { 0.0 } else { beta * o };
@@ -135,6 +153,7 @@ where
     }
 
     /// `out += alpha G' z`.
+    #[inline(always)]
     pub(crate) fn tmul_add(&mut self, alpha: f64, z: &[f64], out: &mut [f64]) {
         let mg = self.mg;
         for (i, c, a) in self.bounds() {
@@ -145,7 +164,7 @@ where
             for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
                 tmp[k] = alpha * z[i];
             }
-            gemv_t(&self.Gg.as_slice()[..mg * self.n], mg, mg, self.n, tmp, out);
+            gemv_n(&self.Ggt.as_slice()[..mg * self.n], self.n, self.n, mg, tmp, out);
         }
     }
 }

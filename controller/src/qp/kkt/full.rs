@@ -57,7 +57,7 @@ impl Full {
         s: &OVector<f64, M>,
         z: &OVector<f64, M>,
         settings: &Settings,
-    ) -> Result<(), KktError>
+    ) -> Result<u32, KktError>
     where
         DefaultAllocator: QpAllocator<N, M, P>,
     {
@@ -107,7 +107,8 @@ impl Full {
         if rcond == 0.0 {
             return Err(KktError::NotFinite);
         }
-        Ok(())
+        // A tiny pivot ratio plays the part of a regularized pivot: refine.
+        Ok(u32::from(rcond < 1e-12))
     }
 
     pub(crate) fn solve<N: Dim, M: Dim, P: Dim>(

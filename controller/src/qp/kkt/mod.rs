@@ -17,7 +17,7 @@
 pub(crate) mod full;
 pub(crate) mod reduced;
 
-use super::linalg::{amax, gemv_n, gemv_t};
+use super::linalg::{all_finite, amax, gemv_n, gemv_t};
 use super::structure::Rows;
 use super::{Kkt, Problem, QpAllocator, Settings};
 use nalgebra::{DefaultAllocator, Dim, OVector, U1};
@@ -47,6 +47,7 @@ where
         }
     }
 
+    #[inline(always)]
     pub(crate) fn copy_from(&mut self, o: &Self) {
         self.x.copy_from(&o.x);
         self.y.copy_from(&o.y);
@@ -55,6 +56,7 @@ where
     }
 
     /// `self += alpha o`.
+    #[inline(always)]
     pub(crate) fn axpy(&mut self, alpha: f64, o: &Self) {
         self.x.axpy(alpha, &o.x, 1.0);
         self.y.axpy(alpha, &o.y, 1.0);
@@ -62,18 +64,22 @@ where
         self.s.axpy(alpha, &o.s, 1.0);
     }
 
-    /// Largest absolute entry (NaN if any is NaN).
+    /// Largest absolute entry (NaN if any is NaN or infinite).
+    #[inline(always)]
     pub(crate) fn amax(&self) -> f64 {
-        amax(self.x.as_slice())
+        let m = amax(self.x.as_slice())
             .max(amax(self.y.as_slice()))
             .max(amax(self.z.as_slice()))
-            .max(amax(self.s.as_slice()))
-            + if self.is_finite() { 0.0 } else { f64::NAN }
+            .max(amax(self.s.as_slice()));
+        if self.is_finite() { m } else { f64::NAN }
     }
 
+    #[inline(always)]
     pub(crate) fn is_finite(&self) -> bool {
-        let f = |v: &[f64]| v.iter().all(|a| a.is_finite());
-        f(self.x.as_slice()) && f(self.y.as_slice()) && f(self.z.as_slice()) && f(self.s.as_slice())
+        all_finite(self.x.as_slice())
+            & all_finite(self.y.as_slice())
+            & all_finite(self.z.as_slice())
+            & all_finite(self.s.as_slice())
     }
 }
 
@@ -105,38 +111,44 @@ where
         }
     }
 
-    /// Factor the step system at `(s, z)`.
+    /// Factor the step system at `(s, z)` (`inv_s = 1 ./ s`). Returns how
+    /// many pivots needed dynamic regularization: refine only then.
+    #[inline(always)]
     pub(crate) fn factor(
         &mut self,
         prob: &Problem<N, M, P>,
         rows: &Rows<N, M>,
         s: &OVector<f64, M>,
+        inv_s: &OVector<f64, M>,
         z: &OVector<f64, M>,
         settings: &Settings,
-    ) -> Result<(), KktError> {
+    ) -> Result<u32, KktError> {
         match self {
             KktSystem::Full(f) => f.factor(prob, s, z, settings),
-            KktSystem::Reduced(r) => r.factor(prob, rows, s, z, settings),
+            KktSystem::Reduced(r) => r.factor(prob, rows, inv_s, z, settings),
         }
     }
 
+    #[inline(always)]
     fn solve_once(
         &mut self,
         prob: &Problem<N, M, P>,
         rows: &mut Rows<N, M>,
         s: &OVector<f64, M>,
+        inv_s: &OVector<f64, M>,
         z: &OVector<f64, M>,
         rhs: &Newton<N, M, P>,
         out: &mut Newton<N, M, P>,
     ) {
         match self {
             KktSystem::Full(f) => f.solve(s, z, rhs, out),
-            KktSystem::Reduced(r) => r.solve(prob, rows, s, rhs, out),
+            KktSystem::Reduced(r) => r.solve(prob, rows, inv_s, rhs, out),
         }
     }
 }
 
 /// `res = rhs - K d` for the unregularized step system at `(s, z)`.
+#[inline(always)]
 pub(crate) fn residual<N: Dim, M: Dim, P: Dim>(
     prob: &Problem<N, M, P>,
     rows: &mut Rows<N, M>,
@@ -205,18 +217,20 @@ where
     /// Solve `K out = rhs` with the factored system, then refine up to
     /// `steps` times while the residual shrinks. Returns the final
     /// residual's largest entry (NaN when the solve broke down).
+    #[inline(always)]
     pub(crate) fn solve(
         &mut self,
         kkt: &mut KktSystem<N, M, P>,
         prob: &Problem<N, M, P>,
         rows: &mut Rows<N, M>,
         s: &OVector<f64, M>,
+        inv_s: &OVector<f64, M>,
         z: &OVector<f64, M>,
         rhs: &Newton<N, M, P>,
         out: &mut Newton<N, M, P>,
         steps: u32,
     ) -> f64 {
-        kkt.solve_once(prob, rows, s, z, rhs, out);
+        kkt.solve_once(prob, rows, s, inv_s, z, rhs, out);
         if steps == 0 {
             return if out.is_finite() { 0.0 } else { f64::NAN };
         }
@@ -228,7 +242,7 @@ where
                 break;
             }
             self.keep.copy_from(out);
-            kkt.solve_once(prob, rows, s, z, &self.res, &mut self.corr);
+            kkt.solve_once(prob, rows, s, inv_s, z, &self.res, &mut self.corr);
             out.axpy(1.0, &self.corr);
             residual(prob, rows, s, z, rhs, out, &mut self.res);
             let e = self.res.amax();

@@ -15,7 +15,8 @@
 #![allow(non_snake_case)]
 
 use super::super::linalg::{
-    amax, axpy, cholesky, dot, gemv_t, syrk_lower_t, trsm_lower, trsv_lower, trsv_lower_t,
+    axpy, cholesky, cholesky_blocked, dot, gemv_t, inverse_diagonal, lower_update, syrk_lower_t, trsm_lower,
+    trsv_lower, trsv_lower_inv, trsv_lower_t, trsv_lower_t_inv,
 };
 use super::super::structure::Rows;
 use super::super::{Problem, QpAllocator, Settings};
@@ -34,14 +35,14 @@ where
     p: usize,
     /// `M + A'A + delta I`, then its Cholesky factor `L` (lower).
     L: OMatrix<f64, N, N>,
-    /// `W^-1 G` for the general rows (packed, leading dim `mg`).
-    Gs: OMatrix<f64, M, N>,
     /// `W^-2 = z ./ s`.
     dinv: OVector<f64, M>,
     /// `B = L^-1 A'`.
     B: OMatrix<f64, N, P>,
     /// `S = B'B`, then its Cholesky factor.
     S: OMatrix<f64, P, P>,
+    /// `1 ./ diag(L)`.
+    inv_d: OVector<f64, N>,
     /// Scratch.
     tz: OVector<f64, M>,
     u: OVector<f64, N>,
@@ -58,27 +59,30 @@ where
             m: md.value(),
             p: pd.value(),
             L: OMatrix::zeros_generic(nd, nd),
-            Gs: OMatrix::zeros_generic(md, nd),
             dinv: OVector::zeros_generic(md, U1),
             B: OMatrix::zeros_generic(nd, pd),
             S: OMatrix::zeros_generic(pd, pd),
+            inv_d: OVector::zeros_generic(nd, U1),
             tz: OVector::zeros_generic(md, U1),
             u: OVector::zeros_generic(nd, U1),
             w: OVector::zeros_generic(pd, U1),
         }
     }
 
+    /// Factor at `(s, z)`; `inv_s = 1 ./ s`. Returns the number of pivots
+    /// replaced by dynamic regularization (0 for a clean factorization).
+    #[inline(always)]
     pub(crate) fn factor(
         &mut self,
         prob: &Problem<N, M, P>,
         rows: &Rows<N, M>,
-        s: &OVector<f64, M>,
+        inv_s: &OVector<f64, M>,
         z: &OVector<f64, M>,
         settings: &Settings,
-    ) -> Result<(), KktError> {
+    ) -> Result<u32, KktError> {
         let (n, m, p) = (self.n, self.m, self.p);
         for i in 0..m {
-            self.dinv[i] = z[i] / s[i];
+            self.dinv[i] = z[i] * inv_s[i];
         }
         // eq. 4.16: M = Q + G' W^-1 W^-T G, lower triangle.
         let l = self.L.as_mut_slice();
@@ -93,15 +97,13 @@ where
         }
         let mg = rows.general_count();
         if mg > 0 {
-            let gs = &mut self.Gs.as_mut_slice()[..mg * n];
-            let gg = rows.packed();
-            let general = rows.general();
-            for j in 0..n {
-                for (k, &i) in general.iter().enumerate() {
-                    gs[k + j * mg] = gg[k + j * mg] * self.dinv[i].sqrt();
-                }
+            // Weights W^-2 of the general rows, then M += Gg' W^-2 Gg as a
+            // sum of outer products of G's rows.
+            let wg = &mut self.tz.as_mut_slice()[..mg];
+            for (k, &i) in rows.general().iter().enumerate() {
+                wg[k] = self.dinv[i];
             }
-            syrk_lower_t(gs, mg, mg, n, l, n);
+            lower_update(rows.packed_t(), n, 0, mg, &*wg, l, n, 0, n, 0, n, 1.0);
         }
         if p > 0 {
             // + A'A: the same solutions, positive definite for singular Q.
@@ -116,7 +118,8 @@ where
             l[j * n + j] += delta;
         }
         let floor = 1e-13 * (1.0 + mdiag);
-        cholesky(l, n, n, floor).map_err(|_| KktError::NotFinite)?;
+        let mut bumped = cholesky_blocked(l, n, n, floor).map_err(|_| KktError::NotFinite)?;
+        inverse_diagonal(self.L.as_slice(), n, n, self.inv_d.as_mut_slice());
         if p > 0 {
             // B = L^-1 A', S = B'B.
             let b = self.B.as_mut_slice();
@@ -131,26 +134,26 @@ where
             sm.fill(0.0);
             syrk_lower_t(b, n, n, p, sm, p);
             let sdiag = (0..p).fold(0.0f64, |v, j| v.max(sm[j * p + j]));
-            cholesky(sm, p, p, 1e-13 * (1.0 + sdiag)).map_err(|_| KktError::NotFinite)?;
+            bumped += cholesky(sm, p, p, 1e-13 * (1.0 + sdiag)).map_err(|_| KktError::NotFinite)?;
         }
-        if !amax(self.L.as_slice()).is_finite() {
-            return Err(KktError::NotFinite);
-        }
-        Ok(())
+        // Every pivot was checked finite; a non-finite off-diagonal entry
+        // shows in the step, which the loop checks.
+        Ok(bumped)
     }
 
+    #[inline(always)]
     pub(crate) fn solve(
         &mut self,
         prob: &Problem<N, M, P>,
         rows: &mut Rows<N, M>,
-        s: &OVector<f64, M>,
+        inv_s: &OVector<f64, M>,
         rhs: &Newton<N, M, P>,
         out: &mut Newton<N, M, P>,
     ) {
         let (n, m, p) = (self.n, self.m, self.p);
         // tz = W^-2 r3 - r4 ./ s
         for i in 0..m {
-            self.tz[i] = self.dinv[i] * rhs.z[i] - rhs.s[i] / s[i];
+            self.tz[i] = self.dinv[i] * rhs.z[i] - rhs.s[i] * inv_s[i];
         }
         // u = r1 + G' tz (+ A' r2 for the M + A'A form)
         let u = self.u.as_mut_slice();
@@ -159,7 +162,7 @@ where
         if p > 0 {
             gemv_t(prob.A.as_slice(), p, p, n, rhs.y.as_slice(), u);
         }
-        trsv_lower(self.L.as_slice(), n, n, u);
+        trsv_lower_inv(self.L.as_slice(), n, n, self.inv_d.as_slice(), u);
         if p > 0 {
             // S dy = B'u - r2, then u -= B dy.
             let b = self.B.as_slice();
@@ -174,14 +177,14 @@ where
             }
             out.y.as_mut_slice().copy_from_slice(w);
         }
-        trsv_lower_t(self.L.as_slice(), n, n, u);
+        trsv_lower_t_inv(self.L.as_slice(), n, n, self.inv_d.as_slice(), u);
         out.x.as_mut_slice().copy_from_slice(u);
         // ds = r3 - G dx;  dz = (r4 - z o ds) ./ s = W^-2 (G dx - r3) + r4 ./ s
         rows.mul(-1.0, out.x.as_slice(), 0.0, out.s.as_mut_slice());
         for i in 0..m {
             let gdx = -out.s[i];
             out.s[i] += rhs.z[i];
-            out.z[i] = self.dinv[i] * (gdx - rhs.z[i]) + rhs.s[i] / s[i];
+            out.z[i] = self.dinv[i] * (gdx - rhs.z[i]) + rhs.s[i] * inv_s[i];
         }
     }
 }

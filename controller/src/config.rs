@@ -159,6 +159,19 @@ impl Default for RtConfig {
     }
 }
 
+impl RtConfig {
+    /// What to ask the OS for, on a machine with `online` CPUs.
+    pub fn request(&self, online: usize) -> shared_msgs::rt::setup::RtRequest {
+        shared_msgs::rt::setup::RtRequest {
+            lock_memory: self.lock_memory,
+            fifo_priority: self.sched_fifo.then_some(self.priority),
+            cpu: self.cpu.resolve(online),
+            prefault_stack_bytes: self.prefault_stack_kb * 1024,
+            fatal: self.fatal,
+        }
+    }
+}
+
 /// `[estimator]`.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
@@ -188,6 +201,12 @@ pub struct GovernorConfig {
     pub kind: String,
     /// `[governor.demo-path]`.
     pub demo_path: DemoPathConfig,
+    /// `[governor.fts]`: the chapter 3 fast tool servo (kinds
+    /// `fts-feedback` and `ffmpc`, see `crate::mpc::fts`).
+    pub fts: crate::mpc::fts::FtsSettings,
+    /// `[governor.contour-mpc]`: the chapter 4 contour MPC
+    /// (see [`crate::mpc::contour_governor`]).
+    pub contour_mpc: crate::mpc::contour_governor::ContourMpcConfig,
 }
 
 impl Default for GovernorConfig {
@@ -195,6 +214,8 @@ impl Default for GovernorConfig {
         Self {
             kind: "demo-path".into(),
             demo_path: DemoPathConfig::default(),
+            fts: Default::default(),
+            contour_mpc: Default::default(),
         }
     }
 }

@@ -6,6 +6,7 @@
 
 pub mod alloc_count;
 pub mod config;
+pub mod contour;
 pub mod daemon;
 pub mod demo_path;
 pub mod estimator;

@@ -15,8 +15,8 @@
 #![allow(non_snake_case)]
 
 use super::super::linalg::{
-    axpy, cholesky, cholesky_blocked, dot, gemv_t, inverse_diagonal, lower_update, syrk_lower_t, trsm_lower,
-    trsv_lower, trsv_lower_inv, trsv_lower_t, trsv_lower_t_inv,
+    axpy, cholesky, cholesky_scaled, dot, gemv_t, syrk_lower_t, syrk_lower_t_ranged,
+    trsm_lower, trsv_lower, trsv_lower_t,
 };
 use super::super::structure::Rows;
 use super::super::{Problem, QpAllocator, Settings};
@@ -35,14 +35,14 @@ where
     p: usize,
     /// `M + A'A + delta I`, then its Cholesky factor `L` (lower).
     L: OMatrix<f64, N, N>,
+    /// `W^-1 G` for the general rows (packed, leading dim `mg`).
+    Gs: OMatrix<f64, M, N>,
     /// `W^-2 = z ./ s`.
     dinv: OVector<f64, M>,
     /// `B = L^-1 A'`.
     B: OMatrix<f64, N, P>,
     /// `S = B'B`, then its Cholesky factor.
     S: OMatrix<f64, P, P>,
-    /// `1 ./ diag(L)`.
-    inv_d: OVector<f64, N>,
     /// Scratch.
     tz: OVector<f64, M>,
     u: OVector<f64, N>,
@@ -59,10 +59,10 @@ where
             m: md.value(),
             p: pd.value(),
             L: OMatrix::zeros_generic(nd, nd),
+            Gs: OMatrix::zeros_generic(md, nd),
             dinv: OVector::zeros_generic(md, U1),
             B: OMatrix::zeros_generic(nd, pd),
             S: OMatrix::zeros_generic(pd, pd),
-            inv_d: OVector::zeros_generic(nd, U1),
             tz: OVector::zeros_generic(md, U1),
             u: OVector::zeros_generic(nd, U1),
             w: OVector::zeros_generic(pd, U1),
@@ -97,29 +97,33 @@ where
         }
         let mg = rows.general_count();
         if mg > 0 {
-            // Weights W^-2 of the general rows, then M += Gg' W^-2 Gg as a
-            // sum of outer products of G's rows.
-            let wg = &mut self.tz.as_mut_slice()[..mg];
-            for (k, &i) in rows.general().iter().enumerate() {
-                wg[k] = self.dinv[i];
+            let gs = &mut self.Gs.as_mut_slice()[..mg * n];
+            let gg = rows.packed();
+            let root = &mut self.tz.as_mut_slice()[..mg];
+            for (r, &i) in root.iter_mut().zip(rows.general()) {
+                *r = self.dinv[i].sqrt();
             }
-            lower_update(rows.packed_t(), n, 0, mg, &*wg, l, n, 0, n, 0, n, 1.0);
+            let (lo, hi) = rows.ranges();
+            for j in 0..n {
+                let (a, b) = (j * mg + lo[j], j * mg + hi[j]);
+                for ((g, s), r) in gs[a..b].iter_mut().zip(&gg[a..b]).zip(&root[lo[j]..hi[j]]) {
+                    *g = s * r;
+                }
+            }
+            syrk_lower_t_ranged(gs, mg, lo, hi, l, n);
         }
         if p > 0 {
             // + A'A: the same solutions, positive definite for singular Q.
             syrk_lower_t(prob.A.as_slice(), p, p, n, l, n);
         }
-        let mut mdiag = 0.0f64;
-        for j in 0..n {
-            mdiag = mdiag.max(l[j * n + j]);
-        }
         let delta = settings.static_reg * (1.0 + qdiag);
         for j in 0..n {
             l[j * n + j] += delta;
         }
-        let floor = 1e-13 * (1.0 + mdiag);
-        let mut bumped = cholesky_blocked(l, n, n, floor).map_err(|_| KktError::NotFinite)?;
-        inverse_diagonal(self.L.as_slice(), n, n, self.inv_d.as_mut_slice());
+        // Per-column floor (see `cholesky_scaled`): relative to the
+        // column's own diagonal, plus an absolute part for empty columns.
+        let mut bumped = cholesky_scaled(l, n, n, 1e-13, 1e-13 * (1.0 + qdiag))
+            .map_err(|_| KktError::NotFinite)?;
         if p > 0 {
             // B = L^-1 A', S = B'B.
             let b = self.B.as_mut_slice();
@@ -137,7 +141,7 @@ where
             bumped += cholesky(sm, p, p, 1e-13 * (1.0 + sdiag)).map_err(|_| KktError::NotFinite)?;
         }
         // Every pivot was checked finite; a non-finite off-diagonal entry
-        // shows in the step, which the loop checks.
+        // shows in the step, which the caller checks.
         Ok(bumped)
     }
 
@@ -162,7 +166,7 @@ where
         if p > 0 {
             gemv_t(prob.A.as_slice(), p, p, n, rhs.y.as_slice(), u);
         }
-        trsv_lower_inv(self.L.as_slice(), n, n, self.inv_d.as_slice(), u);
+        trsv_lower(self.L.as_slice(), n, n, u);
         if p > 0 {
             // S dy = B'u - r2, then u -= B dy.
             let b = self.B.as_slice();
@@ -177,7 +181,7 @@ where
             }
             out.y.as_mut_slice().copy_from_slice(w);
         }
-        trsv_lower_t_inv(self.L.as_slice(), n, n, self.inv_d.as_slice(), u);
+        trsv_lower_t(self.L.as_slice(), n, n, u);
         out.x.as_mut_slice().copy_from_slice(u);
         // ds = r3 - G dx;  dz = (r4 - z o ds) ./ s = W^-2 (G dx - r3) + r4 ./ s
         rows.mul(-1.0, out.x.as_slice(), 0.0, out.s.as_mut_slice());

@@ -93,7 +93,10 @@ where
     // Clarabel's reduced-accuracy answer still pins the objective to ~1e-5;
     // when Clarabel itself fails, our KKT conditions alone certify optimality.
     let compare = reference.solved()
-        || matches!(reference.status, clarabel::solver::SolverStatus::AlmostSolved);
+        || matches!(
+            reference.status,
+            clarabel::solver::SolverStatus::AlmostSolved
+        );
     for kkt in [Kkt::Reduced, Kkt::Full] {
         let mut s = Solver::<N, M, P>::new(
             n,
@@ -142,8 +145,19 @@ where
         if compare && lambda_min > 1e-8 {
             let df = 1e-5 * scale + info.gap + sl.dot(z).abs();
             let tol = (2.0 * df / lambda_min).sqrt() + 1e-6 * (1.0 + x.amax());
-            let dx = reference.x.iter().zip(x.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            prop_assert!(dx <= tol, "{:?}: x differs by {} (allowed {})", kkt, dx, tol);
+            let dx = reference
+                .x
+                .iter()
+                .zip(x.iter())
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            prop_assert!(
+                dx <= tol,
+                "{:?}: x differs by {} (allowed {})",
+                kkt,
+                dx,
+                tol
+            );
         }
     }
     Ok(())

@@ -348,9 +348,20 @@ where
         self.inv_s.fill(1.0);
         let bumped = self
             .kkt
-            .factor(prob, &self.rows, &self.it.s, &self.inv_s, &self.it.z, &self.settings)
+            .factor(
+                prob,
+                &self.rows,
+                &self.it.s,
+                &self.inv_s,
+                &self.it.z,
+                &self.settings,
+            )
             .map_err(|_| ())?;
-        let steps = if bumped > 0 { self.settings.refine_steps } else { 0 };
+        let steps = if bumped > 0 {
+            self.settings.refine_steps
+        } else {
+            0
+        };
         self.rhs.x.copy_from(&prob.q);
         self.rhs.x.neg_mut();
         self.rhs.y.copy_from(&prob.b);
@@ -642,13 +653,22 @@ fn shift_into_interior(v: &mut [f64]) {
 /// Largest `a` with `s + a ds >= 0` and `z + a dz >= 0` (infinite if none
 /// binds), from `inv_s = 1 ./ s`, `inv_z = 1 ./ z`: `1 / max(-ds ./ s, -dz ./ z)`.
 #[inline(always)]
-fn max_step<N: Dim, M: Dim, P: Dim>(inv_s: &OVector<f64, M>, inv_z: &OVector<f64, M>, d: &Newton<N, M, P>) -> f64
+fn max_step<N: Dim, M: Dim, P: Dim>(
+    inv_s: &OVector<f64, M>,
+    inv_z: &OVector<f64, M>,
+    d: &Newton<N, M, P>,
+) -> f64
 where
     DefaultAllocator: QpAllocator<N, M, P>,
 {
     // Four independent lanes so the maximum vectorizes.
     let mut t = [0.0f64; 4];
-    let (is, iz, ds, dz) = (inv_s.as_slice(), inv_z.as_slice(), d.s.as_slice(), d.z.as_slice());
+    let (is, iz, ds, dz) = (
+        inv_s.as_slice(),
+        inv_z.as_slice(),
+        d.s.as_slice(),
+        d.z.as_slice(),
+    );
     let sel = |a: f64, b: f64| if a > b { a } else { b };
     let n4 = is.len() / 4 * 4;
     for i in (0..n4).step_by(4) {

@@ -15,8 +15,8 @@
 #![allow(non_snake_case)]
 
 use super::super::linalg::{
-    axpy, cholesky, cholesky_scaled, dot, gemv_t, syrk_lower_t, syrk_lower_t_ranged,
-    trsm_lower, trsv_lower, trsv_lower_t,
+    axpy, cholesky, cholesky_scaled, dot, gemv_t, syrk_lower_t, syrk_lower_t_ranged, trsm_lower,
+    trsv_lower, trsv_lower_t,
 };
 use super::super::structure::Rows;
 use super::super::{Problem, QpAllocator, Settings};

@@ -50,8 +50,12 @@ pub struct Settings {
     /// system (relative to its largest diagonal entry, plus this much
     /// absolute); iterative refinement removes its effect on the step.
     pub static_reg: f64,
-    /// Iterative-refinement steps after each step solve (stopped early once
-    /// the step system's residual is at round-off level).
+    /// Iterative-refinement steps after each step solve, applied only when
+    /// the factorization needed dynamic regularization (a pivot was floored,
+    /// or the full system's pivot ratio was tiny); stopped early once the
+    /// step system's residual stops shrinking. A clean factorization's step
+    /// is already accurate to round-off, so refining it costs time for
+    /// nothing.
     pub refine_steps: u32,
     /// Fraction of the step to the boundary of `s, z > 0` taken (0.99).
     pub step_fraction: f64,

@@ -906,6 +906,9 @@ fn table41_rows(
     let mut full = setup.mpc().clone();
     full.downsample = 1;
     full.dense_samples = 0;
+    // The preset's 16-iteration cap is sized for the down-sampled tick;
+    // the full horizon (lockstep: no deadline) gets 30, as before it.
+    full.solver.max_iterations = full.solver.max_iterations.max(30);
     let w1 = if quick { (470, 478) } else { (460, 500) };
     let max_s = if quick {
         0.5
@@ -966,21 +969,27 @@ fn table41_rows(
         "Table 4.1 (solves per second on this machine; dissertation: LabVIEW RT, 2.4 GHz dual core)"
     );
     println!(
-        "{:52} {:>12} {:>12} {:>8} {:>10} {:>9}",
-        "solver", "hz", "dissertation", "ratio", "iterations", "problems"
+        "(hz: 1 / median wall-clock solve; cpu hz: 1 / median thread CPU time, without other processes' time slices)"
+    );
+    println!(
+        "{:52} {:>12} {:>12} {:>12} {:>8} {:>8} {:>10} {:>9}",
+        "solver", "hz", "cpu hz", "dissertation", "ratio", "cpu", "iterations", "problems"
     );
     for (name, diss, t, alpha) in &timings {
         let (n, m) = if *alpha == 1 { (n1, m1) } else { (n5, m5) };
         println!(
-            "{name:52} {:>12.4} {:>12} {:>8.1} {:>10} {:>9}",
+            "{name:52} {:>12.4} {:>12.4} {:>12} {:>8.1} {:>8.1} {:>10} {:>9}",
             t.hz,
+            t.hz_cpu,
             diss,
             t.hz / diss,
+            t.hz_cpu / diss,
             t.iterations_median,
             t.problems
         );
         rows.push(json!({
-            "solver": name, "hz": t.hz, "dissertation_hz": diss, "ratio": t.hz / diss,
+            "solver": name, "hz": t.hz, "hz_cpu": t.hz_cpu, "dissertation_hz": diss,
+            "ratio": t.hz / diss, "ratio_cpu": t.hz_cpu / diss,
             "timing": t, "variables": n, "rows": m, "alpha": alpha,
         }));
     }
@@ -994,9 +1003,11 @@ fn table41_rows(
     let q = quantiles(ns);
     let step = quantiles(t1.ticks.iter().map(|r| r.step_ns as f64).collect());
     println!(
-        "{:52} {:>12.4} {:>12} {:>8} {:>10} {:>9}   (in the loop: solve p50 {:.0} us, p99.9 {:.0} us; tick compute p99.9 {:.0} us; fallbacks {}; cycle {})",
+        "{:52} {:>12.4} {:>12} {:>12} {:>8} {:>8} {:>10} {:>9}   (in the loop: solve p50 {:.0} us, p99.9 {:.0} us; tick compute p99.9 {:.0} us; fallbacks {}; cycle {})",
         "full 50-step horizon, ws + ai, in the 1 kHz loop",
         1e9 / q.p50,
+        "-",
+        "-",
         "-",
         "-",
         s1.qp.iterations_median,

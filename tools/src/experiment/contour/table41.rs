@@ -75,8 +75,15 @@ impl ContourBackend for Recorder {
 /// Timing of one solver variant over a problem sequence.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Timing {
-    /// Solves per second, `1 / median solve time`.
+    /// Solves per second, `1 / median solve time` (the solver's own
+    /// wall-clock time).
     pub hz: f64,
+    /// Solves per second of this thread's CPU time, `1 / median`: what the
+    /// solver costs when it has a core to itself (the wall clock also
+    /// counts the time slices other processes took on this shared VM).
+    pub hz_cpu: f64,
+    /// Median CPU time per solve, ns.
+    pub median_cpu_ns: f64,
     /// Median solve time, ns.
     pub median_ns: f64,
     /// Mean solve time, ns.
@@ -127,14 +134,18 @@ fn timed(
     mut solve: impl FnMut(usize) -> controller::qp::Info,
 ) -> Timing {
     let mut ns = Vec::new();
+    let mut cpu = Vec::new();
     let mut it = Vec::new();
     let mut solved = 0;
     for i in 0..count {
+        let c0 = thread_cpu_ns();
         let info = solve(i);
+        let c1 = thread_cpu_ns();
         if start != Start::Cold && i == 0 {
             continue;
         }
         ns.push(info.solve_ns as f64);
+        cpu.push(c1.saturating_sub(c0) as f64);
         it.push(info.iterations as f64);
         solved += (info.status == Status::Solved) as usize;
     }
@@ -145,12 +156,29 @@ fn timed(
     let mean = ns.iter().sum::<f64>() / ns.len().max(1) as f64;
     let count = ns.len();
     let median_ns = med(&mut ns);
+    let median_cpu_ns = med(&mut cpu);
     Timing {
         hz: 1e9 / median_ns,
+        hz_cpu: 1e9 / median_cpu_ns,
+        median_cpu_ns,
         median_ns,
         mean_ns: mean,
         iterations_median: med(&mut it),
         problems: count,
         solved,
     }
+}
+
+/// This thread's CPU time, ns (`CLOCK_THREAD_CPUTIME_ID`).
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; the clock id is a
+    // constant Linux supports, so the call only writes `ts`.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts);
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }

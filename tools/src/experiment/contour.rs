@@ -807,7 +807,7 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
         for &hz in &horizons {
             let mut cycles = Vec::new();
             let mut errors = Vec::new();
-            let mut viol = 0;
+            let mut viol = Violations::default();
             // Keep the preset's number of down-sampled intervals (4 over
             // 50 steps at alpha 13): longer horizons get coarser nodes, as
             // in section 4.8 ("because of the down-sampling effect, contour
@@ -834,16 +834,21 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
                 let s = finish(&mut t, sh, &cfg);
                 cycles.push(s.cycle_time_s.unwrap_or(f64::NAN));
                 errors.push(s.max_contour_error);
-                viol += s.violations.contour + s.violations.velocity + s.violations.drive;
+                viol.contour += s.violations.contour;
+                viol.velocity += s.violations.velocity;
+                viol.drive += s.violations.drive;
             }
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
             println!(
-                "horizon {hz:.3} s (alpha {alpha}, tightening c/v/u {:.2}/{:.2}/{:.2}): cycle mean {:.3} s, max contour error mean {:.2} nm, violating ticks {viol} over {repeats} runs",
+                "horizon {hz:.3} s (alpha {alpha}, tightening c/v/u {:.2}/{:.2}/{:.2}): cycle mean {:.3} s, max contour error mean {:.2} nm, violating ticks c/v/u {}/{}/{} over {repeats} runs (mismatch + noise)",
                 tight.contour,
                 tight.velocity,
                 tight.drive,
                 mean(&cycles),
-                mean(&errors) * 1e9
+                mean(&errors) * 1e9,
+                viol.contour,
+                viol.velocity,
+                viol.drive,
             );
             sweep.push(json!({
                 "horizon_s": hz,
@@ -851,6 +856,7 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
                 "cycle_time_s": cycles,
                 "max_contour_error": errors,
                 "violations": viol,
+                "plant": "mismatch + noise",
             }));
         }
         b.finish();

@@ -58,6 +58,19 @@ impl PistonProfile {
     /// 0.32 s. Within the limits of the dual stage with look-ahead (the
     /// motor's 100 m/s^2 carries all but a few micrometres), beyond the
     /// feedback loops' reach.
+    ///
+    /// How abrupt the drastic section is decides the FF-MPC's residual
+    /// error: 40 um in 0.3 ms needs ~0.2 m/s within a fraction of a
+    /// millisecond, which the motor's 100 m/s^2 cannot build up and the
+    /// piezo's +-10 um, current and zero-mean limits cannot make up, so the
+    /// FF-MPC's error there is what the limits leave, not a solver or
+    /// horizon defect. Measured with `tools experiment ffmpc --profile`
+    /// on this profile with other rise times (dual stage, against the
+    /// preset's TPRRC-like baseline): 0.3 ms 7.7 % (feedback only breaks
+    /// acceleration 3 times), 0.6 ms 4.5 % (once), 1 ms 1.5 % (never). The
+    /// dissertation does not give its profile's rise; 0.3 ms was chosen
+    /// before these figures, to stay clearly beyond the feedback loops'
+    /// acceleration, and is kept.
     pub fn piston() -> Self {
         Self {
             spindle_hz: 50.0,

@@ -177,6 +177,9 @@ pub struct SolverStudy {
     pub clarabel: Vec<Solve>,
     /// Largest `|z_ours - z_clarabel|` over the sequence.
     pub max_disagreement: f64,
+    /// Largest difference of the applied first elements (`u3(t)`, `u4(t)`,
+    /// volts) between our solver and Clarabel: what reaches the plant.
+    pub max_disagreement_applied: f64,
     /// QP sizes `(variables, inequalities)`.
     pub size: (usize, usize),
 }
@@ -200,6 +203,7 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
         ours_unshifted: Vec::with_capacity(profile.len()),
         clarabel: Vec::with_capacity(profile.len()),
         max_disagreement: 0.0,
+        max_disagreement_applied: 0.0,
         size: (nz, m),
     };
     for k in 0..profile.len() {
@@ -209,6 +213,12 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
         st.ours_unshifted.push(plain.solve(&mpc.qp, &mut zp));
         st.clarabel.push(clarabel.solve(&mpc.qp, &mut zc));
         st.max_disagreement = st.max_disagreement.max((&z - &zc).amax());
+        let n = mpc.horizon();
+        for s in 0..active.len() {
+            st.max_disagreement_applied = st
+                .max_disagreement_applied
+                .max((z[s * n] - zc[s * n]).abs());
+        }
         mpc.advance(&z, &mut ff);
     }
     st
@@ -397,9 +407,10 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     println!(
-        "  median speed-up {speedup:.1}x (max {:.1}x); largest |z_ours - z_clarabel| {:.2e}",
+        "  median speed-up {speedup:.1}x (max {:.1}x); largest |z_ours - z_clarabel| {:.2e}, of the applied u3(t), u4(t) {:.2e} V",
         max(&clar) / max(&ours),
-        study.max_disagreement
+        study.max_disagreement,
+        study.max_disagreement_applied
     );
 
     let ratio = dual.ratio();
@@ -455,6 +466,7 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             "clarabel": clar,
             "speedup_median": speedup,
             "max_disagreement": study.max_disagreement,
+            "max_disagreement_applied": study.max_disagreement_applied,
             "qp_size": [study.size.0, study.size.1],
             "tolerance": cfg.ffmpc.tolerance,
         },
@@ -523,11 +535,21 @@ fn plots(
             find(&dual.ff_checks, stage, q),
         ) {
             let sc = |v: &[f64]| v.iter().map(|x| x * scale).collect::<Vec<_>>();
-            Figure::new(title)
-                .x_label("time [s]")
-                .y_label(unit)
-                .line("feedback only", &t, &sc(&a.series))
-                .line("FF-MPC", &t, &sc(&b.series))
+            let mut f = Figure::new(title).x_label("time [s]").y_label(unit);
+            // The motor's quantities exist in the single-stage case too
+            // (figs. 3.9, 3.12, 3.13 compare both arrangements).
+            if let (Some(sa), Some(sb)) = (
+                find(&single.fb_checks, stage, q),
+                find(&single.ff_checks, stage, q),
+            ) {
+                f = f.line("single, feedback only", &t, &sc(&sa.series)).line(
+                    "single, FF-MPC",
+                    &t,
+                    &sc(&sb.series),
+                );
+            }
+            f.line("dual, feedback only", &t, &sc(&a.series))
+                .line("dual, FF-MPC", &t, &sc(&b.series))
                 .limits_pm("limit", a.limit * scale)
                 .save(dir, stem)?;
         }

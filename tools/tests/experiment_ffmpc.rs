@@ -118,3 +118,25 @@ fn short_experiment_writes_its_json_with_the_stable_keys() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A profile from a file drives both the reference and the FF-MPC's
+/// preview: the short piston profile written as samples (one value per
+/// line, shortest round-trip digits) gives the same run as the built-in.
+#[test]
+fn a_profile_file_runs_the_same_as_the_built_in_profile() {
+    let (c, p) = short_preset();
+    let dt = 1.0 / c.loop_.rate_hz;
+    let samples = controller::mpc::profile::PistonProfile::short().sample(dt);
+    let file = std::env::temp_dir().join(format!("ffmpc-profile-{}.txt", std::process::id()));
+    let text: String = samples.iter().map(|v| format!("{v:e}\n")).collect();
+    std::fs::write(&file, text).unwrap();
+    let mut from_file = c.clone();
+    from_file.governor.fts.profile = file.display().to_string();
+    let a = sim::run(&c, &p, 300, None, None).unwrap();
+    let b = sim::run(&from_file, &p, 300, None, None).unwrap();
+    std::fs::remove_file(&file).ok();
+    assert_eq!(a.r, b.r, "the reference");
+    assert!(b.ff.iter().flatten().any(|v| *v != 0.0), "FF-MPC is on");
+    assert_eq!(a.ff, b.ff, "the feedforward (the FF-MPC's preview)");
+    assert_eq!(a.error, b.error);
+}

@@ -227,11 +227,11 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
 /// Section 3.2: the unconstrained FF-MPC on the piezo loop alone on the
 /// plant, look-ahead 0..=4, on the profile scaled to the piezo's stroke.
 ///
-/// The divergence for `n_d` below the two unstable zeros is a property of
-/// the dissertation's horizon n = 20: the slower unstable zero (-1.458)
-/// grows only 1.458^20 ~ 2e3 over it, too little for the finite-horizon
-/// optimum to behave like a stable (preview) inversion. With n = 40
-/// (`horizon = 40`, same run) every `n_d` in 0..=4 converged.
+/// The divergence for `n_d` below the two unstable zeros belongs to the
+/// dissertation's horizon n = 20: with `horizon = 40` (same run) every
+/// `n_d` in 0..=4 converged. (Likely reason: the longer preview lets the
+/// finite-horizon optimum approach the stable, non-causal inverse; the
+/// slower unstable zero, -1.458, grows only ~2e3 over 20 steps.)
 fn nd_sweep(
     ctrl: &ControllerConfig,
     plant: &PlantDescription,

@@ -6,7 +6,7 @@
 
 /// `x'y` with eight independent accumulators (vectorizes without
 /// reassociating a single sum).
-#[inline]
+#[inline(always)]
 pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
     let n = x.len().min(y.len());
     let (x, y) = (&x[..n], &y[..n]);
@@ -26,7 +26,7 @@ pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
 }
 
 /// `y += alpha x`.
-#[inline]
+#[inline(always)]
 pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
     for (yi, xi) in y.iter_mut().zip(x) {
         *yi += alpha * xi;
@@ -34,26 +34,44 @@ pub(crate) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
 }
 
 /// Largest absolute value (NaN if any entry is NaN; 0 for an empty slice).
-#[inline]
+#[inline(always)]
 pub(crate) fn amax(x: &[f64]) -> f64 {
-    let mut m = 0.0f64;
+    // Four lanes and a select (not `f64::max`, whose NaN rule blocks
+    // vectorization); NaN is tracked apart.
+    let mut m = [0.0f64; 4];
     let mut nan = false;
-    for &v in x {
+    let mut c = x.chunks_exact(4);
+    for ch in &mut c {
+        for k in 0..4 {
+            let a = ch[k].abs();
+            nan |= a.is_nan();
+            m[k] = if a > m[k] { a } else { m[k] };
+        }
+    }
+    for &v in c.remainder() {
         let a = v.abs();
         nan |= a.is_nan();
-        m = m.max(a);
+        m[0] = if a > m[0] { a } else { m[0] };
     }
-    if nan { f64::NAN } else { m }
+    let m01 = if m[0] > m[1] { m[0] } else { m[1] };
+    let m23 = if m[2] > m[3] { m[2] } else { m[3] };
+    if nan {
+        f64::NAN
+    } else if m01 > m23 {
+        m01
+    } else {
+        m23
+    }
 }
 
 /// Euclidean norm.
-#[inline]
+#[inline(always)]
 pub(crate) fn nrm2(x: &[f64]) -> f64 {
     dot(x, x).sqrt()
 }
 
 /// `y += A x` for `A` `rows x cols`.
-#[inline]
+#[inline(always)]
 pub(crate) fn gemv_n(a: &[f64], lda: usize, rows: usize, cols: usize, x: &[f64], y: &mut [f64]) {
     let y = &mut y[..rows];
     for j in 0..cols {
@@ -65,7 +83,7 @@ pub(crate) fn gemv_n(a: &[f64], lda: usize, rows: usize, cols: usize, x: &[f64],
 }
 
 /// `y += A' x` for `A` `rows x cols` (so `y` has `cols` entries).
-#[inline]
+#[inline(always)]
 pub(crate) fn gemv_t(a: &[f64], lda: usize, rows: usize, cols: usize, x: &[f64], y: &mut [f64]) {
     let x = &x[..rows];
     for j in 0..cols {
@@ -75,7 +93,7 @@ pub(crate) fn gemv_t(a: &[f64], lda: usize, rows: usize, cols: usize, x: &[f64],
 
 /// `y += A x` for `A` with `cols = lo.len()` columns, column `j` zero
 /// outside rows `lo[j]..hi[j]`.
-#[inline]
+#[inline(always)]
 pub(crate) fn gemv_n_ranged(
     a: &[f64],
     lda: usize,
@@ -93,7 +111,7 @@ pub(crate) fn gemv_n_ranged(
 }
 
 /// `y += A' x` for `A` as in [`gemv_n_ranged`].
-#[inline]
+#[inline(always)]
 pub(crate) fn gemv_t_ranged(
     a: &[f64],
     lda: usize,
@@ -111,6 +129,7 @@ pub(crate) fn gemv_t_ranged(
 
 /// Lower triangle of `C += A'A` for `A` as in [`gemv_n_ranged`]: each dot
 /// product runs over the rows where both columns can be nonzero.
+#[inline(always)]
 pub(crate) fn syrk_lower_t_ranged(
     a: &[f64],
     lda: usize,
@@ -131,6 +150,7 @@ pub(crate) fn syrk_lower_t_ranged(
 }
 
 /// Lower triangle of `C += A'A` for `A` `rows x cols` (`C` is `cols x cols`).
+#[inline(always)]
 pub(crate) fn syrk_lower_t(
     a: &[f64],
     lda: usize,
@@ -161,6 +181,7 @@ pub(crate) enum CholError {
 /// `a` (the strict upper triangle is not read and not written). Pivots
 /// below `floor` (near-singular or indefinite by round-off) are replaced
 /// by `floor` — dynamic regularization; returns how many were.
+#[inline(always)]
 pub(crate) fn cholesky(a: &mut [f64], lda: usize, n: usize, floor: f64) -> Result<u32, CholError> {
     cholesky_scaled(a, lda, n, 0.0, floor)
 }
@@ -171,6 +192,7 @@ pub(crate) fn cholesky(a: &mut [f64], lda: usize, n: usize, floor: f64) -> Resul
 /// entries are huge (interior-point weights `z_i / s_i` of active bounds
 /// grow like 1 / gap) it overrides every well-conditioned pivot of the
 /// other columns, and the factor is then wrong by O(1).
+#[inline(always)]
 pub(crate) fn cholesky_scaled(
     a: &mut [f64],
     lda: usize,
@@ -208,7 +230,26 @@ pub(crate) fn cholesky_scaled(
     Ok(bumped)
 }
 
+/// Every entry finite? Vectorized: `x * 0` is NaN exactly for NaN and
+/// infinities, and the lanes are summed without short-circuit.
+#[inline(always)]
+pub(crate) fn all_finite(x: &[f64]) -> bool {
+    let mut acc = [0.0f64; 4];
+    let mut c = x.chunks_exact(4);
+    for ch in &mut c {
+        for k in 0..4 {
+            acc[k] += ch[k] * 0.0;
+        }
+    }
+    let mut t = 0.0;
+    for &v in c.remainder() {
+        t += v * 0.0;
+    }
+    (acc[0] + acc[1] + acc[2] + acc[3] + t) == 0.0
+}
+
 /// Solve `L x = b` in place (`L` lower, from [`cholesky`]).
+#[inline(always)]
 pub(crate) fn trsv_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
     for j in 0..n {
         let xj = b[j] / l[j + j * lda];
@@ -220,6 +261,7 @@ pub(crate) fn trsv_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
 }
 
 /// Solve `L' x = b` in place.
+#[inline(always)]
 pub(crate) fn trsv_lower_t(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
     for j in (0..n).rev() {
         let s = dot(&l[j + 1 + j * lda..n + j * lda], &b[j + 1..n]);
@@ -228,6 +270,7 @@ pub(crate) fn trsv_lower_t(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
 }
 
 /// Solve `L X = B` in place for the `n x k` matrix `B` (leading dim `ldb`).
+#[inline(always)]
 pub(crate) fn trsm_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64], ldb: usize, k: usize) {
     for c in 0..k {
         trsv_lower(l, lda, n, &mut b[c * ldb..c * ldb + n]);
@@ -237,6 +280,7 @@ pub(crate) fn trsm_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64], ldb: us
 /// In-place LU with partial pivoting of the `n x n` matrix `a`; `piv[k]`
 /// is the row swapped with row `k`. Returns the smallest pivot magnitude
 /// relative to the largest (0 when singular).
+#[inline(always)]
 pub(crate) fn lu(a: &mut [f64], lda: usize, n: usize, piv: &mut [usize]) -> Result<f64, CholError> {
     let mut pmin = f64::INFINITY;
     let mut pmax = 0.0f64;
@@ -285,6 +329,7 @@ pub(crate) fn lu(a: &mut [f64], lda: usize, n: usize, piv: &mut [usize]) -> Resu
 
 /// Solve `A x = b` in place with the factors from [`lu`]. Zero pivots give
 /// non-finite entries, which the caller detects.
+#[inline(always)]
 pub(crate) fn lu_solve(a: &[f64], lda: usize, n: usize, piv: &[usize], b: &mut [f64]) {
     for k in 0..n {
         b.swap(k, piv[k]);

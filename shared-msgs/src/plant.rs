@@ -22,6 +22,8 @@
 //! [sim]                      # only the sim-plant reads this table
 //! frame-rate-hz = 10000.0
 //! position-noise = 0.0       # std dev of the encoder's position noise, length units
+//! input-disturbance = 0.0    # std dev of a force-like disturbance added to each input, input units
+//! input-disturbance-correlation-s = 0.02
 //! ```
 //!
 //! Loading ([`PlantDescription::from_toml_str`], feature `std`) validates
@@ -126,6 +128,15 @@ pub struct SimSettings {
     pub noise_correlation_s: f64,
     /// Standard deviation of the edge timestamp jitter, ns.
     pub timestamp_jitter_ns: f64,
+    /// Standard deviation of a band-limited disturbance added to every input
+    /// after the amplifier clamp (input unit): the force ripple, cogging,
+    /// friction and cable forces a real stage feels, which no identified
+    /// model predicts. Independent per input; 0 (the default) turns it off.
+    pub input_disturbance: f64,
+    /// Correlation time of the input disturbance, seconds (a first-order
+    /// Gauss-Markov process held piecewise constant on a grid of an eighth
+    /// of it, so the zero-order-hold propagation stays exact).
+    pub input_disturbance_correlation_s: f64,
     /// Seed of every random source of the plant.
     pub seed: u64,
     /// Real-time mode: no valid command for this long drives the output to
@@ -142,6 +153,8 @@ impl Default for SimSettings {
             position_noise: 0.0,
             noise_correlation_s: 1.0e-4,
             timestamp_jitter_ns: 0.0,
+            input_disturbance: 0.0,
+            input_disturbance_correlation_s: 0.02,
             seed: 1,
             watchdog_ms: 50.0,
             initial_state: Vec::new(),
@@ -311,6 +324,22 @@ impl PlantDescription {
                 "a finite number >= 0",
             ));
         }
+        if !(s.input_disturbance.is_finite() && s.input_disturbance >= 0.0) {
+            return Err(invalid(
+                "sim.input-disturbance",
+                s.input_disturbance,
+                "a finite number >= 0 (input unit)",
+            ));
+        }
+        if !(s.input_disturbance_correlation_s.is_finite()
+            && (1.0e-5..=1.0e3).contains(&s.input_disturbance_correlation_s))
+        {
+            return Err(invalid(
+                "sim.input-disturbance-correlation-s",
+                s.input_disturbance_correlation_s,
+                "1e-5 to 1e3 seconds",
+            ));
+        }
         if !(s.watchdog_ms.is_finite() && s.watchdog_ms > 0.0) {
             return Err(invalid(
                 "sim.watchdog-ms",
@@ -401,6 +430,8 @@ mod file {
         position_noise: f64,
         noise_correlation_s: f64,
         timestamp_jitter_ns: f64,
+        input_disturbance: f64,
+        input_disturbance_correlation_s: f64,
         seed: u64,
         watchdog_ms: f64,
         initial_state: Vec<f64>,
@@ -414,6 +445,8 @@ mod file {
                 position_noise: d.position_noise,
                 noise_correlation_s: d.noise_correlation_s,
                 timestamp_jitter_ns: d.timestamp_jitter_ns,
+                input_disturbance: d.input_disturbance,
+                input_disturbance_correlation_s: d.input_disturbance_correlation_s,
                 seed: d.seed,
                 watchdog_ms: d.watchdog_ms,
                 initial_state: d.initial_state,
@@ -477,6 +510,8 @@ mod file {
                     position_noise: f.sim.position_noise,
                     noise_correlation_s: f.sim.noise_correlation_s,
                     timestamp_jitter_ns: f.sim.timestamp_jitter_ns,
+                    input_disturbance: f.sim.input_disturbance,
+                    input_disturbance_correlation_s: f.sim.input_disturbance_correlation_s,
                     seed: f.sim.seed,
                     watchdog_ms: f.sim.watchdog_ms,
                     initial_state: f.sim.initial_state,

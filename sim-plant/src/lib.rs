@@ -37,7 +37,8 @@
 //! Modules: [`rng`] (seeded xoshiro256++ and normal sampler), `dynamics`
 //! (power-of-two ZOH table, balancing, Taylor series of the outputs),
 //! `encoder` (the edge search, root finding and count convention), `noise`
-//! (band-limited position noise).
+//! (band-limited position noise, and the same process held piecewise
+//! constant as the optional input disturbance).
 //!
 //! Cost: a 100 us frame of the shipped presets takes a few microseconds
 //! (`cargo run --release -p sim-plant --example plant_cost` prints the
@@ -59,6 +60,10 @@ use dynamics::{Dynamics, DynamicsError, ORDER, output_series};
 use encoder::{AxisEncoder, Jitter, Segment, cell, third_derivative_bound};
 use noise::Noise;
 use rng::Rng;
+
+/// Random stream of the input disturbance (0 is the position noise, 1 to
+/// `MAX_AXES` the encoders' timestamp jitter).
+const DISTURBANCE_STREAM: u64 = 64;
 
 /// Why a [`Plant`] cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -98,6 +103,16 @@ pub enum PlantSimError {
 /// sequence of calls give bit-identical frames. The noise is a function of
 /// time alone (drawn on a grid, see the `noise` module); the jitter stream
 /// of an axis is drawn per reported edge.
+///
+/// With `sim.input-disturbance > 0` every input also carries a disturbance
+/// `d_j(t)` added after the amplifier clamp, `x' = A x + B (u + d)` (a force
+/// the amplifier does not command: ripple, cogging, friction, cables). It is
+/// a Gauss-Markov process of that standard deviation and correlation time
+/// `sim.input-disturbance-correlation-s`, held constant on a grid of an
+/// eighth of the correlation time (aligned to the time origin like the
+/// noise); propagation steps are cut at the grid points, so the
+/// zero-order-hold propagation and the edge times stay exact. It is a
+/// function of time alone, from its own random stream of `sim.seed`.
 #[derive(Debug)]
 pub struct Plant {
     dynamics: Dynamics,
@@ -110,6 +125,10 @@ pub struct Plant {
     u: DVector<f64>,
     t_ns: u64,
     noise: Option<Noise>,
+    /// Input disturbance, held per grid interval (see the type docs).
+    disturbance: Option<Noise>,
+    /// `u + d`: what the dynamics see.
+    u_eff: DVector<f64>,
     enc: [AxisEncoder; MAX_AXES],
     // Work buffers, sized in `new`, so `advance_to` does not allocate.
     xdot: DVector<f64>,
@@ -146,6 +165,15 @@ impl Plant {
         let s = &desc.sim;
         let noise = (s.position_noise > 0.0)
             .then(|| Noise::new(s.seed, p, s.position_noise, s.noise_correlation_s));
+        let disturbance = (s.input_disturbance > 0.0).then(|| {
+            Noise::with_stream(
+                s.seed,
+                DISTURBANCE_STREAM,
+                m,
+                s.input_disturbance,
+                s.input_disturbance_correlation_s,
+            )
+        });
         let enc = core::array::from_fn(|i| {
             let jitter = (s.timestamp_jitter_ns > 0.0).then(|| Jitter {
                 rng: Rng::new(s.seed, 1 + i as u64),
@@ -164,6 +192,8 @@ impl Plant {
             u: DVector::zeros(m),
             t_ns: 0,
             noise,
+            disturbance,
+            u_eff: DVector::zeros(m),
             enc,
             xdot: DVector::zeros(n),
             x_end: DVector::zeros(n),
@@ -172,6 +202,7 @@ impl Plant {
             cz: DVector::zeros(p),
             coef: [[0.0; ORDER + 1]; MAX_AXES],
         };
+        plant.update_effective_input();
         for i in 0..p {
             plant.enc[i].count = cell(plant.measured_counts(i));
         }
@@ -192,6 +223,9 @@ impl Plant {
         if let Some(noise) = &mut self.noise {
             noise.rebase(t_ns);
         }
+        if let Some(d) = &mut self.disturbance {
+            d.rebase(t_ns);
+        }
         for e in &mut self.enc {
             e.last_t_ns = t_ns;
         }
@@ -211,6 +245,23 @@ impl Plant {
                 0.0
             };
         }
+        self.update_effective_input();
+    }
+
+    /// `u_eff = u + d` with the disturbance of the current grid interval.
+    fn update_effective_input(&mut self) {
+        for j in 0..self.m {
+            self.u_eff[j] = self.u[j] + self.disturbance.as_ref().map_or(0.0, |d| d.held(j));
+        }
+    }
+
+    /// The input disturbance acting now, per input (zero when
+    /// `sim.input-disturbance` is 0 and beyond the plant's inputs).
+    pub fn input_disturbance(&self) -> [f64; MAX_AXES] {
+        core::array::from_fn(|j| match &self.disturbance {
+            Some(d) if j < self.m => d.held(j),
+            _ => 0.0,
+        })
     }
 
     /// The held input, after clamping.
@@ -239,7 +290,21 @@ impl Plant {
         }
         let max_chunk = self.max_piece_ns();
         while self.t_ns < t_ns {
-            self.chunk((t_ns - self.t_ns).min(max_chunk));
+            // The disturbance is constant up to its next grid point.
+            let grid = self.disturbance.as_ref().map_or(u64::MAX, |d| d.next_t);
+            let to_grid = grid.saturating_sub(self.t_ns).max(1);
+            self.chunk((t_ns - self.t_ns).min(max_chunk).min(to_grid));
+            if self.t_ns >= grid
+                && let Some(d) = &mut self.disturbance
+            {
+                d.advance();
+                self.update_effective_input();
+                // A `D` feedthrough moves the output with the new value at once.
+                for i in 0..self.p {
+                    let f = self.measured_counts(i);
+                    self.enc[i].jump(f, self.t_ns);
+                }
+            }
         }
         for i in 0..self.p {
             let a = &mut frame.axes[i];
@@ -257,9 +322,9 @@ impl Plant {
     fn chunk(&mut self, len_ns: u64) {
         let len_s = len_ns as f64 * 1e-9;
         let dy = &self.dynamics;
-        // x' = A x + B u at the chunk start.
+        // x' = A x + B (u + d) at the chunk start.
         self.xdot.gemv(1.0, &dy.a, &self.x, 0.0);
-        self.xdot.gemv(1.0, &dy.b, &self.u, 1.0);
+        self.xdot.gemv(1.0, &dy.b, &self.u_eff, 1.0);
         output_series(
             dy,
             &self.xdot,
@@ -282,7 +347,7 @@ impl Plant {
         for k in dy.pieces(len_ns) {
             let (phi, gamma) = dy.piece(k);
             self.z.gemv(1.0, phi, &self.x_end, 0.0);
-            self.z.gemv(1.0, gamma, &self.u, 1.0);
+            self.z.gemv(1.0, gamma, &self.u_eff, 1.0);
             core::mem::swap(&mut self.z, &mut self.x_end);
         }
         let mut y_end = [0.0; MAX_AXES];
@@ -348,7 +413,7 @@ impl Plant {
             y += c[(i, j)] * x[j];
         }
         for j in 0..self.m {
-            y += d[(i, j)] * self.u[j];
+            y += d[(i, j)] * self.u_eff[j];
         }
         y
     }
@@ -365,8 +430,9 @@ impl Plant {
     }
 
     /// True state and outputs at [`Plant::time_ns`]: `x`, `y = C x + D u`
-    /// (noise-free, unquantised), `v = C (A x + B u)`, `u`, and `n_states`,
-    /// `n_axes`. The header and `command_seq` are the caller's.
+    /// (noise-free, unquantised), `v = C (A x + B u)`, the commanded `u`, and
+    /// `n_states`, `n_axes` (`u + d` in `y` and `v` when an input
+    /// disturbance is configured; `u` stays the command). The header and `command_seq` are the caller's.
     pub fn truth(&self, out: &mut PlantTruth) {
         out.n_states = self.n as u32;
         out.n_axes = self.p.max(self.m) as u32;
@@ -386,7 +452,7 @@ impl Plant {
                     xd += dy.a[(j, l)] * self.x[l];
                 }
                 for l in 0..self.m {
-                    xd += dy.b[(j, l)] * self.u[l];
+                    xd += dy.b[(j, l)] * self.u_eff[l];
                 }
                 v += dy.c[(i, j)] * xd;
             }

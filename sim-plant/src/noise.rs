@@ -14,6 +14,12 @@
 //! at mid-interval, 0.94 sigma^2 for `h = tau_c / 8`). Grid values are drawn
 //! in grid order from one stream, so the noise is a function of time alone,
 //! not of how the run is cut into steps.
+//!
+//! The same process, held piecewise constant instead of interpolated
+//! ([`Noise::held`]), is the plant's input disturbance
+//! (`sim.input-disturbance`): constant over each grid interval, so the
+//! plant's zero-order-hold propagation stays exact if it cuts its steps at
+//! the grid points.
 
 use crate::rng::Rng;
 use shared_msgs::MAX_AXES;
@@ -41,10 +47,16 @@ pub(crate) struct Noise {
 impl Noise {
     /// Stationary start at time 0; values in length units.
     pub fn new(seed: u64, p: usize, sigma: f64, tau_c: f64) -> Self {
+        Self::with_stream(seed, 0, p, sigma, tau_c)
+    }
+
+    /// As [`Noise::new`], drawing from random stream `stream` of the seed
+    /// (each noise source of the plant has its own stream).
+    pub fn with_stream(seed: u64, stream: u64, p: usize, sigma: f64, tau_c: f64) -> Self {
         let h_ns = ((tau_c * 1e9 / 8.0).round() as u64).max(MIN_GRID_NS);
         let rho = (-(h_ns as f64) * 1e-9 / tau_c).exp();
         let mut n = Self {
-            rng: Rng::new(seed, 0),
+            rng: Rng::new(seed, stream),
             p,
             h_ns,
             rho,
@@ -80,6 +92,13 @@ impl Noise {
         self.prev_t = self.next_t;
         self.next_t = self.next_t.saturating_add(self.h_ns);
         self.draw_next();
+    }
+
+    /// The value of channel `i` held over the current grid interval
+    /// `[prev_t, next_t)` (the piecewise-constant form).
+    #[inline]
+    pub fn held(&self, i: usize) -> f64 {
+        self.prev[i]
     }
 
     /// Noise of axis `i` at `t_ns` in `[prev_t, next_t]`. Exact grid values

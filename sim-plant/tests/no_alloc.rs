@@ -43,9 +43,17 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn frame_loop_allocates_nothing() {
-    for name in ["maps", "pilm", "pilm-coarse"] {
+    // The last case adds an input disturbance (its grid splits the steps).
+    for (name, disturbance) in [
+        ("maps", 0.0),
+        ("pilm", 0.0),
+        ("pilm-coarse", 0.0),
+        ("pilm-coarse", 0.01),
+    ] {
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../config/{name}.toml"));
-        let desc = PlantDescription::from_file(&path).unwrap();
+        let mut desc = PlantDescription::from_file(&path).unwrap();
+        desc.sim.input_disturbance = disturbance;
+        desc.sim.input_disturbance_correlation_s = 1e-3;
         let mut plant = Plant::new(&desc).unwrap();
         let (_, m, _) = plant.dims();
         let mut frame = EncoderFrame::default();

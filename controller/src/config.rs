@@ -27,6 +27,8 @@
 //! lissajous = [1, 2]        # frequency ratios of the axes for "lissajous"
 //! max-input-fraction = 0.5  # the path's steady-state input stays below this share of each limit
 //!
+//! [feedback]
+//! decoupling = "none"       # or "translation-rotation" (two motors, two encoders: axes = mean, half difference)
 //! [[feedback.axis]]         # one per plant output; axis i reads output i and drives input i
 //! kp = 1.0e5
 //! ki = 2.0e6
@@ -246,8 +248,12 @@ impl Default for DemoPathConfig {
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct FeedbackConfig {
-    /// `[[feedback.axis]]`, one per plant output.
+    /// `[[feedback.axis]]`, one per plant output (per control axis with a
+    /// decoupling).
     pub axis: Vec<PidGains>,
+    /// `decoupling = "none" | "translation-rotation"`: how the control axes
+    /// map to outputs and inputs (`crate::feedback::Decoupling`).
+    pub decoupling: crate::feedback::Decoupling,
 }
 
 /// `[telemetry]`.

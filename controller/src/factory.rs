@@ -152,7 +152,8 @@ pub fn build_governor(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, Confi
     }
 }
 
-/// The feedback law: one PID per plant output, output `i` driving input `i`.
+/// The feedback law: one PID per plant output, output `i` driving input `i`,
+/// or per control axis through `feedback.decoupling`.
 pub fn build_feedback(ctx: &BuildContext<'_>) -> Result<Pid, ConfigError> {
     let (_, m, p) = ctx.plant.dims();
     let axes = &ctx.config.feedback.axis;
@@ -167,7 +168,20 @@ pub fn build_feedback(ctx: &BuildContext<'_>) -> Result<Pid, ConfigError> {
             ),
         ));
     }
-    Ok(Pid::new(axes, ctx.period_s))
+    let decoupling = ctx.config.feedback.decoupling;
+    if let Some(need) = decoupling.required_axes()
+        && p != need
+    {
+        return Err(invalid(
+            "feedback.decoupling",
+            format!("{decoupling:?}"),
+            format!(
+                "a plant with {need} outputs and {need} inputs (plant {:?} has {p}); or \"none\"",
+                ctx.plant.name
+            ),
+        ));
+    }
+    Ok(Pid::new(axes, ctx.period_s).with_decoupling(decoupling))
 }
 
 #[cfg(test)]
@@ -234,5 +248,17 @@ mod tests {
         };
         let e = build_feedback(&ctx).unwrap_err().to_string();
         assert!(e.contains("feedback.axis") && e.contains("2 tables"), "{e}");
+        c.feedback.axis.pop();
+        c.feedback.decoupling = crate::feedback::Decoupling::TranslationRotation;
+        let ctx = BuildContext {
+            config: &c,
+            plant: &p,
+            period_s: 1e-3,
+        };
+        let e = build_feedback(&ctx).unwrap_err().to_string();
+        assert!(
+            e.contains("feedback.decoupling") && e.contains("2 outputs"),
+            "{e}"
+        );
     }
 }

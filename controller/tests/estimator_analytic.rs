@@ -334,7 +334,7 @@ fn factory_errors_name_what_is_wrong() {
         .err()
         .unwrap()
         .to_string();
-    assert!(e.contains("7 states") && e.contains("supported"), "{e}");
+    assert!(e.contains("8 estimator states") && e.contains("supported"), "{e}");
     let cfg = EstimatorConfig {
         triggers: Some(9),
         ..EstimatorConfig::default()

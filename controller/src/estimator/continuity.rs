@@ -46,7 +46,7 @@
 use nalgebra::{SMatrix, SVector};
 use shared_msgs::plant::PlantDescription;
 
-use super::event_based::coarse_observe;
+use super::event_based::{CoarseGain, coarse_observe, coarse_project, coarse_truncate};
 use super::model::{FilterState, MAX_TAYLOR_ORDER, Model, edge_position, for_each_edge};
 use super::{EdgeBatch, Estimate, Estimator, EstimatorError, status};
 
@@ -60,6 +60,25 @@ pub const MAX_ORDER: usize = 3;
 /// are zero with `R = 1`, so they change nothing.
 const ROWS: usize = 1 + MAX_ORDER + MAX_TRIGGERS - 1;
 
+/// What `R` of the constraint rows other than the edge itself is (eq. 2.8).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ContinuityR {
+    /// `(continuity_sigma * resolution)^2` on the continuity rows and the
+    /// edge's `R` on the multi-trigger rows; all zero makes every row exact
+    /// (eq. 2.7 with `R = 0`).
+    Fixed,
+    /// Each row as uncertain as what it constrains. A continuity row of
+    /// order `k` fixes the anchor's `k`-th derivative to what the estimate
+    /// said there, which was known to `C A^k P_anchor A'^k C'` (the
+    /// covariance the estimate had at the anchor): that is its `R`. A
+    /// multi-trigger row asks the back-propagated trajectory to pass through
+    /// an edge `tau` ago, which the model can do only up to the process noise
+    /// over `tau`: `R = edge R + C e^(-A tau) (Q tau) e^(-A' tau) C'`. The
+    /// fixed `continuity_sigma` terms are added on top.
+    Covariance,
+}
+
 /// Settings of a continuity-constrained estimator.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContinuitySettings {
@@ -71,18 +90,33 @@ pub struct ContinuitySettings {
     pub triggers: usize,
     /// Order `l` of the Taylor series of eq. 2.5.
     pub taylor_order: usize,
-    /// Standard deviation of an edge row (sqrt R), counts. 0 enforces it.
+    /// Standard deviation of an edge row (sqrt R), counts, added in
+    /// quadrature to `edge_noise`. Both 0 enforce it exactly.
     pub edge_sigma: f64,
+    /// Standard deviation of an edge's position in the length unit: the
+    /// encoder's interpolation noise and the timestamp jitter times the
+    /// speed (a datasheet figure, independent of the resolution).
+    pub edge_noise: f64,
     /// Standard deviation of the continuity rows (sqrt R of eq. 2.8):
     /// position in counts, velocity in counts/s, acceleration in counts/s^2.
     pub continuity_sigma: [f64; MAX_ORDER],
+    /// What `R` of the continuity rows is.
+    pub continuity_r: ContinuityR,
     /// Run the coarse observer of section 2.3 at every tick.
     pub coarse_observer: bool,
+    /// Its gain `L`.
+    pub coarse_gain: CoarseGain,
+    /// Disturbance states per input when the model has them (see
+    /// [`Model::with_disturbance_order`]): 1 or 2.
+    pub disturbance_order: usize,
     /// Random-walk intensity of the input-disturbance states (input unit per
     /// sqrt(s)); the process noise that makes the covariance `M` grow.
     pub disturbance_sigma: f64,
     /// White input noise intensity (input unit times sqrt(s)).
     pub input_noise_sigma: f64,
+    /// Relative uncertainty of the model's input gain (0.05: 5 %); see
+    /// [`FilterState::set_gain_uncertainty`].
+    pub gain_uncertainty: f64,
     /// Leaving the measured band by this many counts is divergence.
     pub divergence_counts: f64,
     /// An anchor closer than this to the edge is replaced by the one before
@@ -99,72 +133,82 @@ impl Default for ContinuitySettings {
 }
 
 impl ContinuitySettings {
-    /// Common values; `order`, `triggers` and `R` set by the named presets.
+    /// Common values; `order` and `triggers` set by the named presets.
+    /// Every value has a physical reason (the `pilm` stage of
+    /// config/pilm.toml, inputs in volts, 38 m/s^2 per volt; the same
+    /// reasons are written out in config/controller-pilm-subcount.toml),
+    /// none is tuned per speed:
     ///
-    /// The noise intensities are in the plant's input unit and were chosen
-    /// for the `pilm` preset (volts, 38 m/s^2 per volt): a disturbance random
-    /// walk of 1 mV/sqrt(s) and white input noise of 0.1 mV sqrt(s). Edges are
-    /// trusted to 0.05 counts: exact in time, but the encoder noise makes
-    /// them chatter at a level, and `R = 0` would read a chatter pair as a
-    /// hard stop. Set them per plant in the `[estimator]` config.
+    /// * `edge_noise` 1.2 nm: the heads' 1 nm interpolation noise and 10 ns
+    ///   of timestamp jitter at up to 64 mm/s (0.64 nm), in quadrature;
+    /// * `disturbance_sigma` 0.05 V/sqrt(s): a force disturbance of 0.2 N rms
+    ///   per motor (0.005 V) with a 20 ms correlation time has increments of
+    ///   a random walk of intensity `sigma sqrt(2 / tau)`;
+    /// * `gain_uncertainty` 5 %: mass and force constants identified to a few
+    ///   per cent;
+    /// * `input_noise_sigma` 0.1 mV sqrt(s): the amplifier's noise;
+    /// * `continuity_r` [`ContinuityR::Covariance`]: eq. 2.8's `R` as the
+    ///   uncertainty of what each row constrains, no free constant;
+    /// * `coarse_gain` [`CoarseGain::Truncation`]: the band of the measured
+    ///   count used as the measurement it is;
+    /// * `taylor_order` 4: the local truncation error of eq. 2.5 over a 1 ms
+    ///   step is below 1e-3 counts at 64 um/ms even if the 60 Hz yaw mode
+    ///   carried the whole motion; orders 3 to 6 give the same RMS errors to
+    ///   three digits in `tools experiment subcount`.
     const BASE: Self = Self {
         order: 2,
         triggers: 1,
         taylor_order: 4,
-        edge_sigma: 0.05,
+        edge_sigma: 0.0,
+        edge_noise: 1.2e-9,
         continuity_sigma: [0.0; MAX_ORDER],
+        continuity_r: ContinuityR::Covariance,
         coarse_observer: true,
-        disturbance_sigma: 1e-3,
+        coarse_gain: CoarseGain::Truncation,
+        disturbance_order: 1,
+        disturbance_sigma: 0.05,
         input_noise_sigma: 1e-4,
+        gain_uncertainty: 0.05,
         divergence_counts: 8.0,
         min_anchor_s: 50e-6,
         max_step_s: 1e-3,
     };
 
-    /// Continuity rows relaxed by eq. 2.8: position at the anchor within
-    /// 0.05 counts, velocity within 100 counts/s. With `R = 0` the order-2
-    /// rows leave a position-velocity-disturbance axis no freedom but the
-    /// acceleration over `[t_i, t_e]`, which turns every velocity error into
-    /// an acceleration of twice its size and oscillates (table 2.3 in
-    /// `tools experiment subcount` shows it); the relaxed rows keep the
-    /// continuity preference without that stiffness.
-    const RELAXED: [f64; MAX_ORDER] = [0.05, 100.0, 0.0];
-
-    /// `continuity_pos`: order 1, one trigger, relaxed continuity.
+    /// `continuity_pos`: order 1, one trigger.
     pub const fn pos() -> Self {
         Self {
             order: 1,
-            continuity_sigma: Self::RELAXED,
             ..Self::BASE
         }
     }
 
-    /// `continuity_pos_vel`: order 2, one trigger, relaxed continuity.
+    /// `continuity_pos_vel`: order 2, one trigger.
     pub const fn pos_vel() -> Self {
         Self {
             order: 2,
-            continuity_sigma: Self::RELAXED,
             ..Self::BASE
         }
     }
 
-    /// `continuity_pos_vel_r3`: order 2 over three triggers (eq. 2.6). Three
-    /// edge rows and two continuity rows over-determine the correction, so
-    /// `R` must be non-zero (eq. 2.8).
+    /// `continuity_pos_vel_r3`: order 2 over three triggers (eq. 2.6).
     pub const fn pos_vel_r3() -> Self {
         Self {
             order: 2,
             triggers: 3,
-            continuity_sigma: Self::RELAXED,
             ..Self::BASE
         }
     }
 
-    /// Order `order` with one trigger and `R = 0` on every row: table 2.3.
+    /// Order `order` with one trigger and `R = 0` on every row (eq. 2.7 as
+    /// printed): table 2.3. With `R = 0` a continuity row treats the
+    /// estimate at the anchor as exact; see `tools experiment subcount` for
+    /// what that does.
     pub const fn with_order(order: usize) -> Self {
         Self {
             order,
             edge_sigma: 0.0,
+            edge_noise: 0.0,
+            continuity_r: ContinuityR::Fixed,
             ..Self::BASE
         }
     }
@@ -188,6 +232,13 @@ impl ContinuitySettings {
             return bad("taylor-order", self.taylor_order.to_string(), "1 to 16");
         }
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        if !nonneg(self.edge_noise) {
+            return bad(
+                "edge-noise",
+                self.edge_noise.to_string(),
+                "a finite number >= 0 (length unit)",
+            );
+        }
         if !nonneg(self.edge_sigma) {
             return bad(
                 "edge-sigma",
@@ -202,6 +253,13 @@ impl ContinuitySettings {
                 "three finite numbers >= 0 (counts, counts/s, counts/s^2)",
             );
         }
+        if !(1..=2).contains(&self.disturbance_order) {
+            return bad(
+                "disturbance-order",
+                self.disturbance_order.to_string(),
+                "1 or 2 disturbance states per input",
+            );
+        }
         if !nonneg(self.disturbance_sigma) {
             return bad(
                 "disturbance-sigma",
@@ -214,6 +272,13 @@ impl ContinuitySettings {
                 "input-noise-sigma",
                 self.input_noise_sigma.to_string(),
                 "a finite number >= 0",
+            );
+        }
+        if !(self.gain_uncertainty.is_finite() && (0.0..=1.0).contains(&self.gain_uncertainty)) {
+            return bad(
+                "gain-uncertainty",
+                self.gain_uncertainty.to_string(),
+                "0 to 1 (relative)",
             );
         }
         if !(self.divergence_counts.is_finite() && self.divergence_counts >= 1.0) {
@@ -264,6 +329,8 @@ pub struct Continuity<const N: usize, const M: usize, const P: usize> {
     last_count: [i64; P],
     /// Newest anchor first.
     anchors: [Shadow<N>; 2],
+    /// The covariance each anchor had at its time.
+    anchor_p: [SMatrix<f64, N, N>; 2],
     past: [heapless::Deque<PastEdge<N>, { MAX_TRIGGERS - 1 }>; P],
     status: u32,
     divergences: u64,
@@ -279,21 +346,28 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
         settings: ContinuitySettings,
     ) -> Result<Self, EstimatorError> {
         settings.validate()?;
-        let model = Model::<N, M, P>::from_description(desc, disturbance)?;
-        let f = FilterState::new(
+        let order = if disturbance {
+            settings.disturbance_order
+        } else {
+            0
+        };
+        let model = Model::<N, M, P>::with_disturbance_order(desc, order)?;
+        let mut f = FilterState::new(
             model,
             settings.disturbance_sigma,
             settings.input_noise_sigma,
             settings.taylor_order,
             settings.max_step_s,
         );
-        let x = f.x;
+        f.set_gain_uncertainty(settings.gain_uncertainty);
+        let (x, p0) = (f.x, f.p);
         Ok(Self {
             name,
             f,
             s: settings,
             last_count: [0; P],
             anchors: [Shadow { t_ns: 0, x }; 2],
+            anchor_p: [p0; 2],
             past: core::array::from_fn(|_| heapless::Deque::new()),
             status: 0,
             divergences: 0,
@@ -319,6 +393,7 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
     fn restart(&mut self, t_ns: u64) {
         self.f.restart(t_ns, &self.last_count);
         self.anchors = [Shadow { t_ns, x: self.f.x }; 2];
+        self.anchor_p = [self.f.p; 2];
         for q in &mut self.past {
             q.clear();
         }
@@ -358,12 +433,14 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
         // Row 0, eq. 2.4: C x^ = y at the edge.
         ae.set_row(0, &cj);
         resid[0] = y_e - (cj * x)[0];
-        r[0] = (self.s.edge_sigma * res).powi(2);
+        r[0] = (self.s.edge_sigma * res).powi(2) + self.s.edge_noise.powi(2);
         let mut k = 1;
         // Continuity rows at the newest anchor far enough back.
         let min_ns = (self.s.min_anchor_s * 1e9) as u64;
-        let anchor = self.anchors.iter().find(|a| t_ns >= a.t_ns + min_ns);
-        if let (true, Some(a)) = (self.s.order > 0, anchor) {
+        let anchor = (0..2).find(|&i| t_ns >= self.anchors[i].t_ns + min_ns);
+        if let (true, Some(ai)) = (self.s.order > 0, anchor) {
+            let a = &self.anchors[ai];
+            let pa = &self.anchor_p[ai];
             let tau = (t_ns - a.t_ns) as f64 * 1e-9;
             // sum_j A^j (-tau)^j / j!
             let back = model.transition(-tau, l);
@@ -376,6 +453,10 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
                 ae.set_row(k, &row);
                 resid[k] = -(row * diff)[0];
                 r[k] = (self.s.continuity_sigma[ord] * res).powi(2);
+                if self.s.continuity_r == ContinuityR::Covariance {
+                    // The uncertainty the estimate itself had at the anchor.
+                    r[k] += (ca * pa * ca.transpose())[0];
+                }
                 k += 1;
                 ca *= model.a;
             }
@@ -386,7 +467,10 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
             let row = cj * model.transition(-tau, l);
             ae.set_row(k, &row);
             resid[k] = e.y - e.y_hat - (row * (x - e.shadow.x))[0];
-            r[k] = (self.s.edge_sigma * res).powi(2);
+            r[k] = r[0];
+            if self.s.continuity_r == ContinuityR::Covariance {
+                r[k] += (row * self.f.q_c * row.transpose())[0] * tau;
+            }
             k += 1;
         }
         if !self.f.correct(&ae, &resid, &r) {
@@ -405,6 +489,8 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
     /// The newest anchor becomes the current time and state.
     fn push_anchor(&mut self) {
         self.anchors[1] = self.anchors[0];
+        self.anchor_p[1] = self.anchor_p[0];
+        self.anchor_p[0] = self.f.p;
         self.anchors[0] = Shadow {
             t_ns: self.f.t_ns,
             x: self.f.x,
@@ -470,9 +556,15 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Continuity<N,
             self.last_count[j] = batch.counts[j];
         }
         self.advance(t_ns);
-        if self.s.coarse_observer && coarse_observe(&self.f.model, &mut self.f.x, &self.last_count)
-        {
-            self.status |= status::COARSE_OBSERVER;
+        if self.s.coarse_observer {
+            let acted = match self.s.coarse_gain {
+                CoarseGain::Position => coarse_observe(&self.f.model, &mut self.f.x, &self.last_count),
+                CoarseGain::Covariance => coarse_project(&mut self.f, &self.last_count),
+                CoarseGain::Truncation => coarse_truncate(&mut self.f, &self.last_count),
+            };
+            if acted {
+                self.status |= status::COARSE_OBSERVER;
+            }
         }
         self.check_divergence();
         self.push_anchor();
@@ -481,6 +573,6 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Continuity<N,
     }
 
     fn apply_input(&mut self, t_ns: u64, u: &[f64]) {
-        self.f.inputs.push(t_ns, u, self.f.t_ns);
+        self.f.push_input(t_ns, u);
     }
 }

@@ -18,7 +18,7 @@ use shared_msgs::plant::PlantDescription;
 
 use super::EstimatorError;
 use super::continuity::{Continuity, ContinuitySettings};
-use super::model::{Model, band};
+use super::model::{FilterState, Model, band};
 
 /// Settings of `event_based`: eq. 2.4 at each edge, coarse observer on.
 pub const fn settings() -> ContinuitySettings {
@@ -34,6 +34,196 @@ pub fn new<const N: usize, const M: usize, const P: usize>(
     disturbance: bool,
 ) -> Result<Continuity<N, M, P>, EstimatorError> {
     Continuity::new("event_based", desc, disturbance, settings())
+}
+
+/// How the coarse observer of section 2.3 corrects an estimate that left
+/// the measured band (`coarse-gain` in the config).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CoarseGain {
+    /// `L = C'(C C')^-1`: move the position states only ([`coarse_observe`]).
+    Position,
+    /// `L = M C'(C M C')^-1`: the least-covariance correction that puts the
+    /// outputs on the band edges ([`coarse_project`]), so "no edge yet"
+    /// corrects velocity and disturbance too.
+    Covariance,
+    /// Every tick, the measured band as the measurement it is: the
+    /// Gaussian prior of each output truncated to its band, moments matched
+    /// ([`coarse_truncate`]). Acts as [`CoarseGain::Covariance`] when the
+    /// prediction has left the band, and also when it is inside but
+    /// uncertain enough for the band to tell something.
+    Truncation,
+}
+
+/// Mean and variance of a standard normal truncated to `[alpha, beta]`,
+/// or `None` when the interval lies so far in a tail (beyond 7 standard
+/// deviations) that the moments are not representable.
+fn truncated_normal(alpha: f64, beta: f64) -> Option<(f64, f64)> {
+    if alpha > 7.0 || beta < -7.0 || beta <= alpha {
+        return None;
+    }
+    let pdf = |z: f64| {
+        if z.is_finite() {
+            (-0.5 * z * z).exp() * core::f64::consts::FRAC_1_SQRT_2 * 0.5 * core::f64::consts::FRAC_2_SQRT_PI
+        } else {
+            0.0
+        }
+    };
+    // Tail probabilities from the side where they are small, for accuracy.
+    let z = if alpha > 0.0 {
+        upper_tail(alpha) - upper_tail(beta)
+    } else if beta < 0.0 {
+        upper_tail(-beta) - upper_tail(-alpha)
+    } else {
+        1.0 - upper_tail(-alpha) - upper_tail(beta)
+    };
+    if z <= 0.0 {
+        return None;
+    }
+    let (pa, pb) = (pdf(alpha), pdf(beta));
+    let apa = if alpha.is_finite() { alpha * pa } else { 0.0 };
+    let bpb = if beta.is_finite() { beta * pb } else { 0.0 };
+    let mean = (pa - pb) / z;
+    let var = 1.0 + (apa - bpb) / z - mean * mean;
+    (var.is_finite() && mean.is_finite()).then_some((mean, var.clamp(0.0, 1.0)))
+}
+
+/// `P(Z > z)` for a standard normal, by the complementary error function of
+/// Numerical Recipes (`erfcc`, Chebyshev fit, relative error below 1.2e-7).
+fn upper_tail(z: f64) -> f64 {
+    if z == f64::INFINITY {
+        return 0.0;
+    }
+    if z == f64::NEG_INFINITY {
+        return 1.0;
+    }
+    let x = z * core::f64::consts::FRAC_1_SQRT_2;
+    let t = 1.0 / (1.0 + 0.5 * x.abs());
+    let poly = -x * x - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let erfc = t * poly.exp();
+    0.5 * if x >= 0.0 { erfc } else { 2.0 - erfc }
+}
+
+/// The coarse observer with the truncation gain: for each encoder, the
+/// Gaussian prior of its output `N(C_i x, C_i M C_i')` truncated to the band
+/// of its count, and the state and covariance moved to the truncated
+/// moments (density truncation, the Gaussian approximation of a quantized
+/// measurement):
+///
+/// ```text
+/// s^2 = C_i M C_i',  K = M C_i' / s^2
+/// x^ = x- + K (mu' - C_i x-),   M^ = M - K C_i M (1 - s'^2 / s^2)
+/// ```
+///
+/// with `mu'`, `s'^2` the mean and variance of the truncated distribution.
+/// An output far outside its band (the tail beyond 7 standard deviations)
+/// is projected onto the band edge instead ([`coarse_project`]). True if it
+/// moved the estimate by more than a millionth of a count.
+pub fn coarse_truncate<const N: usize, const M: usize, const P: usize>(
+    f: &mut FilterState<N, M, P>,
+    counts: &[i64; P],
+) -> bool {
+    let mut acted = false;
+    let mut far = false;
+    for i in 0..P {
+        let c: nalgebra::SMatrix<f64, 1, N> = f.model.c.row(i).into_owned();
+        let mu = (c * f.x)[0];
+        let pc = f.p * c.transpose();
+        let s2 = (c * pc)[0];
+        let res = f.model.resolution[i];
+        let (lo, hi) = band(counts[i], res);
+        if !(s2.is_finite() && s2 > 0.0) {
+            far |= mu < lo || mu > hi;
+            continue;
+        }
+        let s = s2.sqrt();
+        let Some((m, v)) = truncated_normal((lo - mu) / s, (hi - mu) / s) else {
+            far = true;
+            continue;
+        };
+        let shift = s * m;
+        if shift.abs() > 1e-6 * res {
+            acted = true;
+        }
+        f.x.axpy(shift / s2, &pc, 1.0);
+        f.p -= pc * pc.transpose() * ((1.0 - v) / s2);
+    }
+    f.p = (f.p + f.p.transpose()) * 0.5;
+    if far {
+        acted |= coarse_project(f, counts);
+    }
+    acted
+}
+
+/// The coarse observer with the covariance gain: for the encoders whose
+/// predicted output lies outside the band of its count (the active set
+/// `a`), the correction of least error covariance that puts them on the
+/// nearest band edge,
+///
+/// ```text
+/// x^ = x- + M C_a' (C_a M C_a')^-1 (y_a - C_a x-)
+/// ```
+///
+/// the projection of the estimate onto the measured band in the metric of
+/// `M` (the estimate-projection form of a constrained Kalman filter, and
+/// eq. 2.7's "minimum covariance subject to the measurement" with the band
+/// edge as the measurement). `M` is left as it is: the band says where the
+/// output is not, not a new measurement of where it is. Reaching the band
+/// edge `dt` after an exact edge moves the velocity by about the excess over
+/// `dt`, through the position-velocity correlation `M` has built up since.
+/// A final [`coarse_observe`] pass guarantees every output is in its band
+/// (the projection of one encoder can push another out). True if it acted.
+pub fn coarse_project<const N: usize, const M: usize, const P: usize>(
+    f: &mut FilterState<N, M, P>,
+    counts: &[i64; P],
+) -> bool {
+    let y = f.outputs();
+    let mut innovation = SVector::<f64, P>::zeros();
+    let mut active = [false; P];
+    for i in 0..P {
+        let (lo, hi) = band(counts[i], f.model.resolution[i]);
+        innovation[i] = y[i].clamp(lo, hi) - y[i];
+        active[i] = innovation[i] != 0.0;
+    }
+    if !active.iter().any(|a| *a) {
+        return false;
+    }
+    // Inactive rows of C are zero and their block of S the identity, so they
+    // change nothing.
+    let mut c = f.model.c;
+    for i in 0..P {
+        if !active[i] {
+            c.row_mut(i).fill(0.0);
+        }
+    }
+    let pc = f.p * c.transpose();
+    let mut s = c * pc;
+    for i in 0..P {
+        if !active[i] {
+            s[(i, i)] = 1.0;
+        }
+    }
+    let moved = match s.cholesky() {
+        Some(ch) => {
+            let lambda = ch.solve(&innovation);
+            let dx = pc * lambda;
+            if dx.iter().all(|v| v.is_finite()) {
+                f.x += dx;
+                true
+            } else {
+                false
+            }
+        }
+        None => false,
+    };
+    coarse_observe(&f.model, &mut f.x, counts) || moved
 }
 
 /// Section 2.3's coarse observer at a tick: for every encoder whose predicted

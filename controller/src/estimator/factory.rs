@@ -96,8 +96,11 @@ impl EstimatorKind {
 pub struct EstimatorConfig {
     /// Which estimator is the feedback source.
     pub kind: EstimatorKind,
-    /// Augment the model with one integrating input disturbance per input.
+    /// Augment the model with input-disturbance states.
     pub disturbance: bool,
+    /// Disturbance states per input with `disturbance`: 1 (an integrating
+    /// disturbance, the default) or 2 (its rate too).
+    pub disturbance_order: Option<usize>,
     /// Continuity order (0 to 3).
     pub order: Option<usize>,
     /// Triggers `r` of eq. 2.6 (1 to 4).
@@ -106,14 +109,23 @@ pub struct EstimatorConfig {
     pub taylor_order: Option<usize>,
     /// sqrt R of the edge rows, counts.
     pub edge_sigma: Option<f64>,
+    /// Edge position noise, length unit.
+    pub edge_noise: Option<f64>,
     /// sqrt R of the continuity rows: counts, counts/s, counts/s^2.
     pub continuity_sigma: Option<[f64; MAX_ORDER]>,
+    /// What R of the continuity rows is.
+    pub continuity_r: Option<super::continuity::ContinuityR>,
     /// Coarse observer of section 2.3 on or off.
     pub coarse_observer: Option<bool>,
+    /// Its gain: `"position"` or `"covariance"`.
+    pub coarse_gain: Option<super::event_based::CoarseGain>,
     /// Random-walk intensity of the disturbance states.
     pub disturbance_sigma: Option<f64>,
     /// White input noise intensity.
     pub input_noise_sigma: Option<f64>,
+    /// Relative uncertainty of the model's input gain.
+    pub gain_uncertainty: Option<f64>,
+
     /// Divergence threshold, counts outside the measured band.
     pub divergence_counts: Option<f64>,
 }
@@ -123,14 +135,19 @@ impl Default for EstimatorConfig {
         Self {
             kind: EstimatorKind::ContinuityPosVel,
             disturbance: true,
+            disturbance_order: None,
             order: None,
             triggers: None,
             taylor_order: None,
             edge_sigma: None,
+            edge_noise: None,
             continuity_sigma: None,
+            continuity_r: None,
             coarse_observer: None,
+            coarse_gain: None,
             disturbance_sigma: None,
             input_noise_sigma: None,
+            gain_uncertainty: None,
             divergence_counts: None,
         }
     }
@@ -155,11 +172,17 @@ impl EstimatorConfig {
         s.triggers = self.triggers.unwrap_or(s.triggers);
         s.taylor_order = self.taylor_order.unwrap_or(s.taylor_order);
         s.edge_sigma = self.edge_sigma.unwrap_or(s.edge_sigma);
+        s.edge_noise = self.edge_noise.unwrap_or(s.edge_noise);
         s.continuity_sigma = self.continuity_sigma.unwrap_or(s.continuity_sigma);
         s.coarse_observer = self.coarse_observer.unwrap_or(s.coarse_observer);
+        s.continuity_r = self.continuity_r.unwrap_or(s.continuity_r);
+        s.coarse_gain = self.coarse_gain.unwrap_or(s.coarse_gain);
         s.disturbance_sigma = self.disturbance_sigma.unwrap_or(s.disturbance_sigma);
         s.input_noise_sigma = self.input_noise_sigma.unwrap_or(s.input_noise_sigma);
+        s.gain_uncertainty = self.gain_uncertainty.unwrap_or(s.gain_uncertainty);
         s.divergence_counts = self.divergence_counts.unwrap_or(s.divergence_counts);
+        s.disturbance_order = self.disturbance_order.unwrap_or(s.disturbance_order);
+
         s.validate()?;
         Ok(Some(s))
     }
@@ -169,6 +192,9 @@ impl EstimatorConfig {
         let mut k = KalmanSettings::default();
         k.disturbance_sigma = self.disturbance_sigma.unwrap_or(k.disturbance_sigma);
         k.input_noise_sigma = self.input_noise_sigma.unwrap_or(k.input_noise_sigma);
+        k.gain_uncertainty = self.gain_uncertainty.unwrap_or(k.gain_uncertainty);
+        k.disturbance_order = self.disturbance_order.unwrap_or(k.disturbance_order);
+
         k.validate()?;
         Ok(k)
     }
@@ -181,9 +207,9 @@ impl EstimatorConfig {
     }
 }
 
-/// Plant sizes (states, inputs, outputs) that have an instantiation, for the
-/// plant states before any disturbance augmentation.
-pub const SUPPORTED: &str = "(states, inputs, outputs) = (1..=4, 1, 1), (2, 2, 2), (4, 2, 2), (6, 2, 2), (8, 2, 2), (3, 3, 3), (6, 3, 3)";
+/// Sizes (estimator states = plant states + disturbance states, inputs,
+/// outputs) that have an instantiation.
+pub const SUPPORTED: &str = "(estimator states, inputs, outputs) = (1..=6, 1, 1), (2, 4, 6, 8, 10 or 12, 2, 2), (3, 6 or 9, 3, 3)";
 
 /// Build the estimator `config` selects for `desc`, sized for its dimensions.
 pub fn build(
@@ -198,7 +224,12 @@ pub fn build(
         _ => {}
     }
     let (n, m, p) = desc.dims();
-    let ne = if config.disturbance { n + m } else { n };
+    let order = if config.disturbance {
+        config.disturbance_order.unwrap_or(1)
+    } else {
+        0
+    };
+    let ne = n + order * m;
     let cont = config.continuity_settings()?;
     let kal = config.kalman_settings()?;
     let name = config.kind.name();
@@ -211,7 +242,7 @@ pub fn build(
                     None => Box::new(Kalman::<$N, $M, $P>::new(desc, dist, kal)?),
                 }),)*
                 _ => Err(EstimatorError::Unsupported {
-                    states: n,
+                    states: ne,
                     inputs: m,
                     outputs: p,
                     supported: SUPPORTED,
@@ -219,18 +250,20 @@ pub fn build(
             }
         };
     }
-    // Estimator states N = plant states (+ inputs with `disturbance`).
+    // Estimator states N = plant states + disturbance order x inputs.
     dispatch!(
         (1, 1, 1),
         (2, 1, 1),
         (3, 1, 1),
         (4, 1, 1),
         (5, 1, 1),
+        (6, 1, 1),
         (2, 2, 2),
         (4, 2, 2),
         (6, 2, 2),
         (8, 2, 2),
         (10, 2, 2),
+        (12, 2, 2),
         (3, 3, 3),
         (6, 3, 3),
         (9, 3, 3),

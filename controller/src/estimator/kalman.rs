@@ -22,6 +22,11 @@ pub struct KalmanSettings {
     pub disturbance_sigma: f64,
     /// White input noise intensity (input unit times sqrt(s)).
     pub input_noise_sigma: f64,
+    /// Relative uncertainty of the model's input gain.
+    pub gain_uncertainty: f64,
+    /// Disturbance states per input when the model has them (1 or 2).
+    pub disturbance_order: usize,
+
     /// Measurement standard deviation in counts; `sqrt(1/12)` is pure
     /// quantization.
     pub measurement_sigma: f64,
@@ -30,10 +35,13 @@ pub struct KalmanSettings {
 impl Default for KalmanSettings {
     fn default() -> Self {
         Self {
-            // As the continuity estimators' (pilm, volts).
-            disturbance_sigma: 1e-3,
+            // As the continuity estimators' (pilm, volts; see
+            // `ContinuitySettings`).
+            disturbance_sigma: 0.05,
             input_noise_sigma: 1e-4,
-            measurement_sigma: (1.0f64 / 12.0).sqrt(),
+            gain_uncertainty: 0.05,
+            disturbance_order: 1,
+                measurement_sigma: (1.0f64 / 12.0).sqrt(),
         }
     }
 }
@@ -44,6 +52,7 @@ impl KalmanSettings {
         for (key, v) in [
             ("disturbance-sigma", self.disturbance_sigma),
             ("input-noise-sigma", self.input_noise_sigma),
+            ("gain-uncertainty", self.gain_uncertainty),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(EstimatorError::Setting {
@@ -84,17 +93,30 @@ impl<const N: usize, const M: usize, const P: usize> Kalman<N, M, P> {
         settings: KalmanSettings,
     ) -> Result<Self, EstimatorError> {
         settings.validate()?;
-        let model = Model::<N, M, P>::from_description(desc, disturbance)?;
+        if !(1..=2).contains(&settings.disturbance_order) {
+            return Err(EstimatorError::Setting {
+                key: "disturbance-order",
+                value: settings.disturbance_order.to_string(),
+                allowed: "1 or 2 disturbance states per input",
+            });
+        }
+        let order = if disturbance {
+            settings.disturbance_order
+        } else {
+            0
+        };
+        let model = Model::<N, M, P>::with_disturbance_order(desc, order)?;
         let r = model
             .resolution
             .map(|q| (settings.measurement_sigma * q).powi(2));
-        let f = FilterState::new(
+        let mut f = FilterState::new(
             model,
             settings.disturbance_sigma,
             settings.input_noise_sigma,
             EXACT_ORDER,
             1e-3,
         );
+        f.set_gain_uncertainty(settings.gain_uncertainty);
         Ok(Self {
             f,
             r,
@@ -146,6 +168,6 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Kalman<N, M, 
     }
 
     fn apply_input(&mut self, t_ns: u64, u: &[f64]) {
-        self.f.inputs.push(t_ns, u, self.f.t_ns);
+        self.f.push_input(t_ns, u);
     }
 }

@@ -69,10 +69,10 @@ pub enum EstimatorError {
     },
     /// No instantiation exists for the plant's dimensions.
     #[error(
-        "no estimator is compiled for a plant with {states} states, {inputs} inputs, {outputs} outputs; supported: {supported}"
+        "no estimator is compiled for {states} estimator states (plant plus disturbance states), {inputs} inputs, {outputs} outputs; supported: {supported}"
     )]
     Unsupported {
-        /// Plant states.
+        /// Estimator states (plant plus disturbance states).
         states: usize,
         /// Plant inputs.
         inputs: usize,

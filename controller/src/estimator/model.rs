@@ -28,6 +28,9 @@ use shared_msgs::plant::PlantDescription;
 
 use super::EstimatorError;
 
+/// Most disturbance states per input.
+pub const MAX_DISTURBANCE_ORDER: usize = 2;
+
 /// Highest Taylor order accepted for eq. 2.5.
 pub const MAX_TAYLOR_ORDER: usize = 16;
 
@@ -78,6 +81,9 @@ pub struct Model<const N: usize, const M: usize, const P: usize> {
     pub resolution: SVector<f64, P>,
     /// Plant states; states `n_plant..N` are input disturbances.
     pub n_plant: usize,
+    /// Disturbance states per input: 0, 1 (`d' = w`) or 2 (`d'' = w`);
+    /// `d_j` is state `n_plant + j`, `d_j'` state `n_plant + M + j`.
+    pub disturbance_order: usize,
     /// Infinity norm of `A`, for choosing sub-steps.
     a_norm: f64,
 }
@@ -89,8 +95,25 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
         desc: &PlantDescription,
         disturbance: bool,
     ) -> Result<Self, EstimatorError> {
+        Self::with_disturbance_order(desc, usize::from(disturbance))
+    }
+
+    /// The model with `order` disturbance states per input: 0 none, 1 an
+    /// integrating disturbance (`d' = w`), 2 a doubly integrating one
+    /// (`d'' = w`, a disturbance whose rate is a state too).
+    pub fn with_disturbance_order(
+        desc: &PlantDescription,
+        order: usize,
+    ) -> Result<Self, EstimatorError> {
+        if order > MAX_DISTURBANCE_ORDER {
+            return Err(EstimatorError::Setting {
+                key: "disturbance-order",
+                value: order.to_string(),
+                allowed: "0, 1 or 2",
+            });
+        }
         let (n, m, p) = desc.dims();
-        let ne = if disturbance { n + m } else { n };
+        let ne = n + order * m;
         if ne != N || m != M || p != P {
             return Err(EstimatorError::Size {
                 states: ne,
@@ -112,9 +135,15 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
         copy(&desc.model.a, &mut a, 0, 0);
         copy(&desc.model.b, &mut b, 0, 0);
         copy(&desc.model.c, &mut c, 0, 0);
-        if disturbance {
+        if order >= 1 {
             // x' = A x + B (u + d): the disturbance columns of A are B.
             copy(&desc.model.b, &mut a, 0, n);
+        }
+        if order == 2 {
+            // d' = e (the disturbance rate), e' = w.
+            for j in 0..m {
+                a[(n + j, n + m + j)] = 1.0;
+            }
         }
         let cct = c * c.transpose();
         let cct_inv = cct.try_inverse().ok_or(EstimatorError::Setting {
@@ -136,6 +165,7 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
             c_pinv,
             resolution,
             n_plant: n,
+            disturbance_order: order,
             a_norm,
         })
     }
@@ -231,6 +261,9 @@ pub struct FilterState<const N: usize, const M: usize, const P: usize> {
     pub p: SMatrix<f64, N, N>,
     /// Continuous process-noise intensity `Q`.
     pub q_c: SMatrix<f64, N, N>,
+    /// Relative uncertainty `eps` of the model's input gain (see
+    /// [`FilterState::set_gain_uncertainty`]).
+    pub gain_uncertainty: f64,
     /// Covariance at a (re)start.
     pub p0: SMatrix<f64, N, N>,
     /// Time of `x`, ns.
@@ -257,8 +290,12 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
         max_step_s: f64,
     ) -> Self {
         let mut q_c = SMatrix::<f64, N, N>::zeros();
-        for i in model.n_plant..N {
-            q_c[(i, i)] = disturbance_sigma.powi(2);
+        // The random walk drives the highest disturbance state.
+        if model.disturbance_order > 0 {
+            let first = model.n_plant + (model.disturbance_order - 1) * M;
+            for i in first..(first + M).min(N) {
+                q_c[(i, i)] = disturbance_sigma.powi(2);
+            }
         }
         q_c += model.b * model.b.transpose() * input_noise_sigma.powi(2);
         let mut r_q = SMatrix::<f64, P, P>::zeros();
@@ -276,11 +313,54 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
             x: SVector::zeros(),
             p: p0,
             q_c,
+            gain_uncertainty: 0.0,
             p0,
             t_ns: 0,
             inputs: InputSchedule::default(),
             taylor_order,
             max_step_s,
+        }
+    }
+
+    /// A relative uncertainty `eps` of the model's input gain (mass and force
+    /// constants are identified to a few per cent). The true drive is then
+    /// `(1 + eps) B u`: an input disturbance `d = eps u` that changes
+    /// whenever the input does. So at every input change `du` the variance
+    /// of disturbance state `j` grows by `(eps du_j)^2`: after the large
+    /// input steps of a reversal the edges correct the disturbance quickly
+    /// (and the extrapolation through the turning point, where no edge
+    /// comes, uses the learned gain), at constant speed nothing changes.
+    /// Needs the disturbance states (without them it has no effect).
+    pub fn set_gain_uncertainty(&mut self, eps: f64) {
+        self.gain_uncertainty = eps;
+    }
+
+    /// Announce that `u` holds from `t_ns` on ([`InputSchedule::push`]),
+    /// growing the disturbance covariance by the gain uncertainty when it
+    /// takes effect at once.
+    pub fn push_input(&mut self, t_ns: u64, u: &[f64]) {
+        let before = *self.inputs.now();
+        self.inputs.push(t_ns, u, self.t_ns);
+        let after = *self.inputs.now();
+        self.input_changed(&before, &after);
+    }
+
+    /// Apply the oldest pending input change, with the covariance growth of
+    /// [`FilterState::push_input`].
+    fn advance_input(&mut self) {
+        let before = *self.inputs.now();
+        self.inputs.advance();
+        let after = *self.inputs.now();
+        self.input_changed(&before, &after);
+    }
+
+    fn input_changed(&mut self, before: &SVector<f64, M>, after: &SVector<f64, M>) {
+        if self.gain_uncertainty == 0.0 || self.model.disturbance_order == 0 {
+            return;
+        }
+        for j in 0..M {
+            let k = self.model.n_plant + j;
+            self.p[(k, k)] += (self.gain_uncertainty * (after[j] - before[j])).powi(2);
         }
     }
 
@@ -339,7 +419,7 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
                         }
                         self.t_ns = tc;
                     }
-                    self.inputs.advance();
+                    self.advance_input();
                 }
                 None => {
                     let ok = self.propagate((t_ns - self.t_ns) as f64 * 1e-9, &mut also);

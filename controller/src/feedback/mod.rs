@@ -7,4 +7,4 @@
 
 pub mod pid;
 
-pub use pid::{Pid, PidGains};
+pub use pid::{Decoupling, Pid, PidGains};

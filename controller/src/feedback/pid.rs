@@ -23,10 +23,55 @@
 //!
 //! block-diagonal over the axes (axis `i` reads output `i` and drives input
 //! `i`).
+//!
+//! **Decoupling** ([`Decoupling`], `[feedback] decoupling`): on a stage
+//! driven by two parallel motors with an encoder at each (PILM, dissertation
+//! section 2.6, table 2.2) the PID acts on translational and rotational
+//! control axes instead: `e_T = (e_1 + e_2)/2`, `e_R = (e_1 - e_2)/2`, and
+//! the axis commands are added and subtracted, `u_1 = v_T + v_R`,
+//! `u_2 = v_T - v_R`. The law is then `u = T_u PID(T_e e)` with constant
+//! `T_e`, `T_u`, and [`Pid::state_space`] includes them (`Bc T_e`,
+//! `T_u Cc`, `T_u Dc T_e`).
 
 use nalgebra::DMatrix;
 use serde::Deserialize;
 use shared_msgs::MAX_AXES;
+
+/// How the PID's control axes map to the plant's outputs and inputs
+/// (`[feedback] decoupling`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Decoupling {
+    /// Control axis `i` reads output `i` and drives input `i`.
+    #[default]
+    None,
+    /// Two outputs and two inputs: axis 0 is translation (the mean of the
+    /// two errors), axis 1 rotation (their half difference); the commands
+    /// are `u_1 = v_T + v_R`, `u_2 = v_T - v_R` (see the module docs).
+    TranslationRotation,
+}
+
+impl Decoupling {
+    /// Outputs and inputs the mode needs (`None`: any).
+    pub fn required_axes(self) -> Option<usize> {
+        match self {
+            Self::None => None,
+            Self::TranslationRotation => Some(2),
+        }
+    }
+
+    /// `(T_e, T_u)` for `n` axes: control-axis errors `T_e e`, plant inputs
+    /// `T_u v`.
+    pub fn matrices(self, n: usize) -> (DMatrix<f64>, DMatrix<f64>) {
+        match self {
+            Self::None => (DMatrix::identity(n, n), DMatrix::identity(n, n)),
+            Self::TranslationRotation => (
+                DMatrix::from_row_slice(2, 2, &[0.5, 0.5, 0.5, -0.5]),
+                DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, -1.0]),
+            ),
+        }
+    }
+}
 
 /// Gains of one axis, as in `[[feedback.axis]]` of the controller config.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
@@ -106,6 +151,7 @@ pub struct Pid {
     axes: [Axis; MAX_AXES],
     n: usize,
     period_s: f64,
+    decoupling: Decoupling,
 }
 
 impl Pid {
@@ -137,7 +183,27 @@ impl Pid {
             axes,
             n: gains.len(),
             period_s,
+            decoupling: Decoupling::None,
         }
+    }
+
+    /// The same law on decoupled control axes (the gains given to
+    /// [`Pid::new`] are then per control axis: translation, rotation).
+    ///
+    /// # Panics
+    /// If the mode needs another number of axes (the config loader refuses
+    /// that first).
+    pub fn with_decoupling(mut self, decoupling: Decoupling) -> Self {
+        if let Some(n) = decoupling.required_axes() {
+            assert_eq!(self.n, n, "{decoupling:?} needs {n} axes");
+        }
+        self.decoupling = decoupling;
+        self
+    }
+
+    /// The decoupling in use.
+    pub fn decoupling(&self) -> Decoupling {
+        self.decoupling
     }
 
     /// Axes.
@@ -154,9 +220,25 @@ impl Pid {
         }
     }
 
-    /// One tick: `u[i]` from `e[i]` for each axis.
+    /// One tick: the inputs `u` from the output errors `e` (per axis, or
+    /// through the decoupling).
     #[inline]
     pub fn step(&mut self, e: &[f64], u: &mut [f64]) {
+        match self.decoupling {
+            Decoupling::None => self.step_axes(e, u),
+            Decoupling::TranslationRotation => {
+                let ea = [0.5 * (e[0] + e[1]), 0.5 * (e[0] - e[1])];
+                let mut v = [0.0; 2];
+                self.step_axes(&ea, &mut v);
+                u[0] = v[0] + v[1];
+                u[1] = v[0] - v[1];
+            }
+        }
+    }
+
+    /// The PID of each control axis.
+    #[inline]
+    fn step_axes(&mut self, e: &[f64], u: &mut [f64]) {
         let t = self.period_s;
         for ((ax, &e), u) in self.axes[..self.n].iter_mut().zip(e).zip(u.iter_mut()) {
             ax.i = (ax.i + t * e).clamp(-ax.i_max, ax.i_max);
@@ -167,8 +249,9 @@ impl Pid {
     }
 
     /// `(Ac, Bc, Cc, Dc)` of the law while no integrator clamp is active,
-    /// state ordered `[i, d, e_prev]` per axis (see the module docs).
-    /// Dimensions: `3n x 3n`, `3n x n`, `n x 3n`, `n x n`.
+    /// state ordered `[i, d, e_prev]` per control axis (see the module
+    /// docs), from the output errors to the plant inputs (the decoupling
+    /// included). Dimensions: `3n x 3n`, `3n x n`, `n x 3n`, `n x n`.
     #[allow(non_snake_case)]
     pub fn state_space(&self) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
         let n = self.n;
@@ -189,6 +272,10 @@ impl Pid {
             Cc[(k, s + 1)] = ax.a;
             Cc[(k, s + 2)] = -ax.b;
             Dc[(k, k)] = ax.kp + ax.ki * t + ax.b;
+        }
+        if self.decoupling != Decoupling::None {
+            let (te, tu) = self.decoupling.matrices(n);
+            return (Ac, Bc * &te, &tu * Cc, &tu * Dc * te);
         }
         (Ac, Bc, Cc, Dc)
     }
@@ -248,6 +335,54 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    #[allow(non_snake_case)]
+    fn decoupled_axes_act_on_translation_and_rotation() {
+        let g = gains();
+        let mut pid = Pid::new(&g, 1e-3).with_decoupling(Decoupling::TranslationRotation);
+        let mut t = Pid::new(&g[..1], 1e-3);
+        let mut r = Pid::new(&g[1..], 1e-3);
+        let (Ac, Bc, Cc, Dc) = pid.state_space();
+        let mut x = DVector::<f64>::zeros(6);
+        let (mut u, mut vt, mut vr) = ([0.0; 2], [0.0], [0.0]);
+        for k in 0..300 {
+            let e = [(0.01 * k as f64).sin(), 0.2 * (0.03 * k as f64).cos()];
+            pid.step(&e, &mut u);
+            // The same law by hand: mean and half difference in, sum and
+            // difference out.
+            t.step(&[0.5 * (e[0] + e[1])], &mut vt);
+            r.step(&[0.5 * (e[0] - e[1])], &mut vr);
+            assert!((u[0] - (vt[0] + vr[0])).abs() < 1e-12, "tick {k}");
+            assert!((u[1] - (vt[0] - vr[0])).abs() < 1e-12, "tick {k}");
+            // And the state space includes the decoupling.
+            let ev = DVector::from_column_slice(&e);
+            let u_ss = &Cc * &x + &Dc * &ev;
+            x = &Ac * &x + &Bc * &ev;
+            assert!((u[0] - u_ss[0]).abs() < 1e-12 && (u[1] - u_ss[1]).abs() < 1e-12);
+        }
+        // A pure translation error drives both motors alike; a pure
+        // rotation error drives them in opposition.
+        let mut p = Pid::new(
+            &[
+                PidGains {
+                    kp: 2.0,
+                    ..Default::default()
+                },
+                PidGains {
+                    kp: 0.5,
+                    ..Default::default()
+                },
+            ],
+            1e-3,
+        )
+        .with_decoupling(Decoupling::TranslationRotation);
+        p.step(&[1.0, 1.0], &mut u);
+        assert_eq!(u, [2.0, 2.0]);
+        p.step(&[1.0, -1.0], &mut u);
+        assert_eq!(u, [0.5, -0.5]);
+        assert_eq!(Decoupling::TranslationRotation.required_axes(), Some(2));
     }
 
     #[test]

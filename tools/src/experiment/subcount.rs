@@ -27,9 +27,13 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use controller::config::{ConfigError, ConfigFileError, ControllerConfig};
 use controller::estimator::{
     EdgeBatch, Estimate, Estimator, EstimatorConfig, EstimatorError, EstimatorKind, build, status,
 };
+use controller::factory::{BuildContext, build_feedback};
+use controller::estimator::continuity::ContinuityR;
+use controller::feedback::{Decoupling, Pid};
 use serde::Serialize;
 use shared_msgs::plant::{PlantDescription, PlantFileError};
 use shared_msgs::{EncoderFrame, MAX_AXES, PlantTruth};
@@ -41,6 +45,15 @@ use crate::plot::{Figure, PlotError, save_grid};
 pub const SPEEDS_UM_PER_MS: [f64; 8] = [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0];
 /// Speeds of the short (CI) form.
 pub const SHORT_SPEEDS_UM_PER_MS: [f64; 2] = [2.0, 32.0];
+/// Triangle periods of each run of the full form (the short form runs
+/// one): 4 s, two hundred correlation times of the stage's disturbance.
+pub const FULL_PERIODS: u64 = 20;
+/// Ticks at the start of every run left out of every metric: each estimator
+/// starts from the count at rest while the triangle starts at full ramp
+/// speed, and that start-up transient (one tick of up to a tenth of a count
+/// at 64 um/ms) is not what the comparison is about. The metrics cover the
+/// whole triangle periods after it.
+pub const WARMUP_TICKS: usize = 20;
 /// Duration of one ramp, s.
 pub const RAMP_S: f64 = 0.1;
 /// Control period, ns (1 kHz, section 2.6).
@@ -80,10 +93,28 @@ pub const BASELINES: [EstimatorKind; 5] = [
 /// Command line of `tools experiment subcount`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct SubcountArgs {
-    /// Plant description (TOML, the documented format). Default: the
-    /// `pilm-coarse` preset (5 um quantization).
+    /// The plant model the estimators (and the controller) use (TOML, the
+    /// documented plant format). Default: the `pilm-coarse` preset (5 um
+    /// quantization).
     #[arg(long)]
     pub plant: Option<PathBuf>,
+    /// The stage the sim-plant emulates, when it differs from the model (a
+    /// real stage is never its identified model). Same dimensions and
+    /// encoders as `--plant`. Default: `config/pilm-coarse-stage.toml` (the
+    /// PILM stage as built, with model errors and an input disturbance)
+    /// when `--plant` is not given, else the `--plant` file itself.
+    #[arg(long)]
+    pub stage: Option<PathBuf>,
+    /// The idealised world: the stage is exactly the model and has no
+    /// input disturbance (`--stage` is ignored, `sim.input-disturbance` is
+    /// set to 0).
+    #[arg(long)]
+    pub ideal: bool,
+    /// Controller configuration whose `[feedback]` (the table 2.2 PID) and
+    /// `[estimator.subcount]` settings the experiment uses. Default:
+    /// `config/controller-pilm-subcount.toml`.
+    #[arg(long)]
+    pub controller: Option<PathBuf>,
     /// Write the JSON summary here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -108,12 +139,33 @@ pub enum SubcountError {
     /// The plant file.
     #[error(transparent)]
     PlantFile(#[from] PlantFileError),
+    /// The controller configuration file.
+    #[error(transparent)]
+    ControllerFile(#[from] ConfigFileError),
+    /// The controller configuration does not fit the plant.
+    #[error("controller config {path}: {source}")]
+    Controller {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        source: ConfigError,
+    },
     /// The sim-plant refused the description.
     #[error("sim-plant: {0}")]
     Plant(#[from] PlantSimError),
     /// An estimator could not be built for this plant.
     #[error("estimator: {0}")]
     Estimator(#[from] EstimatorError),
+    /// The stage does not match the model's dimensions or encoders.
+    #[error("stage {stage} does not fit model {model}: {what}")]
+    Stage {
+        /// Stage name.
+        stage: String,
+        /// Model name.
+        model: String,
+        /// What differs.
+        what: String,
+    },
     /// The plant's shape does not suit the experiment.
     #[error("plant {name}: {what}")]
     Shape {
@@ -125,7 +177,7 @@ pub enum SubcountError {
     /// The closed loop left the stroke: the table 2.2 PID does not
     /// stabilise this plant with this feedback.
     #[error(
-        "plant {name}: closed loop on `{feedback}` unstable (tracking error {error_m:.3e} m at {t_s:.3} s); the experiment uses the table 2.2 PID (config/pilm.toml)"
+        "plant {name}: closed loop on `{feedback}` unstable (tracking error {error_m:.3e} m at {t_s:.3} s); the experiment uses the [feedback] of the controller config (table 2.2 PID, config/controller-pilm-subcount.toml)"
     )]
     Unstable {
         /// Plant name.
@@ -180,6 +232,24 @@ pub struct OrderRow {
     pub singular: u64,
 }
 
+/// Table 2.3 for one model structure.
+#[derive(Debug, Clone, Serialize)]
+pub struct OrderVariant {
+    /// `translational` (the SISO translational element, as the
+    /// dissertation's table) or `mimo` (the whole plant).
+    pub plant: String,
+    /// Disturbance states per input (0, 1 or 2).
+    pub disturbance_order: usize,
+    /// `R` of every row: `zero` (eq. 2.7 as printed, every row exact) or
+    /// `covariance` (eq. 2.8: the continuity rows weighted by the
+    /// uncertainty the estimate had at the anchor, the edge row exact).
+    pub r: &'static str,
+    /// Estimator states (plant plus disturbance).
+    pub states: usize,
+    /// Orders 1, 2, 3.
+    pub rows: Vec<OrderRow>,
+}
+
 /// Figures 2.13-2.14.
 #[derive(Debug, Clone, Serialize)]
 pub struct ClosedLoop {
@@ -231,11 +301,28 @@ pub struct Targets {
     pub closed_loop_ok: bool,
 }
 
+/// The emulated stage, as the report records it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Stage {
+    /// Its name.
+    pub name: String,
+    /// `--ideal`: the stage is the model, without disturbance.
+    pub ideal: bool,
+    /// Its dynamics are exactly the model's.
+    pub identical_model: bool,
+    /// `sim.input-disturbance`, input unit.
+    pub input_disturbance: f64,
+    /// `sim.input-disturbance-correlation-s`.
+    pub input_disturbance_correlation_s: f64,
+}
+
 /// The JSON summary (stable keys).
 #[derive(Debug, Clone, Serialize)]
 pub struct SubcountReport {
-    /// Plant name.
+    /// Name of the model the estimators use.
     pub plant: String,
+    /// The emulated stage.
+    pub stage: Stage,
     /// Coarse encoder resolution per output, m.
     pub resolution_m: Vec<f64>,
     /// Seed of the plant's noise and jitter.
@@ -246,8 +333,11 @@ pub struct SubcountReport {
     pub speeds_um_per_ms: Vec<f64>,
     /// Per estimator name.
     pub estimators: BTreeMap<String, Metrics>,
-    /// Table 2.3.
+    /// Table 2.3: orders 1 to 3 with `R = 0` on the translational element
+    /// with disturbance states (the first of `continuity_order_variants`).
     pub continuity_order: Vec<OrderRow>,
+    /// Table 2.3 for every model structure.
+    pub continuity_order_variants: Vec<OrderVariant>,
     /// Figures 2.13-2.14.
     pub closed_loop: ClosedLoop,
     /// Figures 2.15-2.16.
@@ -277,58 +367,101 @@ impl Triangle {
     }
 }
 
-/// Table 2.2 PID in the convention of config/pilm.toml (V/m, per-tick sum
-/// and difference), with its translational/rotational decoupling on a
-/// two-encoder plant and the translational gains on each axis otherwise.
+/// Everything a run needs besides its estimators: the model the estimators
+/// and the controller use, the stage the sim-plant emulates, and the
+/// controller configuration (its PID and estimator settings).
 #[derive(Clone, Debug)]
-struct Pid {
-    n: usize,
-    decouple: bool,
-    limit: [f64; MAX_AXES],
-    sum: [f64; MAX_AXES],
-    prev: [f64; MAX_AXES],
+pub struct Setup {
+    /// The identified model (estimators, PID checks).
+    pub model: PlantDescription,
+    /// The emulated stage.
+    pub stage: PlantDescription,
+    /// The controller configuration.
+    pub controller: ControllerConfig,
+    /// Where it came from, for errors.
+    pub controller_path: String,
 }
 
-/// (P, I, D): translational, rotational.
-const GAINS: [[f64; 3]; 2] = [[5.0e3, 1.0e2, 1.0e4], [1.0e3, 1.0e2, 1.0e2]];
+impl Setup {
+    /// The table 2.2 PID exactly as the daemon builds it from `[feedback]`.
+    fn pid(&self) -> Result<Pid, SubcountError> {
+        let ctx = BuildContext {
+            config: &self.controller,
+            plant: &self.model,
+            period_s: TICK_NS as f64 * 1e-9,
+        };
+        build_feedback(&ctx).map_err(|source| SubcountError::Controller {
+            path: self.controller_path.clone(),
+            source,
+        })
+    }
 
-impl Pid {
-    fn new(desc: &PlantDescription) -> Self {
-        let mut limit = [0.0; MAX_AXES];
-        for (i, inp) in desc.inputs.iter().enumerate() {
-            limit[i] = inp.limit;
-        }
-        Self {
-            n: desc.outputs.len(),
-            decouple: desc.outputs.len() == 2,
-            limit,
-            sum: [0.0; MAX_AXES],
-            prev: [0.0; MAX_AXES],
+    /// The estimator config of `kind` with the controller's
+    /// `[estimator.subcount]` settings (all but `order` and `triggers`,
+    /// which define the kinds), so every model-based estimator shares the
+    /// same noise model and Taylor order.
+    pub fn estimator(&self, kind: EstimatorKind) -> EstimatorConfig {
+        EstimatorConfig {
+            kind,
+            order: None,
+            triggers: None,
+            ..self.controller.estimator.subcount.clone()
         }
     }
 
-    fn step(&mut self, e: &[f64; MAX_AXES]) -> [f64; MAX_AXES] {
-        let mut ax = *e;
-        if self.decouple {
-            ax[0] = 0.5 * (e[0] + e[1]);
-            ax[1] = 0.5 * (e[0] - e[1]);
+    /// The translational element of a two-motor, two-encoder plant
+    /// (section 2.7's "simplified SISO simulation by using the translational
+    /// element of the MIMO plant"): both motors driven alike, `B_T = B 1`,
+    /// and the mean of the encoders measured, `C_T = (C_1 + C_2)/2`, for
+    /// model and stage, closed by the translational PID (control axis 0).
+    /// The yaw states stay in the model (the asymmetry couples them). A
+    /// one-axis plant is its own translational element; other shapes have
+    /// none.
+    pub fn translational_element(&self) -> Option<Self> {
+        let (_, m, p) = self.model.dims();
+        if m == 1 && p == 1 {
+            return Some(self.clone());
         }
-        let mut v = [0.0; MAX_AXES];
-        for j in 0..self.n {
-            let g = GAINS[usize::from(self.decouple && j == 1)];
-            self.sum[j] += ax[j];
-            v[j] = g[0] * ax[j] + g[1] * self.sum[j] + g[2] * (ax[j] - self.prev[j]);
-            self.prev[j] = ax[j];
+        if m != 2 || p != 2 || self.controller.feedback.decoupling != Decoupling::TranslationRotation
+        {
+            return None;
         }
-        let mut u = v;
-        if self.decouple {
-            u[0] = v[0] + v[1];
-            u[1] = v[0] - v[1];
+        let reduce = |d: &PlantDescription| {
+            let mut t = d.clone();
+            let b = &d.model.b;
+            let n = d.model.n();
+            t.model.b = nalgebra::DMatrix::from_fn(n, 1, |i, _| b[(i, 0)] + b[(i, 1)]);
+            t.model.c =
+                nalgebra::DMatrix::from_fn(1, n, |_, j| 0.5 * (d.model.c[(0, j)] + d.model.c[(1, j)]));
+            t.model.d = nalgebra::DMatrix::zeros(1, 1);
+            t.inputs.truncate(1);
+            t.inputs[0].name = "translation".into();
+            t.inputs[0].limit = d.inputs[0].limit.min(d.inputs[1].limit);
+            t.outputs.truncate(1);
+            t.outputs[0].name = "mean encoder".into();
+            t.name = format!("{} (translational element)", d.name);
+            t
+        };
+        let mut controller = self.controller.clone();
+        controller.feedback.decoupling = Decoupling::None;
+        controller.feedback.axis.truncate(1);
+        Some(Self {
+            model: reduce(&self.model),
+            stage: reduce(&self.stage),
+            controller,
+            controller_path: format!("{} (axis 0)", self.controller_path),
+        })
+    }
+
+    /// Both descriptions with every encoder at `resolution` m.
+    fn with_resolution(&self, resolution: f64) -> Self {
+        let mut s = self.clone();
+        for d in [&mut s.model, &mut s.stage] {
+            for o in &mut d.outputs {
+                o.resolution = resolution;
+            }
         }
-        for j in 0..self.n {
-            u[j] = u[j].clamp(-self.limit[j], self.limit[j]);
-        }
-        u
+        s
     }
 }
 
@@ -355,16 +488,18 @@ struct Trace {
     compute_ns: Vec<Vec<u64>>,
 }
 
-/// One lockstep run: plant, estimators, PID, `ticks` ticks.
+/// One lockstep run: the emulated stage, the estimators (on the model), the
+/// PID, `ticks` ticks.
 fn simulate(
-    desc: &PlantDescription,
+    setup: &Setup,
     ests: &mut [Box<dyn Estimator>],
     feedback: Feedback,
     tri: Triangle,
     ticks: u64,
 ) -> Result<Trace, SubcountError> {
+    let desc = &setup.model;
     let p = desc.outputs.len();
-    let mut plant = Plant::new(desc)?;
+    let mut plant = Plant::new(&setup.stage)?;
     let mut frame = EncoderFrame::default();
     let mut truth = PlantTruth::default();
     let mut batch = EdgeBatch {
@@ -379,7 +514,8 @@ fn simulate(
         e.reset(0, &counts[..p]);
         e.apply_input(0, &vec![0.0; desc.inputs.len()]);
     }
-    let mut pid = Pid::new(desc);
+    let mut pid = setup.pid()?;
+    let mut u = [0.0; MAX_AXES];
     let mut tr = Trace {
         est: vec![Vec::with_capacity(ticks as usize); ests.len()],
         divergences: vec![0; ests.len()],
@@ -439,7 +575,9 @@ fn simulate(
                 });
             }
         }
-        let u = pid.step(&err);
+        // The plant clamps to the input limits like the amplifier (and the
+        // daemon) does.
+        pid.step(&err[..p], &mut u[..p]);
         plant.set_input(&u[..desc.inputs.len()]);
         for e in ests.iter_mut() {
             e.apply_input(t_ns, plant.input());
@@ -490,7 +628,7 @@ fn corr(a: &[f64], b: &[f64]) -> f64 {
 /// and velocity (um/ms).
 fn flat(tr: &Trace, j: usize, p: usize) -> [Vec<f64>; 4] {
     let mut out: [Vec<f64>; 4] = Default::default();
-    for (k, e) in tr.est[j].iter().enumerate() {
+    for (k, e) in tr.est[j].iter().enumerate().skip(WARMUP_TICKS) {
         for i in 0..p {
             out[0].push(tr.y[k][i] * 1e6);
             out[1].push(e.position[i] * 1e6);
@@ -506,7 +644,64 @@ fn tracking_rms(tr: &Trace, p: usize) -> f64 {
         .y
         .iter()
         .zip(&tr.r)
+        .skip(WARMUP_TICKS)
         .flat_map(|(y, r)| (0..p).map(move |i| (r - y[i]) * 1e6)))
+}
+
+/// Table 2.3 on one setup: orders 1 to 3, one trigger, every row exact
+/// (`R = 0`, no relaxation), at [`ORDER_SPEED_UM_PER_MS`].
+fn continuity_order(
+    setup: &Setup,
+    plant: &str,
+    disturbance_order: usize,
+    r: ContinuityR,
+    ticks: u64,
+) -> Result<OrderVariant, SubcountError> {
+    let cfgs: Vec<EstimatorConfig> = (1..=3)
+        .map(|o| EstimatorConfig {
+            order: Some(o),
+            disturbance: disturbance_order > 0,
+            disturbance_order: Some(disturbance_order.max(1)),
+            edge_sigma: Some(0.0),
+            edge_noise: Some(0.0),
+            continuity_sigma: Some([0.0; 3]),
+            continuity_r: Some(r),
+            ..setup.estimator(EstimatorKind::ContinuityPosVel)
+        })
+        .collect();
+    let mut ests = build_all(&cfgs, &setup.model)?;
+    let tr = simulate(
+        setup,
+        &mut ests,
+        Feedback::Fine,
+        Triangle::at_speed(ORDER_SPEED_UM_PER_MS),
+        ticks,
+    )?;
+    let p = setup.model.outputs.len();
+    let res_um = setup.model.outputs[0].resolution * 1e6;
+    let rows = (0..3)
+        .map(|j| {
+            let [y, yh, _, _] = flat(&tr, j, p);
+            OrderRow {
+                order: j + 1,
+                pos_rms_counts: rms(y.iter().zip(&yh).map(|(a, b)| a - b)) / res_um,
+                diverged: tr.divergences[j] > 0,
+                divergences: tr.divergences[j],
+                singular: tr.singular[j],
+            }
+        })
+        .collect();
+    let (n, m, _) = setup.model.dims();
+    Ok(OrderVariant {
+        plant: plant.into(),
+        disturbance_order,
+        r: match r {
+            ContinuityR::Fixed => "zero",
+            ContinuityR::Covariance => "covariance",
+        },
+        states: n + disturbance_order * m,
+        rows,
+    })
 }
 
 fn build_all(
@@ -519,22 +714,74 @@ fn build_all(
         .collect()
 }
 
-fn load_plant(args: &SubcountArgs) -> Result<PlantDescription, SubcountError> {
-    let path = args.plant.clone().unwrap_or_else(|| {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/pilm-coarse.toml")
-    });
-    let mut desc = PlantDescription::from_file(&path)?;
-    if let Some(seed) = args.seed {
-        desc.sim.seed = seed;
+fn config_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config").join(name)
+}
+
+/// The model, the stage and the controller configuration the arguments
+/// select, checked against each other.
+pub fn load_setup(args: &SubcountArgs) -> Result<Setup, SubcountError> {
+    let model_path = args
+        .plant
+        .clone()
+        .unwrap_or_else(|| config_file("pilm-coarse.toml"));
+    let model = PlantDescription::from_file(&model_path)?;
+    let mut stage = if args.ideal {
+        model.clone()
+    } else {
+        match (&args.stage, &args.plant) {
+            (Some(s), _) => PlantDescription::from_file(s)?,
+            (None, None) => PlantDescription::from_file(&config_file("pilm-coarse-stage.toml"))?,
+            (None, Some(_)) => model.clone(),
+        }
+    };
+    if args.ideal {
+        stage.sim.input_disturbance = 0.0;
     }
-    let (_, m, p) = desc.dims();
+    if let Some(seed) = args.seed {
+        stage.sim.seed = seed;
+    }
+    let (_, m, p) = model.dims();
     if m != p {
         return Err(SubcountError::Shape {
-            name: desc.name.clone(),
+            name: model.name.clone(),
             what: format!("{m} inputs and {p} outputs; the PID needs one input per encoder"),
         });
     }
-    Ok(desc)
+    let stage_err = |what: String| SubcountError::Stage {
+        stage: stage.name.clone(),
+        model: model.name.clone(),
+        what,
+    };
+    if stage.dims() != model.dims() {
+        return Err(stage_err(format!(
+            "(states, inputs, outputs) = {:?}, the model has {:?}",
+            stage.dims(),
+            model.dims()
+        )));
+    }
+    for (i, (a, b)) in stage.outputs.iter().zip(&model.outputs).enumerate() {
+        if a.resolution != b.resolution {
+            return Err(stage_err(format!(
+                "output[{i}].resolution = {} m, the model's encoder has {} m",
+                a.resolution, b.resolution
+            )));
+        }
+    }
+    let controller_path = args
+        .controller
+        .clone()
+        .unwrap_or_else(|| config_file("controller-pilm-subcount.toml"));
+    let controller = ControllerConfig::from_file(&controller_path)?;
+    let setup = Setup {
+        model,
+        stage,
+        controller,
+        controller_path: controller_path.display().to_string(),
+    };
+    // Fail here, not after the first sweep, if the PID does not fit.
+    setup.pid()?;
+    Ok(setup)
 }
 
 fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
@@ -553,7 +800,8 @@ fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
 
 /// Run every part of the experiment; write the JSON and the plots if asked.
 pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
-    let desc = load_plant(args)?;
+    let setup = load_setup(args)?;
+    let desc = &setup.model;
     let p = desc.outputs.len();
     let speeds: Vec<f64> = if args.short {
         SHORT_SPEEDS_UM_PER_MS.to_vec()
@@ -565,15 +813,15 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
     } else {
         RESOLUTIONS_UM.to_vec()
     };
-    let periods = if args.short { 1 } else { 2 };
-    let ticks = (periods as f64 * 2.0 * RAMP_S * 1e3) as u64 + 20;
+    let periods = if args.short { 1 } else { FULL_PERIODS };
+    let ticks = (periods as f64 * 2.0 * RAMP_S * 1e3) as u64 + WARMUP_TICKS as u64;
     let pb = progress(
         (speeds.len() + 1 + 2 + 2 * resolutions.len()) as u64,
         args.quiet,
     );
 
     // Speed sweep.
-    let sweep_cfgs: Vec<EstimatorConfig> = SWEEP.iter().map(|k| EstimatorConfig::of(*k)).collect();
+    let sweep_cfgs: Vec<EstimatorConfig> = SWEEP.iter().map(|k| setup.estimator(*k)).collect();
     let mut estimators: BTreeMap<String, Metrics> = SWEEP
         .iter()
         .map(|k| (k.name().to_string(), Metrics::default()))
@@ -581,9 +829,9 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
     let mut time_traces = Vec::new();
     for &speed in &speeds {
         pb.set_message(format!("speed {speed} um/ms"));
-        let mut ests = build_all(&sweep_cfgs, &desc)?;
+        let mut ests = build_all(&sweep_cfgs, desc)?;
         let tr = simulate(
-            &desc,
+            &setup,
             &mut ests,
             Feedback::Fine,
             Triangle::at_speed(speed),
@@ -604,48 +852,32 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
         pb.inc(1);
     }
 
-    // Continuity order, table 2.3 (R = 0, one trigger).
+    // Continuity order, table 2.3 (R = 0, one trigger), on the
+    // translational element (as the dissertation) and on the full plant,
+    // with and without the disturbance states.
     pb.set_message("continuity order");
-    let order_cfgs: Vec<EstimatorConfig> = (1..=3)
-        .map(|o| EstimatorConfig {
-            order: Some(o),
-            edge_sigma: Some(0.0),
-            continuity_sigma: Some([0.0; 3]),
-            ..EstimatorConfig::of(EstimatorKind::ContinuityPosVel)
-        })
-        .collect();
-    let mut ests = build_all(&order_cfgs, &desc)?;
-    let tr = simulate(
-        &desc,
-        &mut ests,
-        Feedback::Fine,
-        Triangle::at_speed(ORDER_SPEED_UM_PER_MS),
-        ticks,
-    )?;
-    let res0 = desc.outputs[0].resolution * 1e6;
-    let continuity_order = (0..3)
-        .map(|j| {
-            let [y, yh, _, _] = flat(&tr, j, p);
-            OrderRow {
-                order: j + 1,
-                pos_rms_counts: rms(y.iter().zip(&yh).map(|(a, b)| a - b)) / res0,
-                diverged: tr.divergences[j] > 0,
-                divergences: tr.divergences[j],
-                singular: tr.singular[j],
+    let siso = setup.translational_element();
+    let mut order_variants = Vec::new();
+    for (plant, s) in [("translational", siso.as_ref()), ("mimo", Some(&setup))] {
+        let Some(s) = s else { continue };
+        for r in [ContinuityR::Fixed, ContinuityR::Covariance] {
+            for disturbance_order in [1, 0, 2] {
+                order_variants.push(continuity_order(s, plant, disturbance_order, r, ticks)?);
             }
-        })
-        .collect();
+        }
+    }
+    let continuity_order = order_variants[0].rows.clone();
     pb.inc(1);
 
     // Closed loop, figures 2.13-2.14.
     let cl_cfgs = [
-        EstimatorConfig::of(EstimatorKind::Quantized),
-        EstimatorConfig::of(EstimatorKind::ContinuityPosVel),
+        setup.estimator(EstimatorKind::Quantized),
+        setup.estimator(EstimatorKind::ContinuityPosVel),
     ];
-    let closed = |desc: &PlantDescription, fb: usize| -> Result<Trace, SubcountError> {
-        let mut ests = build_all(&cl_cfgs, desc)?;
+    let closed = |setup: &Setup, fb: usize| -> Result<Trace, SubcountError> {
+        let mut ests = build_all(&cl_cfgs, &setup.model)?;
         simulate(
-            desc,
+            setup,
             &mut ests,
             Feedback::Estimator(fb),
             Triangle::at_speed(CLOSED_LOOP_SPEED_UM_PER_MS),
@@ -653,9 +885,9 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
         )
     };
     pb.set_message("closed loop");
-    let cl_q = closed(&desc, 0)?;
+    let cl_q = closed(&setup, 0)?;
     pb.inc(1);
-    let cl_e = closed(&desc, 1)?;
+    let cl_e = closed(&setup, 1)?;
     pb.inc(1);
     let (q_rms, e_rms) = (tracking_rms(&cl_q, p), tracking_rms(&cl_e, p));
     let closed_loop = ClosedLoop {
@@ -673,10 +905,7 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
     };
     for &res_um in &resolutions {
         pb.set_message(format!("resolution {res_um} um"));
-        let mut d = desc.clone();
-        for o in &mut d.outputs {
-            o.resolution = res_um * 1e-6;
-        }
+        let d = setup.with_resolution(res_um * 1e-6);
         let tq = closed(&d, 0)?;
         pb.inc(1);
         let te = closed(&d, 1)?;
@@ -719,14 +948,23 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
         closed_loop_ok: closed_loop.ratio <= 0.55,
         pos_ratio,
     };
+    let st = &setup.stage;
     let report = SubcountReport {
         plant: desc.name.clone(),
+        stage: Stage {
+            name: st.name.clone(),
+            ideal: args.ideal,
+            identical_model: st.model == desc.model,
+            input_disturbance: st.sim.input_disturbance,
+            input_disturbance_correlation_s: st.sim.input_disturbance_correlation_s,
+        },
         resolution_m: desc.outputs.iter().map(|o| o.resolution).collect(),
-        seed: desc.sim.seed,
+        seed: st.sim.seed,
         short: args.short,
         speeds_um_per_ms: speeds,
         estimators,
         continuity_order,
+        continuity_order_variants: order_variants,
         closed_loop,
         quantization_sweep: qs,
         targets,
@@ -957,11 +1195,17 @@ pub fn print_summary(rep: &SubcountReport) {
         }
     }
     println!("\ncontinuity order (table 2.3, R = 0) at {ORDER_SPEED_UM_PER_MS} um/ms");
-    for r in &rep.continuity_order {
+    for v in &rep.continuity_order_variants {
         println!(
-            "  order {}: RMS {:.4} counts, diverged: {} ({} restarts, {} singular)",
-            r.order, r.pos_rms_counts, r.diverged, r.divergences, r.singular
+            "  {} plant, {} estimator states ({} disturbance states per input), R {}",
+            v.plant, v.states, v.disturbance_order, v.r
         );
+        for r in &v.rows {
+            println!(
+                "    order {}: RMS {:.4} counts, diverged: {} ({} restarts, {} singular)",
+                r.order, r.pos_rms_counts, r.diverged, r.divergences, r.singular
+            );
+        }
     }
     let c = &rep.closed_loop;
     println!(
@@ -1049,18 +1293,19 @@ pub struct EstimatorBenchArgs {
 /// sweep's loop, median and max, with the mean edges per tick. Figures, not
 /// assertions: a VM's pre-emptions show in the max, compare medians.
 pub fn bench(args: &EstimatorBenchArgs) -> Result<(), SubcountError> {
-    let desc = load_plant(&SubcountArgs {
+    let setup = load_setup(&SubcountArgs {
         plant: args.plant.clone(),
         ..Default::default()
     })?;
+    let desc = &setup.model;
     let cfgs: Vec<EstimatorConfig> = EstimatorKind::ALL
         .iter()
-        .map(|k| EstimatorConfig::of(*k))
+        .map(|k| setup.estimator(*k))
         .collect();
-    let mut ests = build_all(&cfgs, &desc)?;
+    let mut ests = build_all(&cfgs, desc)?;
     let ticks = args.periods.max(1) * (2.0 * RAMP_S * 1e3) as u64;
     let tr = simulate(
-        &desc,
+        &setup,
         &mut ests,
         Feedback::Fine,
         Triangle::at_speed(args.speed),

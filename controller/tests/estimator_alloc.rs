@@ -6,6 +6,7 @@ mod common;
 
 use common::{AnalyticEncoder, TICK_NS, double_integrator};
 use controller::alloc_count::count_allocations;
+use controller::estimator::event_based::CoarseGain;
 use controller::estimator::{EdgeBatch, Estimate, EstimatorConfig, EstimatorKind, build};
 use shared_msgs::plant::PlantDescription;
 
@@ -20,8 +21,25 @@ fn pilm() -> PlantDescription {
 
 fn check(desc: &PlantDescription, enc: &mut AnalyticEncoder) {
     let p = desc.outputs.len();
-    for kind in EstimatorKind::ALL {
-        let mut est = build(&EstimatorConfig::of(kind), desc).unwrap();
+    // Every kind with its defaults, then the other coarse-observer gains and
+    // two disturbance states per input.
+    let mut configs: Vec<EstimatorConfig> = EstimatorKind::ALL
+        .iter()
+        .map(|k| EstimatorConfig::of(*k))
+        .collect();
+    for gain in [CoarseGain::Position, CoarseGain::Covariance] {
+        configs.push(EstimatorConfig {
+            coarse_gain: Some(gain),
+            ..EstimatorConfig::of(EstimatorKind::ContinuityPosVelR3)
+        });
+    }
+    configs.push(EstimatorConfig {
+        disturbance_order: Some(2),
+        ..EstimatorConfig::of(EstimatorKind::ContinuityPosVel)
+    });
+    for cfg in configs {
+        let kind = cfg.kind;
+        let mut est = build(&cfg, desc).unwrap();
         let mut batch = EdgeBatch::default();
         let mut out = Estimate::default();
         est.reset(0, &enc.counts().to_vec());

@@ -13,14 +13,16 @@ use controller::estimator::{
     ContinuitySettings, EdgeBatch, Estimate, Estimator, EstimatorConfig, EstimatorKind, build,
     status,
 };
+use controller::estimator::event_based::CoarseGain;
 use nalgebra::SVector;
 
 const RES: f64 = 1e-6;
 
 fn config(kind: EstimatorKind) -> EstimatorConfig {
     EstimatorConfig {
-        // The test plant's input is an acceleration in m/s^2: pilm's
-        // defaults (volts) times its 38 m/s^2 per volt.
+        // The analytic signals have no disturbance: process noise of a
+        // disturbance-free stage, 2 % of pilm's (in m/s^2, the test plant's
+        // input unit: pilm's volts times its 38 m/s^2 per volt).
         disturbance_sigma: Some(0.04),
         input_noise_sigma: Some(0.004),
         ..EstimatorConfig::of(kind)
@@ -46,16 +48,22 @@ fn worst(samples: &[Sample], from: f64) -> (f64, f64) {
 
 #[test]
 fn every_estimator_tracks_constant_velocity_within_its_class() {
-    // (kind, position error bound in counts, relative velocity error bound)
+    // (kind, position error bound in counts, relative velocity error bound).
+    // The model-based bounds are those of the default truncation coarse
+    // observer: every tenth tick of this signal lands exactly on a count
+    // boundary, and the band update then moves the estimate about 0.8 prior
+    // standard deviations into the band (the Bayesian answer under the
+    // assumed disturbance), 0.03 counts here; the covariance projection is
+    // exact (next test).
     let cases = [
         (EstimatorKind::Quantized, 1.0, 0.5),
         (EstimatorKind::Kalman, 0.5, 0.2),
         (EstimatorKind::CurveFitR1, 0.02, 1e-3),
         (EstimatorKind::CurveFitR3, 0.02, 1e-3),
-        (EstimatorKind::EventBased, 0.02, 0.01),
-        (EstimatorKind::ContinuityPos, 0.02, 0.01),
-        (EstimatorKind::ContinuityPosVel, 0.02, 0.01),
-        (EstimatorKind::ContinuityPosVelR3, 0.02, 0.01),
+        (EstimatorKind::EventBased, 0.05, 0.05),
+        (EstimatorKind::ContinuityPos, 0.05, 0.05),
+        (EstimatorKind::ContinuityPosVel, 0.05, 0.05),
+        (EstimatorKind::ContinuityPosVelR3, 0.05, 0.05),
     ];
     let plant = double_integrator(RES);
     for (kind, bp, bv) in cases {
@@ -77,14 +85,41 @@ fn every_estimator_tracks_constant_velocity_within_its_class() {
 }
 
 #[test]
+fn with_the_covariance_projection_an_exact_model_is_exact_at_constant_velocity() {
+    let plant = double_integrator(RES);
+    for kind in [
+        EstimatorKind::EventBased,
+        EstimatorKind::ContinuityPos,
+        EstimatorKind::ContinuityPosVel,
+        EstimatorKind::ContinuityPosVelR3,
+    ] {
+        let cfg = EstimatorConfig {
+            coarse_gain: Some(CoarseGain::Covariance),
+            ..config(kind)
+        };
+        let mut est = build(&cfg, &plant).unwrap();
+        let mut enc = constant_velocity(2.3);
+        let samples = run(est.as_mut(), &mut enc, 400, &|_| vec![0.0]);
+        let (ep, ev) = worst(&samples, 0.2);
+        assert!(
+            ep < 1e-3 && ev < 1e-3,
+            "{}: position {ep} counts, velocity {ev} relative",
+            kind.name()
+        );
+    }
+}
+
+#[test]
 fn model_based_estimates_stay_within_one_count_between_edges_at_slow_speed() {
     // 0.15 counts per tick: many ticks between edges, where only the model
     // carries the estimate. The stage starts at rest (as `reset` assumes)
     // and reaches that speed with a known acceleration over 50 ms.
-    // Every model-based estimate stays within one count; event_based and the
-    // three-trigger estimator also settle to 0.05 counts. The one-trigger
-    // continuity estimators do not settle that far at this speed on a pure
-    // double integrator (a known limitation, reported with the experiment).
+    // Every model-based estimate stays within one count. With the
+    // covariance projection as the coarse observer they also settle to 0.05
+    // counts; the default truncation does not on this disturbance-free
+    // signal (its prior assumes a disturbance, and with 7 ms between edges
+    // the band then says more than the model: it pulls towards the band's
+    // middle, which is right on a disturbed stage and 0.4 counts off here).
     let plant = double_integrator(RES);
     let v = 0.15 * RES * 1e3;
     let (t1, a) = (0.05, 0.15 * RES * 1e3 / 0.05);
@@ -94,36 +129,33 @@ fn model_based_estimates_stay_within_one_count_between_edges_at_slow_speed() {
         EstimatorKind::ContinuityPosVel,
         EstimatorKind::ContinuityPosVelR3,
     ] {
-        let mut est = build(&config(kind), &plant).unwrap();
-        let mut enc = AnalyticEncoder::new(
-            vec![Box::new(move |t: f64| {
-                let tc = t.min(t1);
-                0.3 * RES + 0.5 * a * tc * tc + v * (t - tc)
-            })],
-            vec![RES],
-        );
-        let samples = run(est.as_mut(), &mut enc, 600, &|t| {
-            vec![if t < t1 { a } else { 0.0 }]
-        });
-        let (ep, _) = worst(&samples, 0.0);
-        assert!(ep < 1.0, "{}: {ep} counts", kind.name());
-        if matches!(
-            kind,
-            EstimatorKind::ContinuityPos | EstimatorKind::ContinuityPosVel
-        ) {
-            continue;
+        for gain in [CoarseGain::Truncation, CoarseGain::Covariance] {
+            let cfg = EstimatorConfig {
+                coarse_gain: Some(gain),
+                ..config(kind)
+            };
+            let mut est = build(&cfg, &plant).unwrap();
+            let mut enc = AnalyticEncoder::new(
+                vec![Box::new(move |t: f64| {
+                    let tc = t.min(t1);
+                    0.3 * RES + 0.5 * a * tc * tc + v * (t - tc)
+                })],
+                vec![RES],
+            );
+            let samples = run(est.as_mut(), &mut enc, 600, &|t| {
+                vec![if t < t1 { a } else { 0.0 }]
+            });
+            let (ep, _) = worst(&samples, 0.0);
+            assert!(ep < 1.0, "{} {gain:?}: {ep} counts", kind.name());
+            if gain == CoarseGain::Covariance {
+                let (ep, ev) = worst(&samples, 0.3);
+                assert!(
+                    ep < 0.05 && ev < 0.02,
+                    "{} {gain:?}: {ep} counts, {ev} relative",
+                    kind.name()
+                );
+            }
         }
-        let (ep, ev) = worst(&samples, 0.3);
-        let (bp, bv) = if kind == EstimatorKind::EventBased {
-            (0.05, 0.02)
-        } else {
-            (0.1, 0.1)
-        };
-        assert!(
-            ep < bp && ev < bv,
-            "{}: {ep} counts, {ev} relative",
-            kind.name()
-        );
     }
 }
 
@@ -181,12 +213,19 @@ fn unknown_acceleration_is_learnt_by_the_disturbance_state() {
 /// edge, far from both ticks; return the state before and after that tick and
 /// the edge.
 fn one_edge_tick(order: usize) -> (SVector<f64, 3>, SVector<f64, 3>, u64, f64, Model<3, 1, 1>) {
+    one_edge_tick_with(ContinuitySettings::with_order(order))
+}
+
+/// [`one_edge_tick`] with any settings (coarse observer off).
+fn one_edge_tick_with(
+    settings: ContinuitySettings,
+) -> (SVector<f64, 3>, SVector<f64, 3>, u64, f64, Model<3, 1, 1>) {
     let plant = double_integrator(RES);
     let s = ContinuitySettings {
         disturbance_sigma: 0.04,
         input_noise_sigma: 0.004,
         coarse_observer: false,
-        ..ContinuitySettings::with_order(order)
+        ..settings
     };
     let mut est = Continuity::<3, 1, 1>::new("t", &plant, true, s).unwrap();
     let model = Model::<3, 1, 1>::from_description(&plant, true).unwrap();
@@ -234,6 +273,36 @@ fn order_two_correction_keeps_position_and_velocity_continuous_at_the_anchor() {
     assert!(((model.c * at_edge)[0] - y_edge).abs() < 1e-6 * RES);
     // The disturbance (acceleration) is what changed.
     assert!((x_next[2] - (model.transition(1e-3, 8) * x_prev)[2]).abs() > 0.0);
+}
+
+#[test]
+fn covariance_r_relaxes_continuity_between_exact_and_none() {
+    // Position and velocity jump at the anchor (previous tick) after the
+    // edge's correction: zero with R = 0, largest without continuity rows,
+    // in between with eq. 2.8's R as the anchor's own uncertainty.
+    let jump = |s: ContinuitySettings| {
+        let (x_prev, x_next, _, _, model) = one_edge_tick_with(s);
+        let back = model.transition(-1e-3, 8) * x_next;
+        let d = back - x_prev;
+        ((model.c * d)[0].abs(), (model.c * model.a * d)[0].abs())
+    };
+    let exact = jump(ContinuitySettings::with_order(2));
+    let relaxed = jump(ContinuitySettings {
+        edge_sigma: 0.0,
+        edge_noise: 0.0,
+        ..ContinuitySettings::pos_vel()
+    });
+    let free = jump(ContinuitySettings {
+        order: 0,
+        edge_sigma: 0.0,
+        edge_noise: 0.0,
+        ..ContinuitySettings::pos_vel()
+    });
+    assert!(exact.0 < 1e-6 * RES && exact.1 < 1e-9, "{exact:?}");
+    assert!(
+        relaxed.0 > exact.0 && relaxed.0 < free.0 && relaxed.1 < free.1,
+        "R = 0 {exact:?}, covariance {relaxed:?}, none {free:?}"
+    );
 }
 
 #[test]

@@ -19,11 +19,19 @@
 //! * multi-trigger rows, eq. 2.6: the corrected trajectory also passes
 //!   through the previous `r - 1` edges of the same encoder.
 //!
-//! `R = 0` enforces every row exactly; a non-zero `R` (eq. 2.8) relaxes them
-//! (the matrix-inversion-lemma form of eq. 2.8 is algebraically the same
-//! `(A_e M A_e' + R)^-1`, which is what is solved here, by Cholesky, falling
-//! back to LU when `R = 0` makes it semi-definite).
-//!
+//! `R = 0` enforces every row exactly (eq. 2.7 as printed); a non-zero `R`
+//! (eq. 2.8) relaxes them (the matrix-inversion-lemma form of eq. 2.8 is
+//! algebraically the same `(A_e M A_e' + R)^-1`, which is what is solved
+//! here, by Cholesky, falling back to LU when `R = 0` makes it
+//! semi-definite). The presets take `R` from the covariance
+//! ([`ContinuityR::Covariance`]): a continuity row fixes what the estimate
+//! said at the anchor, which it knew only to its covariance there. With
+//! `R = 0` a row treats that estimate as exact, and a residual `r` at an
+//! edge `dt` after the anchor becomes a velocity change `r / dt` (order 1)
+//! or an acceleration `2 r / dt^2` (order 2) of an anchor that is itself
+//! uncertain: `tools experiment subcount` shows orders 2 and 3 diverge with
+//! `R = 0` (table 2.3) and none does with the covariance `R`.
+
 //! The constraint rows need the trajectory *before* the correction at past
 //! times. Instead of storing histories, each anchor and each past edge keeps a
 //! "shadow": the state it had then, propagated forward with the same inputs
@@ -32,8 +40,9 @@
 //! back-propagation matrix per row gives the residual exactly.
 //!
 //! After the edges of a tick the coarse observer of section 2.3
-//! ([`super::event_based::coarse_observe`]) keeps the estimate inside the
-//! measured count band, which bounds an open-loop unstable model.
+//! ([`super::event_based`]: clamp, covariance projection or, by default,
+//! truncation of the prior to the measured band) keeps the estimate inside
+//! the measured count band, which bounds an open-loop unstable model.
 //!
 //! With `order = 0` and `r = 1` this is the event-based correction of
 //! section 2.2; [`super::event_based`] builds that configuration.

@@ -2,7 +2,7 @@
 //! encoder edges (sections 2.3-2.4), on fixed-size matrices.
 //!
 //! * [`Model`]: `x' = A x + B u`, `y = C x`, optionally augmented with one
-//!   integrating input-disturbance state per input (see below);
+//!   or two input-disturbance states per input (see below);
 //! * [`Model::taylor_step`]: the truncated Taylor series of eq. 2.5 in
 //!   Horner form, `O(l n^2)` per step;
 //! * [`Model::transition`]: `e^(A h)` by the same series with scaling and
@@ -12,16 +12,24 @@
 //!   propagation that crosses the time a new command took effect splits there;
 //! * [`band`] / [`edge_position`]: the encoder's quantization convention.
 //!
-//! **Why a disturbance state.** With only position and velocity per axis, the
-//! order-2 continuity constraint (position and velocity unchanged at the
-//! anchor, position equal to the edge level at the edge) leaves no freedom at
-//! all: three equations in two unknowns per axis, and eq. 2.7's
+//! **Why a disturbance state.** A real stage is pushed by forces its model
+//! does not predict (ripple, cogging, friction, cables) and its identified
+//! gains are off by a few per cent; the correction at an edge should learn
+//! that force, or the next inter-edge propagation repeats the error. One
+//! integrating disturbance per input, `x' = A x + B (u + d)`, `d' = w`, is
+//! that state (`disturbance = true`, the default); a doubly integrating one
+//! (`disturbance-order = 2`, `d'' = w`) also carries the disturbance's rate.
+//! The gain error enters as a jump of `d`'s variance at every input change
+//! ([`FilterState::set_gain_uncertainty`]). On the emulated PILM stage
+//! (config/pilm-coarse-stage.toml) `continuity_pos_vel` without it has 1.5
+//! times the position RMS at 0.5 um/ms and 2.5 times at 2-4 um/ms.
+//!
+//! It also matters for eq. 2.7 with `R = 0`: with only position and
+//! velocity per axis the order-2 rows (position at the edge, position and
+//! velocity at the anchor) are three equations in two unknowns, and
 //! `A_e M A_e'` is singular. The dissertation's identified PILM model is of
-//! eighth order per axis, which leaves room. A careful stand-in for those
-//! extra states is one integrating disturbance per input,
-//! `x' = A x + B (u + d)`, `d' = w`: it absorbs friction, cogging and model
-//! error, which is what the correction at an edge should learn. It is on by
-//! default (`disturbance = true`) and can be turned off.
+//! eighth order per axis, which leaves room; `tools experiment subcount`
+//! reports table 2.3 for 0, 1 and 2 disturbance states per input.
 
 use nalgebra::{DMatrix, SMatrix, SVector};
 use shared_msgs::plant::PlantDescription;
@@ -66,7 +74,7 @@ pub fn edge_position(prev: i64, count: i64, resolution: f64) -> f64 {
 }
 
 /// Continuous-time model with `N` states (plant states plus, optionally, one
-/// disturbance state per input), `M` inputs and `P` outputs.
+/// or two disturbance states per input), `M` inputs and `P` outputs.
 #[derive(Clone, Debug)]
 pub struct Model<const N: usize, const M: usize, const P: usize> {
     /// State matrix (augmented).
@@ -683,6 +691,45 @@ mod tests {
         assert_eq!((m.c * m.c_pinv)[(0, 0)], 1.0);
         let e = Model::<2, 1, 1>::from_description(&desc, true).unwrap_err();
         assert!(format!("{e}").contains("3 states"), "{e}");
+    }
+
+    #[test]
+    fn second_order_disturbance_integrates_its_rate() {
+        let desc = oscillator();
+        let m = Model::<4, 1, 1>::with_disturbance_order(&desc, 2).unwrap();
+        assert_eq!((m.n_plant, m.disturbance_order), (2, 2));
+        // x' = A x + B (u + d), d' = e, e' = w.
+        assert_eq!(m.a[(1, 2)], 2.0);
+        assert_eq!(m.a[(2, 3)], 1.0);
+        assert_eq!(m.a[(3, 3)], 0.0);
+        // The random walk drives the rate only.
+        let f = FilterState::new(m, 0.5, 0.0, 4, 1e-3);
+        assert_eq!((f.q_c[(2, 2)], f.q_c[(3, 3)]), (0.0, 0.25));
+        assert!(Model::<4, 1, 1>::with_disturbance_order(&desc, 3).is_err());
+    }
+
+    #[test]
+    fn gain_uncertainty_grows_the_disturbance_variance_with_the_input_step() {
+        let desc = oscillator();
+        let m = Model::<3, 1, 1>::from_description(&desc, true).unwrap();
+        let mut f = FilterState::new(m, 0.0, 0.0, 4, 1e-3);
+        f.set_gain_uncertainty(0.05);
+        let p0 = f.p[(2, 2)];
+        // Takes effect at once (at the filter's time): (0.05 * 2)^2.
+        f.push_input(0, &[2.0]);
+        assert!((f.p[(2, 2)] - p0 - 0.01).abs() < 1e-15);
+        // A later change grows it when the propagation reaches it.
+        f.push_input(1_000_000, &[-1.0]);
+        assert!((f.p[(2, 2)] - p0 - 0.01).abs() < 1e-15);
+        assert!(f.advance(2_000_000, |_, _, _, _| {}));
+        assert!(f.p[(2, 2)] >= p0 + 0.01 + 0.0225 - 1e-12, "{}", f.p[(2, 2)]);
+        // Without disturbance states it has nothing to act on.
+        let m = Model::<2, 1, 1>::from_description(&desc, false).unwrap();
+        let mut f = FilterState::new(m, 0.0, 0.0, 4, 1e-3);
+        f.set_gain_uncertainty(0.05);
+        let p = f.p;
+        f.push_input(0, &[2.0]);
+        assert_eq!(f.p, p);
     }
 
     #[test]

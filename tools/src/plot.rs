@@ -2,7 +2,7 @@
 //!
 //! One small builder shared by every experiment so all figures look alike:
 //! titled axes with units, a legend, limits drawn as dashed red lines,
-//! optional log-scale y axis, several panels in one file.
+//! optional log-scale x and y axes, several panels in one file.
 //!
 //! ```no_run
 //! use tools::plot::Figure;
@@ -74,6 +74,7 @@ pub struct Figure {
     y_label: String,
     series: Vec<Series>,
     limits: Vec<Limit>,
+    log_x: bool,
     log_y: bool,
 }
 
@@ -111,6 +112,7 @@ impl Figure {
             y_label: String::new(),
             series: Vec::new(),
             limits: Vec::new(),
+            log_x: false,
             log_y: false,
         }
     }
@@ -130,6 +132,13 @@ impl Figure {
     /// Logarithmic y axis (non-positive values are left out).
     pub fn log_y(mut self) -> Self {
         self.log_y = true;
+        self
+    }
+
+    /// Logarithmic x axis (points at non-positive x are left out; limit
+    /// lines span the data).
+    pub fn log_x(mut self) -> Self {
+        self.log_x = true;
         self
     }
 
@@ -186,11 +195,17 @@ impl Figure {
     }
 
     fn y_map(&self, y: f64) -> Option<f64> {
-        if self.log_y {
-            (y > 0.0).then(|| y.log10())
-        } else {
-            Some(y)
-        }
+        log_map(self.log_y, y)
+    }
+
+    fn x_map(&self, x: f64) -> Option<f64> {
+        log_map(self.log_x, x)
+    }
+
+    /// A point in drawing coordinates (log10 on a log axis), or `None` if it
+    /// cannot be drawn there.
+    fn map(&self, (x, y): (f64, f64)) -> Option<(f64, f64)> {
+        Some((self.x_map(x)?, self.y_map(y)?))
     }
 
     fn ranges(&self) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
@@ -198,6 +213,7 @@ impl Figure {
         let mut y = (f64::INFINITY, f64::NEG_INFINITY);
         for s in &self.series {
             for &(px, py) in &s.points {
+                let Some(px) = self.x_map(px) else { continue };
                 x = (x.0.min(px), x.1.max(px));
                 if let Some(py) = self.y_map(py) {
                     y = (y.0.min(py), y.1.max(py));
@@ -221,31 +237,28 @@ impl Figure {
             .y_label_area_size(86)
             .build_cartesian_2d(xr.clone(), yr)
             .map_err(|e| e.to_string())?;
-        let log_y = self.log_y;
+        let (log_x, log_y) = (self.log_x, self.log_y);
+        let unmap = |log: bool, v: f64| {
+            if log {
+                tick_label(10f64.powf(v))
+            } else {
+                tick_label(v)
+            }
+        };
         chart
             .configure_mesh()
             .x_desc(&self.x_label)
             .y_desc(&self.y_label)
             .label_style(("sans-serif", 15))
             .axis_desc_style(("sans-serif", 17))
-            .x_label_formatter(&|v| tick_label(*v))
-            .y_label_formatter(&|v| {
-                if log_y {
-                    tick_label(10f64.powf(*v))
-                } else {
-                    tick_label(*v)
-                }
-            })
+            .x_label_formatter(&|v| unmap(log_x, *v))
+            .y_label_formatter(&|v| unmap(log_y, *v))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(|e| e.to_string())?;
         for (i, s) in self.series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
-            let pts: Vec<(f64, f64)> = s
-                .points
-                .iter()
-                .filter_map(|&(x, y)| self.y_map(y).map(|y| (x, y)))
-                .collect();
+            let pts: Vec<(f64, f64)> = s.points.iter().filter_map(|&p| self.map(p)).collect();
             let legend = |c: RGBColor| {
                 move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
             };
@@ -306,6 +319,14 @@ impl Figure {
                 .map_err(|e| e.to_string())?;
         }
         Ok(())
+    }
+}
+
+fn log_map(log: bool, v: f64) -> Option<f64> {
+    if log {
+        (v > 0.0).then(|| v.log10())
+    } else {
+        Some(v)
     }
 }
 
@@ -427,5 +448,37 @@ mod tests {
             .line("c", &[0.0, 1.0], &[5.0, 5.0])
             .ranges();
         assert!(y.start < 5.0 && y.end > 5.0);
+    }
+
+    #[test]
+    fn log_x_maps_decades_evenly_and_drops_non_positive_x() {
+        let f = Figure::new("speeds")
+            .log_x()
+            .line("a", &[0.0, 0.5, 64.0], &[3.0, 1.0, 2.0]);
+        let (x, y) = f.ranges();
+        // log10(0.5) .. log10(64); the point at x = 0 is left out, its y too.
+        assert!((x.start - 0.5f64.log10()).abs() < 1e-12 && (x.end - 64f64.log10()).abs() < 1e-12);
+        assert!(y.start < 1.0 && y.end > 2.0 && y.end < 3.0, "{y:?}");
+        assert_eq!(f.map((10.0, 7.0)), Some((1.0, 7.0)));
+        assert_eq!(f.map((-1.0, 7.0)), None);
+        // Both axes logarithmic.
+        let f = Figure::new("both").log_x().log_y();
+        assert_eq!(f.map((100.0, 1000.0)), Some((2.0, 3.0)));
+        assert_eq!(f.map((100.0, 0.0)), None);
+        let dir = std::env::temp_dir().join(format!("plot-logx-{}", std::process::id()));
+        let paths = Figure::new("log x")
+            .x_label("speed [um/ms]")
+            .log_x()
+            .line("a", &[0.5, 1.0, 2.0, 64.0], &[1.0, 2.0, 3.0, 4.0])
+            .save(&dir, "logx")
+            .unwrap();
+        let svg = std::fs::read_to_string(&paths[1]).unwrap();
+        // Tick labels are the values (1, 10, ...), not their logarithms
+        // (which would read 0.2, ..., 1.8).
+        let labels: Vec<&str> = svg.lines().map(str::trim).collect();
+        assert!(svg.contains("speed [um/ms]"));
+        assert!(labels.contains(&"10") && labels.contains(&"1"), "tick labels");
+        assert!(!labels.contains(&"1.8"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

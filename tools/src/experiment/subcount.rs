@@ -7,22 +7,61 @@
 //!   encoder"), while every estimator runs on the coarse (5 um) edges and the
 //!   applied input. Position and velocity RMS error (eqs. 2.10, 2.12) and
 //!   correlation (eqs. 2.11, 2.13) against the exact truth, over every tick
-//!   and both encoders.
-//! * **Continuity order** (table 2.3): orders 1, 2, 3 with `R = 0`, RMS in
-//!   counts, and whether the estimator diverged (its guard restarts it).
+//!   after a [`WARMUP_TICKS`] start-up and both encoders, and every
+//!   estimator's RMS ratio to each baseline.
+//! * **Continuity order** (table 2.3): orders 1, 2, 3, on the translational
+//!   element (as the dissertation) and the whole plant, with 0, 1 or 2
+//!   disturbance states per input, with `R = 0` (eq. 2.7 as printed) and
+//!   with the presets' covariance `R` (eq. 2.8); RMS in counts and whether
+//!   the estimator diverged (its guard restarts it).
 //! * **Closed loop** (figures 2.13-2.14): the same PID closed on the
 //!   quantized coarse count vs on `continuity_pos_vel`; RMS of the true
 //!   tracking error.
 //! * **Quantization sweep** (figures 2.15-2.16): the closed loop at several
 //!   encoder resolutions.
 //!
+//! **Model and stage.** The estimators and the controller use the
+//! identified model (`--plant`, default config/pilm-coarse.toml); the
+//! sim-plant emulates the stage as built (`--stage`, default
+//! config/pilm-coarse-stage.toml): mass, force constants, friction and
+//! negative stiffness a few to twenty per cent off, and a band-limited
+//! force disturbance of 0.2 N rms per motor (20 ms correlation). The
+//! dissertation's experiment ran on the real machine, which has both; a
+//! stage that is exactly the estimator's model with no disturbance (the
+//! `--ideal` world) makes the event-based correction the optimal filter and
+//! every model-based estimate some 1000 times better than the count, which
+//! says nothing about a real stage. Evidence for the choice of both, in
+//! this experiment: the disturbance is what matters at low speed and in the
+//! closed loop (without it `continuity_pos_vel` is 0.23 of the count's
+//! position RMS at 0.5 um/ms instead of 0.36, and the closed-loop ratio
+//! 0.29 instead of 0.52); the model errors matter to an estimator whose
+//! noise model does not allow for them (with the earlier settings, no gain
+//! uncertainty and a thousandth of the disturbance intensity, the Kalman
+//! filter's position RMS at 64 um/ms is 1.60 of the count's on this stage,
+//! 0.48 on the exact model; with the shipped settings 0.32 and 0.30). The
+//! disturbance level is set by the one closed-loop figure the dissertation
+//! gives: with the PID on the 5 nm encoder the stage tracks the 1 um/ms
+//! triangle to 1.22 um RMS (0.72 um without the disturbance; printed as
+//! `fine_rms`), below the 1.484 um the dissertation reports with the
+//! estimate as feedback, which bounds what its stage's disturbance can have
+//! been.
+//!
+//! **Settings.** The controller configuration (`--controller`, default
+//! config/controller-pilm-subcount.toml) gives the PID (`[feedback]`,
+//! built exactly as the daemon builds it) and the estimator settings
+//! (`[estimator.subcount]`, applied to every model-based estimator alike, the
+//! kinds differing only in continuity order and triggers). They are set from
+//! physical figures, the same for every speed; see
+//! `controller::estimator::ContinuitySettings`.
+//!
 //! Reference: each ramp lasts [`RAMP_S`], so the amplitude is the speed
 //! times 100 ms (50 um at 0.5 um/ms, 6.4 mm at 64 um/ms); every speed sees
 //! the same number of reversals, which is where the estimators differ
 //! (figure 2.9). Both encoders get the same reference (pure translation).
 //!
-//! Deterministic: the plant's noise and jitter come from `sim.seed` (or
-//! `--seed`); nothing else is random.
+//! Deterministic: the stage's noise, jitter and disturbance come from its
+//! `sim.seed` (or `--seed`); nothing else is random. Between seeds the
+//! closed-loop ratio varies by about +-0.02.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -48,6 +87,8 @@ pub const SHORT_SPEEDS_UM_PER_MS: [f64; 2] = [2.0, 32.0];
 /// Triangle periods of each run of the full form (the short form runs
 /// one): 4 s, two hundred correlation times of the stage's disturbance.
 pub const FULL_PERIODS: u64 = 20;
+/// Ticks the time-domain figures show: the warm-up and two triangle periods.
+const PLOT_TICKS: usize = WARMUP_TICKS + 400;
 /// Ticks at the start of every run left out of every metric: each estimator
 /// starts from the count at rest while the triangle starts at full ramp
 /// speed, and that start-up transient (one tick of up to a tenth of a count
@@ -259,6 +300,9 @@ pub struct ClosedLoop {
     pub estimated_rms: f64,
     /// `estimated_rms / quantized_rms`.
     pub ratio: f64,
+    /// The same PID on the 5 nm encoder: what the stage's disturbance and
+    /// the PID alone leave, the floor for any coarse feedback.
+    pub fine_rms: f64,
     /// Unit of the RMS values.
     pub unit: &'static str,
     /// Ramp speed, um/ms.
@@ -301,6 +345,15 @@ pub struct Targets {
     pub closed_loop_ok: bool,
 }
 
+/// Ratios of one estimator's RMS errors to a baseline's, per speed.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Ratio {
+    /// Position RMS ratio.
+    pub pos: Vec<f64>,
+    /// Velocity RMS ratio.
+    pub vel: Vec<f64>,
+}
+
 /// The emulated stage, as the report records it.
 #[derive(Debug, Clone, Serialize)]
 pub struct Stage {
@@ -333,6 +386,9 @@ pub struct SubcountReport {
     pub speeds_um_per_ms: Vec<f64>,
     /// Per estimator name.
     pub estimators: BTreeMap<String, Metrics>,
+    /// `ratios.<estimator>.<baseline>`: RMS ratios per speed against
+    /// `quantized`, `kalman`, `curve_fit_r1`, `curve_fit_r3`, `event_based`.
+    pub ratios: BTreeMap<String, BTreeMap<String, Ratio>>,
     /// Table 2.3: orders 1 to 3 with `R = 0` on the translational element
     /// with disturbance states (the first of `continuity_order_variants`).
     pub continuity_order: Vec<OrderRow>,
@@ -889,11 +945,19 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
     pb.inc(1);
     let cl_e = closed(&setup, 1)?;
     pb.inc(1);
+    let cl_f = simulate(
+        &setup,
+        &mut build_all(&cl_cfgs[..1], desc)?,
+        Feedback::Fine,
+        Triangle::at_speed(CLOSED_LOOP_SPEED_UM_PER_MS),
+        ticks,
+    )?;
     let (q_rms, e_rms) = (tracking_rms(&cl_q, p), tracking_rms(&cl_e, p));
     let closed_loop = ClosedLoop {
         quantized_rms: q_rms,
         estimated_rms: e_rms,
         ratio: e_rms / q_rms,
+        fine_rms: tracking_rms(&cl_f, p),
         unit: "um",
         speed_um_per_ms: CLOSED_LOOP_SPEED_UM_PER_MS,
     };
@@ -948,6 +1012,26 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
         closed_loop_ok: closed_loop.ratio <= 0.55,
         pos_ratio,
     };
+    let ratios = estimators
+        .iter()
+        .map(|(name, e)| {
+            let per_base = BASELINES
+                .iter()
+                .map(|b| {
+                    let base = m(*b);
+                    let div = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x / y).collect();
+                    (
+                        b.name().to_string(),
+                        Ratio {
+                            pos: div(&e.pos_rms, &base.pos_rms),
+                            vel: div(&e.vel_rms, &base.vel_rms),
+                        },
+                    )
+                })
+                .collect();
+            (name.clone(), per_base)
+        })
+        .collect();
     let st = &setup.stage;
     let report = SubcountReport {
         plant: desc.name.clone(),
@@ -963,6 +1047,7 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
         short: args.short,
         speeds_um_per_ms: speeds,
         estimators,
+        ratios,
         continuity_order,
         continuity_order_variants: order_variants,
         closed_loop,
@@ -998,7 +1083,7 @@ fn plots(
     cl_e: &Trace,
     p: usize,
 ) -> Result<(), SubcountError> {
-    let log2s: Vec<f64> = rep.speeds_um_per_ms.iter().map(|s| s.log2()).collect();
+    let speeds = &rep.speeds_um_per_ms;
     // Figures 2.11 and 2.12: metrics over speed.
     let mut panels = Vec::new();
     for (title, unit, get, log) in [
@@ -1023,8 +1108,9 @@ fn plots(
         ),
     ] {
         let mut f = Figure::new(title)
-            .x_label("ramp speed, log2 [um/ms]")
-            .y_label(unit);
+            .x_label("ramp speed [um/ms]")
+            .y_label(unit)
+            .log_x();
         if log {
             f = f.log_y();
         }
@@ -1035,7 +1121,7 @@ fn plots(
                 2 => &m.vel_rms,
                 _ => &m.vel_corr,
             };
-            f = f.line(name.as_str(), &log2s, ys);
+            f = f.line(name.as_str(), speeds, ys);
         }
         panels.push(f);
     }
@@ -1044,8 +1130,8 @@ fn plots(
 
     // Figures 2.8-2.9: time domain at a middle speed, encoder 1.
     if let Some((speed, tr)) = traces.get(traces.len() / 2) {
-        let t_ms: Vec<f64> = tr.t.iter().map(|t| t * 1e3).collect();
-        let truth: Vec<f64> = tr.y.iter().map(|y| y[0] * 1e6).collect();
+        let t_ms: Vec<f64> = tr.t.iter().take(PLOT_TICKS).map(|t| t * 1e3).collect();
+        let truth: Vec<f64> = tr.y.iter().take(PLOT_TICKS).map(|y| y[0] * 1e6).collect();
         let mut whole = Figure::new(format!(
             "Triangle tracking at {speed} um/ms, encoder 1 (fig. 2.9)"
         ))
@@ -1077,7 +1163,11 @@ fn plots(
             ) {
                 continue;
             }
-            let est: Vec<f64> = tr.est[j].iter().map(|e| e.position[0] * 1e6).collect();
+            let est: Vec<f64> = tr.est[j]
+                .iter()
+                .take(PLOT_TICKS)
+                .map(|e| e.position[0] * 1e6)
+                .collect();
             let ze: Vec<f64> = idx.iter().map(|&k| est[k]).collect();
             let e: Vec<f64> = est.iter().zip(&truth).map(|(a, b)| a - b).collect();
             let ee: Vec<f64> = idx.iter().map(|&k| e[k]).collect();
@@ -1099,10 +1189,14 @@ fn plots(
         ("quantized", cl_q, 0usize),
         ("continuity_pos_vel", cl_e, 1usize),
     ] {
-        let t_ms: Vec<f64> = tr.t.iter().map(|t| t * 1e3).collect();
-        let y: Vec<f64> = tr.y.iter().map(|y| y[0] * 1e6).collect();
-        let r: Vec<f64> = tr.r.iter().map(|r| r * 1e6).collect();
-        let fb: Vec<f64> = tr.est[j].iter().map(|e| e.position[0] * 1e6).collect();
+        let t_ms: Vec<f64> = tr.t.iter().take(PLOT_TICKS).map(|t| t * 1e3).collect();
+        let y: Vec<f64> = tr.y.iter().take(PLOT_TICKS).map(|y| y[0] * 1e6).collect();
+        let r: Vec<f64> = tr.r.iter().take(PLOT_TICKS).map(|r| r * 1e6).collect();
+        let fb: Vec<f64> = tr.est[j]
+            .iter()
+            .take(PLOT_TICKS)
+            .map(|e| e.position[0] * 1e6)
+            .collect();
         let f = Figure::new(format!("PID on {name} feedback, encoder 1"))
             .x_label("time [ms]")
             .y_label("position [um]")
@@ -1113,11 +1207,7 @@ fn plots(
         } else {
             f.line("feedback", &t_ms, &fb)
         });
-        let e: Vec<f64> =
-            tr.y.iter()
-                .zip(&tr.r)
-                .map(|(y, r)| (r - y[0]) * 1e6)
-                .collect();
+        let e: Vec<f64> = y.iter().zip(&r).map(|(y, r)| r - y).collect();
         cl.push(
             Figure::new(format!(
                 "Tracking error, {name} feedback (RMS {:.3} um over {p} encoders)",
@@ -1132,29 +1222,40 @@ fn plots(
 
     // Figures 2.15-2.16: quantization sweep.
     let q = &rep.quantization_sweep;
-    let lr: Vec<f64> = q.resolution_um.iter().map(|r| r.log2()).collect();
+    let lr = &q.resolution_um;
     let f1 = Figure::new("Tracking error vs encoder resolution (fig. 2.15)")
-        .x_label("resolution, log2 [um]")
+        .x_label("encoder resolution [um]")
         .y_label("tracking RMS [um]")
+        .log_x()
         .log_y()
-        .line("quantized feedback", &lr, &q.quantized_rms)
-        .line("continuity_pos_vel feedback", &lr, &q.estimated_rms);
+        .line("quantized feedback", lr, &q.quantized_rms)
+        .line("continuity_pos_vel feedback", lr, &q.estimated_rms);
     let f2 = Figure::new("Velocity error vs encoder resolution (fig. 2.16)")
-        .x_label("resolution, log2 [um]")
+        .x_label("encoder resolution [um]")
         .y_label("velocity RMS error [um/ms]")
+        .log_x()
         .log_y()
-        .line("quantized (backward difference)", &lr, &q.quantized_vel_rms)
-        .line("continuity_pos_vel", &lr, &q.estimated_vel_rms);
+        .line("quantized (backward difference)", lr, &q.quantized_vel_rms)
+        .line("continuity_pos_vel", lr, &q.estimated_vel_rms);
     save_grid(&[f1, f2], 2, dir, "fig2_15_16_quantization")?;
     Ok(())
 }
 
 /// Print the tables and the targets.
 pub fn print_summary(rep: &SubcountReport) {
+    let st = &rep.stage;
     println!(
-        "subcount: plant {} (resolution {:?} m), seed {}{}",
+        "subcount: model {} (resolution {:?} m), stage {}{}, input disturbance {} (correlation {} s), seed {}{}",
         rep.plant,
         rep.resolution_m,
+        st.name,
+        if st.identical_model {
+            " (= the model)"
+        } else {
+            " (differs from the model)"
+        },
+        st.input_disturbance,
+        st.input_disturbance_correlation_s,
         rep.seed,
         if rep.short { ", short form" } else { "" }
     );
@@ -1166,35 +1267,26 @@ pub fn print_summary(rep: &SubcountReport) {
     print_table(rep, |m| &m.pos_corr);
     println!("\nvelocity correlation (eq. 2.13)");
     print_table(rep, |m| &m.vel_corr);
-    let e = &rep.estimators;
-    let cpv = &e["continuity_pos_vel"];
-    println!("\nratios continuity_pos_vel / baseline, per speed");
-    print!("{:>24}", "speed [um/ms]");
-    for s in &rep.speeds_um_per_ms {
-        print!("{s:>9}");
-    }
-    println!();
-    for base in [
-        "quantized",
-        "kalman",
-        "curve_fit_r1",
-        "curve_fit_r3",
-        "event_based",
-    ] {
-        for (label, get) in [("pos", 0), ("vel", 1)] {
-            print!("{:>24}", format!("{label} / {base}"));
-            for s in 0..rep.speeds_um_per_ms.len() {
-                let (a, b) = if get == 0 {
-                    (cpv.pos_rms[s], e[base].pos_rms[s])
-                } else {
-                    (cpv.vel_rms[s], e[base].vel_rms[s])
-                };
-                print!("{:>9.3}", a / b);
-            }
-            println!();
+    for base in BASELINES {
+        let b = base.name();
+        for (label, pos) in [("position", true), ("velocity", false)] {
+            println!("\n{label} RMS ratio to {b}");
+            print_rows(
+                rep,
+                rep.ratios
+                    .iter()
+                    .filter(|(name, _)| name.as_str() != b)
+                    .map(|(name, r)| {
+                        let r = &r[b];
+                        (name.as_str(), if pos { &r.pos } else { &r.vel })
+                    }),
+            );
         }
     }
-    println!("\ncontinuity order (table 2.3, R = 0) at {ORDER_SPEED_UM_PER_MS} um/ms");
+    println!(
+        "\ncontinuity order (table 2.3) at {ORDER_SPEED_UM_PER_MS} um/ms, RMS in counts; \
+         R zero: every row exact (eq. 2.7 as printed), R covariance: eq. 2.8 as the presets use it"
+    );
     for v in &rep.continuity_order_variants {
         println!(
             "  {} plant, {} estimator states ({} disturbance states per input), R {}",
@@ -1209,8 +1301,15 @@ pub fn print_summary(rep: &SubcountReport) {
     }
     let c = &rep.closed_loop;
     println!(
-        "\nclosed loop at {} um/ms: quantized feedback {:.3} {}, continuity_pos_vel feedback {:.3} {}, ratio {:.3} (dissertation 2.904 / 1.484 um, 0.51)",
-        c.speed_um_per_ms, c.quantized_rms, c.unit, c.estimated_rms, c.unit, c.ratio
+        "\nclosed loop at {} um/ms: quantized feedback {:.3} {}, continuity_pos_vel feedback {:.3} {}, ratio {:.3} (dissertation 2.904 / 1.484 um, 0.51); 5 nm encoder feedback {:.3} {}",
+        c.speed_um_per_ms,
+        c.quantized_rms,
+        c.unit,
+        c.estimated_rms,
+        c.unit,
+        c.ratio,
+        c.fine_rms,
+        c.unit
     );
     let q = &rep.quantization_sweep;
     println!("\nquantization sweep at {} um/ms", q.speed_um_per_ms);
@@ -1237,7 +1336,7 @@ pub fn print_summary(rep: &SubcountReport) {
             .collect::<Vec<_>>()
     );
     println!(
-        "  {} velocity RMS below every baseline at every speed",
+        "  {} velocity RMS below every baseline (quantized, kalman, curve_fit_r1, curve_fit_r3, event_based) at every speed",
         ok(t.vel_below_baselines)
     );
     println!(
@@ -1256,14 +1355,21 @@ pub fn print_summary(rep: &SubcountReport) {
 }
 
 fn print_table(rep: &SubcountReport, get: impl Fn(&Metrics) -> &Vec<f64>) {
+    print_rows(
+        rep,
+        rep.estimators.iter().map(|(name, m)| (name.as_str(), get(m))),
+    );
+}
+
+fn print_rows<'a>(rep: &SubcountReport, rows: impl Iterator<Item = (&'a str, &'a Vec<f64>)>) {
     print!("{:>24}", "speed [um/ms]");
     for s in &rep.speeds_um_per_ms {
         print!("{s:>9}");
     }
     println!();
-    for (name, m) in &rep.estimators {
+    for (name, values) in rows {
         print!("{name:>24}");
-        for v in get(m) {
+        for v in values {
             if v.abs() >= 1e4 || (v.abs() < 1e-2 && *v != 0.0) {
                 print!("{v:>9.1e}");
             } else {

@@ -161,6 +161,19 @@ impl Default for RtConfig {
     }
 }
 
+impl RtConfig {
+    /// What to ask the OS for, on a machine with `online` CPUs.
+    pub fn request(&self, online: usize) -> shared_msgs::rt::setup::RtRequest {
+        shared_msgs::rt::setup::RtRequest {
+            lock_memory: self.lock_memory,
+            fifo_priority: self.sched_fifo.then_some(self.priority),
+            cpu: self.cpu.resolve(online),
+            prefault_stack_bytes: self.prefault_stack_kb * 1024,
+            fatal: self.fatal,
+        }
+    }
+}
+
 /// `[estimator]`.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
@@ -190,6 +203,9 @@ pub struct GovernorConfig {
     pub kind: String,
     /// `[governor.demo-path]`.
     pub demo_path: DemoPathConfig,
+    /// `[governor.contour-mpc]`: the chapter 4 contour MPC
+    /// (see [`crate::mpc::contour_governor`]).
+    pub contour_mpc: crate::mpc::contour_governor::ContourMpcConfig,
 }
 
 impl Default for GovernorConfig {
@@ -197,6 +213,7 @@ impl Default for GovernorConfig {
         Self {
             kind: "demo-path".into(),
             demo_path: DemoPathConfig::default(),
+            contour_mpc: Default::default(),
         }
     }
 }

@@ -3,6 +3,7 @@
 //! code in-process, deterministic by seed, and writes a JSON summary and
 //! PNG/SVG plots.
 
+pub mod contour;
 pub mod ffmpc;
 pub mod subcount;
 
@@ -14,6 +15,9 @@ pub enum ExperimentCommand {
     /// Chapter 2: sub-count estimation with continuity constraints (speed
     /// sweep, continuity order, closed loop, quantization sweep).
     Subcount(subcount::SubcountArgs),
+    /// Chapter 4: time-optimal contour MPC on the MAPS preset (diamond),
+    /// constant-feed baseline, sweeps and Table 4.1.
+    Contour(contour::Args),
 }
 
 /// Run one experiment.
@@ -25,5 +29,6 @@ pub fn run(cmd: ExperimentCommand) -> Result<(), Box<dyn std::error::Error>> {
             subcount::print_summary(&report);
             Ok(())
         }
+        ExperimentCommand::Contour(a) => Ok(contour::run(&a)?),
     }
 }

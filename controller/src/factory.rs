@@ -289,6 +289,7 @@ mod tests {
             config: &c,
             plant: &p,
             period_s: 1e-3,
+            lockstep: false,
         };
         let e = build_feedback(&ctx).unwrap_err().to_string();
         assert!(

@@ -128,14 +128,14 @@ fn the_stage_is_the_documented_physics_with_the_documented_errors() {
     assert_eq!(model.sim.input_disturbance, 0.0);
 }
 
-/// Largest |z| of the discrete closed loop of `desc` with the PID of
-/// config/controller-pilm-subcount.toml, reference 0.
-fn closed_loop_radius(desc: &PlantDescription) -> f64 {
-    let cfg = ControllerConfig::from_file(&config("controller-pilm-subcount.toml")).unwrap();
+/// Largest |z| of the discrete closed loop of `desc` with the PID of `cfg`,
+/// reference 0.
+fn closed_loop_radius(desc: &PlantDescription, cfg: &ControllerConfig) -> f64 {
     let pid = build_feedback(&BuildContext {
-        config: &cfg,
+        config: cfg,
         plant: desc,
         period_s: 1e-3,
+        lockstep: true,
     })
     .unwrap();
     let (ac, bc, cc, dc) = pid.state_space();
@@ -157,22 +157,17 @@ fn closed_loop_radius(desc: &PlantDescription) -> f64 {
 
 #[test]
 fn the_decoupled_table_2_2_pid_stabilises_model_and_stage() {
+    let mut cfg = ControllerConfig::from_file(&config("controller-pilm-subcount.toml")).unwrap();
     for name in ["pilm-coarse.toml", "pilm-coarse-stage.toml"] {
         let desc = PlantDescription::from_file(&config(name)).unwrap();
-        let r = closed_loop_radius(&desc);
+        let r = closed_loop_radius(&desc, &cfg);
         assert!(r < 0.99, "{name}: closed-loop |z| {r}");
     }
     // The same gains without the decoupling mean something else: the
-    // rotational gains on encoder 2 alone leave the unstable pole in.
-    let mut desc = PlantDescription::from_file(&config("pilm-coarse.toml")).unwrap();
-    desc.name = "check".into();
-    let mut cfg = ControllerConfig::from_file(&config("controller-pilm-subcount.toml")).unwrap();
+    // rotational gains then act on encoder 2 alone, and the loop is not
+    // the stable one above.
+    let desc = PlantDescription::from_file(&config("pilm-coarse.toml")).unwrap();
     cfg.feedback.decoupling = controller::feedback::Decoupling::None;
-    let pid = build_feedback(&BuildContext {
-        config: &cfg,
-        plant: &desc,
-        period_s: 1e-3,
-    })
-    .unwrap();
-    assert_eq!(pid.decoupling(), controller::feedback::Decoupling::None);
+    let r = closed_loop_radius(&desc, &cfg);
+    assert!(r >= 0.99, "without decoupling: closed-loop |z| {r}");
 }

@@ -445,6 +445,7 @@ impl Setup {
             config: &self.controller,
             plant: &self.model,
             period_s: TICK_NS as f64 * 1e-9,
+            lockstep: true,
         };
         build_feedback(&ctx).map_err(|source| SubcountError::Controller {
             path: self.controller_path.clone(),

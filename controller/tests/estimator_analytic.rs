@@ -8,12 +8,12 @@ mod common;
 
 use common::{AnalyticEncoder, Sample, TICK_NS, coupled_pair, double_integrator, run};
 use controller::estimator::continuity::Continuity;
+use controller::estimator::event_based::CoarseGain;
 use controller::estimator::model::Model;
 use controller::estimator::{
     ContinuitySettings, EdgeBatch, Estimate, Estimator, EstimatorConfig, EstimatorKind, build,
     status,
 };
-use controller::estimator::event_based::CoarseGain;
 use nalgebra::SVector;
 
 const RES: f64 = 1e-6;
@@ -403,7 +403,10 @@ fn factory_errors_name_what_is_wrong() {
         .err()
         .unwrap()
         .to_string();
-    assert!(e.contains("8 estimator states") && e.contains("supported"), "{e}");
+    assert!(
+        e.contains("8 estimator states") && e.contains("supported"),
+        "{e}"
+    );
     let cfg = EstimatorConfig {
         triggers: Some(9),
         ..EstimatorConfig::default()

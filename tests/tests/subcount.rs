@@ -11,7 +11,8 @@ use motion_tests::{TestDomain, bins, launch};
 /// returns the report and the telemetry recording.
 fn run(tag: &str, controller: &str, seconds: f64) -> (serde_json::Value, String) {
     let d = TestDomain::new(tag);
-    let csv = std::env::temp_dir().join(format!("motion-subcount-{tag}-{}.csv", std::process::id()));
+    let csv =
+        std::env::temp_dir().join(format!("motion-subcount-{tag}-{}.csv", std::process::id()));
     let csv_s = csv.display().to_string();
     let l = launch(
         &d,
@@ -64,8 +65,16 @@ fn the_daemon_runs_the_selected_estimator_and_it_beats_the_count_as_feedback() {
         .iter()
         .filter(|p| ((*p / res) - (*p / res).round()).abs() > 1e-3)
         .count();
-    assert!(off_grid > pos.len() / 2, "{off_grid} of {} off the count grid", pos.len());
-    assert!(meas.iter().zip(&pos).all(|(m, p)| (p - m).abs() < 2.0 * res));
+    assert!(
+        off_grid > pos.len() / 2,
+        "{off_grid} of {} off the count grid",
+        pos.len()
+    );
+    assert!(
+        meas.iter()
+            .zip(&pos)
+            .all(|(m, p)| (p - m).abs() < 2.0 * res)
+    );
     // The estimator status is in the telemetry: the coarse observer acts on
     // some ticks (status::COARSE_OBSERVER), nothing diverges.
     let st = column(&csv, "estimator_status");
@@ -84,7 +93,11 @@ fn the_daemon_runs_the_selected_estimator_and_it_beats_the_count_as_feedback() {
     let _ = std::fs::remove_file(&q);
     assert_eq!(rq["controller"]["estimator"], "quantized");
     let pos_q = column(&csv_q, "position_0");
-    assert!(pos_q.iter().all(|p| ((p / res) - (p / res).round()).abs() < 1e-6));
+    assert!(
+        pos_q
+            .iter()
+            .all(|p| ((p / res) - (p / res).round()).abs() < 1e-6)
+    );
     // Closed on the estimate, the true tracking error is well below the
     // one closed on the count (figures 2.13-2.14), on both encoders.
     for axis in 0..2 {

@@ -477,7 +477,10 @@ mod tests {
         // (which would read 0.2, ..., 1.8).
         let labels: Vec<&str> = svg.lines().map(str::trim).collect();
         assert!(svg.contains("speed [um/ms]"));
-        assert!(labels.contains(&"10") && labels.contains(&"1"), "tick labels");
+        assert!(
+            labels.contains(&"10") && labels.contains(&"1"),
+            "tick labels"
+        );
         assert!(!labels.contains(&"1.8"));
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -11,7 +11,9 @@ use nalgebra::DMatrix;
 use shared_msgs::plant::PlantDescription;
 
 fn config(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../config")
+        .join(name)
 }
 
 /// Physical parameters of the PILM stator (config/pilm.toml's notation).
@@ -116,7 +118,11 @@ fn the_stage_is_the_documented_physics_with_the_documented_errors() {
     assert_eq!(stage.outputs, model.outputs);
     // The documented poles: +21.4 (model +20.0) and yaw at 57.7 Hz.
     let ev = stage.model.a.complex_eigenvalues();
-    assert!(ev.iter().any(|z| (z.re - 21.435).abs() < 0.01 && z.im == 0.0), "{ev:?}");
+    assert!(
+        ev.iter()
+            .any(|z| (z.re - 21.435).abs() < 0.01 && z.im == 0.0),
+        "{ev:?}"
+    );
     assert!(
         ev.iter()
             .any(|z| (z.norm() / (2.0 * std::f64::consts::PI) - 57.6).abs() < 0.2 && z.im > 0.0),

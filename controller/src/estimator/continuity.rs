@@ -567,7 +567,9 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Continuity<N,
         self.advance(t_ns);
         if self.s.coarse_observer {
             let acted = match self.s.coarse_gain {
-                CoarseGain::Position => coarse_observe(&self.f.model, &mut self.f.x, &self.last_count),
+                CoarseGain::Position => {
+                    coarse_observe(&self.f.model, &mut self.f.x, &self.last_count)
+                }
                 CoarseGain::Covariance => coarse_project(&mut self.f, &self.last_count),
                 CoarseGain::Truncation => coarse_truncate(&mut self.f, &self.last_count),
             };

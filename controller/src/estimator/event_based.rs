@@ -79,7 +79,10 @@ fn truncated_normal(alpha: f64, beta: f64) -> Option<(f64, f64)> {
     }
     let pdf = |z: f64| {
         if z.is_finite() {
-            (-0.5 * z * z).exp() * core::f64::consts::FRAC_1_SQRT_2 * 0.5 * core::f64::consts::FRAC_2_SQRT_PI
+            (-0.5 * z * z).exp()
+                * core::f64::consts::FRAC_1_SQRT_2
+                * 0.5
+                * core::f64::consts::FRAC_2_SQRT_PI
         } else {
             0.0
         }
@@ -312,8 +315,14 @@ mod tests {
         ] {
             let (m, v) = truncated_normal(a, b).unwrap();
             let (mr, vr) = numeric(a, b);
-            assert!((m - mr).abs() < 2e-5 * (1.0 + mr.abs()), "[{a}, {b}]: mean {m} vs {mr}");
-            assert!((v - vr).abs() < 5e-5 * (1.0 + vr), "[{a}, {b}]: var {v} vs {vr}");
+            assert!(
+                (m - mr).abs() < 2e-5 * (1.0 + mr.abs()),
+                "[{a}, {b}]: mean {m} vs {mr}"
+            );
+            assert!(
+                (v - vr).abs() < 5e-5 * (1.0 + vr),
+                "[{a}, {b}]: var {v} vs {vr}"
+            );
         }
         // The whole line: nothing to learn.
         let (m, v) = truncated_normal(f64::NEG_INFINITY, f64::INFINITY).unwrap();
@@ -380,7 +389,10 @@ mod tests {
         let p_before = f.p;
         assert!(coarse_truncate(&mut f, &[3]));
         assert!(f.x[0] < 3.9e-6 && f.x[0] > 3.0e-6, "{}", f.x[0]);
-        assert!(f.x[1] < 1e-3, "the velocity follows through the correlation");
+        assert!(
+            f.x[1] < 1e-3,
+            "the velocity follows through the correlation"
+        );
         assert!(f.p[(0, 0)] < p_before[(0, 0)] && f.p[(1, 1)] < p_before[(1, 1)]);
         // Predicted far outside (tens of standard deviations): projected.
         let mut f = filter(30.0);

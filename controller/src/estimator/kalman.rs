@@ -41,7 +41,7 @@ impl Default for KalmanSettings {
             input_noise_sigma: 1e-4,
             gain_uncertainty: 0.05,
             disturbance_order: 1,
-                measurement_sigma: (1.0f64 / 12.0).sqrt(),
+            measurement_sigma: (1.0f64 / 12.0).sqrt(),
         }
     }
 }

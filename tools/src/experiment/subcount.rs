@@ -67,11 +67,11 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use controller::config::{ConfigError, ConfigFileError, ControllerConfig};
+use controller::estimator::continuity::ContinuityR;
 use controller::estimator::{
     EdgeBatch, Estimate, Estimator, EstimatorConfig, EstimatorError, EstimatorKind, build, status,
 };
 use controller::factory::{BuildContext, build_feedback};
-use controller::estimator::continuity::ContinuityR;
 use controller::feedback::{Decoupling, Pid};
 use serde::Serialize;
 use shared_msgs::plant::{PlantDescription, PlantFileError};
@@ -479,7 +479,9 @@ impl Setup {
         if m == 1 && p == 1 {
             return Some(self.clone());
         }
-        if m != 2 || p != 2 || self.controller.feedback.decoupling != Decoupling::TranslationRotation
+        if m != 2
+            || p != 2
+            || self.controller.feedback.decoupling != Decoupling::TranslationRotation
         {
             return None;
         }
@@ -488,8 +490,9 @@ impl Setup {
             let b = &d.model.b;
             let n = d.model.n();
             t.model.b = nalgebra::DMatrix::from_fn(n, 1, |i, _| b[(i, 0)] + b[(i, 1)]);
-            t.model.c =
-                nalgebra::DMatrix::from_fn(1, n, |_, j| 0.5 * (d.model.c[(0, j)] + d.model.c[(1, j)]));
+            t.model.c = nalgebra::DMatrix::from_fn(1, n, |_, j| {
+                0.5 * (d.model.c[(0, j)] + d.model.c[(1, j)])
+            });
             t.model.d = nalgebra::DMatrix::zeros(1, 1);
             t.inputs.truncate(1);
             t.inputs[0].name = "translation".into();
@@ -772,7 +775,9 @@ fn build_all(
 }
 
 fn config_file(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../config")
+        .join(name)
 }
 
 /// The model, the stage and the controller configuration the arguments
@@ -1358,7 +1363,9 @@ pub fn print_summary(rep: &SubcountReport) {
 fn print_table(rep: &SubcountReport, get: impl Fn(&Metrics) -> &Vec<f64>) {
     print_rows(
         rep,
-        rep.estimators.iter().map(|(name, m)| (name.as_str(), get(m))),
+        rep.estimators
+            .iter()
+            .map(|(name, m)| (name.as_str(), get(m))),
     );
 }
 

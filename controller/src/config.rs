@@ -203,6 +203,9 @@ pub struct GovernorConfig {
     pub kind: String,
     /// `[governor.demo-path]`.
     pub demo_path: DemoPathConfig,
+    /// `[governor.fts]`: the chapter 3 fast tool servo (kinds
+    /// `fts-feedback` and `ffmpc`, see `crate::mpc::fts`).
+    pub fts: crate::mpc::fts::FtsSettings,
     /// `[governor.contour-mpc]`: the chapter 4 contour MPC
     /// (see [`crate::mpc::contour_governor`]).
     pub contour_mpc: crate::mpc::contour_governor::ContourMpcConfig,
@@ -213,6 +216,7 @@ impl Default for GovernorConfig {
         Self {
             kind: "demo-path".into(),
             demo_path: DemoPathConfig::default(),
+            fts: Default::default(),
             contour_mpc: Default::default(),
         }
     }

@@ -78,6 +78,7 @@ where
 
     /// Classify the rows of `G`, pack the general ones (fewest nonzeros
     /// first) and find each packed column's range of nonzero rows.
+    #[inline(always)]
     pub(crate) fn analyse(&mut self, G: &OMatrix<f64, M, N>) {
         let (n, m) = (self.n, self.m);
         let g = G.as_slice();
@@ -139,6 +140,7 @@ where
     }
 
     /// Bound rows as `(row, column, coefficient)`.
+    #[inline(always)]
     pub(crate) fn bounds(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
         self.bounds.as_slice()[..self.m - self.mg]
             .iter()
@@ -157,6 +159,7 @@ where
     }
 
     /// `out = alpha G x + beta out`.
+    #[inline(always)]
     pub(crate) fn mul(&mut self, alpha: f64, x: &[f64], beta: f64, out: &mut [f64]) {
         let mg = self.mg;
         let scaled = |o: f64| if beta == 0.0 { 0.0 } else { beta * o };
@@ -175,6 +178,7 @@ where
     }
 
     /// `out += alpha G' z`.
+    #[inline(always)]
     pub(crate) fn tmul_add(&mut self, alpha: f64, z: &[f64], out: &mut [f64]) {
         let mg = self.mg;
         for (i, c, a) in self.bounds() {

@@ -15,8 +15,8 @@
 #![allow(non_snake_case)]
 
 use super::super::linalg::{
-    amax, axpy, cholesky, cholesky_scaled, dot, gemv_t, syrk_lower_t, syrk_lower_t_ranged,
-    trsm_lower, trsv_lower, trsv_lower_t,
+    axpy, cholesky, cholesky_scaled, dot, gemv_t, syrk_lower_t, syrk_lower_t_ranged, trsm_lower,
+    trsv_lower, trsv_lower_t,
 };
 use super::super::structure::Rows;
 use super::super::{Problem, QpAllocator, Settings};
@@ -69,17 +69,20 @@ where
         }
     }
 
+    /// Factor at `(s, z)`; `inv_s = 1 ./ s`. Returns the number of pivots
+    /// replaced by dynamic regularization (0 for a clean factorization).
+    #[inline(always)]
     pub(crate) fn factor(
         &mut self,
         prob: &Problem<N, M, P>,
         rows: &Rows<N, M>,
-        s: &OVector<f64, M>,
+        inv_s: &OVector<f64, M>,
         z: &OVector<f64, M>,
         settings: &Settings,
-    ) -> Result<(), KktError> {
+    ) -> Result<u32, KktError> {
         let (n, m, p) = (self.n, self.m, self.p);
         for i in 0..m {
-            self.dinv[i] = z[i] / s[i];
+            self.dinv[i] = z[i] * inv_s[i];
         }
         // eq. 4.16: M = Q + G' W^-1 W^-T G, lower triangle.
         let l = self.L.as_mut_slice();
@@ -119,7 +122,8 @@ where
         }
         // Per-column floor (see `cholesky_scaled`): relative to the
         // column's own diagonal, plus an absolute part for empty columns.
-        cholesky_scaled(l, n, n, 1e-13, 1e-13 * (1.0 + qdiag)).map_err(|_| KktError::NotFinite)?;
+        let mut bumped = cholesky_scaled(l, n, n, 1e-13, 1e-13 * (1.0 + qdiag))
+            .map_err(|_| KktError::NotFinite)?;
         if p > 0 {
             // B = L^-1 A', S = B'B.
             let b = self.B.as_mut_slice();
@@ -134,26 +138,26 @@ where
             sm.fill(0.0);
             syrk_lower_t(b, n, n, p, sm, p);
             let sdiag = (0..p).fold(0.0f64, |v, j| v.max(sm[j * p + j]));
-            cholesky(sm, p, p, 1e-13 * (1.0 + sdiag)).map_err(|_| KktError::NotFinite)?;
+            bumped += cholesky(sm, p, p, 1e-13 * (1.0 + sdiag)).map_err(|_| KktError::NotFinite)?;
         }
-        if !amax(self.L.as_slice()).is_finite() {
-            return Err(KktError::NotFinite);
-        }
-        Ok(())
+        // Every pivot was checked finite; a non-finite off-diagonal entry
+        // shows in the step, which the caller checks.
+        Ok(bumped)
     }
 
+    #[inline(always)]
     pub(crate) fn solve(
         &mut self,
         prob: &Problem<N, M, P>,
         rows: &mut Rows<N, M>,
-        s: &OVector<f64, M>,
+        inv_s: &OVector<f64, M>,
         rhs: &Newton<N, M, P>,
         out: &mut Newton<N, M, P>,
     ) {
         let (n, m, p) = (self.n, self.m, self.p);
         // tz = W^-2 r3 - r4 ./ s
         for i in 0..m {
-            self.tz[i] = self.dinv[i] * rhs.z[i] - rhs.s[i] / s[i];
+            self.tz[i] = self.dinv[i] * rhs.z[i] - rhs.s[i] * inv_s[i];
         }
         // u = r1 + G' tz (+ A' r2 for the M + A'A form)
         let u = self.u.as_mut_slice();
@@ -184,7 +188,7 @@ where
         for i in 0..m {
             let gdx = -out.s[i];
             out.s[i] += rhs.z[i];
-            out.z[i] = self.dinv[i] * (gdx - rhs.z[i]) + rhs.s[i] / s[i];
+            out.z[i] = self.dinv[i] * (gdx - rhs.z[i]) + rhs.s[i] * inv_s[i];
         }
     }
 }

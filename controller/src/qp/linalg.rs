@@ -127,25 +127,76 @@ pub(crate) fn gemv_t_ranged(
     }
 }
 
-/// Lower triangle of `C += A'A` for `A` as in [`gemv_n_ranged`]: each dot
-/// product runs over the rows where both columns can be nonzero.
+/// Rows `i..i + R` of `A[.., k0..k1] A[j, k0..k1]'`: `R` accumulators per
+/// parity of `k`, so the sums vectorize across rows with no reduction and
+/// two independent add chains.
 #[inline(always)]
-pub(crate) fn syrk_lower_t_ranged(
+fn rows_times_row<const R: usize>(
     a: &[f64],
     lda: usize,
-    lo: &[usize],
-    hi: &[usize],
-    c: &mut [f64],
-    ldc: usize,
-) {
-    let cols = lo.len();
-    for j in 0..cols {
-        for i in j..cols {
-            let (l, h) = (lo[i].max(lo[j]), hi[i].min(hi[j]));
-            if l < h {
-                c[i + j * ldc] += dot(&a[i * lda + l..i * lda + h], &a[j * lda + l..j * lda + h]);
-            }
+    i: usize,
+    j: usize,
+    k0: usize,
+    k1: usize,
+) -> [f64; R] {
+    let (mut e, mut o) = ([0.0f64; R], [0.0f64; R]);
+    let col = |k: usize| -> &[f64; R] { a[i + k * lda..][..R].try_into().unwrap() };
+    let mut k = k0;
+    while k + 1 < k1 {
+        let (w0, w1) = (a[j + k * lda], a[j + (k + 1) * lda]);
+        let (c0, c1) = (col(k), col(k + 1));
+        for t in 0..R {
+            e[t] += c0[t] * w0;
+            o[t] += c1[t] * w1;
         }
+        k += 2;
+    }
+    if k < k1 {
+        let (w0, c0) = (a[j + k * lda], col(k));
+        for t in 0..R {
+            e[t] += c0[t] * w0;
+        }
+    }
+    for t in 0..R {
+        e[t] += o[t];
+    }
+    e
+}
+
+/// Column `j` of the lower triangle of `alpha A A'` over the columns
+/// `k0..k1` of `A` (`n` rows): `c[i - j] += alpha sum_k A[i, k] A[j, k]`
+/// for `i` in `j..n`. The rows go in register blocks of 8 and 4 and the
+/// columns of `A` are read contiguously: the update of one column of a
+/// left-looking Cholesky, and one column of `M = G' W^-2 G` from
+/// `A = (W^-1 G)'`.
+#[inline(always)]
+pub(crate) fn lower_col_update(
+    a: &[f64],
+    lda: usize,
+    n: usize,
+    j: usize,
+    (k0, k1): (usize, usize),
+    alpha: f64,
+    c: &mut [f64],
+) {
+    let mut i = j;
+    while i + 8 <= n {
+        let v = rows_times_row::<8>(a, lda, i, j, k0, k1);
+        for (ct, vt) in c[i - j..i - j + 8].iter_mut().zip(v) {
+            *ct += alpha * vt;
+        }
+        i += 8;
+    }
+    if i + 4 <= n {
+        let v = rows_times_row::<4>(a, lda, i, j, k0, k1);
+        for (ct, vt) in c[i - j..i - j + 4].iter_mut().zip(v) {
+            *ct += alpha * vt;
+        }
+        i += 4;
+    }
+    while i < n {
+        c[i - j] += alpha * rows_times_row::<1>(a, lda, i, j, k0, k1)[0];
+        i += 1;
     }
 }
 
@@ -180,7 +231,10 @@ pub(crate) enum CholError {
 /// In-place lower Cholesky `A = L L'` of the `n x n` lower triangle of
 /// `a` (the strict upper triangle is not read and not written). Pivots
 /// below `floor` (near-singular or indefinite by round-off) are replaced
-/// by `floor` — dynamic regularization; returns how many were.
+/// by `floor` — dynamic regularization; returns how many were. The
+/// diagonal is stored inverted (`1 / L[j, j]`), so the triangular solves
+/// multiply instead of dividing on their serial chain; read the factor
+/// only through [`trsv_lower`], [`trsv_lower_t`] and [`trsm_lower`].
 #[inline(always)]
 pub(crate) fn cholesky(a: &mut [f64], lda: usize, n: usize, floor: f64) -> Result<u32, CholError> {
     cholesky_scaled(a, lda, n, 0.0, floor)
@@ -206,12 +260,7 @@ pub(crate) fn cholesky_scaled(
         // Left-looking: column j -= sum_k L[j,k] L[j.., k].
         let (done, rest) = a.split_at_mut(j * lda);
         let col = &mut rest[j..n];
-        for k in 0..j {
-            let ljk = done[j + k * lda];
-            if ljk != 0.0 {
-                axpy(-ljk, &done[j + k * lda..n + k * lda], col);
-            }
-        }
+        lower_col_update(done, lda, n, j, (0, j), -1.0, col);
         let mut d = col[0];
         if !d.is_finite() {
             return Err(CholError::NotFinite);
@@ -220,9 +269,8 @@ pub(crate) fn cholesky_scaled(
             d = floor;
             bumped += 1;
         }
-        let r = d.sqrt();
-        col[0] = r;
-        let inv = 1.0 / r;
+        let inv = 1.0 / d.sqrt();
+        col[0] = inv;
         for v in &mut col[1..] {
             *v *= inv;
         }
@@ -248,11 +296,11 @@ pub(crate) fn all_finite(x: &[f64]) -> bool {
     (acc[0] + acc[1] + acc[2] + acc[3] + t) == 0.0
 }
 
-/// Solve `L x = b` in place (`L` lower, from [`cholesky`]).
+/// Solve `L x = b` in place (`L` lower, from [`cholesky`]: inverted diagonal).
 #[inline(always)]
 pub(crate) fn trsv_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
     for j in 0..n {
-        let xj = b[j] / l[j + j * lda];
+        let xj = b[j] * l[j + j * lda];
         b[j] = xj;
         if xj != 0.0 {
             axpy(-xj, &l[j + 1 + j * lda..n + j * lda], &mut b[j + 1..n]);
@@ -260,12 +308,12 @@ pub(crate) fn trsv_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
     }
 }
 
-/// Solve `L' x = b` in place.
+/// Solve `L' x = b` in place (`L` from [`cholesky`]).
 #[inline(always)]
 pub(crate) fn trsv_lower_t(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
     for j in (0..n).rev() {
         let s = dot(&l[j + 1 + j * lda..n + j * lda], &b[j + 1..n]);
-        b[j] = (b[j] - s) / l[j + j * lda];
+        b[j] = (b[j] - s) * l[j + j * lda];
     }
 }
 
@@ -438,10 +486,37 @@ mod tests {
         gemv_t(a.as_slice(), rows, rows, cols, &z, &mut w1);
         gemv_t_ranged(a.as_slice(), rows, &lo, &hi, &z, &mut w2);
         assert!(w1.iter().zip(&w2).all(|(u, v)| (u - v).abs() < 1e-14));
+        // A'A column by column from A' over each column's range of rows.
         let (mut c1, mut c2) = (DMatrix::zeros(cols, cols), DMatrix::zeros(cols, cols));
         syrk_lower_t(a.as_slice(), rows, rows, cols, c1.as_mut_slice(), cols);
-        syrk_lower_t_ranged(a.as_slice(), rows, &lo, &hi, c2.as_mut_slice(), cols);
+        let at = a.transpose();
+        for j in 0..cols {
+            let c = &mut c2.as_mut_slice()[j * cols + j..(j + 1) * cols];
+            lower_col_update(at.as_slice(), cols, cols, j, (lo[j], hi[j]), 1.0, c);
+        }
         assert!((c1 - c2).amax() < 1e-14);
+    }
+
+    #[test]
+    fn lower_column_updates_match_a_dense_product() {
+        // 8-, 4- and 1-row blocks, odd and even column counts.
+        for (n, k) in [(19, 7), (13, 6), (3, 1), (8, 0)] {
+            let a = DMatrix::from_fn(n, k, |i, j| ((i * 5 + j * 11) % 7) as f64 - 3.0);
+            let want = &a * a.transpose() * -0.5;
+            let mut c = DMatrix::from_element(n, n, 1.0);
+            for j in 0..n {
+                let col = &mut c.as_mut_slice()[j * n + j..(j + 1) * n];
+                lower_col_update(a.as_slice(), n, n, j, (0, k), -0.5, col);
+            }
+            for j in 0..n {
+                for i in j..n {
+                    assert!(
+                        (c[(i, j)] - 1.0 - want[(i, j)]).abs() < 1e-12,
+                        "{n}x{k} ({i},{j})"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

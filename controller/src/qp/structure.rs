@@ -38,7 +38,7 @@ where
     coef: OVector<f64, M>,
     /// Indices of the general rows in packed order, `mg` used.
     general: OVector<usize, M>,
-    /// Per row: its number of nonzeros (general rows only).
+    /// Per row: its number of nonzeros.
     nnz: OVector<usize, M>,
     /// Per column: first packed row with a nonzero.
     lo: OVector<usize, N>,
@@ -51,6 +51,10 @@ where
     bounds: OVector<usize, M>,
     /// General rows packed, `mg x n` column-major with leading dim `mg`.
     Gg: OMatrix<f64, M, N>,
+    /// The same rows transposed, `n x mg` with leading dim `n` (row `k` of
+    /// the packed `G` is column `k`; stored in an `m x n` buffer so no
+    /// other allocator bound is needed).
+    Ggt: OMatrix<f64, M, N>,
     /// Scratch of length `m` for gathers and scatters.
     tmp: OVector<f64, M>,
 }
@@ -72,6 +76,7 @@ where
             mg: md.value(),
             bounds: OVector::from_element_generic(md, U1, 0),
             Gg: OMatrix::zeros_generic(md, nd),
+            Ggt: OMatrix::zeros_generic(md, nd),
             tmp: OVector::zeros_generic(md, U1),
         }
     }
@@ -82,26 +87,33 @@ where
     pub(crate) fn analyse(&mut self, G: &OMatrix<f64, M, N>) {
         let (n, m) = (self.n, self.m);
         let g = G.as_slice();
+        // One pass down the columns (contiguous, branch-free, vectorized):
+        // per row its number of nonzeros and its last nonzero column. A
+        // pass along the rows would stride by `m` through all of `G`
+        // (larger than L1 for 100 x 50) with a data-dependent branch per
+        // entry, which cost more than an interior-point iteration.
+        let cnt = &mut self.nnz.as_mut_slice()[..m];
+        let last = &mut self.col.as_mut_slice()[..m];
+        cnt.fill(0);
+        last.fill(0);
+        for j in 0..n {
+            let gc = &g[j * m..(j + 1) * m];
+            for ((c, l), &v) in cnt.iter_mut().zip(last.iter_mut()).zip(gc) {
+                let nz = v != 0.0;
+                *c += usize::from(nz);
+                *l = if nz { j } else { *l };
+            }
+        }
         let mut mg = 0;
         let mut mb = 0;
         for i in 0..m {
-            let mut nnz = 0;
-            let mut last = 0;
-            for j in 0..n {
-                if g[i + j * m] != 0.0 {
-                    nnz += 1;
-                    last = j;
-                }
-            }
-            if nnz == 1 {
-                self.col[i] = last;
-                self.coef[i] = g[i + last * m];
+            if self.nnz[i] == 1 {
+                self.coef[i] = g[i + self.col[i] * m];
                 self.bounds[mb] = i;
                 mb += 1;
             } else {
                 self.col[i] = GENERAL;
                 self.coef[i] = 0.0;
-                self.nnz[i] = nnz;
                 self.general[mg] = i;
                 mg += 1;
             }
@@ -111,15 +123,17 @@ where
         let nnz = &self.nnz;
         self.general.as_mut_slice()[..mg].sort_unstable_by_key(|&i| (nnz[i], i));
         let gg = self.Gg.as_mut_slice();
+        let ggt = self.Ggt.as_mut_slice();
         for j in 0..n {
             let (mut lo, mut hi) = (mg, 0);
             for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
                 let v = g[i + j * m];
                 gg[k + j * mg] = v;
-                if v != 0.0 {
-                    lo = lo.min(k);
-                    hi = k + 1;
-                }
+                ggt[j + k * n] = v;
+                // Selects, not branches: the pattern is data.
+                let nz = v != 0.0;
+                lo = if nz && k < lo { k } else { lo };
+                hi = if nz { k + 1 } else { hi };
             }
             if lo >= hi {
                 (lo, hi) = (0, 0);
@@ -150,6 +164,11 @@ where
     /// The packed general rows (`mg x n`, leading dimension `mg`).
     pub(crate) fn packed(&self) -> &[f64] {
         &self.Gg.as_slice()[..self.mg * self.n]
+    }
+
+    /// [`Self::packed`] transposed: `n x mg`, leading dimension `n`.
+    pub(crate) fn packed_t(&self) -> &[f64] {
+        &self.Ggt.as_slice()[..self.mg * self.n]
     }
 
     /// Per packed column, the packed rows `lo[j]..hi[j]` outside which it
@@ -221,6 +240,12 @@ mod tests {
         // Fewest nonzeros first: rows 2 (2), 5 (3), 0 (4), 3 and 7 (5),
         // then the zero row 8 classed general with 0 nonzeros goes first.
         assert_eq!(rows.general(), &[8, 2, 5, 0, 3, 7]);
+        let (pk, pt, mg) = (rows.packed(), rows.packed_t(), rows.general_count());
+        for j in 0..n {
+            for k in 0..mg {
+                assert_eq!(pt[j + k * n], pk[k + j * mg]);
+            }
+        }
         let (lo, hi) = rows.ranges();
         assert_eq!((lo[0], hi[0]), (1, 6));
         assert_eq!((lo[3], hi[3]), (4, 6));

@@ -51,6 +51,7 @@ impl Full {
         }
     }
 
+    #[inline(always)]
     pub(crate) fn factor<N: Dim, M: Dim, P: Dim>(
         &mut self,
         prob: &Problem<N, M, P>,
@@ -111,6 +112,7 @@ impl Full {
         Ok(u32::from(rcond < 1e-12))
     }
 
+    #[inline(always)]
     pub(crate) fn solve<N: Dim, M: Dim, P: Dim>(
         &mut self,
         _s: &OVector<f64, M>,

@@ -15,7 +15,7 @@
 #![allow(non_snake_case)]
 
 use super::super::linalg::{
-    axpy, cholesky, cholesky_scaled, dot, gemv_t, syrk_lower_t, syrk_lower_t_ranged, trsm_lower,
+    axpy, cholesky, cholesky_scaled, dot, gemv_t, lower_col_update, syrk_lower_t, trsm_lower,
     trsv_lower, trsv_lower_t,
 };
 use super::super::structure::Rows;
@@ -33,9 +33,10 @@ where
     n: usize,
     m: usize,
     p: usize,
-    /// `M + A'A + delta I`, then its Cholesky factor `L` (lower).
+    /// `M + A'A + delta I`, then its Cholesky factor `L` (lower, inverted
+    /// diagonal: see `linalg::cholesky`).
     L: OMatrix<f64, N, N>,
-    /// `W^-1 G` for the general rows (packed, leading dim `mg`).
+    /// `(W^-1 G)'` for the general rows (packed, `n x mg`, leading dim `n`).
     Gs: OMatrix<f64, M, N>,
     /// `W^-2 = z ./ s`.
     dinv: OVector<f64, M>,
@@ -97,20 +98,27 @@ where
         }
         let mg = rows.general_count();
         if mg > 0 {
+            // Gs = (W^-1 G)' of the general rows, n x mg (row k of the
+            // packed G is column k), then M += Gs Gs' column by column over
+            // the packed rows where G's column j is nonzero: outside them
+            // Gs[j, k] = 0, so the sum is exact, and the lower
+            // block-triangular rows of a condensed MPC skip their zeros.
             let gs = &mut self.Gs.as_mut_slice()[..mg * n];
-            let gg = rows.packed();
-            let root = &mut self.tz.as_mut_slice()[..mg];
-            for (r, &i) in root.iter_mut().zip(rows.general()) {
-                *r = self.dinv[i].sqrt();
+            let ggt = rows.packed_t();
+            for (k, &i) in rows.general().iter().enumerate() {
+                let r = self.dinv[i].sqrt();
+                for (g, v) in gs[k * n..(k + 1) * n]
+                    .iter_mut()
+                    .zip(&ggt[k * n..(k + 1) * n])
+                {
+                    *g = v * r;
+                }
             }
             let (lo, hi) = rows.ranges();
             for j in 0..n {
-                let (a, b) = (j * mg + lo[j], j * mg + hi[j]);
-                for ((g, s), r) in gs[a..b].iter_mut().zip(&gg[a..b]).zip(&root[lo[j]..hi[j]]) {
-                    *g = s * r;
-                }
+                let col = &mut l[j * n + j..(j + 1) * n];
+                lower_col_update(gs, n, n, j, (lo[j], hi[j]), 1.0, col);
             }
-            syrk_lower_t_ranged(gs, mg, lo, hi, l, n);
         }
         if p > 0 {
             // + A'A: the same solutions, positive definite for singular Q.

@@ -2,7 +2,7 @@
 //! encoder edges (sections 2.3-2.4), on fixed-size matrices.
 //!
 //! * [`Model`]: `x' = A x + B u`, `y = C x`, optionally augmented with one
-//!   integrating input-disturbance state per input (see below);
+//!   or two input-disturbance states per input (see below);
 //! * [`Model::taylor_step`]: the truncated Taylor series of eq. 2.5 in
 //!   Horner form, `O(l n^2)` per step;
 //! * [`Model::transition`]: `e^(A h)` by the same series with scaling and
@@ -12,21 +12,32 @@
 //!   propagation that crosses the time a new command took effect splits there;
 //! * [`band`] / [`edge_position`]: the encoder's quantization convention.
 //!
-//! **Why a disturbance state.** With only position and velocity per axis, the
-//! order-2 continuity constraint (position and velocity unchanged at the
-//! anchor, position equal to the edge level at the edge) leaves no freedom at
-//! all: three equations in two unknowns per axis, and eq. 2.7's
+//! **Why a disturbance state.** A real stage is pushed by forces its model
+//! does not predict (ripple, cogging, friction, cables) and its identified
+//! gains are off by a few per cent; the correction at an edge should learn
+//! that force, or the next inter-edge propagation repeats the error. One
+//! integrating disturbance per input, `x' = A x + B (u + d)`, `d' = w`, is
+//! that state (`disturbance = true`, the default); a doubly integrating one
+//! (`disturbance-order = 2`, `d'' = w`) also carries the disturbance's rate.
+//! The gain error enters as a jump of `d`'s variance at every input change
+//! ([`FilterState::set_gain_uncertainty`]). On the emulated PILM stage
+//! (config/pilm-coarse-stage.toml) `continuity_pos_vel` without it has 1.5
+//! times the position RMS at 0.5 um/ms and 2.5 times at 2-4 um/ms.
+//!
+//! It also matters for eq. 2.7 with `R = 0`: with only position and
+//! velocity per axis the order-2 rows (position at the edge, position and
+//! velocity at the anchor) are three equations in two unknowns, and
 //! `A_e M A_e'` is singular. The dissertation's identified PILM model is of
-//! eighth order per axis, which leaves room. A careful stand-in for those
-//! extra states is one integrating disturbance per input,
-//! `x' = A x + B (u + d)`, `d' = w`: it absorbs friction, cogging and model
-//! error, which is what the correction at an edge should learn. It is on by
-//! default (`disturbance = true`) and can be turned off.
+//! eighth order per axis, which leaves room; `tools experiment subcount`
+//! reports table 2.3 for 0, 1 and 2 disturbance states per input.
 
 use nalgebra::{DMatrix, SMatrix, SVector};
 use shared_msgs::plant::PlantDescription;
 
 use super::EstimatorError;
+
+/// Most disturbance states per input.
+pub const MAX_DISTURBANCE_ORDER: usize = 2;
 
 /// Highest Taylor order accepted for eq. 2.5.
 pub const MAX_TAYLOR_ORDER: usize = 16;
@@ -63,7 +74,7 @@ pub fn edge_position(prev: i64, count: i64, resolution: f64) -> f64 {
 }
 
 /// Continuous-time model with `N` states (plant states plus, optionally, one
-/// disturbance state per input), `M` inputs and `P` outputs.
+/// or two disturbance states per input), `M` inputs and `P` outputs.
 #[derive(Clone, Debug)]
 pub struct Model<const N: usize, const M: usize, const P: usize> {
     /// State matrix (augmented).
@@ -78,6 +89,9 @@ pub struct Model<const N: usize, const M: usize, const P: usize> {
     pub resolution: SVector<f64, P>,
     /// Plant states; states `n_plant..N` are input disturbances.
     pub n_plant: usize,
+    /// Disturbance states per input: 0, 1 (`d' = w`) or 2 (`d'' = w`);
+    /// `d_j` is state `n_plant + j`, `d_j'` state `n_plant + M + j`.
+    pub disturbance_order: usize,
     /// Infinity norm of `A`, for choosing sub-steps.
     a_norm: f64,
 }
@@ -89,8 +103,25 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
         desc: &PlantDescription,
         disturbance: bool,
     ) -> Result<Self, EstimatorError> {
+        Self::with_disturbance_order(desc, usize::from(disturbance))
+    }
+
+    /// The model with `order` disturbance states per input: 0 none, 1 an
+    /// integrating disturbance (`d' = w`), 2 a doubly integrating one
+    /// (`d'' = w`, a disturbance whose rate is a state too).
+    pub fn with_disturbance_order(
+        desc: &PlantDescription,
+        order: usize,
+    ) -> Result<Self, EstimatorError> {
+        if order > MAX_DISTURBANCE_ORDER {
+            return Err(EstimatorError::Setting {
+                key: "disturbance-order",
+                value: order.to_string(),
+                allowed: "0, 1 or 2",
+            });
+        }
         let (n, m, p) = desc.dims();
-        let ne = if disturbance { n + m } else { n };
+        let ne = n + order * m;
         if ne != N || m != M || p != P {
             return Err(EstimatorError::Size {
                 states: ne,
@@ -112,9 +143,15 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
         copy(&desc.model.a, &mut a, 0, 0);
         copy(&desc.model.b, &mut b, 0, 0);
         copy(&desc.model.c, &mut c, 0, 0);
-        if disturbance {
+        if order >= 1 {
             // x' = A x + B (u + d): the disturbance columns of A are B.
             copy(&desc.model.b, &mut a, 0, n);
+        }
+        if order == 2 {
+            // d' = e (the disturbance rate), e' = w.
+            for j in 0..m {
+                a[(n + j, n + m + j)] = 1.0;
+            }
         }
         let cct = c * c.transpose();
         let cct_inv = cct.try_inverse().ok_or(EstimatorError::Setting {
@@ -136,6 +173,7 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
             c_pinv,
             resolution,
             n_plant: n,
+            disturbance_order: order,
             a_norm,
         })
     }
@@ -231,6 +269,9 @@ pub struct FilterState<const N: usize, const M: usize, const P: usize> {
     pub p: SMatrix<f64, N, N>,
     /// Continuous process-noise intensity `Q`.
     pub q_c: SMatrix<f64, N, N>,
+    /// Relative uncertainty `eps` of the model's input gain (see
+    /// [`FilterState::set_gain_uncertainty`]).
+    pub gain_uncertainty: f64,
     /// Covariance at a (re)start.
     pub p0: SMatrix<f64, N, N>,
     /// Time of `x`, ns.
@@ -257,8 +298,12 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
         max_step_s: f64,
     ) -> Self {
         let mut q_c = SMatrix::<f64, N, N>::zeros();
-        for i in model.n_plant..N {
-            q_c[(i, i)] = disturbance_sigma.powi(2);
+        // The random walk drives the highest disturbance state.
+        if model.disturbance_order > 0 {
+            let first = model.n_plant + (model.disturbance_order - 1) * M;
+            for i in first..(first + M).min(N) {
+                q_c[(i, i)] = disturbance_sigma.powi(2);
+            }
         }
         q_c += model.b * model.b.transpose() * input_noise_sigma.powi(2);
         let mut r_q = SMatrix::<f64, P, P>::zeros();
@@ -276,11 +321,54 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
             x: SVector::zeros(),
             p: p0,
             q_c,
+            gain_uncertainty: 0.0,
             p0,
             t_ns: 0,
             inputs: InputSchedule::default(),
             taylor_order,
             max_step_s,
+        }
+    }
+
+    /// A relative uncertainty `eps` of the model's input gain (mass and force
+    /// constants are identified to a few per cent). The true drive is then
+    /// `(1 + eps) B u`: an input disturbance `d = eps u` that changes
+    /// whenever the input does. So at every input change `du` the variance
+    /// of disturbance state `j` grows by `(eps du_j)^2`: after the large
+    /// input steps of a reversal the edges correct the disturbance quickly
+    /// (and the extrapolation through the turning point, where no edge
+    /// comes, uses the learned gain), at constant speed nothing changes.
+    /// Needs the disturbance states (without them it has no effect).
+    pub fn set_gain_uncertainty(&mut self, eps: f64) {
+        self.gain_uncertainty = eps;
+    }
+
+    /// Announce that `u` holds from `t_ns` on ([`InputSchedule::push`]),
+    /// growing the disturbance covariance by the gain uncertainty when it
+    /// takes effect at once.
+    pub fn push_input(&mut self, t_ns: u64, u: &[f64]) {
+        let before = *self.inputs.now();
+        self.inputs.push(t_ns, u, self.t_ns);
+        let after = *self.inputs.now();
+        self.input_changed(&before, &after);
+    }
+
+    /// Apply the oldest pending input change, with the covariance growth of
+    /// [`FilterState::push_input`].
+    fn advance_input(&mut self) {
+        let before = *self.inputs.now();
+        self.inputs.advance();
+        let after = *self.inputs.now();
+        self.input_changed(&before, &after);
+    }
+
+    fn input_changed(&mut self, before: &SVector<f64, M>, after: &SVector<f64, M>) {
+        if self.gain_uncertainty == 0.0 || self.model.disturbance_order == 0 {
+            return;
+        }
+        for j in 0..M {
+            let k = self.model.n_plant + j;
+            self.p[(k, k)] += (self.gain_uncertainty * (after[j] - before[j])).powi(2);
         }
     }
 
@@ -339,7 +427,7 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
                         }
                         self.t_ns = tc;
                     }
-                    self.inputs.advance();
+                    self.advance_input();
                 }
                 None => {
                     let ok = self.propagate((t_ns - self.t_ns) as f64 * 1e-9, &mut also);
@@ -603,6 +691,45 @@ mod tests {
         assert_eq!((m.c * m.c_pinv)[(0, 0)], 1.0);
         let e = Model::<2, 1, 1>::from_description(&desc, true).unwrap_err();
         assert!(format!("{e}").contains("3 states"), "{e}");
+    }
+
+    #[test]
+    fn second_order_disturbance_integrates_its_rate() {
+        let desc = oscillator();
+        let m = Model::<4, 1, 1>::with_disturbance_order(&desc, 2).unwrap();
+        assert_eq!((m.n_plant, m.disturbance_order), (2, 2));
+        // x' = A x + B (u + d), d' = e, e' = w.
+        assert_eq!(m.a[(1, 2)], 2.0);
+        assert_eq!(m.a[(2, 3)], 1.0);
+        assert_eq!(m.a[(3, 3)], 0.0);
+        // The random walk drives the rate only.
+        let f = FilterState::new(m, 0.5, 0.0, 4, 1e-3);
+        assert_eq!((f.q_c[(2, 2)], f.q_c[(3, 3)]), (0.0, 0.25));
+        assert!(Model::<4, 1, 1>::with_disturbance_order(&desc, 3).is_err());
+    }
+
+    #[test]
+    fn gain_uncertainty_grows_the_disturbance_variance_with_the_input_step() {
+        let desc = oscillator();
+        let m = Model::<3, 1, 1>::from_description(&desc, true).unwrap();
+        let mut f = FilterState::new(m, 0.0, 0.0, 4, 1e-3);
+        f.set_gain_uncertainty(0.05);
+        let p0 = f.p[(2, 2)];
+        // Takes effect at once (at the filter's time): (0.05 * 2)^2.
+        f.push_input(0, &[2.0]);
+        assert!((f.p[(2, 2)] - p0 - 0.01).abs() < 1e-15);
+        // A later change grows it when the propagation reaches it.
+        f.push_input(1_000_000, &[-1.0]);
+        assert!((f.p[(2, 2)] - p0 - 0.01).abs() < 1e-15);
+        assert!(f.advance(2_000_000, |_, _, _, _| {}));
+        assert!(f.p[(2, 2)] >= p0 + 0.01 + 0.0225 - 1e-12, "{}", f.p[(2, 2)]);
+        // Without disturbance states it has nothing to act on.
+        let m = Model::<2, 1, 1>::from_description(&desc, false).unwrap();
+        let mut f = FilterState::new(m, 0.0, 0.0, 4, 1e-3);
+        f.set_gain_uncertainty(0.05);
+        let p = f.p;
+        f.push_input(0, &[2.0]);
+        assert_eq!(f.p, p);
     }
 
     #[test]

@@ -7,29 +7,72 @@
 //!   encoder"), while every estimator runs on the coarse (5 um) edges and the
 //!   applied input. Position and velocity RMS error (eqs. 2.10, 2.12) and
 //!   correlation (eqs. 2.11, 2.13) against the exact truth, over every tick
-//!   and both encoders.
-//! * **Continuity order** (table 2.3): orders 1, 2, 3 with `R = 0`, RMS in
-//!   counts, and whether the estimator diverged (its guard restarts it).
+//!   after a [`WARMUP_TICKS`] start-up and both encoders, and every
+//!   estimator's RMS ratio to each baseline.
+//! * **Continuity order** (table 2.3): orders 1, 2, 3, on the translational
+//!   element (as the dissertation) and the whole plant, with 0, 1 or 2
+//!   disturbance states per input, with `R = 0` (eq. 2.7 as printed) and
+//!   with the presets' covariance `R` (eq. 2.8); RMS in counts and whether
+//!   the estimator diverged (its guard restarts it).
 //! * **Closed loop** (figures 2.13-2.14): the same PID closed on the
 //!   quantized coarse count vs on `continuity_pos_vel`; RMS of the true
 //!   tracking error.
 //! * **Quantization sweep** (figures 2.15-2.16): the closed loop at several
 //!   encoder resolutions.
 //!
+//! **Model and stage.** The estimators and the controller use the
+//! identified model (`--plant`, default config/pilm-coarse.toml); the
+//! sim-plant emulates the stage as built (`--stage`, default
+//! config/pilm-coarse-stage.toml): mass, force constants, friction and
+//! negative stiffness a few to twenty per cent off, and a band-limited
+//! force disturbance of 0.2 N rms per motor (20 ms correlation). The
+//! dissertation's experiment ran on the real machine, which has both; a
+//! stage that is exactly the estimator's model with no disturbance (the
+//! `--ideal` world) makes the event-based correction the optimal filter and
+//! every model-based estimate some 1000 times better than the count, which
+//! says nothing about a real stage. Evidence for the choice of both, in
+//! this experiment: the disturbance is what matters at low speed and in the
+//! closed loop (without it `continuity_pos_vel` is 0.23 of the count's
+//! position RMS at 0.5 um/ms instead of 0.36, and the closed-loop ratio
+//! 0.29 instead of 0.52); the model errors matter to an estimator whose
+//! noise model does not allow for them (with the earlier settings, no gain
+//! uncertainty and a thousandth of the disturbance intensity, the Kalman
+//! filter's position RMS at 64 um/ms is 1.60 of the count's on this stage,
+//! 0.48 on the exact model; with the shipped settings 0.32 and 0.30). The
+//! disturbance level is set by the one closed-loop figure the dissertation
+//! gives: with the PID on the 5 nm encoder the stage tracks the 1 um/ms
+//! triangle to 1.22 um RMS (0.72 um without the disturbance; printed as
+//! `fine_rms`), below the 1.484 um the dissertation reports with the
+//! estimate as feedback, which bounds what its stage's disturbance can have
+//! been.
+//!
+//! **Settings.** The controller configuration (`--controller`, default
+//! config/controller-pilm-subcount.toml) gives the PID (`[feedback]`,
+//! built exactly as the daemon builds it) and the estimator settings
+//! (`[estimator.subcount]`, applied to every model-based estimator alike, the
+//! kinds differing only in continuity order and triggers). They are set from
+//! physical figures, the same for every speed; see
+//! `controller::estimator::ContinuitySettings`.
+//!
 //! Reference: each ramp lasts [`RAMP_S`], so the amplitude is the speed
 //! times 100 ms (50 um at 0.5 um/ms, 6.4 mm at 64 um/ms); every speed sees
 //! the same number of reversals, which is where the estimators differ
 //! (figure 2.9). Both encoders get the same reference (pure translation).
 //!
-//! Deterministic: the plant's noise and jitter come from `sim.seed` (or
-//! `--seed`); nothing else is random.
+//! Deterministic: the stage's noise, jitter and disturbance come from its
+//! `sim.seed` (or `--seed`); nothing else is random. Between seeds the
+//! closed-loop ratio varies by about +-0.02.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use controller::config::{ConfigError, ConfigFileError, ControllerConfig};
+use controller::estimator::continuity::ContinuityR;
 use controller::estimator::{
     EdgeBatch, Estimate, Estimator, EstimatorConfig, EstimatorError, EstimatorKind, build, status,
 };
+use controller::factory::{BuildContext, build_feedback};
+use controller::feedback::{Decoupling, Pid};
 use serde::Serialize;
 use shared_msgs::plant::{PlantDescription, PlantFileError};
 use shared_msgs::{EncoderFrame, MAX_AXES, PlantTruth};
@@ -41,6 +84,17 @@ use crate::plot::{Figure, PlotError, save_grid};
 pub const SPEEDS_UM_PER_MS: [f64; 8] = [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0];
 /// Speeds of the short (CI) form.
 pub const SHORT_SPEEDS_UM_PER_MS: [f64; 2] = [2.0, 32.0];
+/// Triangle periods of each run of the full form (the short form runs
+/// one): 4 s, two hundred correlation times of the stage's disturbance.
+pub const FULL_PERIODS: u64 = 20;
+/// Ticks the time-domain figures show: the warm-up and two triangle periods.
+const PLOT_TICKS: usize = WARMUP_TICKS + 400;
+/// Ticks at the start of every run left out of every metric: each estimator
+/// starts from the count at rest while the triangle starts at full ramp
+/// speed, and that start-up transient (one tick of up to a tenth of a count
+/// at 64 um/ms) is not what the comparison is about. The metrics cover the
+/// whole triangle periods after it.
+pub const WARMUP_TICKS: usize = 20;
 /// Duration of one ramp, s.
 pub const RAMP_S: f64 = 0.1;
 /// Control period, ns (1 kHz, section 2.6).
@@ -80,10 +134,28 @@ pub const BASELINES: [EstimatorKind; 5] = [
 /// Command line of `tools experiment subcount`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct SubcountArgs {
-    /// Plant description (TOML, the documented format). Default: the
-    /// `pilm-coarse` preset (5 um quantization).
+    /// The plant model the estimators (and the controller) use (TOML, the
+    /// documented plant format). Default: the `pilm-coarse` preset (5 um
+    /// quantization).
     #[arg(long)]
     pub plant: Option<PathBuf>,
+    /// The stage the sim-plant emulates, when it differs from the model (a
+    /// real stage is never its identified model). Same dimensions and
+    /// encoders as `--plant`. Default: `config/pilm-coarse-stage.toml` (the
+    /// PILM stage as built, with model errors and an input disturbance)
+    /// when `--plant` is not given, else the `--plant` file itself.
+    #[arg(long)]
+    pub stage: Option<PathBuf>,
+    /// The idealised world: the stage is exactly the model and has no
+    /// input disturbance (`--stage` is ignored, `sim.input-disturbance` is
+    /// set to 0).
+    #[arg(long)]
+    pub ideal: bool,
+    /// Controller configuration whose `[feedback]` (the table 2.2 PID) and
+    /// `[estimator.subcount]` settings the experiment uses. Default:
+    /// `config/controller-pilm-subcount.toml`.
+    #[arg(long)]
+    pub controller: Option<PathBuf>,
     /// Write the JSON summary here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -108,12 +180,33 @@ pub enum SubcountError {
     /// The plant file.
     #[error(transparent)]
     PlantFile(#[from] PlantFileError),
+    /// The controller configuration file.
+    #[error(transparent)]
+    ControllerFile(#[from] ConfigFileError),
+    /// The controller configuration does not fit the plant.
+    #[error("controller config {path}: {source}")]
+    Controller {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        source: ConfigError,
+    },
     /// The sim-plant refused the description.
     #[error("sim-plant: {0}")]
     Plant(#[from] PlantSimError),
     /// An estimator could not be built for this plant.
     #[error("estimator: {0}")]
     Estimator(#[from] EstimatorError),
+    /// The stage does not match the model's dimensions or encoders.
+    #[error("stage {stage} does not fit model {model}: {what}")]
+    Stage {
+        /// Stage name.
+        stage: String,
+        /// Model name.
+        model: String,
+        /// What differs.
+        what: String,
+    },
     /// The plant's shape does not suit the experiment.
     #[error("plant {name}: {what}")]
     Shape {
@@ -125,7 +218,7 @@ pub enum SubcountError {
     /// The closed loop left the stroke: the table 2.2 PID does not
     /// stabilise this plant with this feedback.
     #[error(
-        "plant {name}: closed loop on `{feedback}` unstable (tracking error {error_m:.3e} m at {t_s:.3} s); the experiment uses the table 2.2 PID (config/pilm.toml)"
+        "plant {name}: closed loop on `{feedback}` unstable (tracking error {error_m:.3e} m at {t_s:.3} s); the experiment uses the [feedback] of the controller config (table 2.2 PID, config/controller-pilm-subcount.toml)"
     )]
     Unstable {
         /// Plant name.
@@ -180,6 +273,24 @@ pub struct OrderRow {
     pub singular: u64,
 }
 
+/// Table 2.3 for one model structure.
+#[derive(Debug, Clone, Serialize)]
+pub struct OrderVariant {
+    /// `translational` (the SISO translational element, as the
+    /// dissertation's table) or `mimo` (the whole plant).
+    pub plant: String,
+    /// Disturbance states per input (0, 1 or 2).
+    pub disturbance_order: usize,
+    /// `R` of every row: `zero` (eq. 2.7 as printed, every row exact) or
+    /// `covariance` (eq. 2.8: the continuity rows weighted by the
+    /// uncertainty the estimate had at the anchor, the edge row exact).
+    pub r: &'static str,
+    /// Estimator states (plant plus disturbance).
+    pub states: usize,
+    /// Orders 1, 2, 3.
+    pub rows: Vec<OrderRow>,
+}
+
 /// Figures 2.13-2.14.
 #[derive(Debug, Clone, Serialize)]
 pub struct ClosedLoop {
@@ -189,6 +300,9 @@ pub struct ClosedLoop {
     pub estimated_rms: f64,
     /// `estimated_rms / quantized_rms`.
     pub ratio: f64,
+    /// The same PID on the 5 nm encoder: what the stage's disturbance and
+    /// the PID alone leave, the floor for any coarse feedback.
+    pub fine_rms: f64,
     /// Unit of the RMS values.
     pub unit: &'static str,
     /// Ramp speed, um/ms.
@@ -231,11 +345,37 @@ pub struct Targets {
     pub closed_loop_ok: bool,
 }
 
+/// Ratios of one estimator's RMS errors to a baseline's, per speed.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Ratio {
+    /// Position RMS ratio.
+    pub pos: Vec<f64>,
+    /// Velocity RMS ratio.
+    pub vel: Vec<f64>,
+}
+
+/// The emulated stage, as the report records it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Stage {
+    /// Its name.
+    pub name: String,
+    /// `--ideal`: the stage is the model, without disturbance.
+    pub ideal: bool,
+    /// Its dynamics are exactly the model's.
+    pub identical_model: bool,
+    /// `sim.input-disturbance`, input unit.
+    pub input_disturbance: f64,
+    /// `sim.input-disturbance-correlation-s`.
+    pub input_disturbance_correlation_s: f64,
+}
+
 /// The JSON summary (stable keys).
 #[derive(Debug, Clone, Serialize)]
 pub struct SubcountReport {
-    /// Plant name.
+    /// Name of the model the estimators use.
     pub plant: String,
+    /// The emulated stage.
+    pub stage: Stage,
     /// Coarse encoder resolution per output, m.
     pub resolution_m: Vec<f64>,
     /// Seed of the plant's noise and jitter.
@@ -246,8 +386,14 @@ pub struct SubcountReport {
     pub speeds_um_per_ms: Vec<f64>,
     /// Per estimator name.
     pub estimators: BTreeMap<String, Metrics>,
-    /// Table 2.3.
+    /// `ratios.<estimator>.<baseline>`: RMS ratios per speed against
+    /// `quantized`, `kalman`, `curve_fit_r1`, `curve_fit_r3`, `event_based`.
+    pub ratios: BTreeMap<String, BTreeMap<String, Ratio>>,
+    /// Table 2.3: orders 1 to 3 with `R = 0` on the translational element
+    /// with disturbance states (the first of `continuity_order_variants`).
     pub continuity_order: Vec<OrderRow>,
+    /// Table 2.3 for every model structure.
+    pub continuity_order_variants: Vec<OrderVariant>,
     /// Figures 2.13-2.14.
     pub closed_loop: ClosedLoop,
     /// Figures 2.15-2.16.
@@ -277,58 +423,105 @@ impl Triangle {
     }
 }
 
-/// Table 2.2 PID in the convention of config/pilm.toml (V/m, per-tick sum
-/// and difference), with its translational/rotational decoupling on a
-/// two-encoder plant and the translational gains on each axis otherwise.
+/// Everything a run needs besides its estimators: the model the estimators
+/// and the controller use, the stage the sim-plant emulates, and the
+/// controller configuration (its PID and estimator settings).
 #[derive(Clone, Debug)]
-struct Pid {
-    n: usize,
-    decouple: bool,
-    limit: [f64; MAX_AXES],
-    sum: [f64; MAX_AXES],
-    prev: [f64; MAX_AXES],
+pub struct Setup {
+    /// The identified model (estimators, PID checks).
+    pub model: PlantDescription,
+    /// The emulated stage.
+    pub stage: PlantDescription,
+    /// The controller configuration.
+    pub controller: ControllerConfig,
+    /// Where it came from, for errors.
+    pub controller_path: String,
 }
 
-/// (P, I, D): translational, rotational.
-const GAINS: [[f64; 3]; 2] = [[5.0e3, 1.0e2, 1.0e4], [1.0e3, 1.0e2, 1.0e2]];
+impl Setup {
+    /// The table 2.2 PID exactly as the daemon builds it from `[feedback]`.
+    fn pid(&self) -> Result<Pid, SubcountError> {
+        let ctx = BuildContext {
+            config: &self.controller,
+            plant: &self.model,
+            period_s: TICK_NS as f64 * 1e-9,
+            lockstep: true,
+        };
+        build_feedback(&ctx).map_err(|source| SubcountError::Controller {
+            path: self.controller_path.clone(),
+            source,
+        })
+    }
 
-impl Pid {
-    fn new(desc: &PlantDescription) -> Self {
-        let mut limit = [0.0; MAX_AXES];
-        for (i, inp) in desc.inputs.iter().enumerate() {
-            limit[i] = inp.limit;
-        }
-        Self {
-            n: desc.outputs.len(),
-            decouple: desc.outputs.len() == 2,
-            limit,
-            sum: [0.0; MAX_AXES],
-            prev: [0.0; MAX_AXES],
+    /// The estimator config of `kind` with the controller's
+    /// `[estimator.subcount]` settings (all but `order` and `triggers`,
+    /// which define the kinds), so every model-based estimator shares the
+    /// same noise model and Taylor order.
+    pub fn estimator(&self, kind: EstimatorKind) -> EstimatorConfig {
+        EstimatorConfig {
+            kind,
+            order: None,
+            triggers: None,
+            ..self.controller.estimator.subcount.clone()
         }
     }
 
-    fn step(&mut self, e: &[f64; MAX_AXES]) -> [f64; MAX_AXES] {
-        let mut ax = *e;
-        if self.decouple {
-            ax[0] = 0.5 * (e[0] + e[1]);
-            ax[1] = 0.5 * (e[0] - e[1]);
+    /// The translational element of a two-motor, two-encoder plant
+    /// (section 2.7's "simplified SISO simulation by using the translational
+    /// element of the MIMO plant"): both motors driven alike, `B_T = B 1`,
+    /// and the mean of the encoders measured, `C_T = (C_1 + C_2)/2`, for
+    /// model and stage, closed by the translational PID (control axis 0).
+    /// The yaw states stay in the model (the asymmetry couples them). A
+    /// one-axis plant is its own translational element; other shapes have
+    /// none.
+    pub fn translational_element(&self) -> Option<Self> {
+        let (_, m, p) = self.model.dims();
+        if m == 1 && p == 1 {
+            return Some(self.clone());
         }
-        let mut v = [0.0; MAX_AXES];
-        for j in 0..self.n {
-            let g = GAINS[usize::from(self.decouple && j == 1)];
-            self.sum[j] += ax[j];
-            v[j] = g[0] * ax[j] + g[1] * self.sum[j] + g[2] * (ax[j] - self.prev[j]);
-            self.prev[j] = ax[j];
+        if m != 2
+            || p != 2
+            || self.controller.feedback.decoupling != Decoupling::TranslationRotation
+        {
+            return None;
         }
-        let mut u = v;
-        if self.decouple {
-            u[0] = v[0] + v[1];
-            u[1] = v[0] - v[1];
+        let reduce = |d: &PlantDescription| {
+            let mut t = d.clone();
+            let b = &d.model.b;
+            let n = d.model.n();
+            t.model.b = nalgebra::DMatrix::from_fn(n, 1, |i, _| b[(i, 0)] + b[(i, 1)]);
+            t.model.c = nalgebra::DMatrix::from_fn(1, n, |_, j| {
+                0.5 * (d.model.c[(0, j)] + d.model.c[(1, j)])
+            });
+            t.model.d = nalgebra::DMatrix::zeros(1, 1);
+            t.inputs.truncate(1);
+            t.inputs[0].name = "translation".into();
+            t.inputs[0].limit = d.inputs[0].limit.min(d.inputs[1].limit);
+            t.outputs.truncate(1);
+            t.outputs[0].name = "mean encoder".into();
+            t.name = format!("{} (translational element)", d.name);
+            t
+        };
+        let mut controller = self.controller.clone();
+        controller.feedback.decoupling = Decoupling::None;
+        controller.feedback.axis.truncate(1);
+        Some(Self {
+            model: reduce(&self.model),
+            stage: reduce(&self.stage),
+            controller,
+            controller_path: format!("{} (axis 0)", self.controller_path),
+        })
+    }
+
+    /// Both descriptions with every encoder at `resolution` m.
+    fn with_resolution(&self, resolution: f64) -> Self {
+        let mut s = self.clone();
+        for d in [&mut s.model, &mut s.stage] {
+            for o in &mut d.outputs {
+                o.resolution = resolution;
+            }
         }
-        for j in 0..self.n {
-            u[j] = u[j].clamp(-self.limit[j], self.limit[j]);
-        }
-        u
+        s
     }
 }
 
@@ -355,16 +548,18 @@ struct Trace {
     compute_ns: Vec<Vec<u64>>,
 }
 
-/// One lockstep run: plant, estimators, PID, `ticks` ticks.
+/// One lockstep run: the emulated stage, the estimators (on the model), the
+/// PID, `ticks` ticks.
 fn simulate(
-    desc: &PlantDescription,
+    setup: &Setup,
     ests: &mut [Box<dyn Estimator>],
     feedback: Feedback,
     tri: Triangle,
     ticks: u64,
 ) -> Result<Trace, SubcountError> {
+    let desc = &setup.model;
     let p = desc.outputs.len();
-    let mut plant = Plant::new(desc)?;
+    let mut plant = Plant::new(&setup.stage)?;
     let mut frame = EncoderFrame::default();
     let mut truth = PlantTruth::default();
     let mut batch = EdgeBatch {
@@ -379,7 +574,8 @@ fn simulate(
         e.reset(0, &counts[..p]);
         e.apply_input(0, &vec![0.0; desc.inputs.len()]);
     }
-    let mut pid = Pid::new(desc);
+    let mut pid = setup.pid()?;
+    let mut u = [0.0; MAX_AXES];
     let mut tr = Trace {
         est: vec![Vec::with_capacity(ticks as usize); ests.len()],
         divergences: vec![0; ests.len()],
@@ -439,7 +635,9 @@ fn simulate(
                 });
             }
         }
-        let u = pid.step(&err);
+        // The plant clamps to the input limits like the amplifier (and the
+        // daemon) does.
+        pid.step(&err[..p], &mut u[..p]);
         plant.set_input(&u[..desc.inputs.len()]);
         for e in ests.iter_mut() {
             e.apply_input(t_ns, plant.input());
@@ -490,7 +688,7 @@ fn corr(a: &[f64], b: &[f64]) -> f64 {
 /// and velocity (um/ms).
 fn flat(tr: &Trace, j: usize, p: usize) -> [Vec<f64>; 4] {
     let mut out: [Vec<f64>; 4] = Default::default();
-    for (k, e) in tr.est[j].iter().enumerate() {
+    for (k, e) in tr.est[j].iter().enumerate().skip(WARMUP_TICKS) {
         for i in 0..p {
             out[0].push(tr.y[k][i] * 1e6);
             out[1].push(e.position[i] * 1e6);
@@ -506,7 +704,64 @@ fn tracking_rms(tr: &Trace, p: usize) -> f64 {
         .y
         .iter()
         .zip(&tr.r)
+        .skip(WARMUP_TICKS)
         .flat_map(|(y, r)| (0..p).map(move |i| (r - y[i]) * 1e6)))
+}
+
+/// Table 2.3 on one setup: orders 1 to 3, one trigger, every row exact
+/// (`R = 0`, no relaxation), at [`ORDER_SPEED_UM_PER_MS`].
+fn continuity_order(
+    setup: &Setup,
+    plant: &str,
+    disturbance_order: usize,
+    r: ContinuityR,
+    ticks: u64,
+) -> Result<OrderVariant, SubcountError> {
+    let cfgs: Vec<EstimatorConfig> = (1..=3)
+        .map(|o| EstimatorConfig {
+            order: Some(o),
+            disturbance: disturbance_order > 0,
+            disturbance_order: Some(disturbance_order.max(1)),
+            edge_sigma: Some(0.0),
+            edge_noise: Some(0.0),
+            continuity_sigma: Some([0.0; 3]),
+            continuity_r: Some(r),
+            ..setup.estimator(EstimatorKind::ContinuityPosVel)
+        })
+        .collect();
+    let mut ests = build_all(&cfgs, &setup.model)?;
+    let tr = simulate(
+        setup,
+        &mut ests,
+        Feedback::Fine,
+        Triangle::at_speed(ORDER_SPEED_UM_PER_MS),
+        ticks,
+    )?;
+    let p = setup.model.outputs.len();
+    let res_um = setup.model.outputs[0].resolution * 1e6;
+    let rows = (0..3)
+        .map(|j| {
+            let [y, yh, _, _] = flat(&tr, j, p);
+            OrderRow {
+                order: j + 1,
+                pos_rms_counts: rms(y.iter().zip(&yh).map(|(a, b)| a - b)) / res_um,
+                diverged: tr.divergences[j] > 0,
+                divergences: tr.divergences[j],
+                singular: tr.singular[j],
+            }
+        })
+        .collect();
+    let (n, m, _) = setup.model.dims();
+    Ok(OrderVariant {
+        plant: plant.into(),
+        disturbance_order,
+        r: match r {
+            ContinuityR::Fixed => "zero",
+            ContinuityR::Covariance => "covariance",
+        },
+        states: n + disturbance_order * m,
+        rows,
+    })
 }
 
 fn build_all(
@@ -519,22 +774,76 @@ fn build_all(
         .collect()
 }
 
-fn load_plant(args: &SubcountArgs) -> Result<PlantDescription, SubcountError> {
-    let path = args.plant.clone().unwrap_or_else(|| {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/pilm-coarse.toml")
-    });
-    let mut desc = PlantDescription::from_file(&path)?;
-    if let Some(seed) = args.seed {
-        desc.sim.seed = seed;
+fn config_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../config")
+        .join(name)
+}
+
+/// The model, the stage and the controller configuration the arguments
+/// select, checked against each other.
+pub fn load_setup(args: &SubcountArgs) -> Result<Setup, SubcountError> {
+    let model_path = args
+        .plant
+        .clone()
+        .unwrap_or_else(|| config_file("pilm-coarse.toml"));
+    let model = PlantDescription::from_file(&model_path)?;
+    let mut stage = if args.ideal {
+        model.clone()
+    } else {
+        match (&args.stage, &args.plant) {
+            (Some(s), _) => PlantDescription::from_file(s)?,
+            (None, None) => PlantDescription::from_file(&config_file("pilm-coarse-stage.toml"))?,
+            (None, Some(_)) => model.clone(),
+        }
+    };
+    if args.ideal {
+        stage.sim.input_disturbance = 0.0;
     }
-    let (_, m, p) = desc.dims();
+    if let Some(seed) = args.seed {
+        stage.sim.seed = seed;
+    }
+    let (_, m, p) = model.dims();
     if m != p {
         return Err(SubcountError::Shape {
-            name: desc.name.clone(),
+            name: model.name.clone(),
             what: format!("{m} inputs and {p} outputs; the PID needs one input per encoder"),
         });
     }
-    Ok(desc)
+    let stage_err = |what: String| SubcountError::Stage {
+        stage: stage.name.clone(),
+        model: model.name.clone(),
+        what,
+    };
+    if stage.dims() != model.dims() {
+        return Err(stage_err(format!(
+            "(states, inputs, outputs) = {:?}, the model has {:?}",
+            stage.dims(),
+            model.dims()
+        )));
+    }
+    for (i, (a, b)) in stage.outputs.iter().zip(&model.outputs).enumerate() {
+        if a.resolution != b.resolution {
+            return Err(stage_err(format!(
+                "output[{i}].resolution = {} m, the model's encoder has {} m",
+                a.resolution, b.resolution
+            )));
+        }
+    }
+    let controller_path = args
+        .controller
+        .clone()
+        .unwrap_or_else(|| config_file("controller-pilm-subcount.toml"));
+    let controller = ControllerConfig::from_file(&controller_path)?;
+    let setup = Setup {
+        model,
+        stage,
+        controller,
+        controller_path: controller_path.display().to_string(),
+    };
+    // Fail here, not after the first sweep, if the PID does not fit.
+    setup.pid()?;
+    Ok(setup)
 }
 
 fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
@@ -553,7 +862,8 @@ fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
 
 /// Run every part of the experiment; write the JSON and the plots if asked.
 pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
-    let desc = load_plant(args)?;
+    let setup = load_setup(args)?;
+    let desc = &setup.model;
     let p = desc.outputs.len();
     let speeds: Vec<f64> = if args.short {
         SHORT_SPEEDS_UM_PER_MS.to_vec()
@@ -565,15 +875,15 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
     } else {
         RESOLUTIONS_UM.to_vec()
     };
-    let periods = if args.short { 1 } else { 2 };
-    let ticks = (periods as f64 * 2.0 * RAMP_S * 1e3) as u64 + 20;
+    let periods = if args.short { 1 } else { FULL_PERIODS };
+    let ticks = (periods as f64 * 2.0 * RAMP_S * 1e3) as u64 + WARMUP_TICKS as u64;
     let pb = progress(
         (speeds.len() + 1 + 2 + 2 * resolutions.len()) as u64,
         args.quiet,
     );
 
     // Speed sweep.
-    let sweep_cfgs: Vec<EstimatorConfig> = SWEEP.iter().map(|k| EstimatorConfig::of(*k)).collect();
+    let sweep_cfgs: Vec<EstimatorConfig> = SWEEP.iter().map(|k| setup.estimator(*k)).collect();
     let mut estimators: BTreeMap<String, Metrics> = SWEEP
         .iter()
         .map(|k| (k.name().to_string(), Metrics::default()))
@@ -581,9 +891,9 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
     let mut time_traces = Vec::new();
     for &speed in &speeds {
         pb.set_message(format!("speed {speed} um/ms"));
-        let mut ests = build_all(&sweep_cfgs, &desc)?;
+        let mut ests = build_all(&sweep_cfgs, desc)?;
         let tr = simulate(
-            &desc,
+            &setup,
             &mut ests,
             Feedback::Fine,
             Triangle::at_speed(speed),
@@ -604,48 +914,32 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
         pb.inc(1);
     }
 
-    // Continuity order, table 2.3 (R = 0, one trigger).
+    // Continuity order, table 2.3 (R = 0, one trigger), on the
+    // translational element (as the dissertation) and on the full plant,
+    // with and without the disturbance states.
     pb.set_message("continuity order");
-    let order_cfgs: Vec<EstimatorConfig> = (1..=3)
-        .map(|o| EstimatorConfig {
-            order: Some(o),
-            edge_sigma: Some(0.0),
-            continuity_sigma: Some([0.0; 3]),
-            ..EstimatorConfig::of(EstimatorKind::ContinuityPosVel)
-        })
-        .collect();
-    let mut ests = build_all(&order_cfgs, &desc)?;
-    let tr = simulate(
-        &desc,
-        &mut ests,
-        Feedback::Fine,
-        Triangle::at_speed(ORDER_SPEED_UM_PER_MS),
-        ticks,
-    )?;
-    let res0 = desc.outputs[0].resolution * 1e6;
-    let continuity_order = (0..3)
-        .map(|j| {
-            let [y, yh, _, _] = flat(&tr, j, p);
-            OrderRow {
-                order: j + 1,
-                pos_rms_counts: rms(y.iter().zip(&yh).map(|(a, b)| a - b)) / res0,
-                diverged: tr.divergences[j] > 0,
-                divergences: tr.divergences[j],
-                singular: tr.singular[j],
+    let siso = setup.translational_element();
+    let mut order_variants = Vec::new();
+    for (plant, s) in [("translational", siso.as_ref()), ("mimo", Some(&setup))] {
+        let Some(s) = s else { continue };
+        for r in [ContinuityR::Fixed, ContinuityR::Covariance] {
+            for disturbance_order in [1, 0, 2] {
+                order_variants.push(continuity_order(s, plant, disturbance_order, r, ticks)?);
             }
-        })
-        .collect();
+        }
+    }
+    let continuity_order = order_variants[0].rows.clone();
     pb.inc(1);
 
     // Closed loop, figures 2.13-2.14.
     let cl_cfgs = [
-        EstimatorConfig::of(EstimatorKind::Quantized),
-        EstimatorConfig::of(EstimatorKind::ContinuityPosVel),
+        setup.estimator(EstimatorKind::Quantized),
+        setup.estimator(EstimatorKind::ContinuityPosVel),
     ];
-    let closed = |desc: &PlantDescription, fb: usize| -> Result<Trace, SubcountError> {
-        let mut ests = build_all(&cl_cfgs, desc)?;
+    let closed = |setup: &Setup, fb: usize| -> Result<Trace, SubcountError> {
+        let mut ests = build_all(&cl_cfgs, &setup.model)?;
         simulate(
-            desc,
+            setup,
             &mut ests,
             Feedback::Estimator(fb),
             Triangle::at_speed(CLOSED_LOOP_SPEED_UM_PER_MS),
@@ -653,15 +947,23 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
         )
     };
     pb.set_message("closed loop");
-    let cl_q = closed(&desc, 0)?;
+    let cl_q = closed(&setup, 0)?;
     pb.inc(1);
-    let cl_e = closed(&desc, 1)?;
+    let cl_e = closed(&setup, 1)?;
     pb.inc(1);
+    let cl_f = simulate(
+        &setup,
+        &mut build_all(&cl_cfgs[..1], desc)?,
+        Feedback::Fine,
+        Triangle::at_speed(CLOSED_LOOP_SPEED_UM_PER_MS),
+        ticks,
+    )?;
     let (q_rms, e_rms) = (tracking_rms(&cl_q, p), tracking_rms(&cl_e, p));
     let closed_loop = ClosedLoop {
         quantized_rms: q_rms,
         estimated_rms: e_rms,
         ratio: e_rms / q_rms,
+        fine_rms: tracking_rms(&cl_f, p),
         unit: "um",
         speed_um_per_ms: CLOSED_LOOP_SPEED_UM_PER_MS,
     };
@@ -673,10 +975,7 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
     };
     for &res_um in &resolutions {
         pb.set_message(format!("resolution {res_um} um"));
-        let mut d = desc.clone();
-        for o in &mut d.outputs {
-            o.resolution = res_um * 1e-6;
-        }
+        let d = setup.with_resolution(res_um * 1e-6);
         let tq = closed(&d, 0)?;
         pb.inc(1);
         let te = closed(&d, 1)?;
@@ -719,14 +1018,44 @@ pub fn run(args: &SubcountArgs) -> Result<SubcountReport, SubcountError> {
         closed_loop_ok: closed_loop.ratio <= 0.55,
         pos_ratio,
     };
+    let ratios = estimators
+        .iter()
+        .map(|(name, e)| {
+            let per_base = BASELINES
+                .iter()
+                .map(|b| {
+                    let base = m(*b);
+                    let div = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x / y).collect();
+                    (
+                        b.name().to_string(),
+                        Ratio {
+                            pos: div(&e.pos_rms, &base.pos_rms),
+                            vel: div(&e.vel_rms, &base.vel_rms),
+                        },
+                    )
+                })
+                .collect();
+            (name.clone(), per_base)
+        })
+        .collect();
+    let st = &setup.stage;
     let report = SubcountReport {
         plant: desc.name.clone(),
+        stage: Stage {
+            name: st.name.clone(),
+            ideal: args.ideal,
+            identical_model: st.model == desc.model,
+            input_disturbance: st.sim.input_disturbance,
+            input_disturbance_correlation_s: st.sim.input_disturbance_correlation_s,
+        },
         resolution_m: desc.outputs.iter().map(|o| o.resolution).collect(),
-        seed: desc.sim.seed,
+        seed: st.sim.seed,
         short: args.short,
         speeds_um_per_ms: speeds,
         estimators,
+        ratios,
         continuity_order,
+        continuity_order_variants: order_variants,
         closed_loop,
         quantization_sweep: qs,
         targets,
@@ -760,7 +1089,7 @@ fn plots(
     cl_e: &Trace,
     p: usize,
 ) -> Result<(), SubcountError> {
-    let log2s: Vec<f64> = rep.speeds_um_per_ms.iter().map(|s| s.log2()).collect();
+    let speeds = &rep.speeds_um_per_ms;
     // Figures 2.11 and 2.12: metrics over speed.
     let mut panels = Vec::new();
     for (title, unit, get, log) in [
@@ -785,8 +1114,9 @@ fn plots(
         ),
     ] {
         let mut f = Figure::new(title)
-            .x_label("ramp speed, log2 [um/ms]")
-            .y_label(unit);
+            .x_label("ramp speed [um/ms]")
+            .y_label(unit)
+            .log_x();
         if log {
             f = f.log_y();
         }
@@ -797,7 +1127,7 @@ fn plots(
                 2 => &m.vel_rms,
                 _ => &m.vel_corr,
             };
-            f = f.line(name.as_str(), &log2s, ys);
+            f = f.line(name.as_str(), speeds, ys);
         }
         panels.push(f);
     }
@@ -806,8 +1136,8 @@ fn plots(
 
     // Figures 2.8-2.9: time domain at a middle speed, encoder 1.
     if let Some((speed, tr)) = traces.get(traces.len() / 2) {
-        let t_ms: Vec<f64> = tr.t.iter().map(|t| t * 1e3).collect();
-        let truth: Vec<f64> = tr.y.iter().map(|y| y[0] * 1e6).collect();
+        let t_ms: Vec<f64> = tr.t.iter().take(PLOT_TICKS).map(|t| t * 1e3).collect();
+        let truth: Vec<f64> = tr.y.iter().take(PLOT_TICKS).map(|y| y[0] * 1e6).collect();
         let mut whole = Figure::new(format!(
             "Triangle tracking at {speed} um/ms, encoder 1 (fig. 2.9)"
         ))
@@ -839,7 +1169,11 @@ fn plots(
             ) {
                 continue;
             }
-            let est: Vec<f64> = tr.est[j].iter().map(|e| e.position[0] * 1e6).collect();
+            let est: Vec<f64> = tr.est[j]
+                .iter()
+                .take(PLOT_TICKS)
+                .map(|e| e.position[0] * 1e6)
+                .collect();
             let ze: Vec<f64> = idx.iter().map(|&k| est[k]).collect();
             let e: Vec<f64> = est.iter().zip(&truth).map(|(a, b)| a - b).collect();
             let ee: Vec<f64> = idx.iter().map(|&k| e[k]).collect();
@@ -861,10 +1195,14 @@ fn plots(
         ("quantized", cl_q, 0usize),
         ("continuity_pos_vel", cl_e, 1usize),
     ] {
-        let t_ms: Vec<f64> = tr.t.iter().map(|t| t * 1e3).collect();
-        let y: Vec<f64> = tr.y.iter().map(|y| y[0] * 1e6).collect();
-        let r: Vec<f64> = tr.r.iter().map(|r| r * 1e6).collect();
-        let fb: Vec<f64> = tr.est[j].iter().map(|e| e.position[0] * 1e6).collect();
+        let t_ms: Vec<f64> = tr.t.iter().take(PLOT_TICKS).map(|t| t * 1e3).collect();
+        let y: Vec<f64> = tr.y.iter().take(PLOT_TICKS).map(|y| y[0] * 1e6).collect();
+        let r: Vec<f64> = tr.r.iter().take(PLOT_TICKS).map(|r| r * 1e6).collect();
+        let fb: Vec<f64> = tr.est[j]
+            .iter()
+            .take(PLOT_TICKS)
+            .map(|e| e.position[0] * 1e6)
+            .collect();
         let f = Figure::new(format!("PID on {name} feedback, encoder 1"))
             .x_label("time [ms]")
             .y_label("position [um]")
@@ -875,11 +1213,7 @@ fn plots(
         } else {
             f.line("feedback", &t_ms, &fb)
         });
-        let e: Vec<f64> =
-            tr.y.iter()
-                .zip(&tr.r)
-                .map(|(y, r)| (r - y[0]) * 1e6)
-                .collect();
+        let e: Vec<f64> = y.iter().zip(&r).map(|(y, r)| r - y).collect();
         cl.push(
             Figure::new(format!(
                 "Tracking error, {name} feedback (RMS {:.3} um over {p} encoders)",
@@ -894,29 +1228,40 @@ fn plots(
 
     // Figures 2.15-2.16: quantization sweep.
     let q = &rep.quantization_sweep;
-    let lr: Vec<f64> = q.resolution_um.iter().map(|r| r.log2()).collect();
+    let lr = &q.resolution_um;
     let f1 = Figure::new("Tracking error vs encoder resolution (fig. 2.15)")
-        .x_label("resolution, log2 [um]")
+        .x_label("encoder resolution [um]")
         .y_label("tracking RMS [um]")
+        .log_x()
         .log_y()
-        .line("quantized feedback", &lr, &q.quantized_rms)
-        .line("continuity_pos_vel feedback", &lr, &q.estimated_rms);
+        .line("quantized feedback", lr, &q.quantized_rms)
+        .line("continuity_pos_vel feedback", lr, &q.estimated_rms);
     let f2 = Figure::new("Velocity error vs encoder resolution (fig. 2.16)")
-        .x_label("resolution, log2 [um]")
+        .x_label("encoder resolution [um]")
         .y_label("velocity RMS error [um/ms]")
+        .log_x()
         .log_y()
-        .line("quantized (backward difference)", &lr, &q.quantized_vel_rms)
-        .line("continuity_pos_vel", &lr, &q.estimated_vel_rms);
+        .line("quantized (backward difference)", lr, &q.quantized_vel_rms)
+        .line("continuity_pos_vel", lr, &q.estimated_vel_rms);
     save_grid(&[f1, f2], 2, dir, "fig2_15_16_quantization")?;
     Ok(())
 }
 
 /// Print the tables and the targets.
 pub fn print_summary(rep: &SubcountReport) {
+    let st = &rep.stage;
     println!(
-        "subcount: plant {} (resolution {:?} m), seed {}{}",
+        "subcount: model {} (resolution {:?} m), stage {}{}, input disturbance {} (correlation {} s), seed {}{}",
         rep.plant,
         rep.resolution_m,
+        st.name,
+        if st.identical_model {
+            " (= the model)"
+        } else {
+            " (differs from the model)"
+        },
+        st.input_disturbance,
+        st.input_disturbance_correlation_s,
         rep.seed,
         if rep.short { ", short form" } else { "" }
     );
@@ -928,45 +1273,49 @@ pub fn print_summary(rep: &SubcountReport) {
     print_table(rep, |m| &m.pos_corr);
     println!("\nvelocity correlation (eq. 2.13)");
     print_table(rep, |m| &m.vel_corr);
-    let e = &rep.estimators;
-    let cpv = &e["continuity_pos_vel"];
-    println!("\nratios continuity_pos_vel / baseline, per speed");
-    print!("{:>24}", "speed [um/ms]");
-    for s in &rep.speeds_um_per_ms {
-        print!("{s:>9}");
-    }
-    println!();
-    for base in [
-        "quantized",
-        "kalman",
-        "curve_fit_r1",
-        "curve_fit_r3",
-        "event_based",
-    ] {
-        for (label, get) in [("pos", 0), ("vel", 1)] {
-            print!("{:>24}", format!("{label} / {base}"));
-            for s in 0..rep.speeds_um_per_ms.len() {
-                let (a, b) = if get == 0 {
-                    (cpv.pos_rms[s], e[base].pos_rms[s])
-                } else {
-                    (cpv.vel_rms[s], e[base].vel_rms[s])
-                };
-                print!("{:>9.3}", a / b);
-            }
-            println!();
+    for base in BASELINES {
+        let b = base.name();
+        for (label, pos) in [("position", true), ("velocity", false)] {
+            println!("\n{label} RMS ratio to {b}");
+            print_rows(
+                rep,
+                rep.ratios
+                    .iter()
+                    .filter(|(name, _)| name.as_str() != b)
+                    .map(|(name, r)| {
+                        let r = &r[b];
+                        (name.as_str(), if pos { &r.pos } else { &r.vel })
+                    }),
+            );
         }
     }
-    println!("\ncontinuity order (table 2.3, R = 0) at {ORDER_SPEED_UM_PER_MS} um/ms");
-    for r in &rep.continuity_order {
+    println!(
+        "\ncontinuity order (table 2.3) at {ORDER_SPEED_UM_PER_MS} um/ms, RMS in counts; \
+         R zero: every row exact (eq. 2.7 as printed), R covariance: eq. 2.8 as the presets use it"
+    );
+    for v in &rep.continuity_order_variants {
         println!(
-            "  order {}: RMS {:.4} counts, diverged: {} ({} restarts, {} singular)",
-            r.order, r.pos_rms_counts, r.diverged, r.divergences, r.singular
+            "  {} plant, {} estimator states ({} disturbance states per input), R {}",
+            v.plant, v.states, v.disturbance_order, v.r
         );
+        for r in &v.rows {
+            println!(
+                "    order {}: RMS {:.4} counts, diverged: {} ({} restarts, {} singular)",
+                r.order, r.pos_rms_counts, r.diverged, r.divergences, r.singular
+            );
+        }
     }
     let c = &rep.closed_loop;
     println!(
-        "\nclosed loop at {} um/ms: quantized feedback {:.3} {}, continuity_pos_vel feedback {:.3} {}, ratio {:.3} (dissertation 2.904 / 1.484 um, 0.51)",
-        c.speed_um_per_ms, c.quantized_rms, c.unit, c.estimated_rms, c.unit, c.ratio
+        "\nclosed loop at {} um/ms: quantized feedback {:.3} {}, continuity_pos_vel feedback {:.3} {}, ratio {:.3} (dissertation 2.904 / 1.484 um, 0.51); 5 nm encoder feedback {:.3} {}",
+        c.speed_um_per_ms,
+        c.quantized_rms,
+        c.unit,
+        c.estimated_rms,
+        c.unit,
+        c.ratio,
+        c.fine_rms,
+        c.unit
     );
     let q = &rep.quantization_sweep;
     println!("\nquantization sweep at {} um/ms", q.speed_um_per_ms);
@@ -993,7 +1342,7 @@ pub fn print_summary(rep: &SubcountReport) {
             .collect::<Vec<_>>()
     );
     println!(
-        "  {} velocity RMS below every baseline at every speed",
+        "  {} velocity RMS below every baseline (quantized, kalman, curve_fit_r1, curve_fit_r3, event_based) at every speed",
         ok(t.vel_below_baselines)
     );
     println!(
@@ -1012,14 +1361,23 @@ pub fn print_summary(rep: &SubcountReport) {
 }
 
 fn print_table(rep: &SubcountReport, get: impl Fn(&Metrics) -> &Vec<f64>) {
+    print_rows(
+        rep,
+        rep.estimators
+            .iter()
+            .map(|(name, m)| (name.as_str(), get(m))),
+    );
+}
+
+fn print_rows<'a>(rep: &SubcountReport, rows: impl Iterator<Item = (&'a str, &'a Vec<f64>)>) {
     print!("{:>24}", "speed [um/ms]");
     for s in &rep.speeds_um_per_ms {
         print!("{s:>9}");
     }
     println!();
-    for (name, m) in &rep.estimators {
+    for (name, values) in rows {
         print!("{name:>24}");
-        for v in get(m) {
+        for v in values {
             if v.abs() >= 1e4 || (v.abs() < 1e-2 && *v != 0.0) {
                 print!("{v:>9.1e}");
             } else {
@@ -1049,18 +1407,19 @@ pub struct EstimatorBenchArgs {
 /// sweep's loop, median and max, with the mean edges per tick. Figures, not
 /// assertions: a VM's pre-emptions show in the max, compare medians.
 pub fn bench(args: &EstimatorBenchArgs) -> Result<(), SubcountError> {
-    let desc = load_plant(&SubcountArgs {
+    let setup = load_setup(&SubcountArgs {
         plant: args.plant.clone(),
         ..Default::default()
     })?;
+    let desc = &setup.model;
     let cfgs: Vec<EstimatorConfig> = EstimatorKind::ALL
         .iter()
-        .map(|k| EstimatorConfig::of(*k))
+        .map(|k| setup.estimator(*k))
         .collect();
-    let mut ests = build_all(&cfgs, &desc)?;
+    let mut ests = build_all(&cfgs, desc)?;
     let ticks = args.periods.max(1) * (2.0 * RAMP_S * 1e3) as u64;
     let tr = simulate(
-        &desc,
+        &setup,
         &mut ests,
         Feedback::Fine,
         Triangle::at_speed(args.speed),

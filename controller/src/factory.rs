@@ -244,56 +244,38 @@ mod tests {
     fn builds_registered_kinds_and_names_the_allowed_ones_otherwise() {
         let p = plant();
         let mut c = ControllerConfig::from_toml_str("[[feedback.axis]]\nkp = 1.0\n").unwrap();
-        let ctx = BuildContext {
-            config: &c,
-            plant: &p,
-            period_s: 1e-3,
-            lockstep: false,
-        };
-        assert_eq!(build_estimator(&ctx).unwrap().name(), "quantized");
-        assert_eq!(build_governor(&ctx).unwrap().name(), "demo-path");
-        assert_eq!(build_feedback(&ctx).unwrap().n_axes(), 1);
+        let p = &p;
+        fn ctx<'a>(config: &'a ControllerConfig, plant: &'a PlantDescription) -> BuildContext<'a> {
+            BuildContext {
+                config,
+                plant,
+                period_s: 1e-3,
+                lockstep: false,
+            }
+        }
+        assert_eq!(build_estimator(&ctx(&c, p)).unwrap().name(), "quantized");
+        assert_eq!(build_governor(&ctx(&c, p)).unwrap().name(), "demo-path");
+        assert_eq!(build_feedback(&ctx(&c, p)).unwrap().n_axes(), 1);
         c.estimator.kind = "continuity_pos_vel".into();
-        let ctx = BuildContext {
-            config: &c,
-            plant: &p,
-            period_s: 1e-3,
-            lockstep: false,
-        };
-        assert_eq!(build_estimator(&ctx).unwrap().name(), "continuity_pos_vel");
+        assert_eq!(
+            build_estimator(&ctx(&c, p)).unwrap().name(),
+            "continuity_pos_vel"
+        );
         c.estimator.kind = "kalmann".into();
         c.governor.kind = "mpc".into();
-        let ctx = BuildContext {
-            config: &c,
-            plant: &p,
-            period_s: 1e-3,
-            lockstep: false,
-        };
-        let e = build_estimator(&ctx).err().unwrap().to_string();
+        let e = build_estimator(&ctx(&c, p)).err().unwrap().to_string();
         assert!(
             e.contains("estimator.kind") && e.contains("kalmann") && e.contains("\"quantized\""),
             "{e}"
         );
-        let e = build_governor(&ctx).err().unwrap().to_string();
+        let e = build_governor(&ctx(&c, p)).err().unwrap().to_string();
         assert!(e.contains("governor.kind") && e.contains("\"hold\""), "{e}");
         c.feedback.axis.push(Default::default());
-        let ctx = BuildContext {
-            config: &c,
-            plant: &p,
-            period_s: 1e-3,
-            lockstep: false,
-        };
-        let e = build_feedback(&ctx).unwrap_err().to_string();
+        let e = build_feedback(&ctx(&c, p)).unwrap_err().to_string();
         assert!(e.contains("feedback.axis") && e.contains("2 tables"), "{e}");
         c.feedback.axis.pop();
         c.feedback.decoupling = crate::feedback::Decoupling::TranslationRotation;
-        let ctx = BuildContext {
-            config: &c,
-            plant: &p,
-            period_s: 1e-3,
-            lockstep: false,
-        };
-        let e = build_feedback(&ctx).unwrap_err().to_string();
+        let e = build_feedback(&ctx(&c, p)).unwrap_err().to_string();
         assert!(
             e.contains("feedback.decoupling") && e.contains("2 outputs"),
             "{e}"

@@ -423,3 +423,55 @@ fn factory_errors_name_what_is_wrong() {
         toml::from_str("kind = \"continuity_pos_vel_r3\"\ntaylor-order = 3").unwrap();
     assert_eq!(c.continuity_settings().unwrap().unwrap().taylor_order, 3);
 }
+
+#[test]
+fn with_r_zero_the_anchor_error_becomes_a_velocity_over_tau() {
+    // Why table 2.3 (tools experiment subcount) diverges with R = 0 beyond
+    // order 1, and why the presets use eq. 2.8's covariance R: with R = 0
+    // on a double integrator the edge row and the position row fix both
+    // states, K = A_e^-1 whatever M is, and the residual r between the edge
+    // and the anchor's (propagated, uncertain) position becomes a velocity
+    // r / tau, tau the time from the anchor (the previous tick) to the
+    // edge. An edge just after a tick amplifies the anchor's error without
+    // bound; order 2 turns the same residual into an acceleration 2 r / tau^2.
+    let plant = double_integrator(RES);
+    // At rest at the band centre of count 0; the anchor is the tick at
+    // 1 ms; the edge to count 1 comes tau later; the state at 2 ms.
+    let run = |tau_ns: u64| -> (f64, f64) {
+        let s = ContinuitySettings {
+            coarse_observer: false,
+            ..ContinuitySettings::with_order(1)
+        };
+        let mut est = Continuity::<2, 1, 1>::new("t", &plant, false, s).unwrap();
+        let mut b = EdgeBatch {
+            n_axes: 1,
+            ..Default::default()
+        };
+        let mut e = Estimate::default();
+        est.reset(0, &[0]);
+        est.apply_input(0, &[0.0]);
+        est.update(TICK_NS, &b, &mut e);
+        let p_a = e.position[0];
+        b.push(
+            0,
+            shared_msgs::Edge {
+                t_ns: TICK_NS + tau_ns,
+                count: 1,
+            },
+        );
+        est.update(2 * TICK_NS, &b, &mut e);
+        (p_a, est.state()[1])
+    };
+    let y_e = RES; // the boundary between counts 0 and 1
+    for tau_ns in [100_000u64, 400_000, 900_000] {
+        let tau = tau_ns as f64 * 1e-9;
+        let (p_a, v) = run(tau_ns);
+        assert!((p_a - 0.5 * RES).abs() < 1e-12, "anchor at {p_a}");
+        let r = y_e - p_a;
+        assert!(
+            (v * tau - r).abs() < 1e-6 * r,
+            "tau {tau}: v tau {} r {r}",
+            v * tau
+        );
+    }
+}

@@ -138,48 +138,19 @@ fn run(desc: &PlantDescription) -> Vec<(u64, i64)> {
 
 #[test]
 fn reproducible_per_seed_and_off_at_zero() {
-    let a = run(&double_integrator(
-        RES,
-        1.0,
-        0.0,
-        0.0,
-        disturbed(0.01, 5e-3, 7),
-    ));
-    let b = run(&double_integrator(
-        RES,
-        1.0,
-        0.0,
-        0.0,
-        disturbed(0.01, 5e-3, 7),
-    ));
-    let c = run(&double_integrator(
-        RES,
-        1.0,
-        0.0,
-        0.0,
-        disturbed(0.01, 5e-3, 8),
-    ));
+    let mass = |sim| run(&double_integrator(RES, 1.0, 0.0, 0.0, sim));
+    let a = mass(disturbed(0.01, 5e-3, 7));
+    let b = mass(disturbed(0.01, 5e-3, 7));
+    let c = mass(disturbed(0.01, 5e-3, 8));
     assert!(!a.is_empty());
     assert_eq!(a, b);
     assert_ne!(a, c);
     // Zero disturbance is the plant without the key, edge for edge.
-    let off = run(&double_integrator(
-        RES,
-        1.0,
-        0.0,
-        0.0,
-        disturbed(0.0, 5e-3, 7),
-    ));
-    let plain = run(&double_integrator(
-        RES,
-        1.0,
-        0.0,
-        0.0,
-        SimSettings {
-            seed: 7,
-            ..Default::default()
-        },
-    ));
+    let off = mass(disturbed(0.0, 5e-3, 7));
+    let plain = mass(SimSettings {
+        seed: 7,
+        ..Default::default()
+    });
     assert_eq!(off, plain);
     assert_ne!(off, a);
 }

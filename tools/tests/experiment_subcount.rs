@@ -33,6 +33,17 @@ fn short_subcount_experiment_meets_the_ci_checks_and_writes_its_outputs() {
     let o3 = rep.continuity_order.iter().find(|r| r.order == 3).unwrap();
     assert!(o3.diverged, "order 3 not flagged: {o3:?}");
     assert!(o3.pos_rms_counts.is_finite());
+    // Order 1 stays bounded even with R = 0 (order 2 does not on this
+    // stage: see the experiment's module docs).
+    let o1 = &rep.continuity_order[0];
+    assert!(o1.order == 1 && !o1.diverged, "{o1:?}");
+    // With eq. 2.8's covariance R no order diverges.
+    let cov = rep
+        .continuity_order_variants
+        .iter()
+        .find(|v| v.r == "covariance" && v.plant == rep.continuity_order_variants[0].plant)
+        .unwrap();
+    assert!(cov.rows.iter().all(|r| !r.diverged), "{cov:?}");
 
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();

@@ -13,7 +13,16 @@
 //!   element (as the dissertation) and the whole plant, with 0, 1 or 2
 //!   disturbance states per input, with `R = 0` (eq. 2.7 as printed) and
 //!   with the presets' covariance `R` (eq. 2.8); RMS in counts and whether
-//!   the estimator diverged (its guard restarts it).
+//!   the estimator diverged (its guard restarts it). Measured: with
+//!   `R = 0` order 1 stays bounded, orders 2 and 3 diverge (order 3 far
+//!   more often, with singular corrections); with the covariance `R` no
+//!   order diverges and order 2 has the lowest RMS on the translational
+//!   element. The dissertation's table has order 2 converging at `R = 0`;
+//!   here it does not: with `R = 0` the rows treat the estimate at the
+//!   anchor (the previous tick) as exact, so the residual `r` at an edge
+//!   `tau` later becomes a velocity `r / tau` (order 1, shown exactly in
+//!   controller/tests/estimator_analytic.rs) or an acceleration
+//!   `2 r / tau^2` (order 2), unbounded as edges come just after ticks.
 //! * **Closed loop** (figures 2.13-2.14): the same PID closed on the
 //!   quantized coarse count vs on `continuity_pos_vel`; RMS of the true
 //!   tracking error.
@@ -38,10 +47,12 @@
 //! noise model does not allow for them (with the earlier settings, no gain
 //! uncertainty and a thousandth of the disturbance intensity, the Kalman
 //! filter's position RMS at 64 um/ms is 1.60 of the count's on this stage,
-//! 0.48 on the exact model; with the shipped settings 0.32 and 0.30). The
+//! 0.48 on the exact model; with the shipped settings 0.32 on this stage,
+//! 0.26 in the `--ideal` world). The
 //! disturbance level is set by the one closed-loop figure the dissertation
 //! gives: with the PID on the 5 nm encoder the stage tracks the 1 um/ms
-//! triangle to 1.22 um RMS (0.72 um without the disturbance; printed as
+//! triangle to 1.22 um RMS (0.76 um without the disturbance, 0.72 um in the
+//! `--ideal` world; printed as
 //! `fine_rms`), below the 1.484 um the dissertation reports with the
 //! estimate as feedback, which bounds what its stage's disturbance can have
 //! been.
@@ -58,6 +69,17 @@
 //! times 100 ms (50 um at 0.5 um/ms, 6.4 mm at 64 um/ms); every speed sees
 //! the same number of reversals, which is where the estimators differ
 //! (figure 2.9). Both encoders get the same reference (pure translation).
+//!
+//! **Against `event_based`** (the same filter without the continuity rows,
+//! the strongest baseline here): `continuity_pos_vel` is better in
+//! velocity RMS at 2-64 um/ms and within 2 % but above it at 0.5 and
+//! 1 um/ms (1.006 and 1.016 at seed 3; 1.01-1.02 at seeds 1, 2, 5), and
+//! above it in position RMS at 32 and 64 um/ms. With `R` from the anchor's
+//! covariance a continuity row restates what the prior already knew, so
+//! against an event-based correction with the same noise model the rows
+//! buy robustness (table 2.3), not accuracy; the issue's "velocity below
+//! every baseline" is therefore not met against `event_based` at the two
+//! lowest speeds, and the report says so.
 //!
 //! Deterministic: the stage's noise, jitter and disturbance come from its
 //! `sim.seed` (or `--seed`); nothing else is random. Between seeds the

@@ -24,7 +24,7 @@ static ALLOC: CountingAllocator = CountingAllocator;
 fn files() -> (ControllerConfig, PlantDescription) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
     (
-        ControllerConfig::from_file(&root.join("fts-controller.toml")).unwrap(),
+        ControllerConfig::from_file(&root.join("controller-fts.toml")).unwrap(),
         PlantDescription::from_file(&root.join("fts.toml")).unwrap(),
     )
 }

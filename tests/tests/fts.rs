@@ -15,7 +15,7 @@ fn fts_preset_runs_the_ffmpc_at_10_khz_in_lockstep() {
             "--plant",
             "config/fts.toml",
             "--controller",
-            "config/fts-controller.toml",
+            "config/controller-fts.toml",
         ],
     );
     assert_eq!(l.code, Some(0), "{}", l.stderr);

@@ -20,7 +20,7 @@ fn root() -> PathBuf {
 }
 
 fn short_preset() -> (ControllerConfig, PlantDescription) {
-    let mut c = ControllerConfig::from_file(&root().join("config/fts-controller.toml")).unwrap();
+    let mut c = ControllerConfig::from_file(&root().join("config/controller-fts.toml")).unwrap();
     c.governor.fts.profile = "short".into();
     let p = PlantDescription::from_file(&root().join("config/fts.toml")).unwrap();
     (c, p)
@@ -88,7 +88,7 @@ fn short_experiment_writes_its_json_with_the_stable_keys() {
     let json = dir.join("ffmpc.json");
     let args = Args {
         profile: None,
-        config: root().join("config/fts-controller.toml"),
+        config: root().join("config/controller-fts.toml"),
         plant: root().join("config/fts.toml"),
         json: Some(json.clone()),
         plots: None,

@@ -43,7 +43,7 @@
 //!   is free wherever no limit is active, and the last inputs of the
 //!   horizon reach no weighted output, so `Q` has `eps` as 22 of its 47
 //!   eigenvalues. The preset's 0.1 um^2/V^2 costs little tracking (see
-//!   `config/fts-controller.toml`) and fixes the plan to ~1e-7 V, so that
+//!   `config/controller-fts.toml`) and fixes the plan to ~1e-7 V, so that
 //!   the on-line solver and Clarabel can be compared.
 //! * The QPs depend on the profile and the nominal model only, not on the
 //!   measurements (a feedforward, figure 3.2): the same sequence of QPs is

@@ -1,6 +1,6 @@
 //! The dual-stage fast tool servo of chapter 3 (section 3.1): its settings
 //! (`[governor.fts]` in the controller configuration, see
-//! `config/fts-controller.toml`), the limits of eq. 3.4, and the closed-loop
+//! `config/controller-fts.toml`), the limits of eq. 3.4, and the closed-loop
 //! "whole system" of eq. 3.2 that the FF-MPC predicts.
 //!
 //! Stage `s` of `[[governor.fts.stage]]` is one loop of the master-slave
@@ -602,7 +602,7 @@ mod tests {
 
     pub(crate) fn preset() -> FtsConfig {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
-        FtsConfig::from_files(&root.join("fts-controller.toml"), &root.join("fts.toml")).unwrap()
+        FtsConfig::from_files(&root.join("controller-fts.toml"), &root.join("fts.toml")).unwrap()
     }
 
     #[test]
@@ -752,7 +752,7 @@ mod tests {
     fn bad_settings_are_named() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
         let plant = PlantDescription::from_file(&root.join("fts.toml")).unwrap();
-        let text = std::fs::read_to_string(root.join("fts-controller.toml")).unwrap();
+        let text = std::fs::read_to_string(root.join("controller-fts.toml")).unwrap();
         let err = |from: &str, to: &str| {
             assert!(text.contains(from), "preset has {from:?}");
             let c = ControllerConfig::from_toml_str(&text.replacen(from, to, 1)).unwrap();

@@ -34,7 +34,7 @@ pub struct Args {
     #[arg(long)]
     pub profile: Option<PathBuf>,
     /// Controller configuration.
-    #[arg(long, default_value = "config/fts-controller.toml")]
+    #[arg(long, default_value = "config/controller-fts.toml")]
     pub config: PathBuf,
     /// Plant description.
     #[arg(long, default_value = "config/fts.toml")]

@@ -38,6 +38,17 @@ fn preset() -> (ControllerConfig, PlantDescription) {
     (c, p)
 }
 
+/// The factory's context for `cfg` on `plant` at the preset's 1 kHz, as the
+/// realtime daemon builds it.
+fn context<'a>(cfg: &'a ControllerConfig, plant: &'a PlantDescription) -> BuildContext<'a> {
+    BuildContext {
+        config: cfg,
+        plant,
+        period_s: 1e-3,
+        lockstep: false,
+    }
+}
+
 /// The discrete plant under the PID, driven by a governor: the loop's
 /// arithmetic without transport or sensor.
 struct Loop {
@@ -56,12 +67,7 @@ struct Loop {
 
 impl Loop {
     fn new(cfg: &ControllerConfig, plant: &PlantDescription) -> Self {
-        let ctx = BuildContext {
-            config: cfg,
-            plant,
-            period_s: 1e-3,
-            lockstep: false,
-        };
+        let ctx = context(cfg, plant);
         let d = plant.model.zoh(1e-3);
         Self {
             x: DVector::zeros(d.ad.nrows()),
@@ -95,24 +101,14 @@ impl Loop {
 }
 
 fn feedback(cfg: &ControllerConfig, plant: &PlantDescription) -> controller::feedback::Pid {
-    let ctx = BuildContext {
-        config: cfg,
-        plant,
-        period_s: 1e-3,
-        lockstep: false,
-    };
+    let ctx = context(cfg, plant);
     factory::build_feedback(&ctx).unwrap()
 }
 
 #[test]
 fn the_preset_builds_the_contour_mpc_with_fixed_sizes() {
     let (cfg, plant) = preset();
-    let ctx = BuildContext {
-        config: &cfg,
-        plant: &plant,
-        period_s: 1e-3,
-        lockstep: false,
-    };
+    let ctx = context(&cfg, &plant);
     assert_eq!(cfg.governor.kind, "contour-mpc");
     assert_eq!(factory::build_governor(&ctx).unwrap().name(), "contour-mpc");
     let (ac, bc, cc, dc) = feedback(&cfg, &plant).state_space();
@@ -131,12 +127,7 @@ fn the_preset_builds_the_contour_mpc_with_fixed_sizes() {
 #[test]
 fn zero_allocations_per_tick_with_the_mpc_running() {
     let (cfg, plant) = preset();
-    let ctx = BuildContext {
-        config: &cfg,
-        plant: &plant,
-        period_s: 1e-3,
-        lockstep: false,
-    };
+    let ctx = context(&cfg, &plant);
     let mut g = factory::build_governor(&ctx).unwrap();
     let mut lp = Loop::new(&cfg, &plant);
     g.reset(0, &lp.est);
@@ -245,12 +236,7 @@ fn configuration_errors_name_the_key_and_the_allowed_range() {
     let check = |edit: &dyn Fn(&mut ControllerConfig), key: &str| {
         let mut c = cfg.clone();
         edit(&mut c);
-        let ctx = BuildContext {
-            config: &c,
-            plant: &plant,
-            period_s: 1e-3,
-            lockstep: false,
-        };
+        let ctx = context(&c, &plant);
         let e = factory::build_governor(&ctx)
             .err()
             .expect("refused")

@@ -3,9 +3,11 @@
 //! on a smaller diamond so the cycle takes about a second.
 
 use std::path::PathBuf;
+use std::sync::OnceLock;
 
 use controller::alloc_count::CountingAllocator;
 use indicatif::ProgressBar;
+use shared_msgs::plant::PlantDescription;
 use tools::experiment::contour::{self, Args, Setup, SolverChoice, sim};
 
 #[global_allocator]
@@ -34,24 +36,54 @@ fn setup() -> Setup {
     s
 }
 
+/// The nominal diamond run on the short preset, evaluated against the exact
+/// contour, with the loop's allocation count. Run once and shared by the
+/// tests that inspect it.
+struct NominalRun {
+    s: Setup,
+    nominal: PlantDescription,
+    trace: sim::Trace,
+    allocations: u64,
+}
+
+fn nominal_run() -> &'static NominalRun {
+    static RUN: OnceLock<NominalRun> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let s = setup();
+        let nominal = contour::nominal_plant(&s.model, 1);
+        let mpc = &s.config.governor.contour_mpc;
+        let (mut trace, shift, allocations) =
+            contour::run_mpc(&s, mpc, &nominal, SolverChoice::Qp, &ProgressBar::hidden()).unwrap();
+        sim::evaluate(
+            &mut trace,
+            &sim::Evaluation {
+                spline: &s.spline,
+                shift,
+                contour_bound: mpc.contour_bound,
+            },
+        );
+        NominalRun {
+            s,
+            nominal,
+            trace,
+            allocations,
+        }
+    })
+}
+
 #[test]
 fn nominal_run_keeps_every_bound_beats_the_constant_feed_and_does_not_allocate() {
-    let s = setup();
-    let nominal = contour::nominal_plant(&s.model, 1);
+    let NominalRun {
+        s,
+        nominal,
+        trace,
+        allocations,
+    } = nominal_run();
+    let allocations = *allocations;
     let bar = ProgressBar::hidden();
-    let mpc = s.config.governor.contour_mpc.clone();
-    let (mut trace, shift, allocations) =
-        contour::run_mpc(&s, &mpc, &nominal, SolverChoice::Qp, &bar).unwrap();
-    sim::evaluate(
-        &mut trace,
-        &sim::Evaluation {
-            spline: &s.spline,
-            shift,
-            contour_bound: mpc.contour_bound,
-        },
-    );
+    let mpc = &s.config.governor.contour_mpc;
     let drive = s.model.inputs[0].limit;
-    let sum = contour::summarise(&trace, &mpc, drive);
+    let sum = contour::summarise(trace, mpc, drive);
     let cycle = sum
         .cycle_time_s
         .expect("the contour MPC finishes the diamond");
@@ -62,7 +94,7 @@ fn nominal_run_keeps_every_bound_beats_the_constant_feed_and_does_not_allocate()
     assert_eq!(sum.qp.failures, 0, "no fallback in a nominal run");
     assert_eq!(allocations, 0, "the loop allocated with the MPC running");
 
-    let (feed, _, base) = contour::baseline(&s, &nominal, true, 6, &bar);
+    let (feed, _, base) = contour::baseline(s, nominal, true, 6, &bar);
     let base_cycle = base.cycle_time_s.expect("the baseline finishes");
     assert_eq!(
         base.violations.contour + base.violations.velocity + base.violations.drive,
@@ -82,20 +114,8 @@ fn projection_and_exact_contour_error_agree_on_the_run() {
     // The governor's own (linearised, eq. 4.8) contour error of the
     // measured position against the exact distance of the true one: the
     // same to within the sensor (0.3 nm counts) and the linearisation.
-    let s = setup();
-    let nominal = contour::nominal_plant(&s.model, 1);
-    let mpc = s.config.governor.contour_mpc.clone();
-    let (mut trace, shift, _) =
-        contour::run_mpc(&s, &mpc, &nominal, SolverChoice::Qp, &ProgressBar::hidden()).unwrap();
-    sim::evaluate(
-        &mut trace,
-        &sim::Evaluation {
-            spline: &s.spline,
-            shift,
-            contour_bound: mpc.contour_bound,
-        },
-    );
-    let worst = trace
+    let worst = nominal_run()
+        .trace
         .ticks
         .iter()
         .skip(1)

@@ -35,6 +35,14 @@ pub(crate) fn dim<D: Dim>(what: &'static str, k: usize) -> Result<D, DimensionEr
     }
 }
 
+/// The size `k` of dimension `D`, as a compile-time constant for `Const`
+/// sizes: the kernels, all inlined, then run loops of known trip count
+/// (unrolled, no bounds checks) instead of loops over a runtime length.
+#[inline(always)]
+pub(crate) fn size<D: Dim>(k: usize) -> usize {
+    D::try_to_usize().unwrap_or(k)
+}
+
 /// `minimize 1/2 x'Qx + q'x  s.t.  Gx <= h, Ax = b` with `n` variables,
 /// `m` inequalities and `p` equalities. Fields are public: callers
 /// overwrite the data in place every tick. `Q` must be symmetric positive

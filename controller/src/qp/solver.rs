@@ -9,7 +9,7 @@
 
 use super::kkt::{KktSystem, Newton, Refine};
 use super::linalg::{all_finite, amax, dot, gemv_n, gemv_t, nrm2};
-use super::problem::dim;
+use super::problem::{dim, size};
 use super::start::WarmMemory;
 use super::structure::Rows;
 use super::{Info, Problem, QpAllocator, Settings, SettingsError, Start, Status};
@@ -153,6 +153,12 @@ where
         }
         self.settings = settings;
         Ok(())
+    }
+
+    /// `(n, m, p)`, compile-time constants for `Const` sizes.
+    #[inline(always)]
+    fn sizes(&self) -> (usize, usize, usize) {
+        (size::<N>(self.n), size::<M>(self.m), size::<P>(self.p))
     }
 
     /// `(n, m, p)`.
@@ -396,7 +402,7 @@ where
     /// `rz = Gx + s - h` and the convergence measures.
     #[inline(always)]
     fn residuals(&mut self, prob: &Problem<N, M, P>) -> Measures {
-        let (n, m, p) = (self.n, self.m, self.p);
+        let (n, m, p) = self.sizes();
         let x = self.it.x.as_slice();
         self.qx.fill(0.0);
         gemv_n(prob.Q.as_slice(), n, n, n, x, self.qx.as_mut_slice());
@@ -447,7 +453,7 @@ where
     /// One Mehrotra predictor-corrector step.
     #[inline(always)]
     fn step(&mut self, prob: &Problem<N, M, P>, gap: f64) -> Result<(), ()> {
-        let m = self.m;
+        let m = self.sizes().1;
         let s = self.settings;
         for i in 0..m {
             self.inv_s[i] = 1.0 / self.it.s[i];
@@ -522,7 +528,7 @@ where
     /// `||A'y + G'z|| <= tol * -(h'z + b'y)`.
     #[inline(always)]
     fn primal_infeasible(&mut self, prob: &Problem<N, M, P>) -> bool {
-        let (n, _, p) = (self.n, self.m, self.p);
+        let (n, _, p) = self.sizes();
         let hzby = dot(prob.h.as_slice(), self.it.z.as_slice())
             + dot(prob.b.as_slice(), self.it.y.as_slice());
         if !(hzby < 0.0) {
@@ -540,7 +546,7 @@ where
     /// `||Q dx||, (G dx)+, ||A dx|| <= tol * -q'dx`.
     #[inline(always)]
     fn dual_infeasible(&mut self, prob: &Problem<N, M, P>) -> bool {
-        let (n, _, p) = (self.n, self.m, self.p);
+        let (n, _, p) = self.sizes();
         let d = self.dir.x.as_slice();
         let qd = dot(prob.q.as_slice(), d);
         if !(qd < 0.0) {

@@ -18,6 +18,7 @@
 #![allow(non_snake_case)]
 
 use super::linalg::{gemv_n_ranged, gemv_t_ranged};
+use super::problem::size;
 use nalgebra::allocator::Allocator;
 use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
 
@@ -85,7 +86,7 @@ where
     /// first) and find each packed column's range of nonzero rows.
     #[inline(always)]
     pub(crate) fn analyse(&mut self, G: &OMatrix<f64, M, N>) {
-        let (n, m) = (self.n, self.m);
+        let (n, m) = (size::<N>(self.n), size::<M>(self.m));
         let g = G.as_slice();
         // One pass down the columns (contiguous, branch-free, vectorized):
         // per row its number of nonzeros and its last nonzero column. A
@@ -156,19 +157,19 @@ where
     /// Bound rows as `(row, column, coefficient)`.
     #[inline(always)]
     pub(crate) fn bounds(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
-        self.bounds.as_slice()[..self.m - self.mg]
+        self.bounds.as_slice()[..size::<M>(self.m) - self.mg]
             .iter()
             .map(|&i| (i, self.col[i], self.coef[i]))
     }
 
     /// The packed general rows (`mg x n`, leading dimension `mg`).
     pub(crate) fn packed(&self) -> &[f64] {
-        &self.Gg.as_slice()[..self.mg * self.n]
+        &self.Gg.as_slice()[..self.mg * size::<N>(self.n)]
     }
 
     /// [`Self::packed`] transposed: `n x mg`, leading dimension `n`.
     pub(crate) fn packed_t(&self) -> &[f64] {
-        &self.Ggt.as_slice()[..self.mg * self.n]
+        &self.Ggt.as_slice()[..self.mg * size::<N>(self.n)]
     }
 
     /// Per packed column, the packed rows `lo[j]..hi[j]` outside which it
@@ -189,7 +190,7 @@ where
             let tmp = &mut self.tmp.as_mut_slice()[..mg];
             tmp.fill(0.0);
             let (lo, hi) = (self.lo.as_slice(), self.hi.as_slice());
-            gemv_n_ranged(&self.Gg.as_slice()[..mg * self.n], mg, lo, hi, x, tmp);
+            gemv_n_ranged(&self.Gg.as_slice()[..mg * size::<N>(self.n)], mg, lo, hi, x, tmp);
             for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
                 out[i] = alpha * tmp[k] + scaled(out[i]);
             }
@@ -209,7 +210,7 @@ where
                 tmp[k] = alpha * z[i];
             }
             let (lo, hi) = (self.lo.as_slice(), self.hi.as_slice());
-            gemv_t_ranged(&self.Gg.as_slice()[..mg * self.n], mg, lo, hi, tmp, out);
+            gemv_t_ranged(&self.Gg.as_slice()[..mg * size::<N>(self.n)], mg, lo, hi, tmp, out);
         }
     }
 }

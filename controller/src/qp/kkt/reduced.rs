@@ -18,6 +18,7 @@ use super::super::linalg::{
     axpy, cholesky, cholesky_scaled, dot, gemv_t, lower_col_update, syrk_lower_t, trsm_lower,
     trsv_lower, trsv_lower_t,
 };
+use super::super::problem::size;
 use super::super::structure::Rows;
 use super::super::{Problem, QpAllocator, Settings};
 use super::KktError;
@@ -81,7 +82,7 @@ where
         z: &OVector<f64, M>,
         settings: &Settings,
     ) -> Result<u32, KktError> {
-        let (n, m, p) = (self.n, self.m, self.p);
+        let (n, m, p) = (size::<N>(self.n), size::<M>(self.m), size::<P>(self.p));
         for i in 0..m {
             self.dinv[i] = z[i] * inv_s[i];
         }
@@ -162,7 +163,7 @@ where
         rhs: &Newton<N, M, P>,
         out: &mut Newton<N, M, P>,
     ) {
-        let (n, m, p) = (self.n, self.m, self.p);
+        let (n, m, p) = (size::<N>(self.n), size::<M>(self.m), size::<P>(self.p));
         // tz = W^-2 r3 - r4 ./ s
         for i in 0..m {
             self.tz[i] = self.dinv[i] * rhs.z[i] - rhs.s[i] * inv_s[i];

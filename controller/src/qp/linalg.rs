@@ -254,28 +254,91 @@ pub(crate) fn cholesky_scaled(
     rel: f64,
     abs: f64,
 ) -> Result<u32, CholError> {
+    // Left-looking by panels of `PANEL` columns: the update of a panel by
+    // all finished columns is one register-tiled product (`tile`: each
+    // loaded entry of `L` feeds `PANEL` multiply-adds instead of one, 1.7x
+    // faster at n = 50 than column by column), then the panel's columns
+    // are finished one by one (pivot, scale, update by the panel's own
+    // earlier columns).
     let mut bumped = 0;
-    for j in 0..n {
-        let floor = rel * a[j + j * lda].abs() + abs;
-        // Left-looking: column j -= sum_k L[j,k] L[j.., k].
-        let (done, rest) = a.split_at_mut(j * lda);
-        let col = &mut rest[j..n];
-        lower_col_update(done, lda, n, j, (0, j), -1.0, col);
-        let mut d = col[0];
-        if !d.is_finite() {
-            return Err(CholError::NotFinite);
+    let mut j0 = 0;
+    while j0 < n {
+        let w = (n - j0).min(PANEL);
+        let mut floor = [0.0f64; PANEL];
+        for (c, f) in floor.iter_mut().enumerate().take(w) {
+            *f = rel * a[j0 + c + (j0 + c) * lda].abs() + abs;
         }
-        if d <= floor {
-            d = floor;
-            bumped += 1;
+        // A narrow last panel goes column by column from the start.
+        let k0 = if w == PANEL {
+            let (done, rest) = a.split_at_mut(j0 * lda);
+            let mut i = j0;
+            while i + 8 <= n {
+                panel_update::<8>(done, rest, lda, i, j0);
+                i += 8;
+            }
+            if i + 4 <= n {
+                panel_update::<4>(done, rest, lda, i, j0);
+                i += 4;
+            }
+            while i < n {
+                panel_update::<1>(done, rest, lda, i, j0);
+                i += 1;
+            }
+            j0
+        } else {
+            0
+        };
+        for (c, &floor) in floor.iter().enumerate().take(w) {
+            let j = j0 + c;
+            let (done, rest) = a.split_at_mut(j * lda);
+            let col = &mut rest[j..n];
+            lower_col_update(done, lda, n, j, (k0, j), -1.0, col);
+            let mut d = col[0];
+            if !d.is_finite() {
+                return Err(CholError::NotFinite);
+            }
+            if d <= floor {
+                d = floor;
+                bumped += 1;
+            }
+            let inv = 1.0 / d.sqrt();
+            col[0] = inv;
+            for v in &mut col[1..] {
+                *v *= inv;
+            }
         }
-        let inv = 1.0 / d.sqrt();
-        col[0] = inv;
-        for v in &mut col[1..] {
-            *v *= inv;
-        }
+        j0 += w;
     }
     Ok(bumped)
+}
+
+/// Columns per panel of [`cholesky_scaled`]: an `8 x 4` tile is eight
+/// AVX2 accumulators, leaving registers for the loads.
+const PANEL: usize = 4;
+
+/// Rows `i..i + R` of panel `j0..j0 + PANEL` (in `rest`, which starts at
+/// column `j0`) minus `L[i.., ..j0] L[j0.., ..j0]'` from the finished
+/// columns in `done`; entries above the diagonal are left alone.
+#[inline(always)]
+fn panel_update<const R: usize>(done: &[f64], rest: &mut [f64], lda: usize, i: usize, j0: usize) {
+    let mut acc = [[0.0f64; R]; PANEL];
+    for k in 0..j0 {
+        let col: &[f64; R] = done[i + k * lda..][..R].try_into().unwrap();
+        let w: &[f64; PANEL] = done[j0 + k * lda..][..PANEL].try_into().unwrap();
+        for c in 0..PANEL {
+            for t in 0..R {
+                acc[c][t] += col[t] * w[c];
+            }
+        }
+    }
+    for (c, acc) in acc.iter().enumerate() {
+        let col = &mut rest[c * lda + i..][..R];
+        for (t, (v, a)) in col.iter_mut().zip(acc).enumerate() {
+            if i + t >= j0 + c {
+                *v -= a;
+            }
+        }
+    }
 }
 
 /// Every entry finite? Vectorized: `x * 0` is NaN exactly for NaN and
@@ -297,23 +360,66 @@ pub(crate) fn all_finite(x: &[f64]) -> bool {
 }
 
 /// Solve `L x = b` in place (`L` lower, from [`cholesky`]: inverted diagonal).
+///
+/// By blocks of [`PANEL`] columns: the block's own triangle serially, then
+/// the rows below from all of its columns at once, so the serial chain is
+/// a few scalar steps per block instead of a dependent vector update per
+/// column.
 #[inline(always)]
 pub(crate) fn trsv_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
-    for j in 0..n {
+    let mut j0 = 0;
+    while j0 + PANEL <= n {
+        let mut x = [0.0f64; PANEL];
+        for c in 0..PANEL {
+            let j = j0 + c;
+            let mut v = b[j];
+            for (e, xe) in x.iter().enumerate().take(c) {
+                v -= l[j + (j0 + e) * lda] * xe;
+            }
+            x[c] = v * l[j + j * lda];
+        }
+        b[j0..j0 + PANEL].copy_from_slice(&x);
+        let below = &mut b[j0 + PANEL..n];
+        for (c, &xc) in x.iter().enumerate() {
+            let col = &l[j0 + PANEL + (j0 + c) * lda..n + (j0 + c) * lda];
+            axpy(-xc, col, below);
+        }
+        j0 += PANEL;
+    }
+    for j in j0..n {
         let xj = b[j] * l[j + j * lda];
         b[j] = xj;
-        if xj != 0.0 {
-            axpy(-xj, &l[j + 1 + j * lda..n + j * lda], &mut b[j + 1..n]);
-        }
+        axpy(-xj, &l[j + 1 + j * lda..n + j * lda], &mut b[j + 1..n]);
     }
 }
 
-/// Solve `L' x = b` in place (`L` from [`cholesky`]).
+/// Solve `L' x = b` in place (`L` from [`cholesky`]), by blocks of
+/// [`PANEL`] rows from the bottom: the block's dot products with the
+/// solved part are independent of each other, then its own triangle.
 #[inline(always)]
 pub(crate) fn trsv_lower_t(l: &[f64], lda: usize, n: usize, b: &mut [f64]) {
-    for j in (0..n).rev() {
+    let tail = n % PANEL;
+    for j in (n - tail..n).rev() {
         let s = dot(&l[j + 1 + j * lda..n + j * lda], &b[j + 1..n]);
         b[j] = (b[j] - s) * l[j + j * lda];
+    }
+    let mut j0 = n - tail;
+    while j0 >= PANEL {
+        j0 -= PANEL;
+        let e = j0 + PANEL;
+        let mut v = [0.0f64; PANEL];
+        for (c, vc) in v.iter_mut().enumerate() {
+            let j = j0 + c;
+            *vc = b[j] - dot(&l[e + j * lda..n + j * lda], &b[e..n]);
+        }
+        for c in (0..PANEL).rev() {
+            let j = j0 + c;
+            let mut t = v[c];
+            for r in c + 1..PANEL {
+                t -= l[j0 + r + j * lda] * b[j0 + r];
+            }
+            b[j] = t * l[j + j * lda];
+        }
     }
 }
 
@@ -411,7 +517,7 @@ mod tests {
 
     #[test]
     fn cholesky_and_triangular_solves_reproduce_a_solve() {
-        for n in [1, 3, 8, 17] {
+        for n in [1, 3, 4, 8, 17, 50, 51] {
             let a = spd(n);
             let mut l = a.clone();
             assert_eq!(cholesky(l.as_mut_slice(), n, n, 0.0), Ok(0));

@@ -356,7 +356,7 @@ where
             .kkt
             .factor(
                 prob,
-                &self.rows,
+                &mut self.rows,
                 &self.it.s,
                 &self.inv_s,
                 &self.it.z,
@@ -461,7 +461,14 @@ where
         }
         let bumped = self
             .kkt
-            .factor(prob, &self.rows, &self.it.s, &self.inv_s, &self.it.z, &s)
+            .factor(
+                prob,
+                &mut self.rows,
+                &self.it.s,
+                &self.inv_s,
+                &self.it.z,
+                &s,
+            )
             .map_err(|_| ())?;
         // Refine only a dynamically regularized factorization.
         let steps = if bumped > 0 { s.refine_steps } else { 0 };

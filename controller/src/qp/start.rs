@@ -39,7 +39,7 @@
 
 #![allow(non_snake_case)]
 
-use super::linalg::{cholesky, syrk_lower_t, trsv_lower, trsv_lower_t};
+use super::linalg::{cholesky, trsv_lower, trsv_lower_t};
 use super::structure::Rows;
 use super::{Problem, QpAllocator};
 use nalgebra::allocator::Allocator;
@@ -148,11 +148,7 @@ where
         // (G')^+ v = G (G'G + eps I)^-1 v.
         let g = self.gtg.as_mut_slice();
         g.fill(0.0);
-        for (_, c, a) in rows.bounds() {
-            g[c * n + c] += a * a;
-        }
-        let mg = rows.general_count();
-        syrk_lower_t(rows.packed(), mg, mg, n, g, n);
+        rows.gram_add(|_| 1.0, g);
         let diag = (0..n).fold(0.0f64, |v, j| v.max(g[j * n + j]));
         let eps = 1e-10 * (1.0 + diag);
         for j in 0..n {

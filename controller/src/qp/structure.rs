@@ -14,16 +14,27 @@
 //! blocks: about half the work for the products and two thirds for
 //! `G' W^-2 G`. Any `G` gives the same results (ranges cover every nonzero);
 //! only the work saved depends on the pattern.
+//!
+//! A general row that is the exact negation of another (a range
+//! constraint `l <= g'x <= u` written as two rows, as in most MPC
+//! formulations) is packed once, with its mirror remembered: `Gx` gives
+//! the mirror `-g'x`, `G'z` uses `z_up - z_down`, and `G' D G` weights the
+//! packed row by `d_up + d_down` — half the work for such pairs.
 
 #![allow(non_snake_case)]
 
-use super::linalg::{gemv_n_ranged, gemv_t_ranged};
+use super::linalg::{gemv_n_ranged, gemv_t_ranged, lower_col_update};
 use super::problem::size;
 use nalgebra::allocator::Allocator;
 use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
 
-/// Marker in `col` for a general row.
+/// Marker in `col` for a general row; in `mirror`, for no mirror.
 const GENERAL: usize = usize::MAX;
+
+/// Candidates after a general row (in packed order, same number of
+/// nonzeros, same first column and magnitude) compared when looking for
+/// its mirror: keeps the search `O(m n)` whatever `G` is.
+const MIRROR_CANDIDATES: usize = 8;
 
 /// Bound and general rows of `G`, with the general rows packed.
 #[derive(Clone, Debug)]
@@ -46,8 +57,15 @@ where
     /// Per column: one past the last packed row with a nonzero (`lo == hi`:
     /// none).
     hi: OVector<usize, N>,
-    /// Number of general rows.
+    /// Per packed row: the index of the row that is its exact negation
+    /// (not packed itself), or `GENERAL`.
+    mirror: OVector<usize, M>,
+    /// Per row: its first nonzero column (`n` for an empty row).
+    first: OVector<usize, M>,
+    /// Number of packed general rows (mirrors not counted).
     mg: usize,
+    /// Number of bound rows.
+    mb: usize,
     /// Indices of the bound rows, `m - mg` used.
     bounds: OVector<usize, M>,
     /// General rows packed, `mg x n` column-major with leading dim `mg`.
@@ -56,6 +74,9 @@ where
     /// the packed `G` is column `k`; stored in an `m x n` buffer so no
     /// other allocator bound is needed).
     Ggt: OMatrix<f64, M, N>,
+    /// `(D^1/2 G)'` of the packed rows for [`Self::gram_add`] (`n x mg`,
+    /// leading dim `n`).
+    Gs: OMatrix<f64, M, N>,
     /// Scratch of length `m` for gathers and scatters.
     tmp: OVector<f64, M>,
 }
@@ -74,35 +95,48 @@ where
             nnz: OVector::from_element_generic(md, U1, 0),
             lo: OVector::from_element_generic(nd, U1, 0),
             hi: OVector::from_element_generic(nd, U1, md.value()),
+            mirror: OVector::from_element_generic(md, U1, GENERAL),
+            first: OVector::from_element_generic(md, U1, 0),
             mg: md.value(),
+            mb: 0,
             bounds: OVector::from_element_generic(md, U1, 0),
             Gg: OMatrix::zeros_generic(md, nd),
             Ggt: OMatrix::zeros_generic(md, nd),
+            Gs: OMatrix::zeros_generic(md, nd),
             tmp: OVector::zeros_generic(md, U1),
         }
     }
 
     /// Classify the rows of `G`, pack the general ones (fewest nonzeros
-    /// first) and find each packed column's range of nonzero rows.
+    /// first, a row's mirror not packed) and find each packed column's
+    /// range of nonzero rows.
     #[inline(always)]
     pub(crate) fn analyse(&mut self, G: &OMatrix<f64, M, N>) {
         let (n, m) = (size::<N>(self.n), size::<M>(self.m));
         let g = G.as_slice();
         // One pass down the columns (contiguous, branch-free, vectorized):
-        // per row its number of nonzeros and its last nonzero column. A
-        // pass along the rows would stride by `m` through all of `G`
-        // (larger than L1 for 100 x 50) with a data-dependent branch per
-        // entry, which cost more than an interior-point iteration.
+        // per row its number of nonzeros, its first and its last nonzero
+        // column. A pass along the rows would stride by `m` through all of
+        // `G` (larger than L1 for 100 x 50) with a data-dependent branch
+        // per entry, which cost more than an interior-point iteration.
         let cnt = &mut self.nnz.as_mut_slice()[..m];
         let last = &mut self.col.as_mut_slice()[..m];
+        let first = &mut self.first.as_mut_slice()[..m];
         cnt.fill(0);
         last.fill(0);
-        for j in 0..n {
+        first.fill(n);
+        for j in (0..n).rev() {
             let gc = &g[j * m..(j + 1) * m];
-            for ((c, l), &v) in cnt.iter_mut().zip(last.iter_mut()).zip(gc) {
+            for (((c, l), f), &v) in cnt
+                .iter_mut()
+                .zip(last.iter_mut())
+                .zip(first.iter_mut())
+                .zip(gc)
+            {
                 let nz = v != 0.0;
                 *c += usize::from(nz);
-                *l = if nz { j } else { *l };
+                *l = if nz && *l < j { j } else { *l };
+                *f = if nz { j } else { *f };
             }
         }
         let mut mg = 0;
@@ -119,10 +153,62 @@ where
                 mg += 1;
             }
         }
+        // Packed order: by number of nonzeros (the ranges' saving), then by
+        // first nonzero column and its magnitude, which puts a row and its
+        // negation next to each other; the index breaks ties
+        // deterministically. In place, no allocation.
+        let (nnz, first) = (&self.nnz, &self.first);
+        let key = |i: usize| {
+            let f = first[i];
+            let lead = if f < n {
+                g[i + f * m].abs().to_bits()
+            } else {
+                0
+            };
+            (nnz[i], f, lead, i)
+        };
+        self.general.as_mut_slice()[..mg].sort_unstable_by_key(|&i| key(i));
+        // Mirrors: among the next few rows of the same key, one that is
+        // this row negated. `col` (GENERAL for general rows) marks taken
+        // rows with `0` while `mirror` is rebuilt in packed order.
+        let general = self.general.as_mut_slice();
+        let mirror = self.mirror.as_mut_slice();
+        let mut packed = 0;
+        for a in 0..mg {
+            let ra = general[a];
+            if self.col[ra] != GENERAL {
+                continue;
+            }
+            let ka = key(ra);
+            let mut partner = GENERAL;
+            for &rb in general[a + 1..mg].iter().take(MIRROR_CANDIDATES) {
+                let kb = key(rb);
+                if (kb.0, kb.1, kb.2) != (ka.0, ka.1, ka.2) {
+                    break;
+                }
+                if self.col[rb] == GENERAL && (0..n).all(|j| g[rb + j * m] == -g[ra + j * m]) {
+                    partner = rb;
+                    break;
+                }
+            }
+            if partner != GENERAL {
+                self.col[partner] = 0;
+            }
+            general[packed] = ra;
+            mirror[packed] = partner;
+            packed += 1;
+        }
+        for &i in &general[..packed] {
+            self.col[i] = GENERAL;
+        }
+        for &i in &mirror[..packed] {
+            if i != GENERAL {
+                self.col[i] = GENERAL;
+            }
+        }
+        let mg = packed;
         self.mg = mg;
-        // In place, no allocation; the index breaks ties deterministically.
-        let nnz = &self.nnz;
-        self.general.as_mut_slice()[..mg].sort_unstable_by_key(|&i| (nnz[i], i));
+        self.mb = mb;
         let gg = self.Gg.as_mut_slice();
         let ggt = self.Ggt.as_mut_slice();
         for j in 0..n {
@@ -144,38 +230,56 @@ where
         }
     }
 
-    /// Number of general (packed) rows.
-    pub(crate) fn general_count(&self) -> usize {
-        self.mg
-    }
-
-    /// Indices of the general rows.
-    pub(crate) fn general(&self) -> &[usize] {
-        &self.general.as_slice()[..self.mg]
-    }
-
     /// Bound rows as `(row, column, coefficient)`.
     #[inline(always)]
     pub(crate) fn bounds(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
-        self.bounds.as_slice()[..size::<M>(self.m) - self.mg]
+        self.bounds.as_slice()[..self.mb]
             .iter()
             .map(|&i| (i, self.col[i], self.coef[i]))
     }
 
-    /// The packed general rows (`mg x n`, leading dimension `mg`).
-    pub(crate) fn packed(&self) -> &[f64] {
-        &self.Gg.as_slice()[..self.mg * size::<N>(self.n)]
+    /// The weight of packed row `k` in `G' D G`: `d` of the row plus `d` of
+    /// its mirror.
+    #[inline(always)]
+    fn weight(&self, k: usize, d: impl Fn(usize) -> f64) -> f64 {
+        let w = d(self.general[k]);
+        match self.mirror[k] {
+            GENERAL => w,
+            i => w + d(i),
+        }
     }
 
-    /// [`Self::packed`] transposed: `n x mg`, leading dimension `n`.
-    pub(crate) fn packed_t(&self) -> &[f64] {
-        &self.Ggt.as_slice()[..self.mg * size::<N>(self.n)]
-    }
-
-    /// Per packed column, the packed rows `lo[j]..hi[j]` outside which it
-    /// is zero.
-    pub(crate) fn ranges(&self) -> (&[usize], &[usize]) {
-        (self.lo.as_slice(), self.hi.as_slice())
+    /// Lower triangle of `L += G' diag(d) G` (`n x n`, leading dim `n`),
+    /// `d(i)` the weight of row `i`, `d >= 0`: bounds on the diagonal, the
+    /// packed rows by `L += Gs Gs'`, `Gs = (D^1/2 G)'`, column by column over
+    /// the packed rows where `G`'s column is nonzero (outside them `Gs` is
+    /// zero, so the sum is exact, and the lower block-triangular rows of a
+    /// condensed MPC skip their zeros).
+    #[inline(always)]
+    pub(crate) fn gram_add(&mut self, d: impl Fn(usize) -> f64 + Copy, l: &mut [f64]) {
+        let n = size::<N>(self.n);
+        for (i, c, a) in self.bounds() {
+            l[c * n + c] += d(i) * a * a;
+        }
+        let mg = self.mg;
+        if mg == 0 {
+            return;
+        }
+        for k in 0..mg {
+            let r = self.weight(k, d).sqrt();
+            let src = &self.Ggt.as_slice()[k * n..(k + 1) * n];
+            for (o, v) in self.Gs.as_mut_slice()[k * n..(k + 1) * n]
+                .iter_mut()
+                .zip(src)
+            {
+                *o = v * r;
+            }
+        }
+        let gs = &self.Gs.as_slice()[..mg * n];
+        for j in 0..n {
+            let col = &mut l[j * n + j..(j + 1) * n];
+            lower_col_update(gs, n, n, j, (self.lo[j], self.hi[j]), 1.0, col);
+        }
     }
 
     /// `out = alpha G x + beta out`.
@@ -190,9 +294,21 @@ where
             let tmp = &mut self.tmp.as_mut_slice()[..mg];
             tmp.fill(0.0);
             let (lo, hi) = (self.lo.as_slice(), self.hi.as_slice());
-            gemv_n_ranged(&self.Gg.as_slice()[..mg * size::<N>(self.n)], mg, lo, hi, x, tmp);
-            for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
+            gemv_n_ranged(
+                &self.Gg.as_slice()[..mg * size::<N>(self.n)],
+                mg,
+                lo,
+                hi,
+                x,
+                tmp,
+            );
+            for k in 0..mg {
+                let i = self.general[k];
                 out[i] = alpha * tmp[k] + scaled(out[i]);
+                let i = self.mirror[k];
+                if i != GENERAL {
+                    out[i] = -alpha * tmp[k] + scaled(out[i]);
+                }
             }
         }
     }
@@ -206,11 +322,22 @@ where
         }
         if mg > 0 {
             let tmp = &mut self.tmp.as_mut_slice()[..mg];
-            for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
-                tmp[k] = alpha * z[i];
+            for k in 0..mg {
+                let down = match self.mirror[k] {
+                    GENERAL => 0.0,
+                    i => z[i],
+                };
+                tmp[k] = alpha * (z[self.general[k]] - down);
             }
             let (lo, hi) = (self.lo.as_slice(), self.hi.as_slice());
-            gemv_t_ranged(&self.Gg.as_slice()[..mg * size::<N>(self.n)], mg, lo, hi, tmp, out);
+            gemv_t_ranged(
+                &self.Gg.as_slice()[..mg * size::<N>(self.n)],
+                mg,
+                lo,
+                hi,
+                tmp,
+                out,
+            );
         }
     }
 }
@@ -220,11 +347,12 @@ mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector, Dyn};
 
-    #[test]
-    fn packed_rows_reproduce_g_and_order_by_nonzeros() {
-        // Rows of a condensed MPC: row k uses inputs 0..k and a slack;
-        // bound rows mixed in; one all-zero row.
-        let (m, n) = (9, 5);
+    /// Rows of a condensed MPC: row `k` uses inputs `0..k` and a slack;
+    /// bound rows mixed in; an all-zero row; two rows with their exact
+    /// negations (range constraints), one of them far from its mirror, and
+    /// a row that is a negation except for its slack (not a mirror).
+    fn example() -> DMatrix<f64> {
+        let (m, n) = (13, 5);
         let mut g = DMatrix::zeros(m, n);
         for (i, k) in [(0, 3), (2, 1), (3, 4), (5, 2), (7, 4)] {
             for j in 0..k {
@@ -235,25 +363,63 @@ mod tests {
         g[(1, 2)] = 2.0;
         g[(4, n - 1)] = -1.0;
         g[(6, 0)] = -3.0;
+        for j in 0..n {
+            g[(9, j)] = -g[(3, j)];
+            g[(10, j)] = -g[(5, j)];
+            g[(11, j)] = -g[(0, j)];
+        }
+        g[(11, n - 1)] = -1.0;
+        g[(12, 1)] = 0.5;
+        g[(12, 3)] = -0.25;
+        g
+    }
+
+    #[test]
+    fn packed_rows_order_by_nonzeros_and_pair_mirrors() {
+        let g = example();
+        let (m, n) = g.shape();
         let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
         rows.analyse(&g);
         assert_eq!(rows.bounds().count(), 3);
-        // Fewest nonzeros first: rows 2 (2), 5 (3), 0 (4), 3 and 7 (5),
-        // then the zero row 8 classed general with 0 nonzeros goes first.
-        assert_eq!(rows.general(), &[8, 2, 5, 0, 3, 7]);
-        let (pk, pt, mg) = (rows.packed(), rows.packed_t(), rows.general_count());
+        let packed = &rows.general.as_slice()[..rows.mg];
+        let mirror = &rows.mirror.as_slice()[..rows.mg];
+        // 10 general rows, two of them mirrors: 8 packed, fewest nonzeros
+        // first (the zero row 8 first), each with its mirror.
+        assert_eq!(packed.len(), 8);
+        assert_eq!(packed[0], 8);
+        let nnz = |i: usize| (0..n).filter(|&j| g[(i, j)] != 0.0).count();
+        assert!(packed.windows(2).all(|w| nnz(w[0]) <= nnz(w[1])));
+        let pairs: Vec<(usize, usize)> = packed
+            .iter()
+            .zip(mirror)
+            .filter(|(_, m)| **m != GENERAL)
+            .map(|(&a, &b)| (a.min(b), a.max(b)))
+            .collect();
+        assert_eq!(pairs.len(), 2, "{pairs:?}");
+        assert!(
+            pairs.contains(&(3, 9)) && pairs.contains(&(5, 10)),
+            "{pairs:?}"
+        );
+        let (lo, hi) = (rows.lo.as_slice(), rows.hi.as_slice());
         for j in 0..n {
-            for k in 0..mg {
-                assert_eq!(pt[j + k * n], pk[k + j * mg]);
+            for (k, &i) in packed.iter().enumerate() {
+                if g[(i, j)] != 0.0 {
+                    assert!(lo[j] <= k && k < hi[j], "column {j} row {i}");
+                }
             }
         }
-        let (lo, hi) = rows.ranges();
-        assert_eq!((lo[0], hi[0]), (1, 6));
-        assert_eq!((lo[3], hi[3]), (4, 6));
+    }
+
+    #[test]
+    fn products_and_gram_match_the_dense_ones() {
+        let g = example();
+        let (m, n) = g.shape();
+        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
+        rows.analyse(&g);
         let x = DVector::from_fn(n, |j, _| 0.7 - j as f64 * 0.3);
-        let mut gx = vec![0.0; m];
-        rows.mul(1.0, x.as_slice(), 0.0, &mut gx);
-        let want = &g * &x;
+        let mut gx = vec![0.25; m];
+        rows.mul(-2.0, x.as_slice(), 0.5, &mut gx);
+        let want = &g * &x * -2.0 + DVector::from_element(m, 0.125);
         assert!(
             gx.iter()
                 .zip(want.iter())
@@ -268,5 +434,14 @@ mod tests {
                 .zip(want.iter())
                 .all(|(a, b)| (a - b).abs() < 1e-14)
         );
+        let d = DVector::from_fn(m, |i, _| 0.5 + (i as f64 * 1.3).cos().abs());
+        let mut l = DMatrix::from_element(n, n, 1.0);
+        rows.gram_add(|i| d[i], l.as_mut_slice());
+        let want = g.transpose() * DMatrix::from_diagonal(&d) * &g;
+        for j in 0..n {
+            for i in j..n {
+                assert!((l[(i, j)] - 1.0 - want[(i, j)]).abs() < 1e-12, "({i},{j})");
+            }
+        }
     }
 }

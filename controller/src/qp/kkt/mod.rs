@@ -117,7 +117,7 @@ where
     pub(crate) fn factor(
         &mut self,
         prob: &Problem<N, M, P>,
-        rows: &Rows<N, M>,
+        rows: &mut Rows<N, M>,
         s: &OVector<f64, M>,
         inv_s: &OVector<f64, M>,
         z: &OVector<f64, M>,

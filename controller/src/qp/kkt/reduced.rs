@@ -15,8 +15,8 @@
 #![allow(non_snake_case)]
 
 use super::super::linalg::{
-    axpy, cholesky, cholesky_scaled, dot, gemv_t, lower_col_update, syrk_lower_t, trsm_lower,
-    trsv_lower, trsv_lower_t,
+    axpy, cholesky, cholesky_scaled, dot, gemv_t, syrk_lower_t, trsm_lower, trsv_lower,
+    trsv_lower_t,
 };
 use super::super::problem::size;
 use super::super::structure::Rows;
@@ -37,8 +37,6 @@ where
     /// `M + A'A + delta I`, then its Cholesky factor `L` (lower, inverted
     /// diagonal: see `linalg::cholesky`).
     L: OMatrix<f64, N, N>,
-    /// `(W^-1 G)'` for the general rows (packed, `n x mg`, leading dim `n`).
-    Gs: OMatrix<f64, M, N>,
     /// `W^-2 = z ./ s`.
     dinv: OVector<f64, M>,
     /// `B = L^-1 A'`.
@@ -61,7 +59,6 @@ where
             m: md.value(),
             p: pd.value(),
             L: OMatrix::zeros_generic(nd, nd),
-            Gs: OMatrix::zeros_generic(md, nd),
             dinv: OVector::zeros_generic(md, U1),
             B: OMatrix::zeros_generic(nd, pd),
             S: OMatrix::zeros_generic(pd, pd),
@@ -77,7 +74,7 @@ where
     pub(crate) fn factor(
         &mut self,
         prob: &Problem<N, M, P>,
-        rows: &Rows<N, M>,
+        rows: &mut Rows<N, M>,
         inv_s: &OVector<f64, M>,
         z: &OVector<f64, M>,
         settings: &Settings,
@@ -94,33 +91,10 @@ where
             l[j * n + j..(j + 1) * n].copy_from_slice(&qs[j * n + j..(j + 1) * n]);
             qdiag = qdiag.max(qs[j * n + j].abs());
         }
-        for (i, c, a) in rows.bounds() {
-            l[c * n + c] += self.dinv[i] * a * a;
-        }
-        let mg = rows.general_count();
-        if mg > 0 {
-            // Gs = (W^-1 G)' of the general rows, n x mg (row k of the
-            // packed G is column k), then M += Gs Gs' column by column over
-            // the packed rows where G's column j is nonzero: outside them
-            // Gs[j, k] = 0, so the sum is exact, and the lower
-            // block-triangular rows of a condensed MPC skip their zeros.
-            let gs = &mut self.Gs.as_mut_slice()[..mg * n];
-            let ggt = rows.packed_t();
-            for (k, &i) in rows.general().iter().enumerate() {
-                let r = self.dinv[i].sqrt();
-                for (g, v) in gs[k * n..(k + 1) * n]
-                    .iter_mut()
-                    .zip(&ggt[k * n..(k + 1) * n])
-                {
-                    *g = v * r;
-                }
-            }
-            let (lo, hi) = rows.ranges();
-            for j in 0..n {
-                let col = &mut l[j * n + j..(j + 1) * n];
-                lower_col_update(gs, n, n, j, (lo[j], hi[j]), 1.0, col);
-            }
-        }
+        // + G' W^-2 G: bounds on the diagonal, general rows packed (range
+        // pairs once), over each column's range of nonzero rows.
+        let dinv = &self.dinv;
+        rows.gram_add(|i| dinv[i], l);
         if p > 0 {
             // + A'A: the same solutions, positive definite for singular Q.
             syrk_lower_t(prob.A.as_slice(), p, p, n, l, n);

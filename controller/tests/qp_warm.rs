@@ -273,3 +273,39 @@ fn set_warm_start_uses_the_given_point_and_refuses_bad_ones() {
     let again = b.solve(&qp, Start::Warm);
     assert_eq!(again.iterations, cold.iterations);
 }
+
+#[test]
+fn a_changed_constraint_matrix_is_seen_by_cold_and_warm_solves() {
+    // The solver skips its analysis of G (and keeps the warm start's G'G
+    // factor) while G stays the same; a changed G must be picked up.
+    let mpc = Mpc::new();
+    let x0 = DVector::from_vec(vec![0.1, -0.5]);
+    let mut qp = mpc.qp(&x0, &reference(30));
+    let mut solver = Box::new(ConstSolver::<H, M, 0>::new(H, M, 0, Settings::default()).unwrap());
+    assert_eq!(solver.solve(&qp, Start::Cold).status, Status::Solved);
+    assert_eq!(solver.solve(&qp, Start::Warm).status, Status::Solved);
+    // Tighter velocity rows: scale the |v| <= vmax block of G by 3.
+    for k in 2 * H..4 * H {
+        for j in 0..H {
+            qp.G[(k, j)] *= 3.0;
+        }
+    }
+    let mut fresh = Box::new(ConstSolver::<H, M, 0>::new(H, M, 0, Settings::default()).unwrap());
+    let want = fresh.solve(&qp, Start::Cold);
+    assert_eq!(want.status, Status::Solved);
+    for start in [Start::Warm, Start::Cold] {
+        let got = solver.solve(&qp, start);
+        assert_eq!(got.status, Status::Solved, "{start:?}");
+        assert!(
+            (got.objective - want.objective).abs() <= 1e-6 * want.objective.abs().max(1.0),
+            "{start:?}: {} vs {}",
+            got.objective,
+            want.objective
+        );
+        assert!(
+            got.primal_residual <= 1e-6,
+            "{start:?}: {}",
+            got.primal_residual
+        );
+    }
+}

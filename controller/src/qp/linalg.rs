@@ -271,19 +271,7 @@ pub(crate) fn cholesky_scaled(
         // A narrow last panel goes column by column from the start.
         let k0 = if w == PANEL {
             let (done, rest) = a.split_at_mut(j0 * lda);
-            let mut i = j0;
-            while i + 8 <= n {
-                panel_update::<8>(done, rest, lda, i, j0);
-                i += 8;
-            }
-            if i + 4 <= n {
-                panel_update::<4>(done, rest, lda, i, j0);
-                i += 4;
-            }
-            while i < n {
-                panel_update::<1>(done, rest, lda, i, j0);
-                i += 1;
-            }
+            lower_panel_update(done, lda, n, j0, (0, j0), -1.0, rest, lda);
             j0
         } else {
             0
@@ -314,28 +302,68 @@ pub(crate) fn cholesky_scaled(
 
 /// Columns per panel of [`cholesky_scaled`]: an `8 x 4` tile is eight
 /// AVX2 accumulators, leaving registers for the loads.
-const PANEL: usize = 4;
+pub(crate) const PANEL: usize = 4;
 
-/// Rows `i..i + R` of panel `j0..j0 + PANEL` (in `rest`, which starts at
-/// column `j0`) minus `L[i.., ..j0] L[j0.., ..j0]'` from the finished
-/// columns in `done`; entries above the diagonal are left alone.
+/// The lower part of panel `j0..j0 + PANEL` of `C += alpha A A'` over the
+/// columns `k0..k1` of `A` (`n` rows): `c` holds the panel (column `j0` of
+/// `C` at `c[0..]`, leading dim `ldc`), and only entries on or below the
+/// diagonal are written. Rows go in register tiles of `8 x PANEL`, so each
+/// loaded entry of `A` feeds `PANEL` multiply-adds: the panel update of
+/// [`cholesky_scaled`] and four columns of `G' W^-2 G` at once.
 #[inline(always)]
-fn panel_update<const R: usize>(done: &[f64], rest: &mut [f64], lda: usize, i: usize, j0: usize) {
+pub(crate) fn lower_panel_update(
+    a: &[f64],
+    lda: usize,
+    n: usize,
+    j0: usize,
+    k: (usize, usize),
+    alpha: f64,
+    c: &mut [f64],
+    ldc: usize,
+) {
+    let mut i = j0;
+    while i + 8 <= n {
+        panel_tile::<8>(a, lda, i, j0, k, alpha, c, ldc);
+        i += 8;
+    }
+    if i + 4 <= n {
+        panel_tile::<4>(a, lda, i, j0, k, alpha, c, ldc);
+        i += 4;
+    }
+    while i < n {
+        panel_tile::<1>(a, lda, i, j0, k, alpha, c, ldc);
+        i += 1;
+    }
+}
+
+/// Rows `i..i + R` of [`lower_panel_update`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn panel_tile<const R: usize>(
+    a: &[f64],
+    lda: usize,
+    i: usize,
+    j0: usize,
+    (k0, k1): (usize, usize),
+    alpha: f64,
+    c: &mut [f64],
+    ldc: usize,
+) {
     let mut acc = [[0.0f64; R]; PANEL];
-    for k in 0..j0 {
-        let col: &[f64; R] = done[i + k * lda..][..R].try_into().unwrap();
-        let w: &[f64; PANEL] = done[j0 + k * lda..][..PANEL].try_into().unwrap();
-        for c in 0..PANEL {
+    for k in k0..k1 {
+        let col: &[f64; R] = a[i + k * lda..][..R].try_into().unwrap();
+        let w: &[f64; PANEL] = a[j0 + k * lda..][..PANEL].try_into().unwrap();
+        for cc in 0..PANEL {
             for t in 0..R {
-                acc[c][t] += col[t] * w[c];
+                acc[cc][t] += col[t] * w[cc];
             }
         }
     }
-    for (c, acc) in acc.iter().enumerate() {
-        let col = &mut rest[c * lda + i..][..R];
+    for (cc, acc) in acc.iter().enumerate() {
+        let col = &mut c[cc * ldc + i..][..R];
         for (t, (v, a)) in col.iter_mut().zip(acc).enumerate() {
-            if i + t >= j0 + c {
-                *v -= a;
+            if i + t >= j0 + cc {
+                *v += alpha * a;
             }
         }
     }

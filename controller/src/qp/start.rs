@@ -88,8 +88,10 @@ where
     pub(crate) rz: OVector<f64, M>,
     /// Final complementarity `s'z / m` of the previous solve.
     pub(crate) mu: f64,
-    /// `G'G + eps I` and its factor.
+    /// The factor of `G'G + eps I`, for the `G` of [`Rows::generation`]
+    /// `gtg_for` (0: none).
     gtg: OMatrix<f64, N, N>,
+    gtg_for: u64,
     /// Scratch.
     v: OVector<f64, N>,
     sprev: OVector<f64, M>,
@@ -108,6 +110,7 @@ where
             rz: OVector::zeros_generic(md, U1),
             mu: 0.0,
             gtg: OMatrix::zeros_generic(nd, nd),
+            gtg_for: 0,
             v: OVector::zeros_generic(nd, U1),
             sprev: OVector::zeros_generic(md, U1),
             zprev: OVector::zeros_generic(md, U1),
@@ -118,6 +121,7 @@ where
     /// Eq. 4.15 with regulation: overwrite `s`, `z` (with `x`, `y` kept
     /// from the previous solution) for the new data. `qx_aty` must hold
     /// `Q x + q + A'y` for the new data.
+    #[inline(always)]
     pub(crate) fn regulate<P: Dim>(
         &mut self,
         prob: &Problem<N, M, P>,
@@ -145,16 +149,20 @@ where
         self.v.copy_from(qx_aty);
         rows.tmul_add(1.0, z.as_slice(), self.v.as_mut_slice());
         self.v -= &self.rx;
-        // (G')^+ v = G (G'G + eps I)^-1 v.
+        // (G')^+ v = G (G'G + eps I)^-1 v; the factor is kept while G is.
         let g = self.gtg.as_mut_slice();
-        g.fill(0.0);
-        rows.gram_add(|_| 1.0, g);
-        let diag = (0..n).fold(0.0f64, |v, j| v.max(g[j * n + j]));
-        let eps = 1e-10 * (1.0 + diag);
-        for j in 0..n {
-            g[j * n + j] += eps;
+        if self.gtg_for != rows.generation() {
+            g.fill(0.0);
+            rows.gram_add(|_| 1.0, g);
+            let diag = (0..n).fold(0.0f64, |v, j| v.max(g[j * n + j]));
+            let eps = 1e-10 * (1.0 + diag);
+            for j in 0..n {
+                g[j * n + j] += eps;
+            }
+            let ok = cholesky(g, n, n, eps).is_ok();
+            self.gtg_for = if ok { rows.generation() } else { 0 };
         }
-        if cholesky(g, n, n, eps).is_ok() {
+        if self.gtg_for == rows.generation() {
             trsv_lower(g, n, n, self.v.as_mut_slice());
             trsv_lower_t(g, n, n, self.v.as_mut_slice());
             rows.mul(1.0, self.v.as_slice(), 0.0, self.dz.as_mut_slice());

@@ -23,7 +23,7 @@
 
 #![allow(non_snake_case)]
 
-use super::linalg::{gemv_n_ranged, gemv_t_ranged, lower_col_update};
+use super::linalg::{PANEL, gemv_n_ranged, gemv_t_ranged, lower_col_update, lower_panel_update};
 use super::problem::size;
 use nalgebra::allocator::Allocator;
 use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
@@ -79,6 +79,11 @@ where
     Gs: OMatrix<f64, M, N>,
     /// Scratch of length `m` for gathers and scatters.
     tmp: OVector<f64, M>,
+    /// The `G` last analysed, and how many different `G`s have been: an
+    /// unchanged `G` (linear MPC with fixed constraints, the common case)
+    /// skips the analysis, and the warm start keeps its `G'G` factor.
+    seen: OMatrix<f64, M, N>,
+    generation: u64,
 }
 
 impl<N: Dim, M: Dim> Rows<N, M>
@@ -104,6 +109,8 @@ where
             Ggt: OMatrix::zeros_generic(md, nd),
             Gs: OMatrix::zeros_generic(md, nd),
             tmp: OVector::zeros_generic(md, U1),
+            seen: OMatrix::zeros_generic(md, nd),
+            generation: 0,
         }
     }
 
@@ -114,6 +121,17 @@ where
     pub(crate) fn analyse(&mut self, G: &OMatrix<f64, M, N>) {
         let (n, m) = (size::<N>(self.n), size::<M>(self.m));
         let g = G.as_slice();
+        // Compared as bits: NaN is then a change like any other, and the
+        // comparison vectorizes.
+        let same = self.generation > 0
+            && g.iter()
+                .zip(self.seen.as_slice())
+                .fold(true, |eq, (a, b)| eq & (a.to_bits() == b.to_bits()));
+        if same {
+            return;
+        }
+        self.seen.as_mut_slice().copy_from_slice(g);
+        self.generation += 1;
         // One pass down the columns (contiguous, branch-free, vectorized):
         // per row its number of nonzeros, its first and its last nonzero
         // column. A pass along the rows would stride by `m` through all of
@@ -230,6 +248,11 @@ where
         }
     }
 
+    /// Changes whenever [`Self::analyse`] sees a different `G`.
+    pub(crate) fn generation(&self) -> u64 {
+        self.generation
+    }
+
     /// Bound rows as `(row, column, coefficient)`.
     #[inline(always)]
     pub(crate) fn bounds(&self) -> impl Iterator<Item = (usize, usize, f64)> + '_ {
@@ -275,10 +298,24 @@ where
                 *o = v * r;
             }
         }
+        // Four columns at a time over the union of their ranges (register
+        // tiles, see `lower_panel_update`), the last few one by one.
         let gs = &self.Gs.as_slice()[..mg * n];
-        for j in 0..n {
+        let (lo, hi) = (self.lo.as_slice(), self.hi.as_slice());
+        let mut j0 = 0;
+        while j0 + PANEL <= n {
+            let (mut k0, mut k1) = (usize::MAX, 0);
+            for j in (j0..j0 + PANEL).filter(|&j| lo[j] < hi[j]) {
+                (k0, k1) = (k0.min(lo[j]), k1.max(hi[j]));
+            }
+            if k0 < k1 {
+                lower_panel_update(gs, n, n, j0, (k0, k1), 1.0, &mut l[j0 * n..], n);
+            }
+            j0 += PANEL;
+        }
+        for j in j0..n {
             let col = &mut l[j * n + j..(j + 1) * n];
-            lower_col_update(gs, n, n, j, (self.lo[j], self.hi[j]), 1.0, col);
+            lower_col_update(gs, n, n, j, (lo[j], hi[j]), 1.0, col);
         }
     }
 
@@ -443,5 +480,28 @@ mod tests {
                 assert!((l[(i, j)] - 1.0 - want[(i, j)]).abs() < 1e-12, "({i},{j})");
             }
         }
+    }
+
+    #[test]
+    fn an_unchanged_g_is_not_analysed_again_and_a_changed_one_is() {
+        let mut g = example();
+        let (m, n) = g.shape();
+        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
+        rows.analyse(&g);
+        let first = rows.generation();
+        rows.analyse(&g);
+        assert_eq!(rows.generation(), first);
+        g[(3, 1)] += 0.5;
+        rows.analyse(&g);
+        assert_eq!(rows.generation(), first + 1);
+        let x = DVector::from_fn(n, |j, _| 1.0 + j as f64);
+        let mut gx = vec![0.0; m];
+        rows.mul(1.0, x.as_slice(), 0.0, &mut gx);
+        let want = &g * &x;
+        assert!(
+            gx.iter()
+                .zip(want.iter())
+                .all(|(a, b)| (a - b).abs() < 1e-14)
+        );
     }
 }

@@ -19,7 +19,10 @@
 //! constraint `l <= g'x <= u` written as two rows, as in most MPC
 //! formulations) is packed once, with its mirror remembered: `Gx` gives
 //! the mirror `-g'x`, `G'z` uses `z_up - z_down`, and `G' D G` weights the
-//! packed row by `d_up + d_down` — half the work for such pairs.
+//! packed row by `d_up + d_down` — half the work for such pairs. A softened
+//! range `-e <= g'x - l`, `-e <= -g'x + u` (both rows share the slack's
+//! coefficient `c`, column `s`) is a mirror too: the packed row is `g`
+//! without column `s`, and the shared column is added in `O(n)`.
 
 #![allow(non_snake_case)]
 
@@ -35,6 +38,26 @@ const GENERAL: usize = usize::MAX;
 /// nonzeros, same first column and magnitude) compared when looking for
 /// its mirror: keeps the search `O(m n)` whatever `G` is.
 const MIRROR_CANDIDATES: usize = 8;
+
+/// Is row `b` of `G` (`m x n`, column-major) row `a` negated, except
+/// perhaps in one column where both have the same nonzero coefficient?
+/// `Some(that column)` (`GENERAL` for none) or `None`.
+#[inline(always)]
+fn mirror_of(g: &[f64], m: usize, n: usize, a: usize, b: usize) -> Option<usize> {
+    let mut common = GENERAL;
+    for j in 0..n {
+        let (va, vb) = (g[a + j * m], g[b + j * m]);
+        if vb == -va {
+            continue;
+        }
+        if vb == va && common == GENERAL {
+            common = j;
+        } else {
+            return None;
+        }
+    }
+    Some(common)
+}
 
 /// Bound and general rows of `G`, with the general rows packed.
 #[derive(Clone, Debug)]
@@ -60,6 +83,11 @@ where
     /// Per packed row: the index of the row that is its exact negation
     /// (not packed itself), or `GENERAL`.
     mirror: OVector<usize, M>,
+    /// Per packed row with a mirror: the column both share (same nonzero
+    /// coefficient, left out of the packed row), or `GENERAL`; and that
+    /// coefficient.
+    shared: OVector<usize, M>,
+    shared_coef: OVector<f64, M>,
     /// Per row: its first nonzero column (`n` for an empty row).
     first: OVector<usize, M>,
     /// Number of packed general rows (mirrors not counted).
@@ -101,6 +129,8 @@ where
             lo: OVector::from_element_generic(nd, U1, 0),
             hi: OVector::from_element_generic(nd, U1, md.value()),
             mirror: OVector::from_element_generic(md, U1, GENERAL),
+            shared: OVector::from_element_generic(md, U1, GENERAL),
+            shared_coef: OVector::zeros_generic(md, U1),
             first: OVector::from_element_generic(md, U1, 0),
             mg: md.value(),
             mb: 0,
@@ -187,10 +217,12 @@ where
         };
         self.general.as_mut_slice()[..mg].sort_unstable_by_key(|&i| key(i));
         // Mirrors: among the next few rows of the same key, one that is
-        // this row negated. `col` (GENERAL for general rows) marks taken
-        // rows with `0` while `mirror` is rebuilt in packed order.
+        // this row negated, except perhaps in one shared column. `col`
+        // (GENERAL for general rows) marks taken rows with `0` while
+        // `mirror` is rebuilt in packed order.
         let general = self.general.as_mut_slice();
         let mirror = self.mirror.as_mut_slice();
+        let shared = self.shared.as_mut_slice();
         let mut packed = 0;
         for a in 0..mg {
             let ra = general[a];
@@ -198,14 +230,17 @@ where
                 continue;
             }
             let ka = key(ra);
-            let mut partner = GENERAL;
+            let (mut partner, mut common) = (GENERAL, GENERAL);
             for &rb in general[a + 1..mg].iter().take(MIRROR_CANDIDATES) {
                 let kb = key(rb);
                 if (kb.0, kb.1, kb.2) != (ka.0, ka.1, ka.2) {
                     break;
                 }
-                if self.col[rb] == GENERAL && (0..n).all(|j| g[rb + j * m] == -g[ra + j * m]) {
-                    partner = rb;
+                if self.col[rb] != GENERAL {
+                    continue;
+                }
+                if let Some(c) = mirror_of(g, m, n, ra, rb) {
+                    (partner, common) = (rb, c);
                     break;
                 }
             }
@@ -214,6 +249,10 @@ where
             }
             general[packed] = ra;
             mirror[packed] = partner;
+            shared[packed] = common;
+            if common != GENERAL {
+                self.shared_coef[packed] = g[ra + common * m];
+            }
             packed += 1;
         }
         for &i in &general[..packed] {
@@ -232,7 +271,11 @@ where
         for j in 0..n {
             let (mut lo, mut hi) = (mg, 0);
             for (k, &i) in self.general.as_slice()[..mg].iter().enumerate() {
-                let v = g[i + j * m];
+                let v = if self.shared[k] == j {
+                    0.0
+                } else {
+                    g[i + j * m]
+                };
                 gg[k + j * mg] = v;
                 ggt[j + k * n] = v;
                 // Selects, not branches: the pattern is data.
@@ -317,6 +360,36 @@ where
             let col = &mut l[j * n + j..(j + 1) * n];
             lower_col_update(gs, n, n, j, (lo[j], hi[j]), 1.0, col);
         }
+        // Shared columns: (d_a + d_b) c^2 on the diagonal and the cross
+        // terms (d_a - d_b) c (u e_s' + e_s u') in column and row s, formed
+        // from the same rounded factors as the packed row's `Gs = r u`
+        // (`r = sqrt(d_a + d_b)`, `w = r c`, `t = (d_a - d_b) / r^2`): when
+        // one row's weight dominates (an active row, `z / s ~ 1 / gap`)
+        // the term is then exactly the rank-one `(Gs + w e_s)(Gs + w e_s)'`
+        // of rounded numbers, which the factorization removes cleanly;
+        // split roundings would leave `eps z / s` behind.
+        for k in 0..mg {
+            let sc = self.shared[k];
+            if sc == GENERAL {
+                continue;
+            }
+            let (da, db) = (d(self.general[k]), d(self.mirror[k]));
+            let sum = da + db;
+            let w = sum.sqrt() * self.shared_coef[k];
+            let t = if sum > 0.0 { (da - db) / sum } else { 0.0 };
+            l[sc * n + sc] += w * w;
+            let cross = t * w;
+            let u = &self.Gs.as_slice()[k * n..(k + 1) * n];
+            for (o, &v) in l[sc * n + sc + 1..(sc + 1) * n]
+                .iter_mut()
+                .zip(&u[sc + 1..])
+            {
+                *o += cross * v;
+            }
+            for (j, &v) in u[..sc].iter().enumerate() {
+                l[sc + j * n] += cross * v;
+            }
+        }
     }
 
     /// `out = alpha G x + beta out`.
@@ -340,11 +413,15 @@ where
                 tmp,
             );
             for k in 0..mg {
+                let common = match self.shared[k] {
+                    GENERAL => 0.0,
+                    c => self.shared_coef[k] * x[c],
+                };
                 let i = self.general[k];
-                out[i] = alpha * tmp[k] + scaled(out[i]);
+                out[i] = alpha * (tmp[k] + common) + scaled(out[i]);
                 let i = self.mirror[k];
                 if i != GENERAL {
-                    out[i] = -alpha * tmp[k] + scaled(out[i]);
+                    out[i] = alpha * (common - tmp[k]) + scaled(out[i]);
                 }
             }
         }
@@ -375,6 +452,13 @@ where
                 tmp,
                 out,
             );
+            for k in 0..mg {
+                let c = self.shared[k];
+                if c != GENERAL {
+                    let zs = z[self.general[k]] + z[self.mirror[k]];
+                    out[c] += alpha * self.shared_coef[k] * zs;
+                }
+            }
         }
     }
 }
@@ -386,10 +470,11 @@ mod tests {
 
     /// Rows of a condensed MPC: row `k` uses inputs `0..k` and a slack;
     /// bound rows mixed in; an all-zero row; two rows with their exact
-    /// negations (range constraints), one of them far from its mirror, and
-    /// a row that is a negation except for its slack (not a mirror).
+    /// negations (range constraints), one of them far from its mirror, a
+    /// softened one (negation except for the shared slack) and a row that
+    /// differs from a negation in two columns (not a mirror).
     fn example() -> DMatrix<f64> {
-        let (m, n) = (13, 5);
+        let (m, n) = (14, 5);
         let mut g = DMatrix::zeros(m, n);
         for (i, k) in [(0, 3), (2, 1), (3, 4), (5, 2), (7, 4)] {
             for j in 0..k {
@@ -408,6 +493,11 @@ mod tests {
         g[(11, n - 1)] = -1.0;
         g[(12, 1)] = 0.5;
         g[(12, 3)] = -0.25;
+        for j in 0..n {
+            g[(13, j)] = -g[(7, j)];
+        }
+        g[(13, 0)] = g[(7, 0)];
+        g[(13, n - 1)] = -1.0;
         g
     }
 
@@ -420,7 +510,7 @@ mod tests {
         assert_eq!(rows.bounds().count(), 3);
         let packed = &rows.general.as_slice()[..rows.mg];
         let mirror = &rows.mirror.as_slice()[..rows.mg];
-        // 10 general rows, two of them mirrors: 8 packed, fewest nonzeros
+        // 11 general rows, three of them mirrors: 8 packed, fewest nonzeros
         // first (the zero row 8 first), each with its mirror.
         assert_eq!(packed.len(), 8);
         assert_eq!(packed[0], 8);
@@ -432,11 +522,13 @@ mod tests {
             .filter(|(_, m)| **m != GENERAL)
             .map(|(&a, &b)| (a.min(b), a.max(b)))
             .collect();
-        assert_eq!(pairs.len(), 2, "{pairs:?}");
+        assert_eq!(pairs.len(), 3, "{pairs:?}");
         assert!(
-            pairs.contains(&(3, 9)) && pairs.contains(&(5, 10)),
+            pairs.contains(&(3, 9)) && pairs.contains(&(5, 10)) && pairs.contains(&(0, 11)),
             "{pairs:?}"
         );
+        let k = packed.iter().position(|&i| i == 0 || i == 11).unwrap();
+        assert_eq!(rows.shared[k], n - 1);
         let (lo, hi) = (rows.lo.as_slice(), rows.hi.as_slice());
         for j in 0..n {
             for (k, &i) in packed.iter().enumerate() {

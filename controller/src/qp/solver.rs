@@ -352,22 +352,7 @@ where
         self.it.s.fill(1.0);
         self.it.z.fill(1.0);
         self.inv_s.fill(1.0);
-        let bumped = self
-            .kkt
-            .factor(
-                prob,
-                &mut self.rows,
-                &self.it.s,
-                &self.inv_s,
-                &self.it.z,
-                &self.settings,
-            )
-            .map_err(|_| ())?;
-        let steps = if bumped > 0 {
-            self.settings.refine_steps
-        } else {
-            0
-        };
+        let steps = self.factor(prob)?;
         self.rhs.x.copy_from(&prob.q);
         self.rhs.x.neg_mut();
         self.rhs.y.copy_from(&prob.b);
@@ -396,6 +381,20 @@ where
         shift_into_interior(self.it.s.as_mut_slice());
         shift_into_interior(self.it.z.as_mut_slice());
         Ok(())
+    }
+
+    /// Factor the step system at the current `(s, z)` (`inv_s` set);
+    /// returns the refinement steps its solves need: refine only a
+    /// dynamically regularized factorization.
+    #[inline(always)]
+    fn factor(&mut self, prob: &Problem<N, M, P>) -> Result<u32, ()> {
+        let st = self.settings;
+        let (s, inv_s, z) = (&self.it.s, &self.inv_s, &self.it.z);
+        let bumped = self
+            .kkt
+            .factor(prob, &mut self.rows, s, inv_s, z, &st)
+            .map_err(|_| ())?;
+        Ok(if bumped > 0 { st.refine_steps } else { 0 })
     }
 
     /// Residuals `rx = Qx + q + A'y + G'z`, `ry = Ax - b`,
@@ -459,19 +458,7 @@ where
             self.inv_s[i] = 1.0 / self.it.s[i];
             self.inv_z[i] = 1.0 / self.it.z[i];
         }
-        let bumped = self
-            .kkt
-            .factor(
-                prob,
-                &mut self.rows,
-                &self.it.s,
-                &self.inv_s,
-                &self.it.z,
-                &s,
-            )
-            .map_err(|_| ())?;
-        // Refine only a dynamically regularized factorization.
-        let steps = if bumped > 0 { s.refine_steps } else { 0 };
+        let steps = self.factor(prob)?;
         // Predictor (affine scaling): r4 = -lambda o lambda = -s o z.
         self.rhs.x.copy_from(&self.res.x);
         self.rhs.x.neg_mut();

@@ -49,20 +49,44 @@ pub fn bin_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
-/// Path of the workspace binary `name`.
+/// Path of the workspace binary `name`. Under `cargo run` (which builds
+/// only `tools`), a missing binary is built first, in the profile this
+/// `tools` was built in, so `cargo run --release -p tools -- launch` works
+/// on a fresh checkout.
 pub fn binary(name: &str) -> Result<PathBuf, ProcError> {
-    let dir = bin_dir();
-    // A test binary runs from target/<profile>/deps: look one level up too.
-    for d in [dir.clone(), dir.join("..")] {
-        let p = d.join(name);
-        if p.is_file() {
+    if let Some(p) = find_binary(name) {
+        return Ok(p);
+    }
+    if let Some(cargo) = std::env::var_os("CARGO") {
+        let dir = bin_dir();
+        let profile = match dir.file_name().and_then(|d| d.to_str()) {
+            Some("debug") | None => "dev".to_string(),
+            Some(p) => p.to_string(),
+        };
+        eprintln!("`{name}` is not built yet: cargo build --profile {profile} --workspace --bins");
+        let built = Command::new(cargo)
+            .args(["build", "--profile", &profile, "--workspace", "--bins"])
+            .current_dir(workspace_root())
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false);
+        if built && let Some(p) = find_binary(name) {
             return Ok(p);
         }
     }
     Err(ProcError::Missing {
         name: name.into(),
-        dir: dir.display().to_string(),
+        dir: bin_dir().display().to_string(),
     })
+}
+
+fn find_binary(name: &str) -> Option<PathBuf> {
+    let dir = bin_dir();
+    // A test binary runs from target/<profile>/deps: look one level up too.
+    [dir.clone(), dir.join("..")]
+        .into_iter()
+        .map(|d| d.join(name))
+        .find(|p| p.is_file())
 }
 
 /// The workspace root this `tools` was built from.

@@ -58,7 +58,11 @@ pub fn binary(name: &str) -> Result<PathBuf, ProcError> {
         return Ok(p);
     }
     if let Some(cargo) = std::env::var_os("CARGO") {
-        let dir = bin_dir();
+        // target/<profile>, or target/<profile>/deps for a test binary.
+        let mut dir = bin_dir();
+        if dir.file_name().is_some_and(|d| d == "deps") {
+            dir.pop();
+        }
         let profile = match dir.file_name().and_then(|d| d.to_str()) {
             Some("debug") | None => "dev".to_string(),
             Some(p) => p.to_string(),

@@ -255,11 +255,11 @@ pub(crate) fn cholesky_scaled(
     abs: f64,
 ) -> Result<u32, CholError> {
     // Left-looking by panels of `PANEL` columns: the update of a panel by
-    // all finished columns is one register-tiled product (`tile`: each
-    // loaded entry of `L` feeds `PANEL` multiply-adds instead of one, 1.7x
-    // faster at n = 50 than column by column), then the panel's columns
-    // are finished one by one (pivot, scale, update by the panel's own
-    // earlier columns).
+    // all finished columns is one register-tiled product
+    // (`lower_panel_update`: each loaded entry of `L` feeds `PANEL`
+    // multiply-adds instead of one, 1.7x faster at n = 50 than column by
+    // column), then the panel's columns are finished one by one (pivot,
+    // scale, update by the panel's own earlier columns).
     let mut bumped = 0;
     let mut j0 = 0;
     while j0 < n {

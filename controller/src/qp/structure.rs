@@ -255,9 +255,7 @@ where
             }
             packed += 1;
         }
-        for &i in &general[..packed] {
-            self.col[i] = GENERAL;
-        }
+        // Packed rows kept `GENERAL`; only the taken mirrors were marked.
         for &i in &mirror[..packed] {
             if i != GENERAL {
                 self.col[i] = GENERAL;

@@ -10,7 +10,8 @@ use controller::factory::{self, BuildContext};
 use controller::governor::Setpoint;
 use controller::mpc::ffmpc::FfMpc;
 use controller::mpc::ffmpc_qp::{
-    ClarabelBackend, DynOnlineBackend, QpBackend, UnconstrainedBackend, online_settings,
+    ClarabelBackend, DynOnlineBackend, PRESET_DIMS, QpBackend, UnconstrainedBackend,
+    online_backend, online_settings,
 };
 use controller::mpc::fts::FtsConfig;
 use controller::mpc::profile::PistonProfile;
@@ -75,8 +76,9 @@ fn lifted_whole_system_prediction_matches_direct_simulation() {
     }
 }
 
-/// The daemon's QP sequence on the short profile (our plan applied; the QPs
-/// do not depend on the plant), every 8th solved again from a cold start by
+/// The daemon's QP sequence on the short profile, solved by the daemon's
+/// solver (our plan applied; the QPs do not depend on the plant), every
+/// 8th solved again from a cold start by
 /// both solvers to tolerance 1e-11: the plans agree to 1e-6 relative to
 /// their size (`|dz| <= 1e-6 (1 + |z|)`, volts) and the objectives to 1e-9.
 /// (At 1e-12 our solver's reduced system loses the last digits on one of
@@ -86,7 +88,14 @@ fn our_solver_agrees_with_clarabel() {
     let cfg = preset();
     let profile = PistonProfile::short().sample(cfg.dt);
     let mut mpc = FfMpc::new(&cfg, &[0, 1], cfg.ffmpc.look_ahead);
-    let mut online = DynOnlineBackend::new(&mpc.qp, online_settings(&cfg.ffmpc)).unwrap();
+    // The daemon's solver: fixed sizes for the preset, shifted warm starts.
+    assert_eq!((mpc.qp.q.len(), mpc.qp.h.len()), PRESET_DIMS);
+    let mut online = online_backend(
+        &mpc.qp,
+        online_settings(&cfg.ffmpc),
+        Some(mpc.horizon_layout()),
+    )
+    .unwrap();
     let mut tight = cfg.ffmpc.clone();
     tight.tolerance = 1e-11;
     tight.refine_steps = 3;

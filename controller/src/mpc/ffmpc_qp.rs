@@ -116,6 +116,36 @@ where
 /// The on-line solver with sizes known at run time.
 pub type DynOnlineBackend = OnlineBackend<nalgebra::Dyn, nalgebra::Dyn>;
 
+/// Variables and rows of the `fts` preset's dual-stage QP (two stages of
+/// `n = 20` inputs and 7 slacks; 7 constraint groups of `2 n` rows and the
+/// 7 slack bounds): compiled with fixed sizes, which the experiment
+/// measured 1.2x faster than `Dyn` on the same QPs (trip counts known to
+/// the compiler).
+pub const PRESET_DIMS: (usize, usize) = (47, 287);
+
+/// The on-line solver for QPs shaped like `data`, warm-started from the
+/// previous solution shifted along `horizon` when given: `Const` sizes
+/// when they are the preset's, `Dyn` otherwise. The `Const` workspace is
+/// ~0.7 MB and passes through the stack once while it is boxed (fine on a
+/// main or test thread; the loop thread only receives the box).
+pub fn online_backend(
+    data: &QpData,
+    settings: qp::Settings,
+    horizon: Option<Horizon>,
+) -> Result<Box<dyn QpBackend + Send>, qp::SettingsError> {
+    use nalgebra::{Const, Dyn};
+    type Preset = OnlineBackend<Const<{ PRESET_DIMS.0 }>, Const<{ PRESET_DIMS.1 }>>;
+    Ok(if (data.q.len(), data.h.len()) == PRESET_DIMS {
+        let mut b = Box::new(Preset::new(data, settings)?);
+        b.horizon = horizon;
+        b
+    } else {
+        let mut b = Box::new(OnlineBackend::<Dyn, Dyn>::new(data, settings)?);
+        b.horizon = horizon;
+        b
+    })
+}
+
 impl<N: Dim, M: Dim> OnlineBackend<N, M>
 where
     DefaultAllocator: QpAllocator<N, M, U0> + Allocator<N, N> + Allocator<M, N>,

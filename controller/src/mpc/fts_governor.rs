@@ -26,7 +26,7 @@
 use nalgebra::DVector;
 
 use super::ffmpc::FfMpc;
-use super::ffmpc_qp::{DynOnlineBackend, QpBackend, Solve, online_settings};
+use super::ffmpc_qp::{QpBackend, Solve, online_backend, online_settings};
 use super::fts::FtsConfig;
 use super::loops::Repetitive;
 use crate::config::{ConfigError, invalid};
@@ -200,20 +200,19 @@ pub fn build_feedback(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, Confi
 pub fn build_ffmpc(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
     let (cfg, profile, active) = setup(ctx)?;
     let mpc = FfMpc::new(&cfg, &active, cfg.ffmpc.look_ahead);
-    let solver = DynOnlineBackend::new(&mpc.qp, online_settings(&cfg.ffmpc))
-        .map_err(|e| {
-            invalid(
-                "governor.fts.ffmpc",
-                e.to_string(),
-                "solver settings the QP solver accepts",
-            )
-        })?
-        .shifted(mpc.horizon_layout());
+    let solver = online_backend(
+        &mpc.qp,
+        online_settings(&cfg.ffmpc),
+        Some(mpc.horizon_layout()),
+    )
+    .map_err(|e| {
+        invalid(
+            "governor.fts.ffmpc",
+            e.to_string(),
+            "solver settings the QP solver accepts",
+        )
+    })?;
     Ok(Box::new(FtsGovernor::with_ffmpc(
-        &cfg,
-        &active,
-        &profile,
-        mpc,
-        Box::new(solver),
+        &cfg, &active, &profile, mpc, solver,
     )))
 }

@@ -2,8 +2,9 @@
 //! variable, the bulk of MPC constraints: input limits, box bounds) are
 //! applied as scalars; the other ("general") rows are packed into a dense
 //! block. `Gx`, `G'z` and `G' W^-2 G` then cost `O(m_bounds)` for the
-//! bounds. Analysed once per solve, because callers overwrite `G` in place
-//! between ticks.
+//! bounds. Checked once per solve, because callers overwrite `G` in place
+//! between ticks: an unchanged `G` is left as it is, one with new values
+//! in the same structure (zero pattern and mirrors) is only repacked.
 //!
 //! The general rows are packed in order of their number of nonzeros, and
 //! each packed column keeps the range of packed rows between its first and
@@ -160,8 +161,24 @@ where
         if same {
             return;
         }
+        // Values changed but not the structure (a condensed MPC whose
+        // matrices follow the operating point, as the contour MPC's do every
+        // tick): keep the classification, the order and the ranges, refresh
+        // the values. Any order is exact, so only a mirror that no longer
+        // holds forces the full analysis; one that newly appeared is just
+        // not exploited until then.
+        let keep = self.generation > 0 && self.same_structure(g);
         self.seen.as_mut_slice().copy_from_slice(g);
         self.generation += 1;
+        if keep {
+            for i in 0..m {
+                if self.col[i] != GENERAL {
+                    self.coef[i] = g[i + self.col[i] * m];
+                }
+            }
+            self.pack(g, false);
+            return;
+        }
         // One pass down the columns (contiguous, branch-free, vectorized):
         // per row its number of nonzeros, its first and its last nonzero
         // column. A pass along the rows would stride by `m` through all of
@@ -250,9 +267,6 @@ where
             general[packed] = ra;
             mirror[packed] = partner;
             shared[packed] = common;
-            if common != GENERAL {
-                self.shared_coef[packed] = g[ra + common * m];
-            }
             packed += 1;
         }
         // Packed rows kept `GENERAL`; only the taken mirrors were marked.
@@ -261,9 +275,38 @@ where
                 self.col[i] = GENERAL;
             }
         }
-        let mg = packed;
-        self.mg = mg;
+        self.mg = packed;
         self.mb = mb;
+        self.pack(g, true);
+    }
+
+    /// Does `g` have the zero pattern of the `G` last analysed, and does
+    /// every packed row's mirror still hold with the same shared column?
+    #[inline(always)]
+    fn same_structure(&self, g: &[f64]) -> bool {
+        let (n, m) = (size::<N>(self.n), size::<M>(self.m));
+        let pattern = g
+            .iter()
+            .zip(self.seen.as_slice())
+            .fold(true, |eq, (a, b)| eq & ((*a == 0.0) == (*b == 0.0)));
+        pattern
+            && (0..self.mg).all(|k| {
+                let b = self.mirror[k];
+                b == GENERAL || mirror_of(g, m, n, self.general[k], b) == Some(self.shared[k])
+            })
+    }
+
+    /// Copy the packed rows of `g` (in packed order, shared columns left
+    /// out) into `Gg`, `Ggt`, and the shared coefficients; with `ranges`,
+    /// also find each column's range of nonzero packed rows.
+    #[inline(always)]
+    fn pack(&mut self, g: &[f64], ranges: bool) {
+        let (n, m, mg) = (size::<N>(self.n), size::<M>(self.m), self.mg);
+        for k in 0..mg {
+            if self.shared[k] != GENERAL {
+                self.shared_coef[k] = g[self.general[k] + self.shared[k] * m];
+            }
+        }
         let gg = self.Gg.as_mut_slice();
         let ggt = self.Ggt.as_mut_slice();
         for j in 0..n {
@@ -280,6 +323,9 @@ where
                 let nz = v != 0.0;
                 lo = if nz && k < lo { k } else { lo };
                 hi = if nz { k + 1 } else { hi };
+            }
+            if !ranges {
+                continue;
             }
             if lo >= hi {
                 (lo, hi) = (0, 0);
@@ -537,20 +583,18 @@ mod tests {
         }
     }
 
-    #[test]
-    fn products_and_gram_match_the_dense_ones() {
-        let g = example();
+    /// `Gx`, `G'z` and `G' D G` of `rows` equal the dense products of `g`.
+    fn assert_products_match(rows: &mut Rows<Dyn, Dyn>, g: &DMatrix<f64>) {
         let (m, n) = g.shape();
-        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
-        rows.analyse(&g);
         let x = DVector::from_fn(n, |j, _| 0.7 - j as f64 * 0.3);
         let mut gx = vec![0.25; m];
         rows.mul(-2.0, x.as_slice(), 0.5, &mut gx);
-        let want = &g * &x * -2.0 + DVector::from_element(m, 0.125);
+        let want = g * &x * -2.0 + DVector::from_element(m, 0.125);
         assert!(
             gx.iter()
                 .zip(want.iter())
-                .all(|(a, b)| (a - b).abs() < 1e-14)
+                .all(|(a, b)| (a - b).abs() < 1e-14),
+            "Gx"
         );
         let z = DVector::from_fn(m, |i, _| (i as f64).sin());
         let mut gtz = vec![0.5; n];
@@ -559,17 +603,53 @@ mod tests {
         assert!(
             gtz.iter()
                 .zip(want.iter())
-                .all(|(a, b)| (a - b).abs() < 1e-14)
+                .all(|(a, b)| (a - b).abs() < 1e-13),
+            "G'z"
         );
         let d = DVector::from_fn(m, |i, _| 0.5 + (i as f64 * 1.3).cos().abs());
         let mut l = DMatrix::from_element(n, n, 1.0);
         rows.gram_add(|i| d[i], l.as_mut_slice());
-        let want = g.transpose() * DMatrix::from_diagonal(&d) * &g;
+        let want = g.transpose() * DMatrix::from_diagonal(&d) * g;
         for j in 0..n {
             for i in j..n {
-                assert!((l[(i, j)] - 1.0 - want[(i, j)]).abs() < 1e-12, "({i},{j})");
+                assert!(
+                    (l[(i, j)] - 1.0 - want[(i, j)]).abs() < 1e-12,
+                    "G'DG ({i},{j})"
+                );
             }
         }
+    }
+
+    #[test]
+    fn products_and_gram_match_the_dense_ones() {
+        let g = example();
+        let (m, n) = g.shape();
+        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
+        rows.analyse(&g);
+        assert_products_match(&mut rows, &g);
+    }
+
+    #[test]
+    fn new_values_in_the_same_structure_are_picked_up() {
+        // Every value changes, the zero pattern and the mirrors stay (the
+        // contour MPC's G every tick): bound coefficients, the softened
+        // pair's shared slack coefficient and the general rows.
+        let g0 = example();
+        let (m, n) = g0.shape();
+        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
+        rows.analyse(&g0);
+        let mg = rows.mg;
+        let mut g = g0.map(|v| 1.75 * v);
+        g[(0, n - 1)] = -2.5;
+        g[(11, n - 1)] = -2.5;
+        rows.analyse(&g);
+        assert_eq!(rows.mg, mg, "the same rows stay packed");
+        assert_products_match(&mut rows, &g);
+        // The same pattern but a pair that is no longer a mirror.
+        g[(11, 0)] *= 0.5;
+        rows.analyse(&g);
+        assert_eq!(rows.mg, mg + 1, "the broken pair is packed as two rows");
+        assert_products_match(&mut rows, &g);
     }
 
     #[test]

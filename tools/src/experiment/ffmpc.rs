@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use controller::config::ControllerConfig;
 use controller::mpc::ffmpc::FfMpc;
 use controller::mpc::ffmpc_qp::{
-    ClarabelBackend, DynOnlineBackend, QpBackend, Solve, UnconstrainedBackend, online_settings,
+    ClarabelBackend, QpBackend, Solve, UnconstrainedBackend, online_backend, online_settings,
 };
 use controller::mpc::fts::{FtsConfig, Quantity, RepetitiveConfig};
 use controller::mpc::fts_governor::FtsGovernor;
@@ -189,10 +189,9 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
     let active: Vec<usize> = (0..cfg.stages.len()).collect();
     let mut mpc = FfMpc::new(cfg, &active, cfg.ffmpc.look_ahead);
     let settings = online_settings(&cfg.ffmpc);
-    let mut ours = DynOnlineBackend::new(&mpc.qp, settings)
-        .expect("valid solver settings")
-        .shifted(mpc.horizon_layout());
-    let mut plain = DynOnlineBackend::new(&mpc.qp, settings).expect("valid solver settings");
+    let mut ours = online_backend(&mpc.qp, settings, Some(mpc.horizon_layout()))
+        .expect("valid solver settings");
+    let mut plain = online_backend(&mpc.qp, settings, None).expect("valid solver settings");
     let mut clarabel = ClarabelBackend::new(&mpc.qp, cfg.ffmpc.tolerance);
     let (nz, m, _) = mpc.sizes();
     let mut z = nalgebra::DVector::zeros(nz);

@@ -99,7 +99,11 @@ pub struct Timing {
 /// Solve `problems` in order with `settings` but `kkt` from `start` (the
 /// first solve of a warm sequence starts cold and is not timed), with an
 /// iteration cap of 100 and no deadline. Problems of the preset's size are
-/// solved by the fixed-size solver the daemon uses.
+/// solved by the fixed-size solver the daemon uses. Each problem is first
+/// copied into the one problem the solver reads, as the governor builds
+/// its QP in place every tick: the solve then finds its data in cache as in
+/// the loop, not in a recording megabytes long (reading `G` from memory
+/// was a tenth of the down-sampled solve).
 pub fn time_sequence(
     problems: &[DynProblem],
     settings: Settings,
@@ -122,30 +126,43 @@ pub fn time_sequence(
             .collect();
         let mut solver: Box<ConstSolver<{ PRESET_DIMS.0 }, { PRESET_DIMS.1 }, 0>> =
             Box::new(ConstSolver::new(n, m, p, settings).expect("valid settings"));
-        return timed(fixed.len(), start, |i| solver.solve(&fixed[i], start));
+        let mut work = Box::new(fixed[0].clone());
+        return timed(fixed.len(), start, |i| {
+            (*work).clone_from(&fixed[i]);
+            cpu_timed(|| solver.solve(&work, start))
+        });
     }
     let mut solver = DynSolver::new(n, m, p, settings).expect("valid settings");
-    timed(problems.len(), start, |i| solver.solve(&problems[i], start))
+    let mut work = problems[0].clone();
+    timed(problems.len(), start, |i| {
+        work.clone_from(&problems[i]);
+        cpu_timed(|| solver.solve(&work, start))
+    })
+}
+
+/// `f()` and the thread CPU time it took, ns.
+fn cpu_timed(f: impl FnOnce() -> controller::qp::Info) -> (controller::qp::Info, u64) {
+    let c0 = thread_cpu_ns();
+    let info = f();
+    (info, thread_cpu_ns().saturating_sub(c0))
 }
 
 fn timed(
     count: usize,
     start: Start,
-    mut solve: impl FnMut(usize) -> controller::qp::Info,
+    mut solve: impl FnMut(usize) -> (controller::qp::Info, u64),
 ) -> Timing {
     let mut ns = Vec::new();
     let mut cpu = Vec::new();
     let mut it = Vec::new();
     let mut solved = 0;
     for i in 0..count {
-        let c0 = thread_cpu_ns();
-        let info = solve(i);
-        let c1 = thread_cpu_ns();
+        let (info, cpu_ns) = solve(i);
         if start != Start::Cold && i == 0 {
             continue;
         }
         ns.push(info.solve_ns as f64);
-        cpu.push(c1.saturating_sub(c0) as f64);
+        cpu.push(cpu_ns as f64);
         it.push(info.iterations as f64);
         solved += (info.status == Status::Solved) as usize;
     }

@@ -545,12 +545,19 @@ mod tests {
         g
     }
 
+    /// `Rows` with `g` analysed.
+    fn analysed(g: &DMatrix<f64>) -> Rows<Dyn, Dyn> {
+        let (m, n) = g.shape();
+        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
+        rows.analyse(g);
+        rows
+    }
+
     #[test]
     fn packed_rows_order_by_nonzeros_and_pair_mirrors() {
         let g = example();
-        let (m, n) = g.shape();
-        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
-        rows.analyse(&g);
+        let n = g.ncols();
+        let rows = analysed(&g);
         assert_eq!(rows.bounds().count(), 3);
         let packed = &rows.general.as_slice()[..rows.mg];
         let mirror = &rows.mirror.as_slice()[..rows.mg];
@@ -623,9 +630,7 @@ mod tests {
     #[test]
     fn products_and_gram_match_the_dense_ones() {
         let g = example();
-        let (m, n) = g.shape();
-        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
-        rows.analyse(&g);
+        let mut rows = analysed(&g);
         assert_products_match(&mut rows, &g);
     }
 
@@ -635,9 +640,8 @@ mod tests {
         // contour MPC's G every tick): bound coefficients, the softened
         // pair's shared slack coefficient and the general rows.
         let g0 = example();
-        let (m, n) = g0.shape();
-        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
-        rows.analyse(&g0);
+        let n = g0.ncols();
+        let mut rows = analysed(&g0);
         let mg = rows.mg;
         let mut g = g0.map(|v| 1.75 * v);
         g[(0, n - 1)] = -2.5;
@@ -656,8 +660,7 @@ mod tests {
     fn an_unchanged_g_is_not_analysed_again_and_a_changed_one_is() {
         let mut g = example();
         let (m, n) = g.shape();
-        let mut rows = Rows::<Dyn, Dyn>::new(Dyn(n), Dyn(m));
-        rows.analyse(&g);
+        let mut rows = analysed(&g);
         let first = rows.generation();
         rows.analyse(&g);
         assert_eq!(rows.generation(), first);

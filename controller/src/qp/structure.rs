@@ -171,10 +171,8 @@ where
         self.seen.as_mut_slice().copy_from_slice(g);
         self.generation += 1;
         if keep {
-            for i in 0..m {
-                if self.col[i] != GENERAL {
-                    self.coef[i] = g[i + self.col[i] * m];
-                }
+            for &i in &self.bounds.as_slice()[..self.mb] {
+                self.coef[i] = g[i + self.col[i] * m];
             }
             self.pack(g, false);
             return;

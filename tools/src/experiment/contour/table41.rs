@@ -7,8 +7,10 @@ use std::sync::{Arc, Mutex};
 
 use controller::mpc::contour_governor::{ContourBackend, FixedQp, SolveReport};
 use controller::mpc::contour_plan::ContourPlanner;
-use controller::qp::{DynProblem, DynSolver, Kkt, Settings, Start, Status};
-use nalgebra::Dyn;
+use controller::qp::{
+    DynProblem, DynSolver, Kkt, Problem, QpAllocator, Settings, Solver, Start, Status,
+};
+use nalgebra::{DefaultAllocator, Dim, Dyn};
 
 /// A [`FixedQp`] that also keeps a copy of the problems of the ticks in
 /// `[from, to)` (allocates: tools only).
@@ -126,43 +128,37 @@ pub fn time_sequence(
             .collect();
         let mut solver: Box<ConstSolver<{ PRESET_DIMS.0 }, { PRESET_DIMS.1 }, 0>> =
             Box::new(ConstSolver::new(n, m, p, settings).expect("valid settings"));
-        let mut work = Box::new(fixed[0].clone());
-        return timed(fixed.len(), start, |i| {
-            (*work).clone_from(&fixed[i]);
-            cpu_timed(|| solver.solve(&work, start))
-        });
+        return timed(&fixed, &mut solver, start);
     }
     let mut solver = DynSolver::new(n, m, p, settings).expect("valid settings");
-    let mut work = problems[0].clone();
-    timed(problems.len(), start, |i| {
-        work.clone_from(&problems[i]);
-        cpu_timed(|| solver.solve(&work, start))
-    })
+    timed(problems, &mut solver, start)
 }
 
-/// `f()` and the thread CPU time it took, ns.
-fn cpu_timed(f: impl FnOnce() -> controller::qp::Info) -> (controller::qp::Info, u64) {
-    let c0 = thread_cpu_ns();
-    let info = f();
-    (info, thread_cpu_ns().saturating_sub(c0))
-}
-
-fn timed(
-    count: usize,
+/// Solve `problems` in order, each from one in-place copy (see
+/// [`time_sequence`]), and time the solves.
+fn timed<N: Dim, M: Dim, P: Dim>(
+    problems: &[Problem<N, M, P>],
+    solver: &mut Solver<N, M, P>,
     start: Start,
-    mut solve: impl FnMut(usize) -> (controller::qp::Info, u64),
-) -> Timing {
+) -> Timing
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
     let mut ns = Vec::new();
     let mut cpu = Vec::new();
     let mut it = Vec::new();
     let mut solved = 0;
-    for i in 0..count {
-        let (info, cpu_ns) = solve(i);
+    let mut work = Box::new(problems[0].clone());
+    for (i, problem) in problems.iter().enumerate() {
+        (*work).clone_from(problem);
+        let c0 = thread_cpu_ns();
+        let info = solver.solve(&work, start);
+        let c1 = thread_cpu_ns();
         if start != Start::Cold && i == 0 {
             continue;
         }
         ns.push(info.solve_ns as f64);
-        cpu.push(cpu_ns as f64);
+        cpu.push(c1.saturating_sub(c0) as f64);
         it.push(info.iterations as f64);
         solved += (info.status == Status::Solved) as usize;
     }

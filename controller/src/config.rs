@@ -15,10 +15,10 @@
 //! prefault-stack-kb = 256
 //!
 //! [estimator]
-//! kind = "quantized"        # see controller::factory::ESTIMATORS
+//! kind = "quantized"        # one of controller::estimator::EstimatorKind::ALL (names in snake_case)
 //!
 //! [governor]
-//! kind = "demo-path"        # see controller::factory::GOVERNORS
+//! kind = "demo-path"        # "demo-path", "hold", "fts-feedback", "ffmpc", "contour-mpc"
 //! [governor.demo-path]
 //! shape = "circle"          # "circle" | "lissajous"
 //! amplitude = [2e-6, 2e-6]  # per output, length unit; [] = largest within the input limits
@@ -42,17 +42,27 @@
 //!
 //! Every table and key is optional except `[[feedback.axis]]` (the gains
 //! depend on the plant); unknown keys are refused. Errors name the key, the
-//! value and what is allowed. Values that depend on the plant (axis counts,
-//! path amplitude against the input limits) are checked when the loop is
-//! built, see [`crate::factory`].
+//! value and what is allowed. Every key that needs no plant is checked at
+//! load ([`ControllerConfig::validate`], which calls each section's own
+//! `validate()`); values that depend on the plant (axis counts, path
+//! amplitude against the input limits) are checked when the loop is built,
+//! see [`crate::factory`].
 //!
-//! Other helpers add their own section struct in their own module and one
-//! field here (for instance a `subcount` field in [`EstimatorConfig`] for
-//! `[estimator.subcount]`).
+//! Each part's settings live next to its code (`[governor.contour-mpc]` in
+//! [`crate::mpc::contour::settings`], `[governor.fts]` in
+//! [`crate::mpc::fts::settings`], `[governor.demo-path]` in
+//! [`crate::demo_path`], `[estimator.subcount]` in
+//! [`crate::estimator::select`]); this file holds one field per section.
 
 use serde::Deserialize;
 
-use crate::feedback::PidGains;
+pub use crate::demo_path::{DemoPathConfig, PathShape};
+use crate::estimator::EstimatorKind;
+use crate::feedback::{Decoupling, PidGains};
+use crate::mpc::contour::ContourMpcConfig;
+use crate::mpc::fts::FtsSettings;
+pub use crate::validate::Invalid;
+use crate::validate::{check, in_range, positive};
 
 /// The whole file.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
@@ -103,19 +113,53 @@ impl LoopConfig {
     }
 }
 
-/// Which CPU the real-time thread is pinned to.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(untagged)]
+/// Which CPU the real-time thread is pinned to (`rt.cpu`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CpuSetting {
+    /// `"last"`: the last online CPU.
+    Last,
+    /// `"none"`: no pinning.
+    None,
     /// A CPU index.
     Index(usize),
-    /// `"last"` or `"none"`.
-    Name(String),
 }
 
 impl Default for CpuSetting {
     fn default() -> Self {
-        CpuSetting::Name("last".into())
+        CpuSetting::Last
+    }
+}
+
+/// Largest CPU index `rt.cpu` accepts (the kernel's `CPU_SETSIZE` is 1024).
+pub const MAX_CPU: usize = 1023;
+
+impl<'de> Deserialize<'de> for CpuSetting {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = CpuSetting;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(f, "\"last\", \"none\" or a CPU index 0 to {MAX_CPU}")
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<CpuSetting, E> {
+                usize::try_from(v)
+                    .ok()
+                    .filter(|i| *i <= MAX_CPU)
+                    .map(CpuSetting::Index)
+                    .ok_or_else(|| E::invalid_value(serde::de::Unexpected::Signed(v), &self))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<CpuSetting, E> {
+                self.visit_i64(i64::try_from(v).unwrap_or(i64::MAX))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<CpuSetting, E> {
+                match v {
+                    "last" => Ok(CpuSetting::Last),
+                    "none" => Ok(CpuSetting::None),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+        }
+        d.deserialize_any(V)
     }
 }
 
@@ -124,8 +168,8 @@ impl CpuSetting {
     pub fn resolve(&self, online: usize) -> Option<usize> {
         match self {
             CpuSetting::Index(i) => Some(*i),
-            CpuSetting::Name(n) if n == "last" => Some(online.saturating_sub(1)),
-            CpuSetting::Name(_) => None,
+            CpuSetting::Last => Some(online.saturating_sub(1)),
+            CpuSetting::None => None,
         }
     }
 }
@@ -178,8 +222,8 @@ impl RtConfig {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct EstimatorConfig {
-    /// Registered name, see `controller::factory::ESTIMATORS`.
-    pub kind: String,
+    /// Which estimator is the feedback source.
+    pub kind: EstimatorKind,
     /// `[estimator.subcount]`: settings of the chapter 2 estimators
     /// (`controller::estimator::EstimatorConfig`; its own `kind` is
     /// replaced by `estimator.kind`).
@@ -189,80 +233,74 @@ pub struct EstimatorConfig {
 impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
-            kind: "quantized".into(),
+            kind: EstimatorKind::Quantized,
             subcount: crate::estimator::EstimatorConfig::default(),
         }
     }
 }
 
+impl EstimatorConfig {
+    /// The chapter 2 estimator settings with the section's kind.
+    pub fn selected(&self) -> crate::estimator::EstimatorConfig {
+        crate::estimator::EstimatorConfig {
+            kind: self.kind,
+            ..self.subcount.clone()
+        }
+    }
+}
+
+/// The reference governors, by `governor.kind`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GovernorKind {
+    /// A smooth closed path through the start position (`[governor.demo-path]`).
+    #[default]
+    DemoPath,
+    /// Hold the start position.
+    Hold,
+    /// Chapter 3's master-slave feedback without feedforward (`[governor.fts]`).
+    FtsFeedback,
+    /// Chapter 3's FF-MPC feedforward on the same loops (`[governor.fts]`).
+    Ffmpc,
+    /// Chapter 4's time-optimal contour MPC (`[governor.contour-mpc]`).
+    ContourMpc,
+}
+
+impl GovernorKind {
+    /// Every kind.
+    pub const ALL: [Self; 5] = [
+        Self::DemoPath,
+        Self::Hold,
+        Self::FtsFeedback,
+        Self::Ffmpc,
+        Self::ContourMpc,
+    ];
+
+    /// The stable name used in configs and reports.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::DemoPath => "demo-path",
+            Self::Hold => "hold",
+            Self::FtsFeedback => "fts-feedback",
+            Self::Ffmpc => "ffmpc",
+            Self::ContourMpc => "contour-mpc",
+        }
+    }
+}
+
 /// `[governor]`.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct GovernorConfig {
-    /// Registered name, see `controller::factory::GOVERNORS`.
-    pub kind: String,
+    /// Which governor runs.
+    pub kind: GovernorKind,
     /// `[governor.demo-path]`.
     pub demo_path: DemoPathConfig,
     /// `[governor.fts]`: the chapter 3 fast tool servo (kinds
-    /// `fts-feedback` and `ffmpc`, see `crate::mpc::fts`).
-    pub fts: crate::mpc::fts::FtsSettings,
-    /// `[governor.contour-mpc]`: the chapter 4 contour MPC
-    /// (see [`crate::mpc::contour_governor`]).
-    pub contour_mpc: crate::mpc::contour_governor::ContourMpcConfig,
-}
-
-impl Default for GovernorConfig {
-    fn default() -> Self {
-        Self {
-            kind: "demo-path".into(),
-            demo_path: DemoPathConfig::default(),
-            fts: Default::default(),
-            contour_mpc: Default::default(),
-        }
-    }
-}
-
-/// Shape of the demo path.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PathShape {
-    /// Axis 0 `sin`, axis 1 `1 - cos`: a circle through the start point.
-    Circle,
-    /// Axis `i` `sin(n_i theta)` with the ratios of `lissajous`.
-    Lissajous,
-}
-
-/// `[governor.demo-path]`: a smooth closed path through the start position.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
-pub struct DemoPathConfig {
-    /// Shape.
-    pub shape: PathShape,
-    /// Amplitude per output, length unit; empty: the largest within
-    /// `max-input-fraction` of the input limits.
-    pub amplitude: Vec<f64>,
-    /// Period of the base frequency, s.
-    pub period_s: f64,
-    /// Smooth start: the phase speed ramps from 0 with a quintic over this
-    /// time, s.
-    pub ramp_s: f64,
-    /// Frequency ratio per axis for [`PathShape::Lissajous`].
-    pub lissajous: Vec<u32>,
-    /// Share of each input limit the path's steady-state input may use.
-    pub max_input_fraction: f64,
-}
-
-impl Default for DemoPathConfig {
-    fn default() -> Self {
-        Self {
-            shape: PathShape::Circle,
-            amplitude: Vec::new(),
-            period_s: 2.0,
-            ramp_s: 0.5,
-            lissajous: vec![1, 2, 3, 4],
-            max_input_fraction: 0.5,
-        }
-    }
+    /// `fts-feedback` and `ffmpc`).
+    pub fts: FtsSettings,
+    /// `[governor.contour-mpc]`: the chapter 4 contour MPC.
+    pub contour_mpc: ContourMpcConfig,
 }
 
 /// `[feedback]`.
@@ -273,8 +311,8 @@ pub struct FeedbackConfig {
     /// decoupling).
     pub axis: Vec<PidGains>,
     /// `decoupling = "none" | "translation-rotation"`: how the control axes
-    /// map to outputs and inputs (`crate::feedback::Decoupling`).
-    pub decoupling: crate::feedback::Decoupling,
+    /// map to outputs and inputs.
+    pub decoupling: Decoupling,
 }
 
 /// `[telemetry]`.
@@ -298,15 +336,17 @@ pub enum ConfigError {
     /// (the message names it).
     #[error("{0}")]
     Syntax(String),
-    /// A key holds a value outside what is allowed.
-    #[error("`{key}` = {value}: {allowed}")]
-    Invalid {
-        /// Dotted key, e.g. `loop.rate-hz` or `feedback.axis[1].kp`.
-        key: String,
-        /// The value as given.
-        value: String,
-        /// What is allowed.
-        allowed: String,
+    /// A key holds a value outside what is allowed (the full dotted key).
+    #[error(transparent)]
+    Invalid(#[from] Invalid),
+    /// The estimator cannot be built for the plant (no instantiation for
+    /// its dimensions, or a model it cannot use).
+    #[error("estimator.kind = {kind:?}: {source}")]
+    Estimator {
+        /// The estimator.
+        kind: &'static str,
+        /// Why.
+        source: crate::estimator::EstimatorError,
     },
 }
 
@@ -331,27 +371,6 @@ pub enum ConfigFileError {
     },
 }
 
-/// Shorthand for [`ConfigError::Invalid`].
-pub fn invalid(
-    key: impl Into<String>,
-    value: impl ToString,
-    allowed: impl Into<String>,
-) -> ConfigError {
-    ConfigError::Invalid {
-        key: key.into(),
-        value: value.to_string(),
-        allowed: allowed.into(),
-    }
-}
-
-fn check(ok: bool, key: &str, value: impl ToString, allowed: &str) -> Result<(), ConfigError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(invalid(key, value, allowed))
-    }
-}
-
 impl ControllerConfig {
     /// Parse and validate.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
@@ -372,8 +391,8 @@ impl ControllerConfig {
         })
     }
 
-    /// Checks that need no plant. Called by the loaders; call it again after
-    /// changing a configuration in code.
+    /// Every check that needs no plant, section by section. Called by the
+    /// loaders; call it again after changing a configuration in code.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let l = &self.loop_;
         check(
@@ -382,90 +401,41 @@ impl ControllerConfig {
             l.rate_hz,
             "1 to 100000",
         )?;
-        check(
-            l.frame_timeout_ms.is_finite() && l.frame_timeout_ms > 0.0,
-            "loop.frame-timeout-ms",
-            l.frame_timeout_ms,
-            "a finite number > 0",
-        )?;
-        check(
-            l.start_timeout_s.is_finite() && l.start_timeout_s > 0.0,
-            "loop.start-timeout-s",
-            l.start_timeout_s,
-            "a finite number > 0",
-        )?;
+        positive("loop.frame-timeout-ms", l.frame_timeout_ms)?;
+        positive("loop.start-timeout-s", l.start_timeout_s)?;
         let r = &self.rt;
-        check(
-            (1..=99).contains(&r.priority),
-            "rt.priority",
-            r.priority,
-            "1 to 99 (SCHED_FIFO priorities)",
-        )?;
-        if let CpuSetting::Name(n) = &r.cpu {
-            check(
-                n == "last" || n == "none",
-                "rt.cpu",
-                format!("{n:?}"),
-                "\"last\", \"none\" or a CPU index",
-            )?;
-        }
+        in_range("rt.priority", r.priority, 1..=99).map_err(|e| Invalid {
+            allowed: "1 to 99 (SCHED_FIFO priorities)".into(),
+            ..e
+        })?;
         check(
             r.prefault_stack_kb <= 64 * 1024,
             "rt.prefault-stack-kb",
             r.prefault_stack_kb,
             "0 to 65536 (the loop thread's stack is 8 MiB)",
         )?;
-        let d = &self.governor.demo_path;
-        for (i, a) in d.amplitude.iter().enumerate() {
-            check(
-                a.is_finite() && *a >= 0.0,
-                &format!("governor.demo-path.amplitude[{i}]"),
-                a,
-                "a finite number >= 0",
-            )?;
-        }
-        check(
-            d.period_s.is_finite() && d.period_s >= 0.01,
-            "governor.demo-path.period-s",
-            d.period_s,
-            "a finite number >= 0.01",
-        )?;
-        check(
-            d.ramp_s.is_finite() && d.ramp_s >= 0.0,
-            "governor.demo-path.ramp-s",
-            d.ramp_s,
-            "a finite number >= 0",
-        )?;
-        for (i, n) in d.lissajous.iter().enumerate() {
-            check(
-                (1..=20).contains(n),
-                &format!("governor.demo-path.lissajous[{i}]"),
-                n,
-                "1 to 20",
-            )?;
-        }
-        check(
-            d.max_input_fraction.is_finite()
-                && d.max_input_fraction > 0.0
-                && d.max_input_fraction <= 1.0,
-            "governor.demo-path.max-input-fraction",
-            d.max_input_fraction,
-            "greater than 0 and at most 1",
-        )?;
+        self.estimator.selected().validate().map_err(|e| match e {
+            crate::estimator::EstimatorError::Setting(i) => i.under("estimator.subcount"),
+            other => Invalid::new("estimator.subcount", "", other.to_string()),
+        })?;
+        let g = &self.governor;
+        g.demo_path
+            .validate()
+            .map_err(|e| e.under("governor.demo-path"))?;
+        g.fts.validate().map_err(|e| e.under("governor.fts"))?;
+        g.contour_mpc
+            .validate()
+            .map_err(|e| e.under("governor.contour-mpc"))?;
         check(
             self.feedback.axis.len() <= shared_msgs::MAX_AXES,
             "feedback.axis",
             format!("{} tables", self.feedback.axis.len()),
             &format!("at most {} (one per plant output)", shared_msgs::MAX_AXES),
         )?;
-        for (i, g) in self.feedback.axis.iter().enumerate() {
-            if let Some((field, value, allowed)) = g.invalid_field() {
-                return Err(invalid(
-                    format!("feedback.axis[{i}].{field}"),
-                    value,
-                    allowed,
-                ));
-            }
+        for (i, gains) in self.feedback.axis.iter().enumerate() {
+            gains
+                .validate()
+                .map_err(|e| e.under(&format!("feedback.axis[{i}]")))?;
         }
         Ok(())
     }
@@ -497,7 +467,7 @@ mod tests {
         assert_eq!(c.feedback.axis.len(), 2);
         assert_eq!(c.feedback.axis[1].kp, 3.0);
         assert_eq!(c.feedback.axis[1].integrator_limit, f64::INFINITY);
-        assert_eq!(c.estimator.kind, "quantized");
+        assert_eq!(c.estimator.kind, EstimatorKind::Quantized);
         assert_eq!(c.governor.demo_path.shape, PathShape::Circle);
     }
 
@@ -526,5 +496,32 @@ mod tests {
         assert!(m.contains("square") && m.contains("circle"), "{m}");
         let m = msg("[rt]\npriority = 120\n");
         assert!(m.contains("rt.priority") && m.contains("120"), "{m}");
+        let m = msg("[rt]\ncpu = -1\n");
+        assert!(
+            m.contains("cpu")
+                && m.contains("-1")
+                && m.contains("\"last\", \"none\" or a CPU index"),
+            "{m}"
+        );
+        let m = msg("[estimator]\nkind = \"kalmann\"\n");
+        assert!(m.contains("kalmann") && m.contains("quantized"), "{m}");
+        let m = msg("[governor]\nkind = \"mpc\"\n");
+        assert!(m.contains("mpc") && m.contains("contour-mpc"), "{m}");
+        // Governor sections are checked at load, whichever governor runs.
+        let m = msg("[governor.contour-mpc]\nf-max = -1.0\n");
+        assert!(
+            m.contains("governor.contour-mpc.f-max") && m.contains("-1"),
+            "{m}"
+        );
+        let m = msg("[governor.fts.ffmpc.solver]\nmax-iterations = 0\n");
+        assert!(
+            m.contains("governor.fts.ffmpc.solver.max-iterations") && m.contains("1 to 1000"),
+            "{m}"
+        );
+        let m = msg("[estimator.subcount]\norder = 9\n");
+        assert!(
+            m.contains("estimator.subcount.order") && m.contains('9'),
+            "{m}"
+        );
     }
 }

@@ -18,12 +18,84 @@
 //! limit for errors and disturbances.
 
 use nalgebra::{Complex, DMatrix, DVector};
+use serde::Deserialize;
 use shared_msgs::MAX_AXES;
 use shared_msgs::plant::PlantDescription;
 
-use crate::config::{ConfigError, DemoPathConfig, PathShape, invalid};
 use crate::estimator::Estimate;
 use crate::governor::{Governor, Setpoint};
+use crate::validate::{Checked, Invalid, check, in_range, non_negative};
+
+/// Shape of the demo path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PathShape {
+    /// Axis 0 `sin`, axis 1 `1 - cos`: a circle through the start point.
+    Circle,
+    /// Axis `i` `sin(n_i theta)` with the ratios of `lissajous`.
+    Lissajous,
+}
+
+/// `[governor.demo-path]`: a smooth closed path through the start position.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct DemoPathConfig {
+    /// Shape.
+    pub shape: PathShape,
+    /// Amplitude per output, length unit; empty: the largest within
+    /// `max-input-fraction` of the input limits.
+    pub amplitude: Vec<f64>,
+    /// Period of the base frequency, s.
+    pub period_s: f64,
+    /// Smooth start: the phase speed ramps from 0 with a quintic over this
+    /// time, s.
+    pub ramp_s: f64,
+    /// Frequency ratio per axis for [`PathShape::Lissajous`].
+    pub lissajous: Vec<u32>,
+    /// Share of each input limit the path's steady-state input may use.
+    pub max_input_fraction: f64,
+}
+
+impl Default for DemoPathConfig {
+    fn default() -> Self {
+        Self {
+            shape: PathShape::Circle,
+            amplitude: Vec::new(),
+            period_s: 2.0,
+            ramp_s: 0.5,
+            lissajous: vec![1, 2, 3, 4],
+            max_input_fraction: 0.5,
+        }
+    }
+}
+
+impl DemoPathConfig {
+    /// Every check that needs no plant (keys relative to
+    /// `[governor.demo-path]`).
+    pub fn validate(&self) -> Checked {
+        for (i, a) in self.amplitude.iter().enumerate() {
+            non_negative(&format!("amplitude[{i}]"), *a)?;
+        }
+        check(
+            self.period_s.is_finite() && self.period_s >= 0.01,
+            "period-s",
+            self.period_s,
+            "a finite number >= 0.01",
+        )?;
+        non_negative("ramp-s", self.ramp_s)?;
+        for (i, n) in self.lissajous.iter().enumerate() {
+            in_range(&format!("lissajous[{i}]"), *n, 1..=20)?;
+        }
+        check(
+            self.max_input_fraction.is_finite()
+                && self.max_input_fraction > 0.0
+                && self.max_input_fraction <= 1.0,
+            "max-input-fraction",
+            self.max_input_fraction,
+            "greater than 0 and at most 1",
+        )
+    }
+}
 
 type C64 = Complex<f64>;
 
@@ -153,11 +225,12 @@ impl DemoPath {
     /// Build from the config, checking (or choosing) the amplitude against
     /// the plant's input limits. The PID maps output `i` to input `i`, so
     /// the plant must have as many inputs as outputs.
-    pub fn new(cfg: &DemoPathConfig, plant: &PlantDescription) -> Result<Self, ConfigError> {
+    pub fn new(cfg: &DemoPathConfig, plant: &PlantDescription) -> Result<Self, Invalid> {
+        cfg.validate()?;
         let (_, m, p) = plant.dims();
         if m != p {
-            return Err(invalid(
-                "governor.kind",
+            return Err(Invalid::new(
+                "",
                 "\"demo-path\"",
                 format!("a plant with as many inputs as outputs (this one has {m} and {p})"),
             ));
@@ -175,8 +248,8 @@ impl DemoPath {
         };
         let per_unit =
             required_input(plant, cfg.shape, &ratios, &unit, omega).ok_or_else(|| {
-                invalid(
-                    "governor.demo-path.period-s",
+                Invalid::new(
+                    "period-s",
                     cfg.period_s,
                     "a period at which the plant model is invertible (G(jw) is singular here)",
                 )
@@ -190,8 +263,8 @@ impl DemoPath {
                 }
             }
             if !a.is_finite() {
-                return Err(invalid(
-                    "governor.demo-path.amplitude",
+                return Err(Invalid::new(
+                    "amplitude",
                     "[]",
                     "explicit amplitudes (the model needs no input to move: cannot size the path)",
                 ));
@@ -201,8 +274,8 @@ impl DemoPath {
             out
         } else {
             if cfg.amplitude.len() != p {
-                return Err(invalid(
-                    "governor.demo-path.amplitude",
+                return Err(Invalid::new(
+                    "amplitude",
                     format!("{} entries", cfg.amplitude.len()),
                     format!("one per plant output ({p}) or [] for automatic"),
                 ));
@@ -210,8 +283,8 @@ impl DemoPath {
             let mut a = [0.0; MAX_AXES];
             a[..p].copy_from_slice(&cfg.amplitude);
             let need = required_input(plant, cfg.shape, &ratios, &a, omega).ok_or_else(|| {
-                invalid(
-                    "governor.demo-path.period-s",
+                Invalid::new(
+                    "period-s",
                     cfg.period_s,
                     "a period at which the plant model is invertible",
                 )
@@ -219,8 +292,8 @@ impl DemoPath {
             for j in 0..m {
                 let limit = fraction * plant.inputs[j].limit;
                 if need[j] > limit {
-                    return Err(invalid(
-                        "governor.demo-path.amplitude",
+                    return Err(Invalid::new(
+                        "amplitude",
                         format!("{:?}", cfg.amplitude),
                         format!(
                             "a path whose steady-state input stays within {fraction} x the limit \
@@ -371,8 +444,8 @@ mod tests {
         // Exactly at the limit share: 10 % more is refused, 10 % less accepted.
         let mut over = cfg.clone();
         over.amplitude = vec![1.1 * a, 1.1 * a];
-        let e = DemoPath::new(&over, &p).unwrap_err().to_string();
-        assert!(e.contains("governor.demo-path.amplitude"), "{e}");
+        let e = DemoPath::new(&over, &p).unwrap_err();
+        assert_eq!(e.key, "amplitude", "{e}");
         let mut under = cfg.clone();
         under.amplitude = vec![0.9 * a, 0.9 * a];
         assert!(DemoPath::new(&under, &p).is_ok());

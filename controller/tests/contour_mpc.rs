@@ -10,15 +10,14 @@ use std::path::Path;
 
 use controller::alloc_count::{CountingAllocator, count_allocations};
 use controller::config::ControllerConfig;
+use controller::config::GovernorKind;
 use controller::estimator::Estimate;
 use controller::factory::{self, BuildContext};
 use controller::governor::{Governor, Setpoint};
-use controller::mpc::contour_governor::{
-    ContourBackend, ContourMpc, FixedQp, PRESET_DIMS, SolveReport, build,
-};
-use controller::mpc::contour_plan::ContourPlanner;
+use controller::mpc::backend::{COMPILED, QpBackend, QpView, SolveReport, fixed};
+use controller::mpc::contour::{ContourMpc, build};
 use controller::qp::{Kkt, Start};
-use nalgebra::{DVector, Dyn};
+use nalgebra::DVector;
 use shared_msgs::plant::PlantDescription;
 
 #[global_allocator]
@@ -109,7 +108,7 @@ fn feedback(cfg: &ControllerConfig, plant: &PlantDescription) -> controller::fee
 fn the_preset_builds_the_contour_mpc_with_fixed_sizes() {
     let (cfg, plant) = preset();
     let ctx = context(&cfg, &plant);
-    assert_eq!(cfg.governor.kind, "contour-mpc");
+    assert_eq!(cfg.governor.kind, GovernorKind::ContourMpc);
     assert_eq!(factory::build_governor(&ctx).unwrap().name(), "contour-mpc");
     let (ac, bc, cc, dc) = feedback(&cfg, &plant).state_space();
     let g = build(
@@ -117,11 +116,16 @@ fn the_preset_builds_the_contour_mpc_with_fixed_sizes() {
         &plant,
         (&ac, &bc, &cc, &dc),
         1e-3,
+        true,
     )
     .unwrap();
-    assert_eq!(g.planner().qp().dims(), PRESET_DIMS);
+    let (n, m) = g.planner().qp().dims();
+    assert!(
+        COMPILED.iter().any(|c| (c.n, c.m) == (n, m)),
+        "the preset's QP ({n} x {m}) runs on compiled sizes"
+    );
     assert_eq!(g.planner().qp().samples_and_nodes(), (51, 5));
-    assert_eq!(g.backend_name(), "qp");
+    assert_eq!(g.backend().name(), "qp");
 }
 
 #[test]
@@ -149,20 +153,20 @@ fn zero_allocations_per_tick_with_the_mpc_running() {
 /// The fixed-size solver, failing on chosen ticks.
 #[derive(Debug)]
 struct Failing {
-    inner: FixedQp<Dyn, Dyn>,
+    inner: Box<dyn QpBackend>,
     tick: u64,
     fail: std::ops::Range<u64>,
 }
 
-impl ContourBackend for Failing {
+impl QpBackend for Failing {
     fn name(&self) -> &'static str {
         "failing"
     }
-    fn init(&mut self, p: &ContourPlanner) {
-        self.inner.init(p);
+    fn dims(&self) -> (usize, usize) {
+        self.inner.dims()
     }
-    fn begin(&mut self, p: &mut ContourPlanner, y: &[f64]) {
-        self.inner.begin(p, y);
+    fn data(&mut self) -> QpView<'_> {
+        self.inner.data()
     }
     fn solve(&mut self) -> SolveReport {
         let r = self.inner.solve();
@@ -183,8 +187,8 @@ impl ContourBackend for Failing {
     fn solution(&self) -> &[f64] {
         self.inner.solution()
     }
-    fn forget(&mut self) {
-        self.inner.forget();
+    fn reset(&mut self) {
+        self.inner.reset();
     }
 }
 
@@ -195,13 +199,20 @@ fn a_failed_solve_follows_the_last_plan_shifted_and_says_so() {
     let mpc = &cfg.governor.contour_mpc;
     let planner = mpc.planner(&plant, (&ac, &bc, &cc, &dc), 1e-3).unwrap();
     let (n, m) = planner.qp().dims();
-    let inner = FixedQp::new(n, m, mpc.solver.settings(Kkt::Reduced), Start::Warm).unwrap();
+    let inner = fixed(
+        n,
+        m,
+        mpc.solver.settings(Kkt::Reduced, false),
+        Start::Warm,
+        None,
+    )
+    .unwrap();
     let backend = Failing {
         inner,
         tick: 0,
         fail: 300..310,
     };
-    let mut g = ContourMpc::new(planner, backend, mpc.solver.accept_tolerance);
+    let mut g = ContourMpc::new(planner, Box::new(backend), mpc.solver.accept_tolerance);
     let mut lp = Loop::new(&cfg, &plant);
     g.reset(0, &lp.est);
     for k in 0..300 {

@@ -6,7 +6,7 @@ mod common;
 
 use common::{AnalyticEncoder, TICK_NS, double_integrator};
 use controller::alloc_count::count_allocations;
-use controller::estimator::event_based::CoarseGain;
+use controller::estimator::CoarseGain;
 use controller::estimator::{EdgeBatch, Estimate, EstimatorConfig, EstimatorKind, build};
 use shared_msgs::plant::PlantDescription;
 

@@ -7,8 +7,8 @@
 mod common;
 
 use common::{AnalyticEncoder, Sample, TICK_NS, coupled_pair, double_integrator, run};
+use controller::estimator::CoarseGain;
 use controller::estimator::continuity::Continuity;
-use controller::estimator::event_based::CoarseGain;
 use controller::estimator::model::Model;
 use controller::estimator::{
     ContinuitySettings, EdgeBatch, Estimate, Estimator, EstimatorConfig, EstimatorKind, build,

@@ -6,16 +6,13 @@ use std::path::Path;
 
 use controller::alloc_count::{CountingAllocator, count_allocations};
 use controller::config::ControllerConfig;
+use controller::config::GovernorKind;
 use controller::factory::{self, BuildContext};
 use controller::governor::Setpoint;
-use controller::mpc::ffmpc::FfMpc;
-use controller::mpc::ffmpc_qp::{
-    ClarabelBackend, DynOnlineBackend, PRESET_DIMS, QpBackend, UnconstrainedBackend,
-    online_backend, online_settings,
-};
-use controller::mpc::fts::FtsConfig;
-use controller::mpc::profile::PistonProfile;
-use controller::qp::Start;
+use controller::mpc::backend::{COMPILED, StartConfig};
+use controller::mpc::fts::profile::PistonProfile;
+use controller::mpc::fts::{FfMpc, FtsConfig, QpData, UnconstrainedBackend};
+use controller::reference::{ClarabelBackend, tolerance_settings};
 use nalgebra::DVector;
 use shared_msgs::plant::PlantDescription;
 
@@ -32,7 +29,7 @@ fn files() -> (ControllerConfig, PlantDescription) {
 
 fn preset() -> FtsConfig {
     let (c, p) = files();
-    FtsConfig::new(&c, &p).unwrap()
+    factory::fts_config(&c, &p).unwrap()
 }
 
 #[test]
@@ -89,35 +86,36 @@ fn our_solver_agrees_with_clarabel() {
     let profile = PistonProfile::short().sample(cfg.dt);
     let mut mpc = FfMpc::new(&cfg, &[0, 1], cfg.ffmpc.look_ahead);
     // The daemon's solver: fixed sizes for the preset, shifted warm starts.
-    assert_eq!((mpc.qp.q.len(), mpc.qp.h.len()), PRESET_DIMS);
-    let mut online = online_backend(
-        &mpc.qp,
-        online_settings(&cfg.ffmpc),
-        Some(mpc.horizon_layout()),
-    )
-    .unwrap();
-    let mut tight = cfg.ffmpc.clone();
+    let (n, m) = (mpc.qp.q.len(), mpc.qp.h.len());
+    assert!(COMPILED.iter().any(|c| (c.n, c.m) == (n, m)));
+    let mut online = mpc
+        .qp
+        .backend(&cfg.ffmpc.solver, false, Some(mpc.horizon_layout()))
+        .unwrap();
+    let mut tight = cfg.ffmpc.solver;
     tight.tolerance = 1e-11;
     tight.refine_steps = 3;
-    let mut ours = DynOnlineBackend::new(&mpc.qp, online_settings(&tight))
-        .unwrap()
-        .with_start(Start::Cold);
-    let mut clarabel = ClarabelBackend::new(&mpc.qp, 1e-11);
+    tight.start = StartConfig::Cold;
+    let mut ours = mpc.qp.backend(&tight, false, None).unwrap();
+    let mut clarabel = ClarabelBackend::new(n, m, tolerance_settings(1e-11));
+    mpc.qp.load(&mut clarabel);
+    clarabel.prebuild();
     let nz = mpc.qp.q.len();
     let (mut z, mut za, mut zb) = (DVector::zeros(nz), DVector::zeros(nz), DVector::zeros(nz));
     let mut ff = [0.0; 2];
-    let objective = |qp: &controller::mpc::ffmpc::QpData, z: &DVector<f64>| {
-        0.5 * z.dot(&(&qp.Q * z)) + qp.q.dot(z)
-    };
+    let objective = |qp: &QpData, z: &DVector<f64>| 0.5 * z.dot(&(&qp.Q * z)) + qp.q.dot(z);
     let (mut compared, mut worst, mut worst_abs, mut active) = (0, 0.0_f64, 0.0_f64, 0);
     for k in 0..profile.len() - 21 {
         mpc.prepare(&profile[k..k + 21]);
-        let s = online.solve(&mpc.qp, &mut z);
-        assert!(s.ok, "on-line solve {k}: {s:?}");
+        let s = mpc.qp.solve_on(online.as_mut(), &mut z);
+        assert!(s.solved, "on-line solve {k}: {s:?}");
         if k % 8 == 0 {
-            let a = ours.solve(&mpc.qp, &mut za);
-            let b = clarabel.solve(&mpc.qp, &mut zb);
-            assert!(a.ok && b.ok, "sample {k}: ours {a:?}, clarabel {b:?}");
+            let a = mpc.qp.solve_on(ours.as_mut(), &mut za);
+            let b = mpc.qp.solve_on(&mut clarabel, &mut zb);
+            assert!(
+                a.solved && b.solved,
+                "sample {k}: ours {a:?}, clarabel {b:?}"
+            );
             let d = (&za - &zb).amax();
             worst_abs = worst_abs.max(d);
             worst = worst.max(d / (1.0 + zb.amax()));
@@ -149,7 +147,7 @@ fn look_ahead_below_the_unstable_zero_count_diverges() {
     c.governor.fts.stage.remove(0);
     // The pure eq. 3.6 optimum: regularised only enough to be unique.
     c.governor.fts.ffmpc.input_weight = 1e-9;
-    let cfg = FtsConfig::new(&c, &plant).unwrap();
+    let cfg = factory::fts_config(&c, &plant).unwrap();
     let profile: Vec<f64> = PistonProfile::short()
         .sample(cfg.dt)
         .iter()
@@ -158,12 +156,13 @@ fn look_ahead_below_the_unstable_zero_count_diverges() {
     let late_peak = |nd: usize| {
         let mut mpc = FfMpc::new(&cfg, &[0], nd);
         let mut solver = UnconstrainedBackend::new(&mpc.qp, mpc.horizon());
+        mpc.qp.load(&mut solver);
         let mut z = DVector::zeros(mpc.qp.q.len());
         let mut ff = [0.0];
         let mut peak = 0.0_f64;
         for k in 0..250 {
             mpc.prepare(&profile[k..k + 21]);
-            solver.solve(&mpc.qp, &mut z);
+            mpc.qp.solve_on(&mut solver, &mut z);
             mpc.advance(&z, &mut ff);
             if k >= 200 {
                 peak = peak.max(ff[0].abs());
@@ -217,24 +216,18 @@ fn ffmpc_governor_ticks_allocate_nothing() {
 #[test]
 fn preset_builds_both_governor_kinds_and_refuses_bad_settings() {
     let (mut c, plant) = files();
-    for kind in ["fts-feedback", "ffmpc"] {
-        c.governor.kind = kind.into();
+    for kind in [GovernorKind::FtsFeedback, GovernorKind::Ffmpc] {
+        c.governor.kind = kind;
         let ctx = BuildContext {
             config: &c,
             plant: &plant,
             period_s: 1e-4,
             lockstep: true,
         };
-        assert_eq!(factory::build_governor(&ctx).unwrap().name(), kind);
+        assert_eq!(factory::build_governor(&ctx).unwrap().name(), kind.name());
     }
     c.governor.fts.ffmpc.horizon = 1;
-    let ctx = BuildContext {
-        config: &c,
-        plant: &plant,
-        period_s: 1e-4,
-        lockstep: true,
-    };
-    let e = factory::build_governor(&ctx).err().unwrap().to_string();
+    let e = c.validate().unwrap_err().to_string();
     assert!(
         e.contains("governor.fts.ffmpc.horizon") && e.contains("2 to 200"),
         "{e}"

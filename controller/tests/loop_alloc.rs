@@ -117,7 +117,7 @@ fn the_control_core_does_not_allocate_per_tick() {
                 }
             }
             core.ingest(&frame).unwrap();
-            core.compute(k, t, t, &mut cmd, &mut tel);
+            core.step(k, t, t, false, &mut cmd, &mut tel);
             core.after_publish(t);
         }
         cmd

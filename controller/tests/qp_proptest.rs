@@ -4,8 +4,7 @@
 
 #![allow(non_snake_case)]
 
-#[path = "support/clarabel_ref.rs"]
-mod clarabel_ref;
+use controller::reference as clarabel_ref;
 
 use controller::qp::{
     ConstProblem, ConstSolver, DynProblem, DynSolver, Kkt, Problem, QpAllocator, Settings, Solver,

@@ -1,7 +1,7 @@
 //! Stage emulation for the controller: continuous-time LTI dynamics with
 //! exact zero-order-hold propagation and quadrature encoders whose edges
-//! carry the exact crossing time (issue 2; the model-based estimator of
-//! dissertation chapter 2 needs exactly those timestamps, section 2.2).
+//! carry the exact crossing time (the model-based estimator of dissertation
+//! chapter 2 needs exactly those timestamps, section 2.2).
 //!
 //! [`Plant`] is one emulated stage with all its axes, built from a
 //! [`PlantDescription`] (the shared TOML schema, its `[sim]` table gives

@@ -1,6 +1,6 @@
 //! A real-time launch of the real binaries: it runs, reports, and the loop
-//! allocates nothing. Timing is printed, never asserted (this VM has
-//! millisecond host pre-emptions).
+//! allocates nothing. Timing is printed, never asserted (virtual
+//! machines see millisecond host pre-emptions).
 
 use motion_tests::{TestDomain, launch};
 

@@ -4,8 +4,7 @@
 
 #![allow(non_snake_case)]
 
-#[path = "../../controller/tests/support/clarabel_ref.rs"]
-mod clarabel_ref;
+use controller::reference as clarabel_ref;
 
 use controller::qp::problem_file::{self, ProblemFile};
 use controller::qp::{

@@ -59,6 +59,15 @@ pub struct Counters {
     pub receive_errors: u64,
 }
 
+/// Where the control law is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// No valid frame since start (or since frames stopped): zero output.
+    Waiting,
+    /// Estimator, governor and feedback run from the measured start.
+    Running,
+}
+
 /// The loop's state.
 pub struct ControlCore {
     n: usize,
@@ -78,7 +87,7 @@ pub struct ControlCore {
     fresh_frames: u32,
     newest_edge_ns: u64,
     plant_flags: u32,
-    started: bool,
+    phase: Phase,
     status: u32,
     estimate: Estimate,
     setpoint: Setpoint,
@@ -137,7 +146,7 @@ impl ControlCore {
             fresh_frames: 0,
             newest_edge_ns: 0,
             plant_flags: 0,
-            started: false,
+            phase: Phase::Waiting,
             status: 0,
             estimate: Estimate::default(),
             setpoint: Setpoint::default(),
@@ -252,19 +261,84 @@ impl ControlCore {
         Ok(())
     }
 
+    /// Where the control law is.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
     /// Forget the frames seen, so the next valid frame restarts estimator
     /// and governor (real time: frames stopped for longer than the timeout).
     pub fn restart(&mut self) {
-        self.started = false;
+        self.phase = Phase::Waiting;
         self.have_frame = false;
         self.batch.clear();
     }
 
-    /// Compute the command of tick `tick` at tick time `t_ns`; the estimate
-    /// is taken at `t_est_ns` (>= every edge of the batch). Writes `cmd` and
-    /// the per-tick part of `tel`.
+    /// Start the control law at tick time `t_ns` from the measured position
+    /// (the counts of the newest frame), at rest: estimator, governor and
+    /// feedback reset; the edges seen so far are consumed.
+    pub fn start(&mut self, t_ns: u64) {
+        let n = self.n;
+        let counts = self.batch.counts;
+        self.estimator.reset(self.batch.frame_t_ns, &counts[..n]);
+        self.batch.clear();
+        for i in 0..n {
+            self.estimate.position[i] = counts[i] as f64 * self.resolution[i];
+            self.estimate.velocity[i] = 0.0;
+        }
+        self.governor.reset(t_ns, &self.estimate);
+        self.pid.reset();
+        self.phase = Phase::Running;
+    }
+
+    /// Tick `tick` at tick time `t_ns`, the estimate taken at `t_est_ns`
+    /// (>= every edge of the batch): with `stale` input (frames stopped for
+    /// longer than the timeout) zero output with `SAFE_STOP` and back to
+    /// waiting; waiting without a frame, zero output with `STARTING`; at the
+    /// first frame the law starts ([`ControlCore::start`]); then the
+    /// command. Writes `cmd` and the per-tick part of `tel`.
     #[inline]
-    pub fn compute(
+    pub fn step(
+        &mut self,
+        tick: u64,
+        t_ns: u64,
+        t_est_ns: u64,
+        stale: bool,
+        cmd: &mut ActuatorCommand,
+        tel: &mut Telemetry,
+    ) {
+        if stale {
+            self.restart();
+            self.idle(
+                tick,
+                t_ns,
+                command_flags::SAFE_STOP,
+                status_bits::NO_FRAMES,
+                cmd,
+                tel,
+            );
+            return;
+        }
+        if self.phase == Phase::Waiting {
+            if !self.have_frame {
+                self.idle(
+                    tick,
+                    t_ns,
+                    command_flags::STARTING,
+                    status_bits::NO_FRAMES,
+                    cmd,
+                    tel,
+                );
+                return;
+            }
+            self.start(t_ns);
+        }
+        self.control(tick, t_ns, t_est_ns, cmd, tel);
+    }
+
+    /// The control law of one tick (running).
+    #[inline]
+    fn control(
         &mut self,
         tick: u64,
         t_ns: u64,
@@ -273,18 +347,6 @@ impl ControlCore {
         tel: &mut Telemetry,
     ) {
         let n = self.n;
-        if !self.started {
-            let counts = self.batch.counts;
-            self.estimator.reset(self.batch.frame_t_ns, &counts[..n]);
-            self.batch.clear();
-            for i in 0..n {
-                self.estimate.position[i] = counts[i] as f64 * self.resolution[i];
-                self.estimate.velocity[i] = 0.0;
-            }
-            self.governor.reset(t_ns, &self.estimate);
-            self.pid.reset();
-            self.started = true;
-        }
         self.estimator.update(
             t_est_ns.max(self.batch.frame_t_ns),
             &self.batch,
@@ -329,7 +391,7 @@ impl ControlCore {
 
     /// A tick without control: zero output with `flags` (STARTING before the
     /// first frame, SAFE_STOP when frames stopped or on shutdown).
-    pub fn idle(
+    fn idle(
         &mut self,
         tick: u64,
         t_ns: u64,
@@ -390,7 +452,7 @@ impl ControlCore {
     /// now held, and start the next tick's batch.
     #[inline]
     pub fn after_publish(&mut self, t_ns: u64) {
-        if self.started {
+        if self.phase == Phase::Running {
             self.estimator.apply_input(t_ns, &self.u[..self.n]);
         }
         self.batch.clear();
@@ -493,7 +555,7 @@ mod tests {
         let mut cmd = ActuatorCommand::default();
         let mut tel = Telemetry::default();
         c.ingest(&frame(0, 1_000, 0, &[], 10)).unwrap();
-        c.compute(0, 1_000, 1_000, &mut cmd, &mut tel);
+        c.step(0, 1_000, 1_000, false, &mut cmd, &mut tel);
         assert_eq!(cmd.voltage[0], 0.0);
         assert_eq!(tel.reference[0], 10.0 * 1e-6);
         assert_eq!(cmd.validate(1), Ok(()));
@@ -501,7 +563,7 @@ mod tests {
         // Displaced by 2 counts: P pushes back, 1e5 * 2e-6 = 0.2 V.
         c.ingest(&frame(1, 2_000, 2, &[(1_500, 11), (1_800, 12)], 12))
             .unwrap();
-        c.compute(1, 2_000, 2_000, &mut cmd, &mut tel);
+        c.step(1, 2_000, 2_000, false, &mut cmd, &mut tel);
         assert!((cmd.voltage[0] + 0.2).abs() < 1e-12);
         assert_eq!(cmd.header.seq, 1);
         assert_eq!(cmd.next_t_ns, 1_002_000);
@@ -509,7 +571,7 @@ mod tests {
         // Displaced by 10 counts: 1 V wanted, clamped to the 0.5 V limit.
         let edges: Vec<(u64, i64)> = (13..=20).map(|k| (2_000 + k as u64, k)).collect();
         c.ingest(&frame(2, 3_000, 10, &edges, 20)).unwrap();
-        c.compute(2, 3_000, 3_000, &mut cmd, &mut tel);
+        c.step(2, 3_000, 3_000, false, &mut cmd, &mut tel);
         assert_eq!(cmd.voltage[0], -0.5);
         assert!(tel.status & status_bits::SATURATED != 0);
         let stop = c.safe_stop_command(3, 4_000);

@@ -12,17 +12,10 @@
 //! * **main**: builds everything from the configuration, joins both, prints
 //!   the report.
 //!
-//! Modes:
-//!
-//! * **real time**: ticks on absolute deadlines of `CLOCK_MONOTONIC`
-//!   ([`crate::rt::ticker`]: overruns counted, missed ticks skipped, phase
-//!   kept); each tick takes whatever frames arrived since the previous one;
-//! * **lockstep**: the plant's frames drive the loop. The loop latches a
-//!   command whose `next_t_ns` is one period on, notifies `controller/wake`,
-//!   and waits on `plant/heartbeat` (listener `timed_wait`) for the frame
-//!   that ends the period; tick time is the frame's time. Deterministic: a
-//!   run depends only on the configuration and the plant seed. Telemetry is
-//!   lossless (the loop waits for queue space; lockstep has no deadline).
+//! Modes: [`clock::Realtime`] (absolute deadlines) and [`clock::Lockstep`]
+//! (the plant's frames drive the loop, deterministic); the loop is written
+//! once over the [`clock::Clock`] strategy, without mode branches inside
+//! the tick.
 //!
 //! Start: in lockstep the loop first latches command 0 (`STARTING`, zero
 //! output, `next_t_ns = 0`) and notifies until the plant answers with its
@@ -31,17 +24,17 @@
 //! (lockstep: an error) the loop latches a `SAFE_STOP` command (zero output)
 //! and returns its statistics.
 
+pub mod clock;
 pub mod core;
 pub mod report;
 pub mod telemetry;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
 
-use shared_msgs::ipc::{Bus, IpcError};
+use shared_msgs::ipc::IpcError;
 use shared_msgs::plant::PlantDescription;
-use shared_msgs::{ActuatorCommand, Domain, ServiceKind, Telemetry, command_flags, status_bits};
+use shared_msgs::{ActuatorCommand, Domain, Telemetry};
 
 use crate::alloc_count::{thread_allocated_bytes, thread_allocations};
 use crate::config::{ConfigError, ControllerConfig};
@@ -49,8 +42,8 @@ use crate::factory::{self, BuildContext};
 use crate::rt::clock::now_ns;
 use crate::rt::setup::{self, RtError, RtReport, RtRequest};
 use crate::rt::stats::LatencyHistogram;
-use crate::rt::ticker::Ticker;
 
+use self::clock::{Clock, Lockstep, Ports, Realtime, Tick};
 use self::core::{ControlCore, Counters};
 use self::telemetry::{DrainSettings, DrainSummary, TelemetryQueue};
 
@@ -161,66 +154,6 @@ pub struct LoopOutcome {
     pub parts: (&'static str, &'static str),
 }
 
-/// Largest number of frames drained per tick (bounded loop): the subscriber
-/// buffer and some.
-const MAX_DRAIN: usize = shared_msgs::ipc::ENCODER_BUFFER + 16;
-
-/// Lockstep: listener wait slice (the stop flag is checked between slices).
-const WAIT_SLICE: Duration = Duration::from_millis(10);
-
-/// Lockstep start: re-notify the plant this often until it answers.
-const KICK_INTERVAL_NS: u64 = 50_000_000;
-
-struct Ports {
-    frames: iceoryx2::port::subscriber::Subscriber<
-        shared_msgs::ipc::Ipc,
-        shared_msgs::EncoderFrame,
-        (),
-    >,
-    command: shared_msgs::ipc::CommandWriter,
-    wake: iceoryx2::port::notifier::Notifier<shared_msgs::ipc::Ipc>,
-    heartbeat: iceoryx2::port::listener::Listener<shared_msgs::ipc::Ipc>,
-    _bus: Bus,
-}
-
-impl Ports {
-    fn new(domain: &Domain) -> Result<Self, DaemonError> {
-        let bus = Bus::new(domain, "controller")?;
-        Ok(Self {
-            frames: bus.encoder_subscriber()?,
-            command: bus.command_writer()?,
-            wake: bus.notifier(ServiceKind::CommandReady)?,
-            heartbeat: bus.listener(ServiceKind::Heartbeat)?,
-            _bus: bus,
-        })
-    }
-
-    /// Take every frame that arrived into `core` (bounded).
-    #[inline]
-    fn drain(&self, core: &mut ControlCore) {
-        for _ in 0..MAX_DRAIN {
-            match self.frames.receive() {
-                Ok(Some(sample)) => {
-                    // Refusals are counted inside.
-                    let _ = core.ingest(&sample);
-                }
-                Ok(None) => break,
-                Err(_) => {
-                    core.counters.receive_errors += 1;
-                    break;
-                }
-            }
-        }
-    }
-
-    fn latch(&self, cmd: &ActuatorCommand, notify: bool, errors: &mut u64) {
-        self.command.write(cmd);
-        if notify && self.wake.notify().is_err() {
-            *errors += 1;
-        }
-    }
-}
-
 struct LoopInput<'q> {
     core: ControlCore,
     queue: heapless::spsc::Producer<'q, Telemetry>,
@@ -294,241 +227,170 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
     Ok(report::Report::new(&opts, period_ns, outcome, drained))
 }
 
-fn run_loop(mut inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, DaemonError> {
-    let lockstep = inp.mode == Mode::Lockstep;
+fn run_loop(inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, DaemonError> {
     // Real-time set-up before the ports exist: mlockall and pre-faulting
     // take tens of ms, during which the plant's frames would pile up in the
-    // subscriber and overflow it.
-    let rt = if lockstep {
-        // Lockstep has no deadlines; SCHED_FIFO would only starve the
-        // telemetry thread while the loop waits for queue space.
-        None
-    } else {
-        Some(setup::apply(&inp.rt_request)?)
-    };
-    if let Some(r) = &rt {
-        eprintln!("controller: real-time set-up: {r}");
+    // subscriber and overflow it. Lockstep has no deadlines; SCHED_FIFO
+    // would only starve the telemetry thread while the loop waits for
+    // queue space.
+    match inp.mode {
+        Mode::Realtime => {
+            let rt = setup::apply(&inp.rt_request)?;
+            eprintln!("controller: real-time set-up: {rt}");
+            let ports = Ports::new(&inp.domain)?;
+            let clock = Realtime::new(
+                ports,
+                inp.period_ns,
+                inp.max_ticks,
+                inp.frame_timeout_ns,
+                inp.start_timeout_s,
+                inp.domain.clone(),
+            );
+            run_clocked(clock, inp, Some(rt), stop)
+        }
+        Mode::Lockstep => {
+            let ports = Ports::new(&inp.domain)?;
+            let clock = Lockstep::new(
+                ports,
+                inp.max_ticks,
+                inp.start_timeout_s,
+                inp.domain.clone(),
+            );
+            run_clocked(clock, inp, None, stop)
+        }
     }
-    let ports = Ports::new(&inp.domain)?;
-    let mut wake_latency = LatencyHistogram::boxed();
-    let mut compute = LatencyHistogram::boxed();
-    let mut e2e = LatencyHistogram::boxed();
+}
+
+/// Timing histograms of a run.
+struct Timing {
+    wake_latency: Box<LatencyHistogram>,
+    compute: Box<LatencyHistogram>,
+    e2e: Box<LatencyHistogram>,
+}
+
+/// The loop, once for every clock: start, then tick until stopped, then a
+/// safe-stop command.
+fn run_clocked<C: Clock>(
+    mut clock: C,
+    mut inp: LoopInput<'_>,
+    rt: Option<RtReport>,
+    stop: &AtomicBool,
+) -> Result<LoopOutcome, DaemonError> {
+    let mut timing = Timing {
+        wake_latency: LatencyHistogram::boxed(),
+        compute: LatencyHistogram::boxed(),
+        e2e: LatencyHistogram::boxed(),
+    };
     let mut cmd = ActuatorCommand::default();
     let mut tel = Telemetry::default();
-    let mut notify_errors = 0u64;
-    let start_timeout_ns = (inp.start_timeout_s * 1e9) as u64;
-
-    // Start: get the first frame (and, in lockstep, have the plant connect
-    // to our notifier) before anything is measured.
-    let t_start = now_ns();
-    let mut last_kick = 0u64;
-    if lockstep {
-        cmd = inp.core.starting_command();
+    if !clock.start(&mut inp.core, stop)? {
+        return Ok(outcome(
+            &inp,
+            &clock,
+            timing,
+            rt,
+            0,
+            (0, 0),
+            0,
+            "stopped before the plant answered",
+        ));
     }
-    while !inp.core.have_frame() {
-        if stop.load(Ordering::Relaxed) {
-            return Ok(empty_outcome(
-                &inp,
-                "stopped before the plant answered",
-                wake_latency,
-                compute,
-                e2e,
-            ));
-        }
-        let now = now_ns();
-        if now - t_start > start_timeout_ns {
-            return Err(DaemonError::NoPlant {
-                domain: inp.domain.to_string(),
-                mode: inp.mode.as_str(),
-                seconds: inp.start_timeout_s,
-            });
-        }
-        if lockstep && now - last_kick > KICK_INTERVAL_NS {
-            ports.latch(&cmd, true, &mut notify_errors);
-            last_kick = now;
-        }
-        let _ = ports.heartbeat.timed_wait(|_| {}, WAIT_SLICE);
-        ports.drain(&mut inp.core);
-    }
-    // Warm-up of the hot-path calls.
-    let _ = ports.wake.notify();
-    let _ = ports.heartbeat.try_wait(|_| {});
-    let first_frame_t = inp.core.frame_t_ns();
-
     let allocs0 = thread_allocations();
     let bytes0 = thread_allocated_bytes();
     let mut ticks = 0u64;
     let mut telemetry_dropped = 0u64;
     let mut exit = "tick limit reached";
-    let mut ticker = Ticker::new(
-        inp.period_ns,
-        (now_ns() / inp.period_ns + 2) * inp.period_ns,
-    );
-    let mut tick = 0u64;
-    let mut t_tick = first_frame_t;
-    let mut last_frame_seen_ns = now_ns();
+    let mut last = Tick {
+        t_ns: inp.core.frame_t_ns(),
+        ..Tick::default()
+    };
     loop {
         if stop.load(Ordering::Relaxed) {
             exit = "stopped by signal";
             break;
         }
-        if tick >= inp.max_ticks {
+        let Some(t) = clock.wait(&mut inp.core) else {
             break;
-        }
-        let (woke, latency) = if lockstep {
-            (now_ns(), 0)
-        } else {
-            let w = ticker.wait();
-            tick = w.tick;
-            t_tick = w.deadline_ns;
-            if tick >= inp.max_ticks {
-                break;
-            }
-            wake_latency.record(w.latency_ns);
-            ports.drain(&mut inp.core);
-            (w.woke_ns, w.latency_ns)
         };
-        if inp.core.fresh_frames() > 0 {
-            last_frame_seen_ns = woke;
+        if let Some(l) = t.latency_ns {
+            timing.wake_latency.record(l);
         }
-        let stale = !lockstep && woke - last_frame_seen_ns > inp.frame_timeout_ns;
-        if stale {
-            inp.core.restart();
-            inp.core.idle(
-                tick,
-                t_tick,
-                command_flags::SAFE_STOP,
-                status_bits::NO_FRAMES,
-                &mut cmd,
-                &mut tel,
-            );
-        } else if !inp.core.have_frame() {
-            inp.core.idle(
-                tick,
-                t_tick,
-                command_flags::STARTING,
-                status_bits::NO_FRAMES,
-                &mut cmd,
-                &mut tel,
-            );
-        } else {
-            if lockstep {
-                t_tick = inp.core.frame_t_ns();
-            }
-            // Real time: estimate at the wake-up (every edge so far is older);
-            // lockstep: at the simulated frame time, never the wall clock.
-            let t_est = if lockstep { t_tick } else { woke.max(t_tick) };
-            inp.core.compute(tick, t_tick, t_est, &mut cmd, &mut tel);
-        }
-        ports.latch(&cmd, lockstep, &mut notify_errors);
+        inp.core
+            .step(t.tick, t.t_ns, t.t_est_ns, t.stale, &mut cmd, &mut tel);
+        clock.latch(&cmd);
         let published = now_ns();
         let newest = inp.core.newest_input_ns();
-        inp.core
-            .after_publish(if lockstep { t_tick } else { published });
-        let c = published - woke;
-        compute.record(c);
-        // End-to-end latency needs the plant's stamps on our clock: real time only.
-        let e = if lockstep || newest == 0 {
-            0
-        } else {
+        inp.core.after_publish(clock.input_time(&t, published));
+        let c = published - t.woke_ns;
+        timing.compute.record(c);
+        let e = if clock.measures_e2e() && newest != 0 {
             let e = published.saturating_sub(newest);
-            e2e.record(e);
+            timing.e2e.record(e);
             e
+        } else {
+            0
         };
-        tel.wake_latency_ns = latency as i64;
+        let counters = clock.counters();
+        tel.wake_latency_ns = t.latency_ns.unwrap_or(0) as i64;
         tel.compute_ns = c;
         tel.e2e_latency_ns = e;
-        tel.overruns = ticker.overruns;
-        tel.missed_ticks = ticker.missed_ticks;
+        tel.overruns = counters.overruns;
+        tel.missed_ticks = counters.missed_ticks;
         tel.loop_allocations = thread_allocations() - allocs0;
-        if inp.queue.enqueue(tel).is_err() {
-            if lockstep {
-                // No deadline in lockstep: wait for the telemetry thread
-                // (bounded) rather than lose a sample.
-                let mut sent = false;
-                for _ in 0..20_000 {
-                    std::thread::sleep(Duration::from_micros(50));
-                    if inp.queue.enqueue(tel).is_ok() {
-                        sent = true;
-                        break;
-                    }
-                }
-                if !sent {
-                    telemetry_dropped += 1;
-                }
-            } else {
-                telemetry_dropped += 1;
-            }
+        if !clock.enqueue(&mut inp.queue, tel) {
+            telemetry_dropped += 1;
         }
         ticks += 1;
-        tick += 1;
-        if lockstep {
-            // Wait for the frame that ends this period (also after the last
-            // tick, so the last command is applied before the safe stop).
-            let sent_at = now_ns();
-            loop {
-                ports.drain(&mut inp.core);
-                if inp.core.fresh_frames() > 0 || stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                if now_ns() - sent_at > start_timeout_ns {
-                    let c = inp.core.counters;
-                    return Err(DaemonError::PlantStopped {
-                        seq: cmd.header.seq,
-                        seconds: inp.start_timeout_s,
-                        received: c.frames_received,
-                        invalid: c.frames_invalid,
-                    });
-                }
-                let _ = ports.heartbeat.timed_wait(|_| {}, WAIT_SLICE);
-            }
-        }
+        last = t;
+        clock.end_tick(&mut inp.core, stop, &cmd)?;
     }
-    let loop_allocations = thread_allocations() - allocs0;
-    let loop_allocated_bytes = thread_allocated_bytes() - bytes0;
+    let allocations = (
+        thread_allocations() - allocs0,
+        thread_allocated_bytes() - bytes0,
+    );
     // Stamped at the end of the last period (lockstep: where the plant is).
-    let stop_cmd = inp.core.safe_stop_command(tick, cmd.next_t_ns.max(t_tick));
-    ports.latch(&stop_cmd, lockstep, &mut notify_errors);
-    Ok(LoopOutcome {
+    let next = if ticks == 0 { 0 } else { last.tick + 1 };
+    let stop_cmd = inp
+        .core
+        .safe_stop_command(next, cmd.next_t_ns.max(last.t_ns));
+    clock.latch(&stop_cmd);
+    Ok(outcome(
+        &inp,
+        &clock,
+        timing,
+        rt,
         ticks,
-        overruns: ticker.overruns,
-        missed_ticks: ticker.missed_ticks,
-        wake_latency,
-        compute,
-        e2e,
+        allocations,
+        telemetry_dropped,
+        exit,
+    ))
+}
+
+fn outcome<C: Clock>(
+    inp: &LoopInput<'_>,
+    clock: &C,
+    timing: Timing,
+    rt: Option<RtReport>,
+    ticks: u64,
+    (loop_allocations, loop_allocated_bytes): (u64, u64),
+    telemetry_dropped: u64,
+    exit: &'static str,
+) -> LoopOutcome {
+    let c = clock.counters();
+    LoopOutcome {
+        ticks,
+        overruns: c.overruns,
+        missed_ticks: c.missed_ticks,
+        wake_latency: timing.wake_latency,
+        compute: timing.compute,
+        e2e: timing.e2e,
         loop_allocations,
         loop_allocated_bytes,
         counters: inp.core.counters,
         telemetry_dropped,
         rt,
-        notify_errors,
-        sleep_errors: ticker.sleep_errors,
-        exit,
-        parts: inp.core.part_names(),
-    })
-}
-
-fn empty_outcome(
-    inp: &LoopInput<'_>,
-    exit: &'static str,
-    wake_latency: Box<LatencyHistogram>,
-    compute: Box<LatencyHistogram>,
-    e2e: Box<LatencyHistogram>,
-) -> LoopOutcome {
-    LoopOutcome {
-        ticks: 0,
-        overruns: 0,
-        missed_ticks: 0,
-        wake_latency,
-        compute,
-        e2e,
-        loop_allocations: 0,
-        loop_allocated_bytes: 0,
-        counters: inp.core.counters,
-        telemetry_dropped: 0,
-        rt: None,
-        notify_errors: 0,
-        sleep_errors: 0,
+        notify_errors: c.notify_errors,
+        sleep_errors: c.sleep_errors,
         exit,
         parts: inp.core.part_names(),
     }

@@ -55,9 +55,10 @@
 use nalgebra::{SMatrix, SVector};
 use shared_msgs::plant::PlantDescription;
 
-use super::event_based::{CoarseGain, coarse_observe, coarse_project, coarse_truncate};
+use super::coarse::{CoarseGain, coarse_observe, coarse_project, coarse_truncate};
 use super::model::{FilterState, MAX_TAYLOR_ORDER, Model, edge_position, for_each_edge};
 use super::{EdgeBatch, Estimate, Estimator, EstimatorError, status};
+use crate::validate::Invalid;
 
 /// Largest number of triggers `r` in one correction (eq. 2.6).
 pub const MAX_TRIGGERS: usize = 4;
@@ -183,6 +184,19 @@ impl ContinuitySettings {
         max_step_s: 1e-3,
     };
 
+    /// `event_based` (sections 2.2-2.3): the position equality of eq. 2.4 at
+    /// each edge with the least-covariance gain (eq. 2.7 with `A_e = C`, no
+    /// continuity rows) and the coarse observer ([`super::coarse`]). The
+    /// dissertation notes that its order-1 continuity estimator
+    /// (`continuity_pos`) belongs to this family; `event_based` is its plain
+    /// member, so the comparison shows what the continuity rows add.
+    pub const fn event_based() -> Self {
+        Self {
+            order: 0,
+            ..Self::BASE
+        }
+    }
+
     /// `continuity_pos`: order 1, one trigger.
     pub const fn pos() -> Self {
         Self {
@@ -225,11 +239,7 @@ impl ContinuitySettings {
     /// Check every field; errors name the field and the allowed range.
     pub fn validate(&self) -> Result<(), EstimatorError> {
         let bad = |key: &'static str, value: String, allowed: &'static str| {
-            Err(EstimatorError::Setting {
-                key,
-                value,
-                allowed,
-            })
+            Err(EstimatorError::Setting(Invalid::new(key, value, allowed)))
         };
         if self.order > MAX_ORDER {
             return bad("order", self.order.to_string(), "0, 1, 2 or 3");

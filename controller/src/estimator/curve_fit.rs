@@ -16,6 +16,7 @@ use shared_msgs::MAX_AXES;
 
 use super::model::{band, band_centre, edge_position};
 use super::{EdgeBatch, Estimate, Estimator, EstimatorError};
+use crate::validate::Invalid;
 
 /// Most past triggers a fit may use.
 pub const MAX_FIT_TRIGGERS: usize = 7;
@@ -47,25 +48,25 @@ impl CurveFit {
         resolution: &[f64],
     ) -> Result<Self, EstimatorError> {
         if !(1..=MAX_FIT_TRIGGERS).contains(&r) {
-            return Err(EstimatorError::Setting {
-                key: "triggers",
-                value: r.to_string(),
-                allowed: "1 to 7 past triggers",
-            });
+            return Err(EstimatorError::Setting(Invalid::new(
+                "triggers",
+                r.to_string(),
+                "1 to 7 past triggers",
+            )));
         }
         if !(1..=MAX_DEGREE).contains(&degree) || degree > r {
-            return Err(EstimatorError::Setting {
-                key: "degree",
-                value: degree.to_string(),
-                allowed: "1 or 2, and at most the number of past triggers",
-            });
+            return Err(EstimatorError::Setting(Invalid::new(
+                "degree",
+                degree.to_string(),
+                "1 or 2, and at most the number of past triggers",
+            )));
         }
         if resolution.is_empty() || resolution.len() > MAX_AXES {
-            return Err(EstimatorError::Setting {
-                key: "output",
-                value: resolution.len().to_string(),
-                allowed: "1 to 4 encoders",
-            });
+            return Err(EstimatorError::Setting(Invalid::new(
+                "output",
+                resolution.len().to_string(),
+                "1 to 4 encoders",
+            )));
         }
         let mut res = [1.0; MAX_AXES];
         res[..resolution.len()].copy_from_slice(resolution);

@@ -13,6 +13,7 @@ use shared_msgs::plant::PlantDescription;
 
 use super::model::{FilterState, Model, band_centre};
 use super::{EdgeBatch, Estimate, Estimator, EstimatorError, status};
+use crate::validate::Invalid;
 
 /// Settings of the fixed-rate Kalman filter.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -55,19 +56,19 @@ impl KalmanSettings {
             ("gain-uncertainty", self.gain_uncertainty),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(EstimatorError::Setting {
+                return Err(EstimatorError::Setting(Invalid::new(
                     key,
-                    value: v.to_string(),
-                    allowed: "a finite number >= 0",
-                });
+                    v.to_string(),
+                    "a finite number >= 0",
+                )));
             }
         }
         if !(self.measurement_sigma.is_finite() && self.measurement_sigma > 0.0) {
-            return Err(EstimatorError::Setting {
-                key: "measurement-sigma",
-                value: self.measurement_sigma.to_string(),
-                allowed: "a finite number > 0 (counts)",
-            });
+            return Err(EstimatorError::Setting(Invalid::new(
+                "measurement-sigma",
+                self.measurement_sigma.to_string(),
+                "a finite number > 0 (counts)",
+            )));
         }
         Ok(())
     }
@@ -94,11 +95,11 @@ impl<const N: usize, const M: usize, const P: usize> Kalman<N, M, P> {
     ) -> Result<Self, EstimatorError> {
         settings.validate()?;
         if !(1..=2).contains(&settings.disturbance_order) {
-            return Err(EstimatorError::Setting {
-                key: "disturbance-order",
-                value: settings.disturbance_order.to_string(),
-                allowed: "1 or 2 disturbance states per input",
-            });
+            return Err(EstimatorError::Setting(Invalid::new(
+                "disturbance-order",
+                settings.disturbance_order.to_string(),
+                "1 or 2 disturbance states per input",
+            )));
         }
         let order = if disturbance {
             settings.disturbance_order

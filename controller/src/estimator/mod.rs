@@ -13,25 +13,26 @@
 //! | `quantized` | [`Quantized`] | the raw encoder |
 //! | `kalman` | [`kalman`] | eq. 2.3, fixed rate on the quantized count |
 //! | `curve_fit_r1`, `curve_fit_r3` | [`curve_fit`] | figure 2.7 |
-//! | `event_based` | [`event_based`] | sections 2.2-2.3 (eq. 2.4 + coarse observer) |
+//! | `event_based` | [`continuity`] (order 0, [`ContinuitySettings::event_based`]) | sections 2.2-2.3 (eq. 2.4 + the coarse observer, [`coarse`]) |
 //! | `continuity_pos`, `continuity_pos_vel`, `continuity_pos_vel_r3`, `continuity_pos_vel_acc` | [`continuity`] | sections 2.4-2.5, eqs. 2.5-2.8 |
 //!
-//! [`factory::build`] picks one by name for a plant description; the shared
+//! [`select::build`] picks one by kind for a plant description; the shared
 //! model, propagation and quantization convention are in [`model`].
 
 use shared_msgs::{Edge, MAX_AXES};
 
+pub mod coarse;
 pub mod continuity;
 pub mod curve_fit;
-pub mod event_based;
-pub mod factory;
 pub mod kalman;
 pub mod model;
+pub mod select;
 
+pub use coarse::CoarseGain;
 pub use continuity::{Continuity, ContinuitySettings};
 pub use curve_fit::CurveFit;
-pub use factory::{EstimatorConfig, EstimatorKind, build};
 pub use kalman::{Kalman, KalmanSettings};
+pub use select::{EstimatorConfig, EstimatorKind, SUPPORTED, build};
 
 /// Bits of [`Estimate::status`] (0 = nominal), shared by every estimator.
 pub mod status {
@@ -81,16 +82,10 @@ pub enum EstimatorError {
         /// The supported sizes.
         supported: &'static str,
     },
-    /// A setting is out of range.
-    #[error("estimator setting `{key}` = {value}: allowed {allowed}")]
-    Setting {
-        /// The config key.
-        key: &'static str,
-        /// The value given.
-        value: String,
-        /// What is allowed.
-        allowed: &'static str,
-    },
+    /// A setting is out of range (the key relative to
+    /// `[estimator.subcount]`).
+    #[error("estimator setting {0}")]
+    Setting(#[from] crate::validate::Invalid),
     /// An unknown estimator name.
     #[error(
         "unknown estimator `{0}`; one of quantized, kalman, curve_fit_r1, curve_fit_r3, event_based, continuity_pos, continuity_pos_vel, continuity_pos_vel_r3, continuity_pos_vel_acc"

@@ -35,6 +35,7 @@ use nalgebra::{DMatrix, SMatrix, SVector};
 use shared_msgs::plant::PlantDescription;
 
 use super::EstimatorError;
+use crate::validate::Invalid;
 
 /// Most disturbance states per input.
 pub const MAX_DISTURBANCE_ORDER: usize = 2;
@@ -114,11 +115,11 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
         order: usize,
     ) -> Result<Self, EstimatorError> {
         if order > MAX_DISTURBANCE_ORDER {
-            return Err(EstimatorError::Setting {
-                key: "disturbance-order",
-                value: order.to_string(),
-                allowed: "0, 1 or 2",
-            });
+            return Err(EstimatorError::Setting(Invalid::new(
+                "disturbance-order",
+                order.to_string(),
+                "0, 1 or 2",
+            )));
         }
         let (n, m, p) = desc.dims();
         let ne = n + order * m;
@@ -131,11 +132,11 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
             });
         }
         if desc.model.d.iter().any(|v| *v != 0.0) {
-            return Err(EstimatorError::Setting {
-                key: "model.d",
-                value: "non-zero".into(),
-                allowed: "zero: the encoder measures position, not input",
-            });
+            return Err(EstimatorError::Setting(Invalid::new(
+                "model.d",
+                "non-zero",
+                "zero: the encoder measures position, not input",
+            )));
         }
         let mut a = SMatrix::<f64, N, N>::zeros();
         let mut b = SMatrix::<f64, N, M>::zeros();
@@ -154,11 +155,13 @@ impl<const N: usize, const M: usize, const P: usize> Model<N, M, P> {
             }
         }
         let cct = c * c.transpose();
-        let cct_inv = cct.try_inverse().ok_or(EstimatorError::Setting {
-            key: "model.c",
-            value: "rank-deficient".into(),
-            allowed: "linearly independent rows (one encoder per independent output)",
-        })?;
+        let cct_inv = cct
+            .try_inverse()
+            .ok_or(EstimatorError::Setting(Invalid::new(
+                "model.c",
+                "rank-deficient",
+                "linearly independent rows (one encoder per independent output)",
+            )))?;
         let c_pinv = c.transpose() * cct_inv;
         let resolution =
             SVector::<f64, P>::from_iterator(desc.outputs.iter().map(|o| o.resolution));

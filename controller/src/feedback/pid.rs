@@ -37,6 +37,8 @@ use nalgebra::DMatrix;
 use serde::Deserialize;
 use shared_msgs::MAX_AXES;
 
+use crate::validate::{Checked, check, non_negative};
+
 /// How the PID's control axes map to the plant's outputs and inputs
 /// (`[feedback] decoupling`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
@@ -102,33 +104,18 @@ impl Default for PidGains {
 }
 
 impl PidGains {
-    /// The first field that is out of range: `(field, value, allowed)`.
-    pub fn invalid_field(&self) -> Option<(&'static str, f64, &'static str)> {
-        let finite_nonneg = |v: f64| v.is_finite() && v >= 0.0;
-        if !finite_nonneg(self.kp) {
-            return Some(("kp", self.kp, "a finite number >= 0"));
-        }
-        if !finite_nonneg(self.ki) {
-            return Some(("ki", self.ki, "a finite number >= 0"));
-        }
-        if !finite_nonneg(self.kd) {
-            return Some(("kd", self.kd, "a finite number >= 0"));
-        }
-        if !finite_nonneg(self.derivative_filter_s) {
-            return Some((
-                "derivative-filter-s",
-                self.derivative_filter_s,
-                "a finite number >= 0",
-            ));
-        }
-        if self.integrator_limit.is_nan() || self.integrator_limit < 0.0 {
-            return Some((
-                "integrator-limit",
-                self.integrator_limit,
-                "a number >= 0 or inf",
-            ));
-        }
-        None
+    /// Check the gains (keys relative to the `[[feedback.axis]]` table).
+    pub fn validate(&self) -> Checked {
+        non_negative("kp", self.kp)?;
+        non_negative("ki", self.ki)?;
+        non_negative("kd", self.kd)?;
+        non_negative("derivative-filter-s", self.derivative_filter_s)?;
+        check(
+            !(self.integrator_limit.is_nan() || self.integrator_limit < 0.0),
+            "integrator-limit",
+            self.integrator_limit,
+            "a number >= 0 or inf",
+        )
     }
 }
 
@@ -446,9 +433,9 @@ mod tests {
                 kp: -1.0,
                 ..Default::default()
             }
-            .invalid_field()
-            .map(|f| f.0),
-            Some("kp")
+            .validate()
+            .map_err(|e| e.key),
+            Err("kp".to_string())
         );
     }
 }

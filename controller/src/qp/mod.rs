@@ -1,5 +1,5 @@
 //! Fixed-size, warm-started primal-dual interior-point QP solver
-//! (dissertation section 4.7, with the down-sampling of section 4.6).
+//! (dissertation section 4.7).
 //!
 //! Solves
 //!
@@ -35,9 +35,7 @@
 //! * Aliases: [`DynProblem`], [`DynSolver`] (heap sizes) and
 //!   [`ConstProblem<N, M, P>`](ConstProblem), [`ConstSolver<N, M, P>`](ConstSolver)
 //!   (compile-time sizes).
-//! * [`downsample`]: the operator `S_d` of section 4.6 and the reduced-QP
-//!   mapping; [`problem_file`]: the JSON exchange format of
-//!   `shared/qp-problems`.
+//! * [`problem_file`]: the JSON exchange format of `shared/qp-problems`.
 //!
 //! # Memory
 //!
@@ -81,7 +79,6 @@
 // count as failure.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-pub mod downsample;
 mod kkt;
 mod linalg;
 mod problem;

@@ -5,6 +5,8 @@
 
 use thiserror::Error;
 
+use crate::validate::Invalid;
+
 /// How the Newton step of each interior-point iteration is solved.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum Kkt {
@@ -83,16 +85,9 @@ impl Default for Settings {
 /// Why settings (or solver dimensions) were refused.
 #[derive(Clone, Debug, PartialEq, Error)]
 pub enum SettingsError {
-    /// A numeric setting is outside its allowed range.
-    #[error("setting `{name}` = {value} is out of range: allowed {allowed}")]
-    OutOfRange {
-        /// Field name.
-        name: &'static str,
-        /// Value given.
-        value: f64,
-        /// Allowed range, in words.
-        allowed: &'static str,
-    },
+    /// A numeric setting is outside its allowed range (named by its field).
+    #[error("solver setting {0}")]
+    OutOfRange(#[from] Invalid),
     /// A setting that fixes the workspace changed after `new()`.
     #[error("setting `{name}` cannot change after the solver is built (rebuild it instead)")]
     Structural {
@@ -104,20 +99,18 @@ pub enum SettingsError {
     Dimension(#[from] super::problem::DimensionError),
 }
 
-fn check(
-    name: &'static str,
-    value: f64,
-    ok: bool,
-    allowed: &'static str,
-) -> Result<(), SettingsError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(SettingsError::OutOfRange {
-            name,
-            value,
-            allowed,
-        })
+fn check(name: &str, value: f64, ok: bool, allowed: &str) -> Result<(), SettingsError> {
+    Ok(crate::validate::check(ok, name, value, allowed)?)
+}
+
+impl SettingsError {
+    /// As a settings error of the section `section` (e.g. a governor's
+    /// `solver`), for configuration errors.
+    pub fn under(self, section: &str) -> Invalid {
+        match self {
+            SettingsError::OutOfRange(i) => i.under(section),
+            other => Invalid::new(section, "", other.to_string()),
+        }
     }
 }
 

@@ -7,7 +7,7 @@
 
 #![allow(non_snake_case)]
 
-use super::kkt::{KktSystem, Newton, Refine};
+use super::kkt::{KktSystem, Newton, Refine, Scaling, StepError};
 use super::linalg::{all_finite, amax, dot, gemv_n, gemv_t, nrm2};
 use super::problem::{dim, size};
 use super::start::WarmMemory;
@@ -348,7 +348,7 @@ where
     /// [-q; b; h]` (the step system at `s = z = 1` with `r4 = 0`), then
     /// `s = -z` and both shifted into the interior.
     #[inline(always)]
-    fn cold_start(&mut self, prob: &Problem<N, M, P>) -> Result<(), ()> {
+    fn cold_start(&mut self, prob: &Problem<N, M, P>) -> Result<(), StepError> {
         self.it.s.fill(1.0);
         self.it.z.fill(1.0);
         self.inv_s.fill(1.0);
@@ -358,20 +358,20 @@ where
         self.rhs.y.copy_from(&prob.b);
         self.rhs.z.copy_from(&prob.h);
         self.rhs.s.fill(0.0);
-        let err = self.refine.solve(
+        let w = Scaling {
+            s: &self.it.s,
+            inv_s: &self.inv_s,
+            z: &self.it.z,
+        };
+        self.refine.solve(
             &mut self.kkt,
             prob,
             &mut self.rows,
-            &self.it.s,
-            &self.inv_s,
-            &self.it.z,
+            &w,
             &self.rhs,
             &mut self.dir,
             steps,
-        );
-        if !err.is_finite() {
-            return Err(());
-        }
+        )?;
         self.it.x.copy_from(&self.dir.x);
         self.it.y.copy_from(&self.dir.y);
         // G x - z = h  =>  s = h - G x = -z.
@@ -387,13 +387,14 @@ where
     /// returns the refinement steps its solves need: refine only a
     /// dynamically regularized factorization.
     #[inline(always)]
-    fn factor(&mut self, prob: &Problem<N, M, P>) -> Result<u32, ()> {
+    fn factor(&mut self, prob: &Problem<N, M, P>) -> Result<u32, StepError> {
         let st = self.settings;
-        let (s, inv_s, z) = (&self.it.s, &self.inv_s, &self.it.z);
-        let bumped = self
-            .kkt
-            .factor(prob, &mut self.rows, s, inv_s, z, &st)
-            .map_err(|_| ())?;
+        let w = Scaling {
+            s: &self.it.s,
+            inv_s: &self.inv_s,
+            z: &self.it.z,
+        };
+        let bumped = self.kkt.factor(prob, &mut self.rows, &w, &st)?;
         Ok(if bumped > 0 { st.refine_steps } else { 0 })
     }
 
@@ -451,7 +452,7 @@ where
 
     /// One Mehrotra predictor-corrector step.
     #[inline(always)]
-    fn step(&mut self, prob: &Problem<N, M, P>, gap: f64) -> Result<(), ()> {
+    fn step(&mut self, prob: &Problem<N, M, P>, gap: f64) -> Result<(), StepError> {
         let m = self.sizes().1;
         let s = self.settings;
         for i in 0..m {
@@ -469,20 +470,20 @@ where
         for i in 0..m {
             self.rhs.s[i] = -self.it.s[i] * self.it.z[i];
         }
-        let err = self.refine.solve(
+        let w = Scaling {
+            s: &self.it.s,
+            inv_s: &self.inv_s,
+            z: &self.it.z,
+        };
+        self.refine.solve(
             &mut self.kkt,
             prob,
             &mut self.rows,
-            &self.it.s,
-            &self.inv_s,
-            &self.it.z,
+            &w,
             &self.rhs,
             &mut self.aff,
             steps,
-        );
-        if !err.is_finite() {
-            return Err(());
-        }
+        )?;
         let mu = if m > 0 { gap / m as f64 } else { 0.0 };
         let a_aff = max_step(&self.inv_s, &self.inv_z, &self.aff).min(1.0);
         // sigma = ((s + a ds)'(z + a dz) / s'z)^3
@@ -499,20 +500,20 @@ where
             self.rhs.s[i] =
                 -self.it.s[i] * self.it.z[i] + sigma * mu - self.aff.s[i] * self.aff.z[i];
         }
-        let err = self.refine.solve(
+        let w = Scaling {
+            s: &self.it.s,
+            inv_s: &self.inv_s,
+            z: &self.it.z,
+        };
+        self.refine.solve(
             &mut self.kkt,
             prob,
             &mut self.rows,
-            &self.it.s,
-            &self.inv_s,
-            &self.it.z,
+            &w,
             &self.rhs,
             &mut self.dir,
             steps,
-        );
-        if !err.is_finite() {
-            return Err(());
-        }
+        )?;
         let alpha = (s.step_fraction * max_step(&self.inv_s, &self.inv_z, &self.dir)).min(1.0);
         self.it.axpy(alpha, &self.dir);
         Ok(())
@@ -614,10 +615,8 @@ where
         info.dual_residual = amax(self.res.x.as_slice());
         info.gap = meas.gap;
         info.objective = meas.pcost;
-        let usable = matches!(
-            status,
-            Status::Solved | Status::MaxIterations | Status::Deadline
-        ) && self.it.is_finite()
+        let usable = status.is_usable()
+            && self.it.is_finite()
             && self.it.s.iter().all(|&v| v > 0.0)
             && self.it.z.iter().all(|&v| v > 0.0);
         self.warm.valid = usable;

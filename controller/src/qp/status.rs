@@ -67,6 +67,17 @@ impl Status {
     pub fn is_solved(self) -> bool {
         self == Status::Solved
     }
+
+    /// The solver returned a point worth looking at: solved, or stopped by
+    /// the iteration cap or the deadline with its best iterate (whether to
+    /// follow it is the caller's decision, from its residuals). Not for
+    /// infeasible, numerical-error or invalid-input outcomes.
+    pub fn is_usable(self) -> bool {
+        matches!(
+            self,
+            Status::Solved | Status::MaxIterations | Status::Deadline
+        )
+    }
 }
 
 /// Figures of one solve, at the returned point.

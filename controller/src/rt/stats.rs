@@ -11,7 +11,7 @@
 pub const BIN_NS: u64 = 1_000;
 
 /// Bins of the standard histogram: 0 to 20 ms in 1 us steps. Longer samples
-/// (host pre-emptions on this VM reach 10 ms) land in the overflow bin.
+/// (host pre-emptions on virtual machines reach 10 ms) land in the overflow bin.
 pub const STANDARD_BINS: usize = 20_000;
 
 /// A histogram of `BINS` 1 us bins and an overflow bin.

@@ -6,8 +6,8 @@
 //! that passed meanwhile are **skipped** (counted as missed ticks, never run
 //! late one after another to "catch up"), and the tick runs for the newest
 //! passed deadline, so the **phase** is kept. A tick that is late by less
-//! than a period is only latency. Nothing here ever fails: on this VM host
-//! pre-emptions of 1-10 ms are normal events.
+//! than a period is only latency. Nothing here ever fails: on a virtual machine
+//! host pre-emptions of 1-10 ms are normal events.
 
 use super::clock::{now_ns, sleep_until_ns};
 

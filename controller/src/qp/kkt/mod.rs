@@ -90,6 +90,37 @@ pub(crate) enum KktError {
     NotFinite,
 }
 
+/// Why a Newton step could not be computed (the solve ends in
+/// [`super::Status::NumericalError`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum StepError {
+    /// The step system could not be factored.
+    Factor(KktError),
+    /// Its solution is not finite.
+    NonFinite,
+}
+
+impl From<KktError> for StepError {
+    fn from(e: KktError) -> Self {
+        StepError::Factor(e)
+    }
+}
+
+/// The iterate's scaling `W = diag(sqrt(s ./ z))` as the step system sees
+/// it: `s`, `1 ./ s` and `z` of the current iterate.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Scaling<'a, M: Dim>
+where
+    DefaultAllocator: nalgebra::allocator::Allocator<M>,
+{
+    /// Slacks.
+    pub s: &'a OVector<f64, M>,
+    /// Their reciprocals.
+    pub inv_s: &'a OVector<f64, M>,
+    /// Multipliers.
+    pub z: &'a OVector<f64, M>,
+}
+
 /// The selected method with its workspace.
 #[derive(Debug)]
 pub(crate) enum KktSystem<N: Dim, M: Dim, P: Dim>
@@ -111,21 +142,19 @@ where
         }
     }
 
-    /// Factor the step system at `(s, z)` (`inv_s = 1 ./ s`). Returns how
-    /// many pivots needed dynamic regularization: refine only then.
+    /// Factor the step system at the scaling `w`. Returns how many pivots
+    /// needed dynamic regularization: refine only then.
     #[inline(always)]
     pub(crate) fn factor(
         &mut self,
         prob: &Problem<N, M, P>,
         rows: &mut Rows<N, M>,
-        s: &OVector<f64, M>,
-        inv_s: &OVector<f64, M>,
-        z: &OVector<f64, M>,
+        w: &Scaling<'_, M>,
         settings: &Settings,
     ) -> Result<u32, KktError> {
         match self {
-            KktSystem::Full(f) => f.factor(prob, s, z, settings),
-            KktSystem::Reduced(r) => r.factor(prob, rows, inv_s, z, settings),
+            KktSystem::Full(f) => f.factor(prob, w.s, w.z, settings),
+            KktSystem::Reduced(r) => r.factor(prob, rows, w.inv_s, w.z, settings),
         }
     }
 
@@ -134,26 +163,23 @@ where
         &mut self,
         prob: &Problem<N, M, P>,
         rows: &mut Rows<N, M>,
-        s: &OVector<f64, M>,
-        inv_s: &OVector<f64, M>,
-        z: &OVector<f64, M>,
+        w: &Scaling<'_, M>,
         rhs: &Newton<N, M, P>,
         out: &mut Newton<N, M, P>,
     ) {
         match self {
-            KktSystem::Full(f) => f.solve(s, z, rhs, out),
-            KktSystem::Reduced(r) => r.solve(prob, rows, inv_s, rhs, out),
+            KktSystem::Full(f) => f.solve(w.s, w.z, rhs, out),
+            KktSystem::Reduced(r) => r.solve(prob, rows, w.inv_s, rhs, out),
         }
     }
 }
 
-/// `res = rhs - K d` for the unregularized step system at `(s, z)`.
+/// `res = rhs - K d` for the unregularized step system at the scaling `w`.
 #[inline(always)]
 pub(crate) fn residual<N: Dim, M: Dim, P: Dim>(
     prob: &Problem<N, M, P>,
     rows: &mut Rows<N, M>,
-    s: &OVector<f64, M>,
-    z: &OVector<f64, M>,
+    w: &Scaling<'_, M>,
     rhs: &Newton<N, M, P>,
     d: &Newton<N, M, P>,
     res: &mut Newton<N, M, P>,
@@ -186,6 +212,7 @@ pub(crate) fn residual<N: Dim, M: Dim, P: Dim>(
     rows.mul(-1.0, d.x.as_slice(), 1.0, res.z.as_mut_slice());
     res.z -= &d.s;
     // r4 - z o ds - s o dz
+    let (s, z) = (w.s, w.z);
     for i in 0..res.s.len() {
         res.s[i] -= z[i] * d.s[i] + s[i] * d.z[i];
     }
@@ -214,37 +241,39 @@ where
         }
     }
 
-    /// Solve `K out = rhs` with the factored system, then refine up to
-    /// `steps` times while the residual shrinks. Returns the final
-    /// residual's largest entry (NaN when the solve broke down).
+    /// Solve `K out = rhs` with the system factored at `w`, then refine up
+    /// to `steps` times while the residual shrinks. Returns the final
+    /// residual's largest entry.
     #[inline(always)]
     pub(crate) fn solve(
         &mut self,
         kkt: &mut KktSystem<N, M, P>,
         prob: &Problem<N, M, P>,
         rows: &mut Rows<N, M>,
-        s: &OVector<f64, M>,
-        inv_s: &OVector<f64, M>,
-        z: &OVector<f64, M>,
+        w: &Scaling<'_, M>,
         rhs: &Newton<N, M, P>,
         out: &mut Newton<N, M, P>,
         steps: u32,
-    ) -> f64 {
-        kkt.solve_once(prob, rows, s, inv_s, z, rhs, out);
+    ) -> Result<f64, StepError> {
+        kkt.solve_once(prob, rows, w, rhs, out);
         if steps == 0 {
-            return if out.is_finite() { 0.0 } else { f64::NAN };
+            return if out.is_finite() {
+                Ok(0.0)
+            } else {
+                Err(StepError::NonFinite)
+            };
         }
         let scale = 1.0 + rhs.amax();
-        residual(prob, rows, s, z, rhs, out, &mut self.res);
+        residual(prob, rows, w, rhs, out, &mut self.res);
         let mut err = self.res.amax();
         for _ in 0..steps {
             if !(err > 1e-14 * scale) {
                 break;
             }
             self.keep.copy_from(out);
-            kkt.solve_once(prob, rows, s, inv_s, z, &self.res, &mut self.corr);
+            kkt.solve_once(prob, rows, w, &self.res, &mut self.corr);
             out.axpy(1.0, &self.corr);
-            residual(prob, rows, s, z, rhs, out, &mut self.res);
+            residual(prob, rows, w, rhs, out, &mut self.res);
             let e = self.res.amax();
             if !(e < err) {
                 out.copy_from(&self.keep);
@@ -252,6 +281,10 @@ where
             }
             err = e;
         }
-        err
+        if err.is_finite() {
+            Ok(err)
+        } else {
+            Err(StepError::NonFinite)
+        }
     }
 }

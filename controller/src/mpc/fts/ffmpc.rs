@@ -3,7 +3,7 @@
 //!
 //! The FF-MPC runs its own nominal copy of the closed loop (plant and
 //! feedback cascade, the "whole system" of eq. 3.2, see
-//! [`super::fts::WholeSystem`]) and, every sample, chooses the feedforward
+//! [`super::WholeSystem`]) and, every sample, chooses the feedforward
 //! signals `u3`, `u4` (`ff_s` here) of the next `n` samples:
 //!
 //! ```text
@@ -11,7 +11,7 @@
 //! s.t. -(1 + s_g) L_g <= H_g [u; xi] <= (1 + s_g) L_g,  s_g >= 0      eq. 3.4
 //! ```
 //!
-//! with the lifted prediction (eq. 3.1 via [`super::prediction::lift`]) of
+//! with the lifted prediction (eq. 3.1 via [`crate::mpc::prediction::lift`]) of
 //! the positions at `k = 1..n` and the drives at `k = 0..n-1`,
 //! `W = diag(0 (n_d times), 1, ..)` (eq. 3.7), and the rows `H_g` of eq. 3.4:
 //! acceleration `H_a` and velocity `H_v` (backward differences of the
@@ -58,9 +58,10 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::fts::{FtsConfig, Limit, Quantity, WholeSystem};
 use super::loops::Repetitive;
-use super::prediction::lift;
+use super::system::{FtsConfig, Limit, Quantity, WholeSystem};
+use crate::mpc::backend::{Horizon, QpBackend, SolveReport};
+use crate::mpc::prediction::lift;
 
 /// Errors are expressed in micrometres inside the QP.
 const ERROR_SCALE: f64 = 1e6;
@@ -90,6 +91,49 @@ pub struct QpData {
     pub G: DMatrix<f64>,
     /// Inequality bound.
     pub h: DVector<f64>,
+}
+
+impl QpData {
+    /// Write the whole problem into `backend`'s storage (after it was
+    /// built, and whenever `Q` or `G` change: never, for the FF-MPC).
+    pub fn load(&self, backend: &mut dyn QpBackend) {
+        let mut d = backend.data();
+        d.Q.copy_from(&self.Q);
+        d.G.copy_from(&self.G);
+        d.q.copy_from(&self.q);
+        d.h.copy_from(&self.h);
+    }
+
+    /// Write this sample's `q` and `h` into `backend`'s storage.
+    pub fn load_sample(&self, backend: &mut dyn QpBackend) {
+        let mut d = backend.data();
+        d.q.copy_from(&self.q);
+        d.h.copy_from(&self.h);
+    }
+
+    /// Solve this sample on `backend` (its `Q`, `G` loaded): `q` and `h`
+    /// copied in, the solution copied out to `z`.
+    pub fn solve_on(&self, backend: &mut dyn QpBackend, z: &mut DVector<f64>) -> SolveReport {
+        self.load_sample(backend);
+        let r = backend.solve();
+        z.as_mut_slice().copy_from_slice(backend.solution());
+        r
+    }
+
+    /// A backend for problems of this shape as the `solver` section says,
+    /// warm-started from the previous plan shifted along `horizon` when
+    /// given, with `Q` and `G` loaded.
+    pub fn backend<D: crate::mpc::backend::SolverDefaults>(
+        &self,
+        solver: &crate::mpc::backend::SolverConfig<D>,
+        deadlines: bool,
+        horizon: Option<Horizon>,
+    ) -> Result<Box<dyn QpBackend>, crate::qp::SettingsError> {
+        let mut b =
+            crate::mpc::backend::backend(solver, self.q.len(), self.h.len(), deadlines, horizon)?;
+        self.load(b.as_mut());
+        Ok(b)
+    }
 }
 
 /// An affine function of the decision `u` and the exogenous vector `xi`.
@@ -404,8 +448,8 @@ impl FfMpc {
     /// starts): the feedforward plan is one block of `n` per stage, the rows
     /// two blocks (upper, lower) per constraint group; the slacks and their
     /// bounds follow.
-    pub fn horizon_layout(&self) -> super::ffmpc_qp::Horizon {
-        super::ffmpc_qp::Horizon {
+    pub fn horizon_layout(&self) -> Horizon {
+        Horizon {
             n: self.n,
             plan_blocks: self.ns,
             row_blocks: 2 * self.groups.len(),

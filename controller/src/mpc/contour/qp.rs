@@ -7,7 +7,7 @@
 //! matrices of section 4.4, `y = H1 r + X1 x0`, `u = H2 r - R2`. The
 //! reference is down-sampled (section 4.6): it is the linear interpolation
 //! `r = S_d r~` of `nd` nodes `alpha` samples apart
-//! ([`crate::qp::downsample`]); `alpha = 1` is the full
+//! ([`super::downsample`]); `alpha = 1` is the full
 //! horizon.
 //!
 //! # Decision variables: `[delta_tau; r]`
@@ -76,8 +76,9 @@
 
 use nalgebra::{DMatrix, DVector, Dim, Matrix, StorageMut, U1};
 
-use super::prediction::{ClosedLoop, ClosedLoopLifted, lift};
-use crate::contour::{Linearised, Point, Spline};
+use crate::mpc::prediction::{ClosedLoop, ClosedLoopLifted, lift};
+use crate::path::{Linearised, Point, Spline};
+use crate::validate::Invalid;
 
 /// Limits of section 4.5 (table 4.2 for the MAPS preset).
 #[derive(Clone, Debug, PartialEq)]
@@ -247,33 +248,10 @@ pub struct RowLayout {
     pub total: usize,
 }
 
-/// Why a contour QP cannot be built.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ContourQpError {
-    /// A setting is out of range.
-    #[error("contour MPC `{key}` = {value}: {allowed}")]
-    Invalid {
-        /// The setting.
-        key: &'static str,
-        /// Its value.
-        value: String,
-        /// What is allowed.
-        allowed: String,
-    },
-}
-
-fn invalid(key: &'static str, value: impl ToString, allowed: impl ToString) -> ContourQpError {
-    ContourQpError::Invalid {
-        key,
-        value: value.to_string(),
-        allowed: allowed.to_string(),
-    }
-}
-
 /// `S_d (x) I_channels` (time-major), the down-sampling operator of
 /// section 4.6.
 pub(crate) fn interpolation(n: usize, alpha: usize, channels: usize) -> DMatrix<f64> {
-    crate::qp::downsample::interpolation_matrix_channels(n, alpha, channels)
+    super::downsample::interpolation_matrix_channels(n, alpha, channels)
         .expect("n >= 1 and alpha >= 1 are validated")
 }
 
@@ -292,7 +270,7 @@ impl ContourQp {
         lp: &ClosedLoop,
         feedback: (&DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>),
         spline: &Spline,
-    ) -> Result<Self, ContourQpError> {
+    ) -> Result<Self, Invalid> {
         let p = lp.c.nrows();
         let m_in = lp.cu.nrows();
         let nx = lp.n();
@@ -300,7 +278,7 @@ impl ContourQp {
         let eps = spec.limits.contour;
         let n = spec.horizon_steps + 1;
         let alpha = spec.alpha;
-        let nd = crate::qp::downsample::coarse_len(n, alpha);
+        let nd = super::downsample::coarse_len(n, alpha);
         let dense = spec.dense_samples.min(alpha - 1).min(n - 1);
         let mut points: Vec<usize> = (0..=dense).collect();
         points.extend((1..nd).map(|j| (j * alpha).min(n - 1)));
@@ -405,27 +383,31 @@ impl ContourQp {
         Ok(qp)
     }
 
-    fn validate(spec: &ContourQpSpec, p: usize, m_in: usize) -> Result<(), ContourQpError> {
+    fn validate(spec: &ContourQpSpec, p: usize, m_in: usize) -> Result<(), Invalid> {
         let eps = spec.limits.contour;
         if !(spec.dt.is_finite() && spec.dt > 0.0) {
-            return Err(invalid("dt", spec.dt, "a period > 0 s"));
+            return Err(Invalid::new("dt", spec.dt, "a period > 0 s"));
         }
         if !(1..=2000).contains(&spec.horizon_steps) {
-            return Err(invalid("horizon", spec.horizon_steps, "1 to 2000 steps"));
+            return Err(Invalid::new(
+                "horizon",
+                spec.horizon_steps,
+                "1 to 2000 steps",
+            ));
         }
         if spec.alpha == 0 || spec.alpha > spec.horizon_steps {
-            return Err(invalid(
+            return Err(Invalid::new(
                 "downsample",
                 spec.alpha,
                 format!("1 to the horizon's {} steps", spec.horizon_steps),
             ));
         }
         if !(eps.is_finite() && eps > 0.0) {
-            return Err(invalid("contour-bound", eps, "a length > 0"));
+            return Err(Invalid::new("contour-bound", eps, "a length > 0"));
         }
         let v = spec.limits.velocity;
         if !(v.is_finite() && v > 0.0) {
-            return Err(invalid("velocity-bound", v, "a velocity > 0"));
+            return Err(Invalid::new("velocity-bound", v, "a velocity > 0"));
         }
         if spec.limits.drive.len() != m_in
             || spec
@@ -434,14 +416,14 @@ impl ContourQp {
                 .iter()
                 .any(|u| !(u.is_finite() && *u > 0.0))
         {
-            return Err(invalid(
+            return Err(Invalid::new(
                 "drive-bound",
                 format!("{:?}", spec.limits.drive),
                 format!("{m_in} drive bounds > 0, one per plant input"),
             ));
         }
         if spec.axes[0] == spec.axes[1] || spec.axes.iter().any(|&a| a >= p) {
-            return Err(invalid(
+            return Err(Invalid::new(
                 "axes",
                 format!("{:?}", spec.axes),
                 format!("two different plant outputs below {p}"),
@@ -456,7 +438,7 @@ impl ContourQp {
             ("weights.slack-quadratic", w.slack_quadratic),
         ] {
             if !(val.is_finite() && val > 0.0) {
-                return Err(invalid(k, val, "a weight > 0"));
+                return Err(Invalid::new(k, val, "a weight > 0"));
             }
         }
         Ok(())
@@ -919,4 +901,5 @@ impl ContourQp {
 }
 
 #[cfg(test)]
+#[path = "qp_tests.rs"]
 pub(crate) mod tests;

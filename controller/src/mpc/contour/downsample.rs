@@ -26,7 +26,7 @@
 
 #![allow(non_snake_case)]
 
-use super::{DynProblem, Problem, QpAllocator};
+use crate::qp::{DynProblem, Problem, QpAllocator};
 use nalgebra::{DMatrix, DVector, DefaultAllocator, Dim};
 use thiserror::Error;
 

@@ -13,7 +13,7 @@ use shared_msgs::plant::PlantDescription;
 use super::continuity::{Continuity, ContinuitySettings, MAX_ORDER};
 use super::curve_fit::CurveFit;
 use super::kalman::{Kalman, KalmanSettings};
-use super::{Estimator, EstimatorError, Quantized, event_based};
+use super::{Estimator, EstimatorError, Quantized};
 
 /// The estimators, by their stable names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -79,7 +79,7 @@ impl EstimatorKind {
     /// The continuity settings of a continuity-family kind.
     pub const fn continuity_settings(self) -> Option<ContinuitySettings> {
         match self {
-            Self::EventBased => Some(event_based::settings()),
+            Self::EventBased => Some(ContinuitySettings::event_based()),
             Self::ContinuityPos => Some(ContinuitySettings::pos()),
             Self::ContinuityPosVel => Some(ContinuitySettings::pos_vel()),
             Self::ContinuityPosVelR3 => Some(ContinuitySettings::pos_vel_r3()),
@@ -118,7 +118,7 @@ pub struct EstimatorConfig {
     /// Coarse observer of section 2.3 on or off.
     pub coarse_observer: Option<bool>,
     /// Its gain: `"position"` or `"covariance"`.
-    pub coarse_gain: Option<super::event_based::CoarseGain>,
+    pub coarse_gain: Option<super::coarse::CoarseGain>,
     /// Random-walk intensity of the disturbance states.
     pub disturbance_sigma: Option<f64>,
     /// White input noise intensity.

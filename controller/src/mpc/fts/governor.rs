@@ -1,7 +1,7 @@
 //! The fast tool servo (chapter 3) as the daemon's reference governor:
 //! governor kinds `fts-feedback` (the master-slave feedback of figure 3.1)
 //! and `ffmpc` (the same loops plus the FF-MPC feedforward of figure 3.2),
-//! both configured by `[governor.fts]` (see [`super::fts`]).
+//! both configured by `[governor.fts]` (see [`super::settings`]).
 //!
 //! Every tick, with `r` the profile sample and `y_s` the estimate of stage
 //! `s`'s axis:
@@ -14,11 +14,12 @@
 //!   and they learn from the stage's error `e`;
 //! * FF-MPC (`ffmpc` only): the first element of the plan of each stage,
 //!   `u3`, `u4`, is added to the stage's drive. The QP is solved by the
-//!   on-line solver ([`super::ffmpc_qp::OnlineBackend`], warm-started by
-//!   residual regulation from the previous plan shifted one sample). A solve that does not converge applies the
-//!   solver's best iterate (the nominal model stays consistent with what
-//!   was applied) and sets `fallback`; a non-finite one applies no
-//!   feedforward.
+//!   on-line solver ([`crate::mpc::backend::Fixed`], warm-started by
+//!   residual regulation from the previous plan shifted one sample). A
+//!   solve that does not converge applies the solver's best iterate if it
+//!   is within `solver.accept-tolerance` (default: any finite point; the
+//!   nominal model stays consistent with what was applied) and sets
+//!   `fallback`; a non-finite or refused one applies no feedforward.
 //!
 //! The robust laws themselves are the daemon's PID (`[[feedback.axis]]`).
 //! Nothing here allocates after construction.
@@ -26,21 +27,21 @@
 use nalgebra::DVector;
 
 use super::ffmpc::FfMpc;
-use super::ffmpc_qp::{QpBackend, Solve, online_backend, online_settings};
-use super::fts::FtsConfig;
 use super::loops::Repetitive;
-use crate::config::{ConfigError, invalid};
+use super::system::FtsConfig;
 use crate::estimator::Estimate;
-use crate::factory::BuildContext;
 use crate::governor::{Governor, QpStats, Setpoint};
+use crate::mpc::backend::{QpBackend, SolveReport};
+use crate::validate::Invalid;
 
 /// The FF-MPC part of the governor.
 struct Feedforward {
     mpc: FfMpc,
-    solver: Box<dyn QpBackend + Send>,
+    solver: Box<dyn QpBackend>,
+    accept_tolerance: f64,
     z: DVector<f64>,
     ff: Vec<f64>,
-    last: Solve,
+    last: SolveReport,
 }
 
 /// The FTS governor (module docs).
@@ -83,7 +84,9 @@ impl FtsGovernor {
     }
 
     /// Feedback plus the FF-MPC `mpc` (built for the same active stages)
-    /// solved by `solver`.
+    /// solved by `solver` (with `Q` and `G` loaded, see
+    /// [`super::QpData::backend`]); a solution violating a normalised row by
+    /// more than `cfg.ffmpc.solver.accept-tolerance` is not applied.
     ///
     /// # Panics
     /// If `profile` is empty or `mpc` has another number of stages.
@@ -92,7 +95,7 @@ impl FtsGovernor {
         active: &[usize],
         profile: &[f64],
         mpc: FfMpc,
-        solver: Box<dyn QpBackend + Send>,
+        solver: Box<dyn QpBackend>,
     ) -> Self {
         assert_eq!(mpc.stages(), active.len(), "FF-MPC built for other stages");
         let nz = mpc.qp.q.len();
@@ -100,11 +103,30 @@ impl FtsGovernor {
         g.ff = Some(Feedforward {
             mpc,
             solver,
+            accept_tolerance: cfg.ffmpc.solver.accept_tolerance,
             z: DVector::zeros(nz),
             ff: vec![0.0; active.len()],
-            last: Solve::default(),
+            last: SolveReport::default(),
         });
         g
+    }
+
+    /// The governor of `cfg` over all its stages: `fts-feedback`, or with
+    /// `ffmpc` the FF-MPC on the on-line solver (time budgets only with
+    /// `deadlines`, i.e. in real time). Errors name the key relative to
+    /// `[governor.fts]`.
+    pub fn build(cfg: &FtsConfig, ffmpc: bool, deadlines: bool) -> Result<Self, Invalid> {
+        let profile = cfg.profile()?;
+        let active: Vec<usize> = (0..cfg.stages.len()).collect();
+        if !ffmpc {
+            return Ok(Self::feedback_only(cfg, &active, &profile));
+        }
+        let mpc = FfMpc::new(cfg, &active, cfg.ffmpc.look_ahead);
+        let solver = mpc
+            .qp
+            .backend(&cfg.ffmpc.solver, deadlines, Some(mpc.horizon_layout()))
+            .map_err(|e| e.under("ffmpc.solver"))?;
+        Ok(Self::with_ffmpc(cfg, &active, &profile, mpc, solver))
     }
 
     /// The FF-MPC inside, if any.
@@ -113,7 +135,7 @@ impl FtsGovernor {
     }
 
     /// The last solve, if the governor runs the FF-MPC.
-    pub fn last_solve(&self) -> Option<Solve> {
+    pub fn last_solve(&self) -> Option<SolveReport> {
         self.ff.as_ref().map(|f| f.last)
     }
 }
@@ -159,60 +181,21 @@ impl Governor for FtsGovernor {
         if let Some(f) = &mut self.ff {
             let end = (k + f.mpc.horizon() + 1).min(self.profile.len());
             f.mpc.prepare(&self.profile[k..end]);
-            let s = f.solver.solve(&f.mpc.qp, &mut f.z);
-            if !f.z.iter().all(|v| v.is_finite()) {
+            f.mpc.qp.load_sample(f.solver.as_mut());
+            let s = f.solver.solve();
+            f.z.as_mut_slice().copy_from_slice(f.solver.solution());
+            if !(s.violation <= f.accept_tolerance && f.z.iter().all(|v| v.is_finite())) {
                 f.z.fill(0.0);
             }
             f.mpc.advance(&f.z, &mut f.ff);
             for (s, &ax) in self.axes.iter().enumerate() {
                 out.feedforward[ax] += f.ff[s];
             }
-            out.fallback = !s.ok;
-            out.qp = QpStats {
-                status: s.status,
-                iterations: s.iterations,
-                active: s.active,
-                solve_ns: s.solve_ns,
-            };
+            out.fallback = !s.solved;
+            out.qp = QpStats::from(s);
             f.last = s;
         }
         out.path_param = k as f64 * self.dt;
         out.done = k + 1 >= self.profile.len();
     }
-}
-
-fn setup(ctx: &BuildContext<'_>) -> Result<(FtsConfig, Vec<f64>, Vec<usize>), ConfigError> {
-    let cfg = FtsConfig::new(ctx.config, ctx.plant)?;
-    let profile = cfg.profile()?;
-    let active = (0..cfg.stages.len()).collect();
-    Ok((cfg, profile, active))
-}
-
-/// Factory entry `fts-feedback`: the feedback-only baseline.
-pub fn build_feedback(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
-    let (cfg, profile, active) = setup(ctx)?;
-    Ok(Box::new(FtsGovernor::feedback_only(
-        &cfg, &active, &profile,
-    )))
-}
-
-/// Factory entry `ffmpc`: feedback plus the FF-MPC on the on-line solver.
-pub fn build_ffmpc(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, ConfigError> {
-    let (cfg, profile, active) = setup(ctx)?;
-    let mpc = FfMpc::new(&cfg, &active, cfg.ffmpc.look_ahead);
-    let solver = online_backend(
-        &mpc.qp,
-        online_settings(&cfg.ffmpc),
-        Some(mpc.horizon_layout()),
-    )
-    .map_err(|e| {
-        invalid(
-            "governor.fts.ffmpc",
-            e.to_string(),
-            "solver settings the QP solver accepts",
-        )
-    })?;
-    Ok(Box::new(FtsGovernor::with_ffmpc(
-        &cfg, &active, &profile, mpc, solver,
-    )))
 }

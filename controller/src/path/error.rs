@@ -178,7 +178,7 @@ fn refine(spline: &Spline, y: &Point, tau0: f64, h: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::contour::SplineSpec;
+    use crate::path::SplineSpec;
 
     #[test]
     fn projection_on_a_line_is_the_exact_distance() {

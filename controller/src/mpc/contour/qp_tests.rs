@@ -3,8 +3,7 @@
 //! every bound at the nodes and makes progress along the contour.
 
 use super::*;
-use crate::contour::preset;
-use clarabel::algebra::CscMatrix;
+use crate::path::preset;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 
 /// A 2-axis air-bearing-like stage (damped masses, weak x-y coupling) and a
@@ -125,35 +124,18 @@ pub(crate) fn clarabel_solve(
     G: &DMatrix<f64>,
     h: &DVector<f64>,
 ) -> (SolverStatus, DVector<f64>) {
-    let to_csc = |m: &DMatrix<f64>| {
-        let (r, c) = m.shape();
-        let (mut i, mut j, mut v) = (Vec::new(), Vec::new(), Vec::new());
-        for col in 0..c {
-            for row in 0..r {
-                let x = m[(row, col)];
-                if x != 0.0 {
-                    i.push(row);
-                    j.push(col);
-                    v.push(x);
-                }
-            }
-        }
-        CscMatrix::new_from_triplets(r, c, i, j, v)
+    let csc = |m: &DMatrix<f64>, upper| {
+        crate::reference::csc(m.nrows(), m.ncols(), |i, j| m[(i, j)], upper)
     };
-    let Qu = DMatrix::from_fn(
-        Q.nrows(),
-        Q.ncols(),
-        |i, j| if i <= j { Q[(i, j)] } else { 0.0 },
-    );
     let settings = DefaultSettings {
         verbose: false,
         ..DefaultSettings::default()
     };
     let cones = [NonnegativeConeT(G.nrows())];
     let mut solver = DefaultSolver::new(
-        &to_csc(&Qu),
+        &csc(Q, true),
         q.as_slice(),
-        &to_csc(G),
+        &csc(G, false),
         h.as_slice(),
         &cones,
         settings,

@@ -24,9 +24,9 @@
 
 use nalgebra::{DMatrix, DVector, Dim, Matrix, StorageMut, U1};
 
-use super::contour::{ContourQp, TickInput};
 use super::observer::LoopObserver;
-use crate::contour::Point;
+use super::qp::{ContourQp, TickInput};
+use crate::path::Point;
 
 /// Observer design noise levels (standard deviations).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -401,10 +401,10 @@ impl ContourPlanner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::contour::{error::nearest, preset};
     use crate::mpc::contour::ContourQpSpec;
-    use crate::mpc::contour::tests::{clarabel_solve, test_loop, test_spec};
+    use crate::mpc::contour::qp::tests::{clarabel_solve, test_loop, test_spec};
     use crate::mpc::prediction::ClosedLoop;
+    use crate::path::{error::nearest, preset};
 
     type Loop = (
         DMatrix<f64>,
@@ -420,7 +420,7 @@ mod tests {
         let desc =
             shared_msgs::plant::PlantDescription::from_file(std::path::Path::new(path)).unwrap();
         let d = desc.model.zoh(1e-3);
-        let fb = crate::mpc::contour::tests::pid_backbone(
+        let fb = crate::mpc::contour::qp::tests::pid_backbone(
             &[1.2e6, 1.2e6],
             &[2.4e7, 2.4e7],
             &[1e4, 1e4],

@@ -1,12 +1,11 @@
-//! Event-based state correction with the coarse observer (sections 2.2-2.3).
+//! The coarse observer of section 2.3: keeps a model-based estimate inside
+//! the band of positions its encoder count allows.
 //!
-//! The event-triggered method of section 2.2 corrects the propagated state
-//! only when an edge arrives, enforcing the position equality of eq. 2.4 with
-//! the least-covariance gain (eq. 2.7 with `A_e = C`, no continuity rows).
-//! Section 2.3's coarse observer keeps it bounded on an open-loop unstable
-//! plant: free propagation while the predicted output stays inside the band
-//! of the measured count, a correction `x^ = x- + L (y - y^)` as soon as it
-//! leaves it. The text leaves `L` open; [`CoarseGain`] offers three:
+//! On an open-loop unstable plant the free propagation between edges
+//! diverges; the coarse observer propagates freely while the predicted
+//! output stays inside the band of the measured count and corrects
+//! `x^ = x- + L (y - y^)` as soon as it leaves it. The text leaves `L`
+//! open; [`CoarseGain`] offers three:
 //!
 //! * `position` ([`coarse_observe`]): move the position states only;
 //! * `covariance` ([`coarse_project`]): the least-covariance move onto the
@@ -17,39 +16,18 @@
 //!   truncated to the band, moments matched. It acts before the prediction
 //!   has left the band if the prior is wide enough for the band to say
 //!   something, which is what happens between sparse edges on a disturbed
-//!   stage. On the emulated PILM stage at 0.5 um/ms it cuts the position
-//!   RMS from 0.76 (`position`) and 0.55 (`covariance`) of the count's to
-//!   0.35; on a disturbance-free signal it costs a few hundredths of a
+//!   stage; on a disturbance-free signal it costs a few hundredths of a
 //!   count where a tick lands on a boundary (its prior expects a
-//!   disturbance), which the tests bound.
+//!   disturbance), which the tests bound. (Measured effects on the PILM
+//!   stage: `docs/experiments/subcount.md`.)
 //!
-//! The dissertation notes that its order-1 continuity estimator
-//! (`continuity_pos`) belongs to this family; `event_based` is the plain
-//! member, without continuity rows, so the comparison shows what the
-//! continuity constraints add.
+//! Every continuity estimator ([`super::continuity`]) can run it
+//! (`coarse-observer`); `event_based` is the continuity estimator of order
+//! 0 with it on.
 
 use nalgebra::SVector;
-use shared_msgs::plant::PlantDescription;
 
-use super::EstimatorError;
-use super::continuity::{Continuity, ContinuitySettings};
 use super::model::{FilterState, Model, band};
-
-/// Settings of `event_based`: eq. 2.4 at each edge, coarse observer on.
-pub const fn settings() -> ContinuitySettings {
-    ContinuitySettings {
-        order: 0,
-        ..ContinuitySettings::pos()
-    }
-}
-
-/// The event-based estimator with the coarse observer.
-pub fn new<const N: usize, const M: usize, const P: usize>(
-    desc: &PlantDescription,
-    disturbance: bool,
-) -> Result<Continuity<N, M, P>, EstimatorError> {
-    Continuity::new("event_based", desc, disturbance, settings())
-}
 
 /// How the coarse observer of section 2.3 corrects an estimate that left
 /// the measured band (`coarse-gain` in the config).
@@ -281,7 +259,7 @@ pub fn coarse_observe<const N: usize, const M: usize, const P: usize>(
 mod tests {
     use super::*;
     use nalgebra::SMatrix;
-    use shared_msgs::plant::{InputSpec, OutputSpec, SimSettings, StateSpace};
+    use shared_msgs::plant::{InputSpec, OutputSpec, PlantDescription, SimSettings, StateSpace};
 
     /// Mean and variance of the standard normal on `[a, b]` by the
     /// trapezoidal rule (the reference for the closed form).

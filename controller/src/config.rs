@@ -114,20 +114,15 @@ impl LoopConfig {
 }
 
 /// Which CPU the real-time thread is pinned to (`rt.cpu`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum CpuSetting {
     /// `"last"`: the last online CPU.
+    #[default]
     Last,
     /// `"none"`: no pinning.
     None,
     /// A CPU index.
     Index(usize),
-}
-
-impl Default for CpuSetting {
-    fn default() -> Self {
-        CpuSetting::Last
-    }
 }
 
 /// Largest CPU index `rt.cpu` accepts (the kernel's `CPU_SETSIZE` is 1024).

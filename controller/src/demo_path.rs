@@ -454,8 +454,10 @@ mod tests {
     #[test]
     fn circle_passes_through_the_start_and_closes() {
         let p = plant();
-        let mut cfg = DemoPathConfig::default();
-        cfg.amplitude = vec![1e-6, 1e-6];
+        let cfg = DemoPathConfig {
+            amplitude: vec![1e-6, 1e-6],
+            ..Default::default()
+        };
         let mut g = DemoPath::new(&cfg, &p).unwrap();
         let start = Estimate {
             position: [0.1, -0.2, 0.0, 0.0],

@@ -42,7 +42,7 @@ fn check(desc: &PlantDescription, enc: &mut AnalyticEncoder) {
         let mut est = build(&cfg, desc).unwrap();
         let mut batch = EdgeBatch::default();
         let mut out = Estimate::default();
-        est.reset(0, &enc.counts().to_vec());
+        est.reset(0, enc.counts());
         let u = vec![0.01; desc.inputs.len()];
         let mut total = 0;
         let mut edges = 0;

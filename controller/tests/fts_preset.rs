@@ -84,9 +84,9 @@ fn margins(cfg: &FtsConfig, s: usize) -> (f64, f64) {
         })
     };
     let l = |f: f64| st.law.response(f, cfg.dt) * p(f);
-    let (mut lo, mut hi) = (1.0, 4000.0);
+    let (mut lo, mut hi) = (1.0_f64, 4000.0_f64);
     for _ in 0..60 {
-        let mid = (lo * hi as f64).sqrt();
+        let mid = (lo * hi).sqrt();
         if l(mid).norm() > 1.0 {
             lo = mid
         } else {

@@ -627,8 +627,10 @@ mod tests {
 
             let sub = ctrl.encoder_subscriber().unwrap();
             let publ = plant.encoder_publisher().unwrap();
-            let mut f = EncoderFrame::default();
-            f.header = Header::new(Source::SimPlant, 7, 2000);
+            let f = EncoderFrame {
+                header: Header::new(Source::SimPlant, 7, 2000),
+                ..Default::default()
+            };
             publ.send_copy(f).unwrap();
             let got = sub.receive().unwrap().expect("frame arrives");
             assert_eq!(got.header.seq, 7);

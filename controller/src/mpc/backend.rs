@@ -185,7 +185,7 @@ where
         horizon: Option<Horizon>,
     ) -> Result<Self, SettingsError> {
         let problem = Problem::<N, M, U0>::zeros(n, m, 0)?;
-        let (x, y, z) = (problem.q.clone(), problem.b.clone(), problem.h.clone());
+        let (x, y, z) = (problem.q.clone(), problem.b, problem.h.clone());
         Ok(Self {
             solver: Solver::new(n, m, 0, settings)?,
             start,
@@ -281,42 +281,46 @@ pub struct CompiledSize {
     pub preset: &'static str,
 }
 
-/// The sizes [`fixed`] runs on `Const` dimensions; every other size runs on
-/// `Dyn`.
-pub const COMPILED: &[CompiledSize] = &[
-    CompiledSize {
-        n: 13,
-        m: 78,
-        preset: "maps contour MPC: 0.05 s horizon at 1 kHz, 5 nodes, 2 dense samples",
-    },
-    CompiledSize {
-        n: 47,
-        m: 287,
-        preset: "fts FF-MPC: two stages of n = 20 inputs and 7 slacks, 7 groups of 2n rows and 7 slack bounds",
-    },
-];
+/// The compiled sizes, once: the list [`COMPILED`] and the dispatch in
+/// [`fixed`] come from the same lines.
+macro_rules! compiled_sizes {
+    ($(($N:literal, $M:literal, $what:literal)),* $(,)?) => {
+        /// The sizes [`fixed`] runs on `Const` dimensions; every other size
+        /// runs on `Dyn`.
+        pub const COMPILED: &[CompiledSize] = &[$(CompiledSize { n: $N, m: $M, preset: $what }),*];
 
-/// [`Fixed`] for an `n x m` problem, boxed: `Const` sizes when `(n, m)` is
-/// in [`COMPILED`], `Dyn` otherwise. A `Const` workspace passes through the
-/// stack once while it is boxed (up to ~0.7 MB: fine on a main or test
-/// thread; the loop thread only receives the box).
-pub fn fixed(
-    n: usize,
-    m: usize,
-    settings: Settings,
-    start: Start,
-    horizon: Option<Horizon>,
-) -> Result<Box<dyn QpBackend>, SettingsError> {
-    macro_rules! dispatch {
-        ($(($N:literal, $M:literal)),* $(,)?) => {
-            match (n, m) {
+        /// [`Fixed`] for an `n x m` problem, boxed: `Const` sizes when
+        /// `(n, m)` is in [`COMPILED`], `Dyn` otherwise. A `Const` workspace
+        /// passes through the stack once while it is boxed (up to ~0.7 MB:
+        /// fine on a main or test thread; the loop thread only receives the
+        /// box).
+        pub fn fixed(
+            n: usize,
+            m: usize,
+            settings: Settings,
+            start: Start,
+            horizon: Option<Horizon>,
+        ) -> Result<Box<dyn QpBackend>, SettingsError> {
+            Ok(match (n, m) {
                 $(($N, $M) => Box::new(Fixed::<Const<$N>, Const<$M>>::new(n, m, settings, start, horizon)?),)*
                 _ => Box::new(Fixed::<Dyn, Dyn>::new(n, m, settings, start, horizon)?),
-            }
-        };
-    }
-    Ok(dispatch!((13, 78), (47, 287)))
+            })
+        }
+    };
 }
+
+compiled_sizes!(
+    (
+        13,
+        78,
+        "maps contour MPC: 0.05 s horizon at 1 kHz, 5 nodes, 2 dense samples"
+    ),
+    (
+        47,
+        287,
+        "fts FF-MPC: two stages of n = 20 inputs and 7 slacks; 7 groups of 2n rows and 7 slack bounds"
+    ),
+);
 
 /// The defaults of a governor's `[solver]` section.
 pub trait SolverDefaults {

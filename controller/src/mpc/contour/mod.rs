@@ -4,6 +4,7 @@
 //!   the loop's own feedback, contour-error band, feed, velocity and drive
 //!   limits, inter-sample tightening of eqs. 4.12-4.14);
 //! * [`downsample`]: the down-sampling operator `S_d` of section 4.6;
+//!   [`tighten`]: the inter-sample tightening of eqs. 4.12-4.14;
 //! * [`observer`]: the loop-state observer of eq. 4.5;
 //! * [`plan`]: the tick-to-tick logic (nodal points of figure 4.3,
 //!   `tau_max`, plan and fallback);
@@ -16,8 +17,10 @@ pub mod observer;
 pub mod plan;
 pub mod qp;
 pub mod settings;
+pub mod tighten;
 
 pub use governor::{ContourMpc, build, with_fixed_qp};
 pub use plan::{ContourPlanner, ObserverNoise, PlanOutput};
-pub use qp::{ContourLimits, ContourQp, ContourQpSpec, ContourWeights, Tightening};
+pub use qp::{ContourLimits, ContourQp, ContourQpSpec, ContourWeights};
 pub use settings::{ContourMpcConfig, ContourMpcError, ContourSolver};
+pub use tighten::Tightening;

@@ -76,6 +76,7 @@
 
 use nalgebra::{DMatrix, DVector, Dim, Matrix, StorageMut, U1};
 
+use super::tighten::{self, Tightening};
 use crate::mpc::prediction::{ClosedLoop, ClosedLoopLifted, lift};
 use crate::path::{Linearised, Point, Spline};
 use crate::validate::Invalid;
@@ -145,18 +146,6 @@ pub struct ContourQpSpec {
 
 /// The three slack variables.
 pub const SLACKS: usize = 3;
-
-/// Per-family tightening factors `K_s + beta_dt / beta_DT`, between 1
-/// and alpha.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Tightening {
-    /// Contour error (position output).
-    pub contour: f64,
-    /// Axis velocity.
-    pub velocity: f64,
-    /// Drive.
-    pub drive: f64,
-}
 
 /// The data of one tick that the QP depends on.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -255,14 +244,6 @@ pub(crate) fn interpolation(n: usize, alpha: usize, channels: usize) -> DMatrix<
         .expect("n >= 1 and alpha >= 1 are validated")
 }
 
-fn no_tightening() -> Tightening {
-    Tightening {
-        contour: 1.0,
-        velocity: 1.0,
-        drive: 1.0,
-    }
-}
-
 impl ContourQp {
     /// Build the QP for `lp` (the loop) with its feedback and `spline`.
     pub fn new(
@@ -344,9 +325,9 @@ impl ContourQp {
             }
         }
         let tightening = if spec.tighten {
-            Self::tightening(lp, &spec)
+            tighten::factors(lp, &spec)
         } else {
-            no_tightening()
+            Tightening::NONE
         };
         let mut qp = Self {
             spline: spline.clone(),
@@ -442,62 +423,6 @@ impl ContourQp {
             }
         }
         Ok(())
-    }
-
-    /// Eqs. 4.12-4.14: `K_s + beta_dt / beta_DT` in `[1, alpha]`, `K_s = 1 - dt / DT`,
-    /// per family from the loop's step responses `beta(t)` (per channel,
-    /// worst channel).
-    fn tightening(lp: &ClosedLoop, spec: &ContourQpSpec) -> Tightening {
-        let alpha = spec.alpha;
-        if alpha <= 1 {
-            return no_tightening();
-        }
-        // Step responses s(k) = D + sum_{i<k} C A^i B for k = 0..=alpha+1.
-        let steps = alpha + 2;
-        let n = lp.n();
-        let mut ai_b = lp.b.clone(); // A^i B
-        let mut sum = DMatrix::<f64>::zeros(n, lp.b.ncols()); // sum_{i<k} A^i B
-        let mut sy = Vec::with_capacity(steps);
-        let mut su = Vec::with_capacity(steps);
-        for _ in 0..steps {
-            sy.push(&lp.c * &sum);
-            su.push(&lp.du + &lp.cu * &sum);
-            sum += &ai_b;
-            ai_b = &lp.a * &ai_b;
-        }
-        let ks = 1.0 - 1.0 / alpha as f64;
-        // Capped at alpha. Eq. 4.13 trades `dt / DT` for `beta_dt /
-        // beta_DT`, which is only informative while `beta_DT` is not small:
-        // the velocity step response of a position loop decays once the
-        // loop settles, and where it crosses zero (MAPS: alpha = 15, ratio
-        // 324) the factor measures the division, not the inter-sample
-        // response, and the far nodes' bound would demand a standstill.
-        // A cap of alpha lets a node stand for no less than `h / alpha`,
-        // the interval's bound spread evenly over its samples; the dense
-        // samples keep the exact bound and the plan is re-solved every
-        // tick. Uncapped factors of the preset (alpha 13): contour 1.00,
-        // velocity 13.9, drive 1.46.
-        let cap = alpha as f64;
-        let factor = |b_dt: f64, b_big: f64| {
-            if b_big.abs() > 0.0 {
-                (ks + (b_dt / b_big).abs()).clamp(1.0, cap)
-            } else if b_dt == 0.0 {
-                1.0
-            } else {
-                cap
-            }
-        };
-        let mut t = no_tightening();
-        for &ax in &spec.axes {
-            t.contour = t.contour.max(factor(sy[1][(ax, ax)], sy[alpha][(ax, ax)]));
-            let v = |k: usize| (sy[k + 1][(ax, ax)] - sy[k][(ax, ax)]) / spec.dt;
-            t.velocity = t.velocity.max(factor(v(1), v(alpha)));
-        }
-        for i in 0..lp.cu.nrows() {
-            let row = |k: usize| su[k].row(i).abs().max();
-            t.drive = t.drive.max(factor(row(1), row(alpha)));
-        }
-        t
     }
 
     /// Set the value the non-contour outputs' references hold (`held[o]`

@@ -6,14 +6,12 @@ use super::*;
 use crate::path::preset;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 
+/// A discrete state space `(A, B, C, D)`.
+pub(crate) type Abcd = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>);
+
 /// A 2-axis air-bearing-like stage (damped masses, weak x-y coupling) and a
 /// PID per axis with a filtered derivative, both discretised at 1 kHz.
-pub(crate) fn test_loop() -> (
-    DMatrix<f64>,
-    DMatrix<f64>,
-    DMatrix<f64>,
-    (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>),
-) {
+pub(crate) fn test_loop() -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Abcd) {
     let dt = 1e-3;
     // x'' = -20 x' + 2e-4 u (m, V); coupling 5 % through the velocities.
     let ac = DMatrix::from_row_slice(

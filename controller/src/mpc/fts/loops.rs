@@ -140,7 +140,8 @@ impl Repetitive {
         horizon: usize,
     ) -> Result<Self, RepetitiveError> {
         let sum: f64 = q.iter().sum();
-        if q.len() % 2 == 0 || (sum - 1.0).abs() > 1e-9 || q.iter().any(|v| !v.is_finite()) {
+        if q.len().is_multiple_of(2) || (sum - 1.0).abs() > 1e-9 || q.iter().any(|v| !v.is_finite())
+        {
             return Err(RepetitiveError::BadFilter(q.to_vec()));
         }
         if !(gain.is_finite() && gain > 0.0 && gain < 2.0) {

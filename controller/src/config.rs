@@ -366,10 +366,58 @@ pub enum ConfigFileError {
     },
 }
 
+/// The dotted key (`rt.cpu`, `feedback.axis[1].kd`) of the `key = value`
+/// line holding byte `offset` of a TOML text, from the table header above
+/// it; `None` where the offset is not on such a line.
+fn dotted_key_at(text: &str, offset: usize) -> Option<String> {
+    let offset = offset.min(text.len());
+    let start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next()?;
+    let eq = line.find('=')?;
+    if start + eq > offset {
+        return None;
+    }
+    let key = line[..eq].trim().trim_matches('"');
+    let mut table = None;
+    for l in text[..start].lines().rev() {
+        let l = l.trim();
+        if let Some(name) = l.strip_prefix("[[").and_then(|r| r.split("]]").next()) {
+            let name = name.trim();
+            let index = text[..start]
+                .lines()
+                .filter(|x| {
+                    x.trim()
+                        .strip_prefix("[[")
+                        .and_then(|r| r.split("]]").next())
+                        .map(str::trim)
+                        == Some(name)
+                })
+                .count()
+                - 1;
+            table = Some(format!("{name}[{index}]"));
+            break;
+        }
+        if let Some(name) = l.strip_prefix('[').and_then(|r| r.split(']').next()) {
+            table = Some(name.trim().to_string());
+            break;
+        }
+    }
+    Some(match table {
+        Some(t) => format!("{t}.{key}"),
+        None => key.to_string(),
+    })
+}
+
 impl ControllerConfig {
     /// Parse and validate.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let c: Self = toml::from_str(text).map_err(|e| ConfigError::Syntax(e.to_string()))?;
+        let c: Self = toml::from_str(text).map_err(|e| {
+            let key = e.span().and_then(|s| dotted_key_at(text, s.start));
+            ConfigError::Syntax(match key {
+                Some(k) => format!("`{k}`: {e}"),
+                None => e.to_string(),
+            })
+        })?;
         c.validate()?;
         Ok(c)
     }
@@ -499,7 +547,12 @@ mod tests {
             "{m}"
         );
         let m = msg("[estimator]\nkind = \"kalmann\"\n");
-        assert!(m.contains("kalmann") && m.contains("quantized"), "{m}");
+        assert!(
+            m.contains("estimator.kind") && m.contains("kalmann") && m.contains("quantized"),
+            "{m}"
+        );
+        let m = msg("[[feedback.axis]]\nkp = 1.0\n[[feedback.axis]]\nkp = \"x\"\n");
+        assert!(m.contains("`feedback.axis[1].kp`"), "{m}");
         let m = msg("[governor]\nkind = \"mpc\"\n");
         assert!(m.contains("mpc") && m.contains("contour-mpc"), "{m}");
         // Governor sections are checked at load, whichever governor runs.

@@ -51,7 +51,7 @@ enum BenchCommand {
     /// Controller-plant round trip over the loop's services.
     Ipc(tools::bench_ipc::IpcBenchArgs),
     /// Estimator per-tick compute time (chapter 2 estimators).
-    Estimator(tools::experiment::subcount::EstimatorBenchArgs),
+    Estimator(tools::bench_estimator::EstimatorBenchArgs),
 }
 
 fn main() -> ExitCode {
@@ -64,7 +64,7 @@ fn main() -> ExitCode {
         } => tools::bench_ipc::run(&a).map_err(Into::into),
         Command::Bench {
             which: BenchCommand::Estimator(a),
-        } => tools::experiment::subcount::bench(&a).map_err(Into::into),
+        } => tools::bench_estimator::run(&a).map_err(Into::into),
         Command::PlotDemo { dir } => plot_demo(&dir),
         Command::Experiment { which } => tools::experiment::run(which),
         Command::Qp { which } => tools::qp::run(which),

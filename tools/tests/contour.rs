@@ -8,6 +8,7 @@ use std::sync::OnceLock;
 use controller::alloc_count::CountingAllocator;
 use indicatif::ProgressBar;
 use shared_msgs::plant::PlantDescription;
+use tools::experiment::common::OutputArgs;
 use tools::experiment::contour::{self, Args, Setup, SolverChoice, sim};
 
 #[global_allocator]
@@ -17,12 +18,13 @@ fn setup() -> Setup {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let args = Args {
         contour: None,
-        config: root.join("config/controller-maps.toml"),
+        controller: root.join("config/controller-maps.toml"),
         plant: root.join("config/maps.toml"),
-        json: None,
-        plots: None,
+        output: OutputArgs {
+            quick: true,
+            ..Default::default()
+        },
         seed: 1,
-        quick: true,
         solver: SolverChoice::Qp,
         only: Vec::new(),
         telemetry: None,

@@ -9,8 +9,9 @@ use controller::alloc_count::{CountingAllocator, count_allocations};
 use controller::config::ControllerConfig;
 use controller::mpc::fts::{FtsConfig, Quantity};
 use shared_msgs::plant::PlantDescription;
-use tools::experiment::ffmpc::sim::{self, Lockstep, Variant, check_limits, configure};
-use tools::experiment::ffmpc::{Args, case, run};
+use tools::experiment::common::OutputArgs;
+use tools::experiment::ffmpc::sim::{self, Lockstep, Variant, configure};
+use tools::experiment::ffmpc::{Args, case, check_limits, run};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
@@ -88,11 +89,13 @@ fn short_experiment_writes_its_json_with_the_stable_keys() {
     let json = dir.join("ffmpc.json");
     let args = Args {
         profile: None,
-        config: root().join("config/controller-fts.toml"),
+        controller: root().join("config/controller-fts.toml"),
         plant: root().join("config/fts.toml"),
-        json: Some(json.clone()),
-        plots: None,
-        short: true,
+        output: OutputArgs {
+            json: Some(json.clone()),
+            plots: None,
+            quick: true,
+        },
     };
     run(&args).unwrap();
     let v: serde_json::Value =

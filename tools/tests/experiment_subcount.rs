@@ -3,6 +3,7 @@
 //! RMS at both speeds, table 2.3's order 3 is flagged diverged, and the JSON
 //! and plots are written with their stable keys.
 
+use tools::experiment::common::OutputArgs;
 use tools::experiment::subcount::{SubcountArgs, run};
 
 #[test]
@@ -11,10 +12,12 @@ fn short_subcount_experiment_meets_the_ci_checks_and_writes_its_outputs() {
     let json = dir.join("subcount.json");
     let plots = dir.join("plots");
     let args = SubcountArgs {
-        short: true,
         quiet: true,
-        json: Some(json.clone()),
-        plots: Some(plots.clone()),
+        output: OutputArgs {
+            json: Some(json.clone()),
+            plots: Some(plots.clone()),
+            quick: true,
+        },
         ..Default::default()
     };
     let rep = run(&args).unwrap();
@@ -34,7 +37,7 @@ fn short_subcount_experiment_meets_the_ci_checks_and_writes_its_outputs() {
     assert!(o3.diverged, "order 3 not flagged: {o3:?}");
     assert!(o3.pos_rms_counts.is_finite());
     // Order 1 stays bounded even with R = 0 (order 2 does not on this
-    // stage: see the experiment's module docs).
+    // stage: see docs/experiments/subcount.md).
     let o1 = &rep.continuity_order[0];
     assert!(o1.order == 1 && !o1.diverged, "{o1:?}");
     // With eq. 2.8's covariance R no order diverges.

@@ -1,8 +1,11 @@
 //! `tools experiment ...`: the studies that reproduce the dissertation's
-//! results, one module each. Each runs in lockstep with the real sim-plant
-//! code in-process, deterministic by seed, and writes a JSON summary and
-//! PNG/SVG plots.
+//! results, one folder per chapter. Each runs in lockstep with the real
+//! sim-plant code in-process, deterministic by seed, prints its tables and
+//! writes a JSON summary (`--json`) and PNG/SVG figures (`--plots`). What
+//! they found, and the command for each figure and table:
+//! `docs/experiments/`.
 
+pub mod common;
 pub mod contour;
 pub mod ffmpc;
 pub mod subcount;

@@ -131,20 +131,9 @@ pub fn run_with(
     per_tick: &mut dyn FnMut(u64),
     wrap: &mut dyn FnMut(u64, &mut dyn FnMut()),
 ) -> Trace {
-    let (_, m, p) = plant_desc.dims();
-    let n = m.min(p);
+    let (_, m, _) = plant_desc.dims();
     let mut plant = Plant::new(plant_desc).expect("validated plant description");
-    let res: Vec<f64> = plant_desc.outputs.iter().map(|o| o.resolution).collect();
-    let limit: Vec<f64> = plant_desc.inputs.iter().map(|i| i.limit).collect();
-    let mut core = ControlCore::new(
-        n,
-        period_ns,
-        &res,
-        &limit,
-        parts.estimator,
-        parts.governor,
-        parts.pid,
-    );
+    let mut core = control_core(plant_desc, parts, period_ns);
     let mut frame = EncoderFrame::default();
     let mut cmd = ActuatorCommand::default();
     let mut tel = Telemetry::default();
@@ -171,32 +160,16 @@ pub fn run_with(
         let step_ns = t0.elapsed().as_nanos() as u64;
         plant.set_input(cmd.voltage());
         core.after_publish(t_ns);
-        let pos = [truth.y[0], truth.y[1]];
-        let vel_avg = if k == 0 {
-            [0.0; 2]
-        } else {
-            [(pos[0] - prev_pos[0]) / dt, (pos[1] - prev_pos[1]) / dt]
-        };
-        prev_pos = pos;
-        let mut drive = [0.0; MAX_AXES];
-        drive[..m].copy_from_slice(&cmd.voltage()[..m]);
-        trace.ticks.push(TickRecord {
-            t: k as f64 * dt,
-            pos,
-            vel: [truth.v[0], truth.v[1]],
-            vel_avg,
-            reference: [tel.reference[0], tel.reference[1]],
-            drive,
-            saturated: tel.status & status_bits::SATURATED != 0,
-            contour_error: 0.0,
-            tau: tel.path_param,
-            governor_contour_error: tel.contour_error,
-            qp_status: tel.qp_status,
-            qp_iterations: tel.qp_iterations,
-            qp_ns: tel.qp_solve_ns,
+        let rec = record(
+            k as f64 * dt,
+            dt,
+            &truth,
+            (k > 0).then_some(prev_pos),
+            (&cmd, &tel, m),
             step_ns,
-            fallback: tel.status & status_bits::QP_FALLBACK != 0,
-        });
+        );
+        prev_pos = rec.pos;
+        trace.ticks.push(rec);
         per_tick(k);
         if trace.done_s.is_none() && tel.status & status_bits::DONE != 0 {
             trace.done_s = Some(k as f64 * dt);
@@ -207,6 +180,58 @@ pub fn run_with(
         }
     }
     trace
+}
+
+/// The daemon's tick for `plant_desc` from `parts`.
+fn control_core(plant_desc: &PlantDescription, parts: LoopParts, period_ns: u64) -> ControlCore {
+    let (_, m, p) = plant_desc.dims();
+    let res: Vec<f64> = plant_desc.outputs.iter().map(|o| o.resolution).collect();
+    let limit: Vec<f64> = plant_desc.inputs.iter().map(|i| i.limit).collect();
+    ControlCore::new(
+        m.min(p),
+        period_ns,
+        &res,
+        &limit,
+        parts.estimator,
+        parts.governor,
+        parts.pid,
+    )
+}
+
+/// The record of the tick at `t` from the plant's truth and the loop's
+/// command and telemetry (`m` inputs); `prev_pos` is the previous tick's
+/// true position (`None` on the first tick).
+fn record(
+    t: f64,
+    dt: f64,
+    truth: &PlantTruth,
+    prev_pos: Option<[f64; 2]>,
+    (cmd, tel, m): (&ActuatorCommand, &Telemetry, usize),
+    step_ns: u64,
+) -> TickRecord {
+    let pos = [truth.y[0], truth.y[1]];
+    let vel_avg = prev_pos.map_or([0.0; 2], |prev| {
+        [(pos[0] - prev[0]) / dt, (pos[1] - prev[1]) / dt]
+    });
+    let mut drive = [0.0; MAX_AXES];
+    drive[..m].copy_from_slice(&cmd.voltage()[..m]);
+    TickRecord {
+        t,
+        pos,
+        vel: [truth.v[0], truth.v[1]],
+        vel_avg,
+        reference: [tel.reference[0], tel.reference[1]],
+        drive,
+        saturated: tel.status & status_bits::SATURATED != 0,
+        contour_error: 0.0,
+        tau: tel.path_param,
+        governor_contour_error: tel.contour_error,
+        qp_status: tel.qp_status,
+        qp_iterations: tel.qp_iterations,
+        qp_ns: tel.qp_solve_ns,
+        step_ns,
+        fallback: tel.status & status_bits::QP_FALLBACK != 0,
+    }
 }
 
 /// Where a relative contour starts: the first estimate (counts times

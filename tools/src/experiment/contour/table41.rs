@@ -12,6 +12,8 @@ use controller::qp::{
 };
 use nalgebra::{DefaultAllocator, Dim, Dyn};
 
+use crate::experiment::common::quantile;
+
 /// A [`FixedQp`] that also keeps a copy of the problems of the ticks in
 /// `[from, to)` (allocates: tools only).
 #[derive(Debug)]
@@ -82,7 +84,7 @@ pub struct Timing {
     pub hz: f64,
     /// Solves per second of this thread's CPU time, `1 / median`: what the
     /// solver costs when it has a core to itself (the wall clock also
-    /// counts the time slices other processes took on this shared VM).
+    /// counts the time slices other processes took on a shared machine).
     pub hz_cpu: f64,
     /// Median CPU time per solve, ns.
     pub median_cpu_ns: f64,
@@ -104,8 +106,7 @@ pub struct Timing {
 /// solved by the fixed-size solver the daemon uses. Each problem is first
 /// copied into the one problem the solver reads, as the governor builds
 /// its QP in place every tick: the solve then finds its data in cache as in
-/// the loop, not in a recording megabytes long (reading `G` from memory
-/// was a tenth of the down-sampled solve).
+/// the loop, not in a recording megabytes long.
 pub fn time_sequence(
     problems: &[DynProblem],
     settings: Settings,
@@ -164,7 +165,7 @@ where
     }
     let med = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        quantile(v, 0.5).unwrap_or(f64::NAN)
     };
     let mean = ns.iter().sum::<f64>() / ns.len().max(1) as f64;
     let count = ns.len();

@@ -9,7 +9,8 @@ use std::path::Path;
 use serde::Serialize;
 use shared_msgs::status_bits;
 
-use super::{ExperimentError, Quantiles, input_err, quantiles};
+use super::error::{ExperimentError, input_err};
+use crate::experiment::common::{Quantiles, quantiles};
 
 /// Figures of a recorded run.
 #[derive(Clone, Debug, Serialize)]
@@ -53,26 +54,7 @@ pub fn summarise(path: &Path, period_ns: u64) -> Result<Recording, ExperimentErr
         .ok_or_else(|| input_err(path, "empty file, expected a telemetry CSV header"))?
         .split(',')
         .collect();
-    let col = |name: &str| {
-        header.iter().position(|h| *h == name).ok_or_else(|| {
-            input_err(
-                path,
-                format!("no `{name}` column: not a `tools launch --record` file"),
-            )
-        })
-    };
-    let [t_ns, status, qp_status, iters, solve, compute, ce] = [
-        "t_ns",
-        "status",
-        "qp_status",
-        "qp_iterations",
-        "qp_solve_ns",
-        "compute_ns",
-        "contour_error",
-    ]
-    .map(col);
-    let (t_ns, status, qp_status, iters, solve, compute, ce) =
-        (t_ns?, status?, qp_status?, iters?, solve?, compute?, ce?);
+    let [t_ns, status, qp_status, iters, solve, compute, ce] = columns(path, &header)?;
     let mut ticks = 0;
     let (mut t0, mut done_at) = (None, None);
     let (mut fallbacks, mut saturated, mut ce_max) = (0, 0, 0.0f64);
@@ -125,6 +107,29 @@ pub fn summarise(path: &Path, period_ns: u64) -> Result<Recording, ExperimentErr
         over_target,
         over_period,
     })
+}
+
+/// The indices of the columns [`summarise`] reads, in its order.
+fn columns(path: &Path, header: &[&str]) -> Result<[usize; 7], ExperimentError> {
+    let col = |name: &str| {
+        header.iter().position(|h| *h == name).ok_or_else(|| {
+            input_err(
+                path,
+                format!("no `{name}` column: not a `tools launch --record` file"),
+            )
+        })
+    };
+    let [t_ns, status, qp_status, iters, solve, compute, ce] = [
+        "t_ns",
+        "status",
+        "qp_status",
+        "qp_iterations",
+        "qp_solve_ns",
+        "compute_ns",
+        "contour_error",
+    ]
+    .map(col);
+    Ok([t_ns?, status?, qp_status?, iters?, solve?, compute?, ce?])
 }
 
 /// Print `r`'s headline.

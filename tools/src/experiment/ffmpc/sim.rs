@@ -4,14 +4,14 @@
 //! validation, estimator, governor, PID, clamp), one control period per
 //! tick, exactly as `tools launch --mode lockstep` runs them in two
 //! processes, minus the transport. Deterministic. Records the true
-//! positions and what the law demanded, and checks every constrained
-//! quantity against its limit (figures 3.8-3.13).
+//! positions and what the law demanded (checked against the limits in
+//! [`super::metrics`]).
 
 use controller::config::ControllerConfig;
 use controller::daemon::core::ControlCore;
 use controller::factory::{self, BuildContext};
 use controller::governor::Governor;
-use controller::mpc::fts::{FtsConfig, Quantity};
+use controller::mpc::fts::FtsConfig;
 use shared_msgs::plant::PlantDescription;
 use shared_msgs::{ActuatorCommand, EncoderFrame, Header, PlantTruth, Source, Telemetry};
 use sim_plant::Plant;
@@ -258,71 +258,4 @@ pub fn run(
             .push((tel.qp_status, tel.qp_iterations, tel.qp_solve_ns));
     }
     Ok(tr)
-}
-
-/// One constrained quantity of a run against its limit.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Check {
-    /// Stage name.
-    pub stage: String,
-    /// Quantity.
-    pub quantity: Quantity,
-    /// Limit.
-    pub limit: f64,
-    /// Samples with `|value| > limit` (drive: `>= limit`, saturated).
-    pub count: usize,
-    /// Largest `|value| - limit` (0 when never exceeded).
-    pub worst_excess: f64,
-    /// Largest `|value|`.
-    pub peak: f64,
-    /// The quantity per sample.
-    pub series: Vec<f64>,
-}
-
-/// Every limited quantity of the stages of `cfg` (stage `i` produced
-/// `tr.y[i]`), from the true positions and the demanded drives.
-pub fn check_limits(cfg: &FtsConfig, tr: &Trajectory) -> Vec<Check> {
-    let dt = cfg.dt;
-    let m = cfg.mean_window;
-    let mut out = Vec::new();
-    for (i, st) in cfg.stages.iter().enumerate() {
-        let y = &tr.y[i];
-        let u = &tr.u[i];
-        let at = |v: &Vec<f64>, k: isize| if k < 0 { 0.0 } else { v[k as usize] };
-        for limit in cfg.limits(i) {
-            let series: Vec<f64> = (0..y.len() as isize)
-                .map(|k| match limit.quantity {
-                    Quantity::Stroke => at(y, k),
-                    Quantity::Velocity => (at(y, k) - at(y, k - 1)) / dt,
-                    Quantity::Acceleration => {
-                        (at(y, k) - 2.0 * at(y, k - 1) + at(y, k - 2)) / (dt * dt)
-                    }
-                    Quantity::Mean => (0..m as isize).map(|j| at(y, k - j)).sum::<f64>() / m as f64,
-                    Quantity::Drive => at(u, k),
-                    Quantity::DriveRate => (at(u, k) - at(u, k - 1)) / dt,
-                })
-                .collect();
-            // The drive counts as violated at the saturation itself: an
-            // integral law with anti-windup demands exactly the limit while
-            // the amplifier saturates.
-            let tol = limit.value * 1e-9;
-            let bound = if limit.quantity == Quantity::Drive {
-                limit.value - tol
-            } else {
-                limit.value + tol
-            };
-            let count = series.iter().filter(|v| v.abs() >= bound).count();
-            let peak = series.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-            out.push(Check {
-                stage: st.name.clone(),
-                quantity: limit.quantity,
-                limit: limit.value,
-                count,
-                worst_excess: (peak - limit.value).max(0.0),
-                peak,
-                series,
-            });
-        }
-    }
-    out
 }

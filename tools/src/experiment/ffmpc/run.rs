@@ -1,0 +1,237 @@
+//! The studies of chapter 3, each a set of lockstep runs ([`sim`]) or QP
+//! solves: feedback only against FF-MPC on one or both stages (section
+//! 3.3), the convergence check of section 3.2, the baseline variants, and
+//! the on-line solver against Clarabel on the same QPs.
+
+use controller::config::ControllerConfig;
+use controller::mpc::ffmpc::FfMpc;
+use controller::mpc::ffmpc_qp::{
+    ClarabelBackend, QpBackend, Solve, UnconstrainedBackend, online_backend, online_settings,
+};
+use controller::mpc::fts::{FtsConfig, RepetitiveConfig};
+use controller::mpc::fts_governor::FtsGovernor;
+use controller::mpc::profile::PistonProfile;
+use shared_msgs::plant::PlantDescription;
+
+use super::metrics::{Check, check_limits, summary};
+use super::report::{BaselineVariant, CaseSummary, NdRun};
+use super::sim::{self, Trajectory, Variant, configure};
+
+/// What an experiment step can fail with.
+pub type Error = Box<dyn std::error::Error>;
+
+/// Feedback only and FF-MPC on the same stages.
+#[derive(Debug)]
+pub struct Case {
+    /// Feedback only.
+    pub fb: Trajectory,
+    /// Feedback + FF-MPC.
+    pub ff: Trajectory,
+    /// Limits of the feedback-only run.
+    pub fb_checks: Vec<Check>,
+    /// Limits of the FF-MPC run.
+    pub ff_checks: Vec<Check>,
+}
+
+impl Case {
+    /// FF-MPC error 2-norm over feedback only.
+    pub fn ratio(&self) -> f64 {
+        self.ff.error_2norm() / self.fb.error_2norm()
+    }
+
+    /// Both runs' figures.
+    pub fn summary(&self) -> CaseSummary {
+        CaseSummary {
+            feedback_only: summary(&self.fb, &self.fb_checks),
+            ffmpc: summary(&self.ff, &self.ff_checks),
+            ratio_error_2norm: self.ratio(),
+        }
+    }
+}
+
+/// Run both variants of `ctrl` on the stages `active`, `ticks` ticks.
+pub fn case(
+    ctrl: &ControllerConfig,
+    plant: &PlantDescription,
+    active: &[usize],
+    ticks: usize,
+) -> Result<Case, Error> {
+    let fb_cfg = configure(ctrl, Variant::FeedbackOnly, active);
+    let ff_cfg = configure(ctrl, Variant::Ffmpc, active);
+    let fb = sim::run(&fb_cfg, plant, ticks, None, None)?;
+    let ff = sim::run(&ff_cfg, plant, ticks, None, None)?;
+    let cfg = FtsConfig::new(&fb_cfg, plant)?;
+    Ok(Case {
+        fb_checks: check_limits(&cfg, &fb),
+        ff_checks: check_limits(&cfg, &ff),
+        fb,
+        ff,
+    })
+}
+
+/// The FF-MPC's QP sequence (the daemon's: our plan applied) solved on the
+/// same data by our solver as the daemon runs it (warm start from the
+/// shifted previous plan), by our solver warm-started from the unshifted
+/// previous solution, and by Clarabel, interleaved so that all see the same
+/// machine load. All at tolerance `governor.fts.ffmpc.tolerance`.
+#[derive(Debug)]
+pub struct SolverStudy {
+    /// Ours, shifted warm start (applied).
+    pub ours: Vec<Solve>,
+    /// Ours, unshifted warm start.
+    pub ours_unshifted: Vec<Solve>,
+    /// Clarabel.
+    pub clarabel: Vec<Solve>,
+    /// Largest `|z_ours - z_clarabel|` over the sequence.
+    pub max_disagreement: f64,
+    /// Largest difference of the applied first elements (`u3(t)`, `u4(t)`,
+    /// volts) between our solver and Clarabel: what reaches the plant.
+    pub max_disagreement_applied: f64,
+    /// QP sizes `(variables, inequalities)`.
+    pub size: (usize, usize),
+}
+
+/// Solve the dual-stage FF-MPC's QPs along `profile` with the solvers.
+pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
+    let active: Vec<usize> = (0..cfg.stages.len()).collect();
+    let mut mpc = FfMpc::new(cfg, &active, cfg.ffmpc.look_ahead);
+    let settings = online_settings(&cfg.ffmpc);
+    let mut ours = online_backend(&mpc.qp, settings, Some(mpc.horizon_layout()))
+        .expect("valid solver settings");
+    let mut plain = online_backend(&mpc.qp, settings, None).expect("valid solver settings");
+    let mut clarabel = ClarabelBackend::new(&mpc.qp, cfg.ffmpc.tolerance);
+    let (nz, m, _) = mpc.sizes();
+    let mut z = nalgebra::DVector::zeros(nz);
+    let (mut zp, mut zc) = (z.clone(), z.clone());
+    let mut ff = vec![0.0; active.len()];
+    let mut st = SolverStudy {
+        ours: Vec::with_capacity(profile.len()),
+        ours_unshifted: Vec::with_capacity(profile.len()),
+        clarabel: Vec::with_capacity(profile.len()),
+        max_disagreement: 0.0,
+        max_disagreement_applied: 0.0,
+        size: (nz, m),
+    };
+    for k in 0..profile.len() {
+        let end = (k + mpc.horizon() + 1).min(profile.len());
+        mpc.prepare(&profile[k..end]);
+        st.ours.push(ours.solve(&mpc.qp, &mut z));
+        st.ours_unshifted.push(plain.solve(&mpc.qp, &mut zp));
+        st.clarabel.push(clarabel.solve(&mpc.qp, &mut zc));
+        st.max_disagreement = st.max_disagreement.max((&z - &zc).amax());
+        let n = mpc.horizon();
+        for s in 0..active.len() {
+            st.max_disagreement_applied = st
+                .max_disagreement_applied
+                .max((z[s * n] - zc[s * n]).abs());
+        }
+        mpc.advance(&z, &mut ff);
+    }
+    st
+}
+
+/// Section 3.2: the unconstrained FF-MPC on the piezo loop alone on the
+/// plant, look-ahead 0..=4, on the profile scaled to the piezo's stroke.
+/// Whether `n_d` below the number of unstable zeros diverges depends on
+/// the horizon (see docs/experiments/ffmpc.md).
+pub fn nd_sweep(
+    ctrl: &ControllerConfig,
+    plant: &PlantDescription,
+    profile: &[f64],
+) -> Result<Vec<NdRun>, Error> {
+    let piezo = ctrl.governor.fts.stage.len() - 1;
+    let mut c = configure(ctrl, Variant::Ffmpc, &[piezo]);
+    // The pure eq. 3.6 optimum: regularised only enough to be unique.
+    c.governor.fts.ffmpc.input_weight = 1e-9;
+    let cfg = FtsConfig::new(&c, plant)?;
+    let peak = profile
+        .iter()
+        .fold(0.0_f64, |a, v| a.max(v.abs()))
+        .max(1e-12);
+    let len = profile.len().min(2000);
+    let small: Vec<f64> = profile[..len].iter().map(|v| v * 5e-6 / peak).collect();
+    let mut out = Vec::new();
+    for nd in 0..=4 {
+        let mpc = FfMpc::new(&cfg, &[0], nd);
+        let solver = UnconstrainedBackend::new(&mpc.qp, mpc.horizon());
+        let gov = FtsGovernor::with_ffmpc(&cfg, &[0], &small, mpc, Box::new(solver));
+        let tr = sim::run(&c, plant, len, Some(&small), Some(Box::new(gov)))?;
+        let tail = len * 3 / 4;
+        let peak_late = |v: &[f64]| v[tail..].iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        let ff_late = peak_late(&tr.ff[0]);
+        out.push(NdRun {
+            nd,
+            converged: ff_late.is_finite() && ff_late < 1e3,
+            ff_peak_late: ff_late,
+            error_max_late: peak_late(&tr.error),
+        });
+    }
+    Ok(out)
+}
+
+/// The feedback loops with and without the repetitive compensators and the
+/// integrators' anti-windup, each with and without the FF-MPC: is the
+/// baseline fair? "Repetitive" uses the configured compensators (or, if
+/// none is configured, one on the slowest loop, gain 0.8, lead 10).
+pub fn baseline_study(
+    ctrl: &ControllerConfig,
+    plant: &PlantDescription,
+    ticks: usize,
+) -> Result<Vec<BaselineVariant>, Error> {
+    let reps = repetitive_compensators(ctrl);
+    let mut out = Vec::new();
+    for (variant, anti_windup, repetitive) in [
+        ("no anti-windup, no repetitive", false, false),
+        ("anti-windup, no repetitive", true, false),
+        ("no anti-windup, repetitive", false, true),
+        ("anti-windup, repetitive", true, true),
+    ] {
+        let mut c = ctrl.clone();
+        for (ax, g) in c.feedback.axis.iter_mut().enumerate() {
+            g.integrator_limit = if anti_windup {
+                plant.inputs[ax].limit
+            } else {
+                f64::INFINITY
+            };
+        }
+        for (s, r) in c.governor.fts.stage.iter_mut().zip(&reps) {
+            s.repetitive = if repetitive { r.clone() } else { None };
+        }
+        let active: Vec<usize> = (0..c.governor.fts.stage.len()).collect();
+        let CaseSummary {
+            feedback_only,
+            ffmpc,
+            ratio_error_2norm,
+        } = case(&c, plant, &active, ticks)?.summary();
+        out.push(BaselineVariant {
+            variant,
+            anti_windup,
+            repetitive,
+            feedback_only,
+            ffmpc,
+            ratio_error_2norm,
+        });
+    }
+    Ok(out)
+}
+
+/// The configured repetitive compensator of each stage, or one on the
+/// slowest loop (one spindle revolution, gain 0.8, lead 10) if none is.
+fn repetitive_compensators(ctrl: &ControllerConfig) -> Vec<Option<RepetitiveConfig>> {
+    let mut reps: Vec<Option<RepetitiveConfig>> = ctrl
+        .governor
+        .fts
+        .stage
+        .iter()
+        .map(|s| s.repetitive.clone())
+        .collect();
+    if reps.iter().all(Option::is_none) {
+        reps[0] = Some(RepetitiveConfig {
+            period: (ctrl.loop_.rate_hz / PistonProfile::piston().spindle_hz).round() as usize,
+            gain: 0.8,
+            lead: 10,
+            q: vec![0.25, 0.5, 0.25],
+        });
+    }
+    reps
+}

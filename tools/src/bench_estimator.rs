@@ -7,8 +7,8 @@ use std::path::PathBuf;
 
 use controller::estimator::{EstimatorConfig, EstimatorKind};
 
-use crate::experiment::common::quantile;
-use crate::experiment::subcount::sim::{Feedback, Triangle, build_all, simulate};
+use crate::experiment::common::{ConfigArgs, quantile};
+use crate::experiment::subcount::sim::{Feedback, run_estimators};
 use crate::experiment::subcount::{RAMP_S, SubcountArgs, SubcountError, load_setup};
 
 /// Command line of `tools bench estimator`.
@@ -29,8 +29,12 @@ pub struct EstimatorBenchArgs {
 /// of every estimator kind; print median, p99 and max per kind, with the
 /// mean edges per tick.
 pub fn run(args: &EstimatorBenchArgs) -> Result<(), SubcountError> {
-    let setup = load_setup(&SubcountArgs {
+    let inputs = ConfigArgs {
         plant: args.plant.clone(),
+        controller: None,
+    };
+    let setup = load_setup(&SubcountArgs {
+        inputs,
         ..Default::default()
     })?;
     let desc = &setup.model;
@@ -38,15 +42,8 @@ pub fn run(args: &EstimatorBenchArgs) -> Result<(), SubcountError> {
         .iter()
         .map(|k| setup.estimator(*k))
         .collect();
-    let mut ests = build_all(&cfgs, desc)?;
     let ticks = args.periods.max(1) * (2.0 * RAMP_S * 1e3) as u64;
-    let tr = simulate(
-        &setup,
-        &mut ests,
-        Feedback::Fine,
-        Triangle::at_speed(args.speed),
-        ticks,
-    )?;
+    let (ests, tr) = run_estimators(&setup, &cfgs, Feedback::Fine, args.speed, ticks)?;
     let res = desc.outputs[0].resolution;
     let edges_per_tick = args.speed * 1e-3 * 1e-3 / res * desc.outputs.len() as f64;
     println!(

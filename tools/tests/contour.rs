@@ -8,7 +8,7 @@ use std::sync::OnceLock;
 use controller::alloc_count::CountingAllocator;
 use indicatif::ProgressBar;
 use shared_msgs::plant::PlantDescription;
-use tools::experiment::common::OutputArgs;
+use tools::experiment::common::{ConfigArgs, OutputArgs};
 use tools::experiment::contour::{self, Args, Setup, SolverChoice, sim};
 
 #[global_allocator]
@@ -18,8 +18,10 @@ fn setup() -> Setup {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let args = Args {
         contour: None,
-        controller: root.join("config/controller-maps.toml"),
-        plant: root.join("config/maps.toml"),
+        inputs: ConfigArgs {
+            controller: Some(root.join("config/controller-maps.toml")),
+            plant: Some(root.join("config/maps.toml")),
+        },
         output: OutputArgs {
             quick: true,
             ..Default::default()

@@ -9,7 +9,7 @@ use controller::alloc_count::{CountingAllocator, count_allocations};
 use controller::config::ControllerConfig;
 use controller::mpc::fts::{FtsConfig, Quantity};
 use shared_msgs::plant::PlantDescription;
-use tools::experiment::common::OutputArgs;
+use tools::experiment::common::{ConfigArgs, OutputArgs};
 use tools::experiment::ffmpc::sim::{self, Lockstep, Variant, configure};
 use tools::experiment::ffmpc::{Args, case, check_limits, run};
 
@@ -89,8 +89,10 @@ fn short_experiment_writes_its_json_with_the_stable_keys() {
     let json = dir.join("ffmpc.json");
     let args = Args {
         profile: None,
-        controller: root().join("config/controller-fts.toml"),
-        plant: root().join("config/fts.toml"),
+        inputs: ConfigArgs {
+            controller: Some(root().join("config/controller-fts.toml")),
+            plant: Some(root().join("config/fts.toml")),
+        },
         output: OutputArgs {
             json: Some(json.clone()),
             plots: None,

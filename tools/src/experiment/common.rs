@@ -23,6 +23,33 @@ pub struct OutputArgs {
     pub quick: bool,
 }
 
+/// The controller configuration and plant description a run reads; the
+/// same flags on every experiment (`#[command(flatten)]`). Each experiment
+/// has its own presets for what is not given (its description names them).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct ConfigArgs {
+    /// Controller configuration (TOML). Default: the experiment's preset
+    /// (see the description above). `--config` is the older spelling.
+    #[arg(long, value_name = "FILE", alias = "config")]
+    pub controller: Option<PathBuf>,
+    /// Plant description (TOML). Default: the experiment's preset (see
+    /// the description above).
+    #[arg(long, value_name = "FILE")]
+    pub plant: Option<PathBuf>,
+}
+
+impl ConfigArgs {
+    /// `--controller`, else `preset`.
+    pub fn controller_or(&self, preset: impl Into<PathBuf>) -> PathBuf {
+        self.controller.clone().unwrap_or_else(|| preset.into())
+    }
+
+    /// `--plant`, else `preset`.
+    pub fn plant_or(&self, preset: impl Into<PathBuf>) -> PathBuf {
+        self.plant.clone().unwrap_or_else(|| preset.into())
+    }
+}
+
 /// A result file could not be written.
 #[derive(Debug, thiserror::Error)]
 #[error("cannot write {path}: {reason}")]
@@ -71,6 +98,18 @@ pub struct Quantiles {
     pub p999: f64,
     /// Largest.
     pub max: f64,
+}
+
+impl Quantiles {
+    /// Every quantile times `factor` (e.g. `1e-3`: ns to us).
+    pub fn scaled(self, factor: f64) -> Self {
+        Self {
+            p50: self.p50 * factor,
+            p99: self.p99 * factor,
+            p999: self.p999 * factor,
+            max: self.max * factor,
+        }
+    }
 }
 
 /// The element of `sorted` (ascending) at the fraction `q` of its index

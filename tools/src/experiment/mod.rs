@@ -14,12 +14,24 @@ pub mod subcount;
 #[derive(clap::Subcommand, Debug)]
 pub enum ExperimentCommand {
     /// Chapter 3: FF-MPC vs feedback only on the dual-stage fast tool servo.
+    ///
+    /// Presets: config/controller-fts.toml, config/fts.toml (paths
+    /// relative to the repository root).
     Ffmpc(ffmpc::Args),
     /// Chapter 2: sub-count estimation with continuity constraints (speed
     /// sweep, continuity order, closed loop, quantization sweep).
+    ///
+    /// Presets: config/controller-pilm-subcount.toml (the table 2.2 PID
+    /// and the estimator settings), config/pilm-coarse.toml (the model the
+    /// estimators use, 5 um encoder) and config/pilm-coarse-stage.toml
+    /// (the stage the sim-plant emulates).
     Subcount(subcount::SubcountArgs),
     /// Chapter 4: time-optimal contour MPC on the MAPS preset (diamond),
     /// constant-feed baseline, sweeps and Table 4.1.
+    ///
+    /// Presets: config/controller-maps.toml (with [governor.contour-mpc]
+    /// and [[feedback.axis]]), config/maps.toml (paths relative to the
+    /// repository root).
     Contour(contour::Args),
 }
 

@@ -43,7 +43,7 @@ pub use report::{ContourReport, QpSummary, Summary, Violations};
 pub use run::{baseline, constant_feed_run, run_mpc};
 pub use setup::{Setup, mismatched, nominal_plant};
 
-use crate::experiment::common::{OutputArgs, write_json};
+use crate::experiment::common::{ConfigArgs, OutputArgs, write_json};
 
 /// Which QP solver the runs use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -67,28 +67,27 @@ pub enum Part {
     Table41,
 }
 
+/// The MAPS preset's controller configuration (relative to the
+/// repository root, where the experiments run).
+pub const CONTROLLER: &str = "config/controller-maps.toml";
+/// The MAPS preset's plant description (section 4.8).
+pub const PLANT: &str = "config/maps.toml";
+
 /// `tools experiment contour` options.
 #[derive(clap::Args, Debug, Clone)]
-#[command(mut_arg("quick", |a| a.help(
-    "Quick form (CI): two horizons, two repeats, fewer bisection steps, no mismatch break-down, shorter QP recordings"
-)))]
+#[command(
+    mut_arg("quick", |a| a.help(
+        "Quick form (CI): two horizons, two repeats, fewer bisection steps, no mismatch break-down, shorter QP recordings"
+    )),
+)]
 pub struct Args {
     /// CSV of contour knots (`x, y` per line, plant length unit; closed if
     /// the last knot repeats the first). Default: the diamond preset.
     #[arg(long, value_name = "FILE")]
     pub contour: Option<PathBuf>,
-    /// Controller configuration with `[governor.contour-mpc]` and
-    /// `[[feedback.axis]]`.
-    #[arg(
-        long,
-        value_name = "FILE",
-        alias = "config",
-        default_value = "config/controller-maps.toml"
-    )]
-    pub controller: PathBuf,
-    /// Plant description.
-    #[arg(long, value_name = "FILE", default_value = "config/maps.toml")]
-    pub plant: PathBuf,
+    /// Controller configuration and plant description.
+    #[command(flatten)]
+    pub inputs: ConfigArgs,
     /// JSON, plots, quick form.
     #[command(flatten)]
     pub output: OutputArgs,

@@ -46,6 +46,11 @@ pub fn plots(dir: &Path, setup: &Setup, traces: &Traces<'_>) -> Result<(), Exper
     Ok(())
 }
 
+/// The contour-error and axis-velocity bounds.
+fn bounds(setup: &Setup) -> (f64, f64) {
+    (setup.mpc().contour_bound, setup.mpc().velocity_bound)
+}
+
 fn series(trace: &Trace, f: impl Fn(&TickRecord) -> f64) -> (Vec<f64>, Vec<f64>) {
     (
         trace.ticks.iter().map(|r| r.t).collect(),
@@ -133,8 +138,7 @@ fn zooms(dir: &Path, setup: &Setup, mis: &Trace, shift: Point) -> Result<(), Exp
 
 /// Figure 4.9: contour error and axis velocity, nominal vs mismatch.
 fn error_velocity(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), ExperimentError> {
-    let eps = setup.mpc().contour_bound;
-    let vb = setup.mpc().velocity_bound;
+    let (eps, vb) = bounds(setup);
     let (nom, mis) = (&r.nominal, &r.mismatch);
     let (t0, e0) = series(nom, |r| r.contour_error * NM);
     let (t1, e1) = series(mis, |r| r.contour_error * NM);
@@ -169,8 +173,7 @@ fn error_velocity(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), Experi
 /// Figure 4.10: the ticks where a constraint is active (within 2 % of its
 /// bound), nominal vs mismatch.
 fn active(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), ExperimentError> {
-    let eps = setup.mpc().contour_bound;
-    let vb = setup.mpc().velocity_bound;
+    let (eps, vb) = bounds(setup);
     let flags = |t: &Trace, off: f64| {
         let (ts, c) = series(t, |r| {
             (r.contour_error.abs() > 0.98 * eps) as u8 as f64 * 3.0 + off
@@ -197,8 +200,7 @@ fn active(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), ExperimentErro
 /// and the feed of every run (with the nominal run and the baseline when
 /// the runs part ran).
 fn fmax(dir: &Path, setup: &Setup, traces: &Traces<'_>) -> Result<(), ExperimentError> {
-    let eps = setup.mpc().contour_bound;
-    let vb = setup.mpc().velocity_bound;
+    let (eps, vb) = bounds(setup);
     let mut f11 = Vec::new();
     let mut f12 = Figure::new("Fig. 4.12: feed for two f_max")
         .x_label("time [s]")

@@ -59,12 +59,10 @@ pub fn runs(r: &Runs) {
             100.0 * (1.0 - a / b)
         );
     }
+    let step_us = nom.step_ns.scaled(1e-3);
     println!(
         "governor step (build + solve) nominal: p50 {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us",
-        nom.step_ns.p50 * 1e-3,
-        nom.step_ns.p99 * 1e-3,
-        nom.step_ns.p999 * 1e-3,
-        nom.step_ns.max * 1e-3
+        step_us.p50, step_us.p99, step_us.p999, step_us.max
     );
 }
 
@@ -141,6 +139,7 @@ fn offline(r: &OfflineRow) {
 }
 
 fn online(r: &OnlineRow) {
+    let (solve_us, step_us) = (r.solve_ns.scaled(1e-3), r.step_ns.scaled(1e-3));
     println!(
         "{:52} {:>12.4} {:>12} {:>12} {:>8} {:>8} {:>10} {:>9}   (in the loop: solve p50 {:.0} us, p99.9 {:.0} us; tick compute p99.9 {:.0} us; fallbacks {}; cycle {})",
         "full 50-step horizon, ws + ai, in the 1 kHz loop",
@@ -151,9 +150,9 @@ fn online(r: &OnlineRow) {
         "-",
         r.iterations_median,
         r.ticks,
-        r.solve_ns.p50 * 1e-3,
-        r.solve_ns.p999 * 1e-3,
-        r.step_ns.p999 * 1e-3,
+        solve_us.p50,
+        solve_us.p999,
+        step_us.p999,
         r.fallbacks,
         fmt_opt(r.cycle_time_s)
     );

@@ -12,9 +12,9 @@ use controller::mpc::contour_governor::ContourMpcConfig;
 use controller::mpc::contour_plan::ContourPlanner;
 use shared_msgs::plant::PlantDescription;
 
-use super::Args;
 use super::error::{ExperimentError, input_err};
 use super::sim::LoopParts;
+use super::{Args, CONTROLLER, PLANT};
 
 /// Everything a run is built from.
 #[derive(Clone, Debug)]
@@ -34,10 +34,11 @@ pub struct Setup {
 impl Setup {
     /// Read the plant, the controller configuration and the contour.
     pub fn load(args: &Args) -> Result<Self, ExperimentError> {
-        let model =
-            PlantDescription::from_file(&args.plant).map_err(|e| input_err(&args.plant, e))?;
-        let mut config = ControllerConfig::from_file(&args.controller)
-            .map_err(|e| input_err(&args.controller, e))?;
+        let plant = args.inputs.plant_or(PLANT);
+        let model = PlantDescription::from_file(&plant).map_err(|e| input_err(&plant, e))?;
+        let config_path = args.inputs.controller_or(CONTROLLER);
+        let mut config =
+            ControllerConfig::from_file(&config_path).map_err(|e| input_err(&config_path, e))?;
         config.governor.kind = "contour-mpc".into();
         if let Some(c) = &args.contour {
             config.governor.contour_mpc.contour_file = c.clone();
@@ -47,7 +48,7 @@ impl Setup {
             period_ns: config.loop_.period_ns(),
             model,
             config,
-            config_path: args.controller.clone(),
+            config_path,
             spline,
         })
     }

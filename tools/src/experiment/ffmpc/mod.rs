@@ -30,31 +30,34 @@ pub use metrics::{Check, check_limits};
 pub use report::FfmpcReport;
 pub use run::{Case, SolverStudy, case, solver_study};
 
-use crate::experiment::common::{OutputArgs, write_json};
+use crate::experiment::common::{ConfigArgs, OutputArgs, write_json};
 use report::SolverTimes;
-use run::Error;
+
+/// What the experiment can fail with: a configuration, plant, profile or
+/// output file error, with its message.
+pub type Error = Box<dyn std::error::Error>;
+
+/// The fast tool servo preset's controller configuration (relative to the
+/// repository root, where the experiments run).
+pub const CONTROLLER: &str = "config/controller-fts.toml";
+/// The fast tool servo preset's plant description.
+pub const PLANT: &str = "config/fts.toml";
 
 /// Command-line arguments.
 #[derive(clap::Args, Debug)]
-#[command(mut_arg("quick", |a| a.help(
-    "Quick form (CI): the 40 ms test profile instead of the piston profile (`--short` is the older spelling)"
-)))]
+#[command(
+    mut_arg("quick", |a| a.help(
+        "Quick form (CI): the 40 ms test profile instead of the piston profile"
+    )),
+)]
 pub struct Args {
     /// Profile file (one value in metres per line, or `time value`), sampled
     /// at the loop period; default: the preset's (the piston profile).
     #[arg(long, value_name = "FILE")]
     pub profile: Option<PathBuf>,
-    /// Controller configuration.
-    #[arg(
-        long,
-        value_name = "FILE",
-        alias = "config",
-        default_value = "config/controller-fts.toml"
-    )]
-    pub controller: PathBuf,
-    /// Plant description.
-    #[arg(long, value_name = "FILE", default_value = "config/fts.toml")]
-    pub plant: PathBuf,
+    /// Controller configuration and plant description.
+    #[command(flatten)]
+    pub inputs: ConfigArgs,
     /// JSON, plots, quick form.
     #[command(flatten)]
     pub output: OutputArgs,
@@ -63,8 +66,8 @@ pub struct Args {
 /// Run the experiment: print every table, then write the JSON and the
 /// plots if asked.
 pub fn run(args: &Args) -> Result<(), Error> {
-    let mut ctrl = ControllerConfig::from_file(&args.controller)?;
-    let plant = PlantDescription::from_file(&args.plant)?;
+    let mut ctrl = ControllerConfig::from_file(&args.inputs.controller_or(CONTROLLER))?;
+    let plant = PlantDescription::from_file(&args.inputs.plant_or(PLANT))?;
     if let Some(p) = &args.profile {
         ctrl.governor.fts.profile = p.display().to_string();
     } else if args.output.quick {
@@ -117,8 +120,7 @@ fn solver_times(study: &SolverStudy, tolerance: f64) -> SolverTimes {
         ours_unshifted: metrics::stats(&study.ours_unshifted),
         clarabel,
         speedup_median: median(&clarabel) / median(&ours),
-        max_disagreement: study.max_disagreement,
-        max_disagreement_applied: study.max_disagreement_applied,
+        agreement: study.agreement,
         qp_size: [study.size.0, study.size.1],
         tolerance,
     }

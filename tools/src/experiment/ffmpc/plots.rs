@@ -7,8 +7,9 @@ use std::path::Path;
 
 use controller::mpc::fts::{FtsConfig, Quantity};
 
+use super::Error;
 use super::metrics::Check;
-use super::run::{Case, Error};
+use super::run::Case;
 use crate::plot::Figure;
 
 /// Write every figure into `dir`.

@@ -128,8 +128,8 @@ pub fn solvers(s: &SolverTimes) {
         "  median speed-up {:.1}x (max {:.1}x); largest |z_ours - z_clarabel| {:.2e}, of the applied u3(t), u4(t) {:.2e} V",
         s.speedup_median,
         max(&s.clarabel) / max(&s.ours),
-        s.max_disagreement,
-        s.max_disagreement_applied
+        s.agreement.max_disagreement,
+        s.agreement.max_disagreement_applied
     );
 }
 

@@ -113,6 +113,16 @@ pub struct SolveStats {
     pub iterations_max: u32,
 }
 
+/// How far Clarabel's solutions were from ours over the QP sequence.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Agreement {
+    /// Largest `|z_ours - z_clarabel|`.
+    pub max_disagreement: f64,
+    /// Largest difference of the applied first elements (`u3(t)`, `u4(t)`,
+    /// volts): what reaches the plant.
+    pub max_disagreement_applied: f64,
+}
+
 /// The solver study: the same QPs solved by each solver.
 #[derive(Clone, Debug, Serialize)]
 pub struct SolverTimes {
@@ -124,10 +134,9 @@ pub struct SolverTimes {
     pub clarabel: Option<SolveStats>,
     /// Clarabel's median over ours.
     pub speedup_median: f64,
-    /// Largest `|z_ours - z_clarabel|`.
-    pub max_disagreement: f64,
-    /// Largest difference of the applied first elements, V.
-    pub max_disagreement_applied: f64,
+    /// How far apart the solutions were.
+    #[serde(flatten)]
+    pub agreement: Agreement,
     /// `[variables, inequalities]`.
     pub qp_size: [usize; 2],
     /// The solvers' tolerance.

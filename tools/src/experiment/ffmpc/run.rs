@@ -13,12 +13,10 @@ use controller::mpc::fts_governor::FtsGovernor;
 use controller::mpc::profile::PistonProfile;
 use shared_msgs::plant::PlantDescription;
 
+use super::Error;
 use super::metrics::{Check, check_limits, summary};
-use super::report::{BaselineVariant, CaseSummary, NdRun};
+use super::report::{Agreement, BaselineVariant, CaseSummary, NdRun};
 use super::sim::{self, Trajectory, Variant, configure};
-
-/// What an experiment step can fail with.
-pub type Error = Box<dyn std::error::Error>;
 
 /// Feedback only and FF-MPC on the same stages.
 #[derive(Debug)]
@@ -82,11 +80,8 @@ pub struct SolverStudy {
     pub ours_unshifted: Vec<Solve>,
     /// Clarabel.
     pub clarabel: Vec<Solve>,
-    /// Largest `|z_ours - z_clarabel|` over the sequence.
-    pub max_disagreement: f64,
-    /// Largest difference of the applied first elements (`u3(t)`, `u4(t)`,
-    /// volts) between our solver and Clarabel: what reaches the plant.
-    pub max_disagreement_applied: f64,
+    /// How far Clarabel's solutions were from ours.
+    pub agreement: Agreement,
     /// QP sizes `(variables, inequalities)`.
     pub size: (usize, usize),
 }
@@ -108,8 +103,7 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
         ours: Vec::with_capacity(profile.len()),
         ours_unshifted: Vec::with_capacity(profile.len()),
         clarabel: Vec::with_capacity(profile.len()),
-        max_disagreement: 0.0,
-        max_disagreement_applied: 0.0,
+        agreement: Agreement::default(),
         size: (nz, m),
     };
     for k in 0..profile.len() {
@@ -118,12 +112,12 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
         st.ours.push(ours.solve(&mpc.qp, &mut z));
         st.ours_unshifted.push(plain.solve(&mpc.qp, &mut zp));
         st.clarabel.push(clarabel.solve(&mpc.qp, &mut zc));
-        st.max_disagreement = st.max_disagreement.max((&z - &zc).amax());
+        let a = &mut st.agreement;
+        a.max_disagreement = a.max_disagreement.max((&z - &zc).amax());
         let n = mpc.horizon();
         for s in 0..active.len() {
-            st.max_disagreement_applied = st
-                .max_disagreement_applied
-                .max((z[s * n] - zc[s * n]).abs());
+            a.max_disagreement_applied =
+                a.max_disagreement_applied.max((z[s * n] - zc[s * n]).abs());
         }
         mpc.advance(&z, &mut ff);
     }

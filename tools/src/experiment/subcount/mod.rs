@@ -44,7 +44,7 @@ pub use report::{
 };
 pub use setup::{Setup, load_setup};
 
-use crate::experiment::common::{OutputArgs, progress_bar, write_json};
+use crate::experiment::common::{ConfigArgs, OutputArgs, progress_bar, write_json};
 
 /// Ramp speeds of the sweep, um/ms (figure 2.10).
 pub const SPEEDS_UM_PER_MS: [f64; 8] = [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0];
@@ -98,15 +98,13 @@ pub const BASELINES: [EstimatorKind; 5] = [
 
 /// Command line of `tools experiment subcount`.
 #[derive(clap::Args, Debug, Clone, Default)]
-#[command(mut_arg("quick", |a| a.help(
-    "Quick form (CI): two speeds, one period, two resolutions (`--short` is the older spelling)"
-)))]
+#[command(
+    mut_arg("quick", |a| a.help("Quick form (CI): two speeds, one period, two resolutions")),
+)]
 pub struct SubcountArgs {
-    /// The plant model the estimators (and the controller) use (TOML, the
-    /// documented plant format). Default: the `pilm-coarse` preset (5 um
-    /// quantization).
-    #[arg(long, value_name = "FILE")]
-    pub plant: Option<PathBuf>,
+    /// Controller configuration and the plant model.
+    #[command(flatten)]
+    pub inputs: ConfigArgs,
     /// The stage the sim-plant emulates, when it differs from the model (a
     /// real stage is never its identified model). Same dimensions and
     /// encoders as `--plant`. Default: `config/pilm-coarse-stage.toml` (the
@@ -119,11 +117,6 @@ pub struct SubcountArgs {
     /// set to 0).
     #[arg(long)]
     pub ideal: bool,
-    /// Controller configuration whose `[feedback]` (the table 2.2 PID) and
-    /// `[estimator.subcount]` settings the experiment uses. Default:
-    /// `config/controller-pilm-subcount.toml`.
-    #[arg(long, value_name = "FILE", alias = "config")]
-    pub controller: Option<PathBuf>,
     /// JSON, plots, quick form.
     #[command(flatten)]
     pub output: OutputArgs,

@@ -19,20 +19,20 @@ pub fn print_summary(rep: &SubcountReport) {
 
 fn header(rep: &SubcountReport) {
     let st = &rep.stage;
+    let stage = if st.identical_model {
+        " (= the model)"
+    } else {
+        " (differs from the model)"
+    };
+    let form = if rep.short { ", short form" } else { "" };
     println!(
-        "subcount: model {} (resolution {:?} m), stage {}{}, input disturbance {} (correlation {} s), seed {}{}",
+        "subcount: model {} (resolution {:?} m), stage {}{stage}, input disturbance {} (correlation {} s), seed {}{form}",
         rep.plant,
         rep.resolution_m,
         st.name,
-        if st.identical_model {
-            " (= the model)"
-        } else {
-            " (differs from the model)"
-        },
         st.input_disturbance,
         st.input_disturbance_correlation_s,
         rep.seed,
-        if rep.short { ", short form" } else { "" }
     );
 }
 

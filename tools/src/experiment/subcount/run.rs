@@ -1,5 +1,5 @@
 //! The four parts of section 2.7, each a set of lockstep runs
-//! ([`simulate`]) reduced to its report: the speed sweep (figures
+//! ([`super::sim::simulate`]) reduced to its report: the speed sweep (figures
 //! 2.9-2.12), the continuity order (table 2.3), the closed loop (figures
 //! 2.13-2.14) and the quantization sweep (figures 2.15-2.16).
 
@@ -12,7 +12,7 @@ use indicatif::ProgressBar;
 
 use super::metrics::{flat, push_speed, rms_diff, tracking_rms, vel_rms};
 use super::report::{ClosedLoop, Metrics, OrderRow, OrderVariant, QuantizationSweep};
-use super::sim::{Feedback, Trace, Triangle, build_all, simulate};
+use super::sim::{Feedback, Trace, run_estimators};
 use super::{CLOSED_LOOP_SPEED_UM_PER_MS, ORDER_SPEED_UM_PER_MS, SWEEP, Setup, SubcountError};
 
 /// Every [`SWEEP`] estimator on the PID closed on the 5 nm encoder at each
@@ -32,14 +32,7 @@ pub fn speed_sweep(
     let mut traces = Vec::new();
     for &speed in speeds {
         pb.set_message(format!("speed {speed} um/ms"));
-        let mut ests = build_all(&cfgs, &setup.model)?;
-        let tr = simulate(
-            setup,
-            &mut ests,
-            Feedback::Fine,
-            Triangle::at_speed(speed),
-            ticks,
-        )?;
+        let (_, tr) = run_estimators(setup, &cfgs, Feedback::Fine, speed, ticks)?;
         for (j, kind) in SWEEP.iter().enumerate() {
             let m = estimators
                 .get_mut(kind.name())
@@ -90,14 +83,8 @@ fn continuity_order(
             ..setup.estimator(EstimatorKind::ContinuityPosVel)
         })
         .collect();
-    let mut ests = build_all(&cfgs, &setup.model)?;
-    let tr = simulate(
-        setup,
-        &mut ests,
-        Feedback::Fine,
-        Triangle::at_speed(ORDER_SPEED_UM_PER_MS),
-        ticks,
-    )?;
+    let speed = ORDER_SPEED_UM_PER_MS;
+    let (_, tr) = run_estimators(setup, &cfgs, Feedback::Fine, speed, ticks)?;
     let p = setup.model.outputs.len();
     let res_um = setup.model.outputs[0].resolution * 1e6;
     let rows = (0..3)
@@ -132,14 +119,9 @@ fn closed(setup: &Setup, fb: usize, ticks: u64) -> Result<Trace, SubcountError> 
         setup.estimator(EstimatorKind::Quantized),
         setup.estimator(EstimatorKind::ContinuityPosVel),
     ];
-    let mut ests = build_all(&cfgs, &setup.model)?;
-    simulate(
-        setup,
-        &mut ests,
-        Feedback::Estimator(fb),
-        Triangle::at_speed(CLOSED_LOOP_SPEED_UM_PER_MS),
-        ticks,
-    )
+    let speed = CLOSED_LOOP_SPEED_UM_PER_MS;
+    let (_, tr) = run_estimators(setup, &cfgs, Feedback::Estimator(fb), speed, ticks)?;
+    Ok(tr)
 }
 
 /// Figures 2.13-2.14: the PID on the quantized count, on
@@ -156,13 +138,9 @@ pub fn closed_loop(
     pb.inc(1);
     let cl_e = closed(setup, 1, ticks)?;
     pb.inc(1);
-    let cl_f = simulate(
-        setup,
-        &mut build_all(&[setup.estimator(EstimatorKind::Quantized)], &setup.model)?,
-        Feedback::Fine,
-        Triangle::at_speed(CLOSED_LOOP_SPEED_UM_PER_MS),
-        ticks,
-    )?;
+    let quantized = [setup.estimator(EstimatorKind::Quantized)];
+    let speed = CLOSED_LOOP_SPEED_UM_PER_MS;
+    let (_, cl_f) = run_estimators(setup, &quantized, Feedback::Fine, speed, ticks)?;
     let (q_rms, e_rms) = (tracking_rms(&cl_q, p), tracking_rms(&cl_e, p));
     let report = ClosedLoop {
         quantized_rms: q_rms,

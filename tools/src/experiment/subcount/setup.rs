@@ -127,15 +127,12 @@ fn config_file(name: &str) -> PathBuf {
 /// The model, the stage and the controller configuration the arguments
 /// select, checked against each other.
 pub fn load_setup(args: &SubcountArgs) -> Result<Setup, SubcountError> {
-    let model_path = args
-        .plant
-        .clone()
-        .unwrap_or_else(|| config_file("pilm-coarse.toml"));
+    let model_path = args.inputs.plant_or(config_file("pilm-coarse.toml"));
     let model = PlantDescription::from_file(&model_path)?;
     let mut stage = if args.ideal {
         model.clone()
     } else {
-        match (&args.stage, &args.plant) {
+        match (&args.stage, &args.inputs.plant) {
             (Some(s), _) => PlantDescription::from_file(s)?,
             (None, None) => PlantDescription::from_file(&config_file("pilm-coarse-stage.toml"))?,
             (None, Some(_)) => model.clone(),
@@ -149,9 +146,8 @@ pub fn load_setup(args: &SubcountArgs) -> Result<Setup, SubcountError> {
     }
     check_fit(&model, &stage)?;
     let controller_path = args
-        .controller
-        .clone()
-        .unwrap_or_else(|| config_file("controller-pilm-subcount.toml"));
+        .inputs
+        .controller_or(config_file("controller-pilm-subcount.toml"));
     let controller = ControllerConfig::from_file(&controller_path)?;
     let setup = Setup {
         model,

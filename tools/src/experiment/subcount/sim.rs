@@ -87,6 +87,21 @@ pub fn build_all(
         .collect()
 }
 
+/// Build the estimators of `cfgs` on the model and run them on the
+/// triangle at `speed_um_per_ms` with the PID closed on `feedback`.
+pub fn run_estimators(
+    setup: &Setup,
+    cfgs: &[EstimatorConfig],
+    feedback: Feedback,
+    speed_um_per_ms: f64,
+    ticks: u64,
+) -> Result<(Vec<Box<dyn Estimator>>, Trace), SubcountError> {
+    let mut ests = build_all(cfgs, &setup.model)?;
+    let tri = Triangle::at_speed(speed_um_per_ms);
+    let tr = simulate(setup, &mut ests, feedback, tri, ticks)?;
+    Ok((ests, tr))
+}
+
 /// One lockstep run: the emulated stage, the estimators (on the model), the
 /// PID, `ticks` ticks.
 pub fn simulate(

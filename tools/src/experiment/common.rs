@@ -17,8 +17,8 @@ pub struct OutputArgs {
     #[arg(long, value_name = "DIR")]
     pub plots: Option<PathBuf>,
     /// Quick form (what CI runs): a smaller version of every part; the
-    /// experiment's help says what it leaves out. `--short` is the older
-    /// spelling.
+    /// experiment's help says what it leaves out.
+    // `--short` is the older spelling (subcount, ffmpc), kept for scripts.
     #[arg(long, alias = "short")]
     pub quick: bool,
 }
@@ -29,7 +29,8 @@ pub struct OutputArgs {
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct ConfigArgs {
     /// Controller configuration (TOML). Default: the experiment's preset
-    /// (see the description above). `--config` is the older spelling.
+    /// (see the description above).
+    // `--config` is the older spelling (contour, ffmpc), kept for scripts.
     #[arg(long, value_name = "FILE", alias = "config")]
     pub controller: Option<PathBuf>,
     /// Plant description (TOML). Default: the experiment's preset (see
@@ -158,6 +159,32 @@ mod tests {
         let q = quantiles(vec![3.0, 1.0, 2.0]);
         assert_eq!((q.p50, q.max), (2.0, 3.0));
         assert!(quantiles(Vec::new()).p50.is_nan());
+    }
+
+    #[derive(clap::Parser, Debug)]
+    struct Cli {
+        #[command(flatten)]
+        inputs: ConfigArgs,
+        #[command(flatten)]
+        output: OutputArgs,
+    }
+
+    #[test]
+    fn the_old_spellings_set_the_new_flags_and_presets_fill_the_rest() {
+        use clap::Parser;
+        let old = Cli::try_parse_from(["x", "--short", "--config", "c.toml"]).unwrap();
+        let new = Cli::try_parse_from(["x", "--quick", "--controller", "c.toml"]).unwrap();
+        for c in [old, new] {
+            assert!(c.output.quick);
+            assert_eq!(
+                c.inputs.controller_or("preset.toml"),
+                PathBuf::from("c.toml")
+            );
+            assert_eq!(c.inputs.plant_or("plant.toml"), PathBuf::from("plant.toml"));
+        }
+        let none = Cli::try_parse_from(["x"]).unwrap();
+        assert!(!none.output.quick && none.output.json.is_none());
+        assert!(Cli::try_parse_from(["x", "--shorter"]).is_err());
     }
 
     #[test]

@@ -1,8 +1,8 @@
 //! Summary of a contour-MPC run recorded by `tools launch --record`: did
 //! the daemon finish the contour in real time, how long did it take, did
-//! it fall back, and how long did its ticks take against the 20 % of the
-//! period the issue allows (section 4.7's "every tick solved within the
-//! tick").
+//! it fall back, and how long did its ticks take against a budget of 20 %
+//! of the period (section 4.7's "every tick solved within the tick", with
+//! room left for the rest of the tick).
 
 use std::path::Path;
 

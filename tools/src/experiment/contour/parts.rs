@@ -89,6 +89,9 @@ impl<'a> Context<'a> {
     }
 }
 
+/// Each `f_max` run's trace, with its `f_max`.
+pub type FmaxTraces = Vec<(f64, Trace)>;
+
 /// The traces of the runs part the figures need.
 #[derive(Debug)]
 pub struct RunTraces {
@@ -180,7 +183,7 @@ fn mismatch_apart(cx: &Context<'_>) -> Result<(Summary, Summary), ExperimentErro
 
 /// Figures 4.11-4.12: the nominal run at the two `f_max` of the
 /// dissertation; with each run's trace.
-pub fn fmax_sweep(cx: &Context<'_>) -> Result<(Vec<FmaxRun>, Vec<(f64, Trace)>), ExperimentError> {
+pub fn fmax_sweep(cx: &Context<'_>) -> Result<(Vec<FmaxRun>, FmaxTraces), ExperimentError> {
     let mut report = Vec::new();
     let mut traces = Vec::new();
     for f in [0.85e-6, 0.425e-6] {

@@ -9,7 +9,7 @@ use controller::contour::Point;
 
 use super::error::ExperimentError;
 use super::metrics::feed;
-use super::parts::RunTraces;
+use super::parts::{FmaxTraces, RunTraces};
 use super::report::HorizonPoint;
 use super::setup::Setup;
 use super::sim::{TickRecord, Trace};
@@ -25,7 +25,7 @@ pub struct Traces<'a> {
     /// The runs part.
     pub runs: Option<RunTraces>,
     /// The `f_max` sweep: `(f_max, run)`.
-    pub fmax: Vec<(f64, Trace)>,
+    pub fmax: FmaxTraces,
     /// The horizon sweep.
     pub horizon: &'a [HorizonPoint],
 }

@@ -150,7 +150,7 @@ pub fn mismatched(
 ) -> PlantDescription {
     let mut d = model.clone();
     let n = d.model.n();
-    assert!(n % 2 == 0, "mismatch needs a [0 I; -K -C] model");
+    assert!(n.is_multiple_of(2), "mismatch needs a [0 I; -K -C] model");
     let h = n / 2;
     for i in 0..h {
         for j in 0..h {

@@ -12,6 +12,9 @@ use super::sim::Trace;
 use super::{BASELINES, WARMUP_TICKS};
 use crate::experiment::common::rms;
 
+/// One of the speed sweep's metrics of an estimator, per speed.
+pub type Metric = fn(&Metrics) -> &Vec<f64>;
+
 /// Pearson correlation (eqs. 2.11, 2.13).
 pub fn corr(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len()) as f64;

@@ -7,9 +7,9 @@ use std::path::Path;
 
 use controller::estimator::EstimatorKind;
 
-use super::metrics::tracking_rms;
-use super::report::{Metrics, SubcountReport};
-use super::sim::Trace;
+use super::metrics::{Metric, tracking_rms};
+use super::report::SubcountReport;
+use super::sim::{SpeedTraces, Trace};
 use super::{PLOT_TICKS, RAMP_S, SWEEP, SubcountError};
 use crate::plot::{Figure, save_grid};
 
@@ -17,7 +17,7 @@ use crate::plot::{Figure, save_grid};
 #[derive(Debug)]
 pub struct Traces<'a> {
     /// The speed sweep's run per speed.
-    pub sweep: &'a [(f64, Trace)],
+    pub sweep: &'a SpeedTraces,
     /// The PID on the quantized count.
     pub closed_quantized: &'a Trace,
     /// The PID on `continuity_pos_vel`.
@@ -38,7 +38,7 @@ pub fn plots(dir: &Path, rep: &SubcountReport, traces: &Traces<'_>) -> Result<()
 /// Figures 2.11 and 2.12: each metric over speed, per estimator.
 fn metrics_over_speed(dir: &Path, rep: &SubcountReport) -> Result<(), SubcountError> {
     let speeds = &rep.speeds_um_per_ms;
-    let metrics: [(&str, &str, fn(&Metrics) -> &Vec<f64>, bool); 4] = [
+    let metrics: [(&str, &str, Metric, bool); 4] = [
         (
             "Position RMS error (eq. 2.10)",
             "RMS error [um]",

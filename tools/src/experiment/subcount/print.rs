@@ -3,7 +3,8 @@
 //! (figures 2.13-2.14), the quantization sweep (figures 2.15-2.16) and the
 //! targets.
 
-use super::report::{Metrics, SubcountReport};
+use super::metrics::Metric;
+use super::report::SubcountReport;
 use super::{BASELINES, ORDER_SPEED_UM_PER_MS};
 
 /// Print the tables and the targets.
@@ -37,7 +38,7 @@ fn header(rep: &SubcountReport) {
 }
 
 fn metrics(rep: &SubcountReport) {
-    let tables: [(&str, fn(&Metrics) -> &Vec<f64>); 4] = [
+    let tables: [(&str, Metric); 4] = [
         ("position RMS error [um] (eq. 2.10)", |m| &m.pos_rms),
         ("velocity RMS error [um/ms] (eq. 2.12)", |m| &m.vel_rms),
         ("position correlation (eq. 2.11)", |m| &m.pos_corr),

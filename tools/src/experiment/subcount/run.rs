@@ -12,7 +12,7 @@ use indicatif::ProgressBar;
 
 use super::metrics::{flat, push_speed, rms_diff, tracking_rms, vel_rms};
 use super::report::{ClosedLoop, Metrics, OrderRow, OrderVariant, QuantizationSweep};
-use super::sim::{Feedback, Trace, run_estimators};
+use super::sim::{Feedback, SpeedTraces, Trace, run_estimators};
 use super::{CLOSED_LOOP_SPEED_UM_PER_MS, ORDER_SPEED_UM_PER_MS, SWEEP, Setup, SubcountError};
 
 /// Every [`SWEEP`] estimator on the PID closed on the 5 nm encoder at each
@@ -22,7 +22,7 @@ pub fn speed_sweep(
     speeds: &[f64],
     ticks: u64,
     pb: &ProgressBar,
-) -> Result<(BTreeMap<String, Metrics>, Vec<(f64, Trace)>), SubcountError> {
+) -> Result<(BTreeMap<String, Metrics>, SpeedTraces), SubcountError> {
     let cfgs: Vec<EstimatorConfig> = SWEEP.iter().map(|k| setup.estimator(*k)).collect();
     let mut estimators: BTreeMap<String, Metrics> = SWEEP
         .iter()

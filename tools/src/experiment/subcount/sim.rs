@@ -76,6 +76,9 @@ impl Trace {
     }
 }
 
+/// The speed sweep's run per speed: `(speed um/ms, trace)`.
+pub type SpeedTraces = Vec<(f64, Trace)>;
+
 /// Build one estimator per configuration on `desc`.
 pub fn build_all(
     kinds: &[EstimatorConfig],

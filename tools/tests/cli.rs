@@ -67,7 +67,8 @@ fn every_experiment_takes_the_same_output_and_config_flags() {
             "{exp} --help:\n{help}"
         );
     }
-    let (_, help, _) = tools_at_root(&["experiment", "contour", "--help"]);
+    // The short help lists an enum flag's values in one bracket.
+    let (_, help, _) = tools_at_root(&["experiment", "contour", "-h"]);
     assert!(help.contains("[possible values: qp, clarabel]"), "{help}");
     assert!(
         help.contains("[possible values: runs, fmax, horizon, table41]"),

@@ -268,13 +268,16 @@ impl QpBackend for ClarabelBackend {
 
     fn solve(&mut self) -> SolveReport {
         let t0 = Instant::now();
-        let same = matches!(&self.built, Some((_, Q, G)) if *Q == self.Q && *G == self.G);
-        let mut updated = true;
-        if same {
-            let (s, _, _) = self.built.as_mut().expect("checked above");
-            let (q, h) = (self.q.as_slice().to_vec(), self.h.as_slice().to_vec());
-            updated = s.update_q(&q).is_ok() && s.update_b(&h).is_ok();
-        } else {
+        // Update `q` and `h` in place when `Q` and `G` are those Clarabel
+        // was built with and its settings allow it; otherwise build anew.
+        let updated = match &mut self.built {
+            Some((s, Q, G)) if *Q == self.Q && *G == self.G => {
+                let (q, h) = (self.q.as_slice().to_vec(), self.h.as_slice().to_vec());
+                s.update_q(&q).is_ok() && s.update_b(&h).is_ok()
+            }
+            _ => false,
+        };
+        if !updated {
             self.prebuild();
         }
         let Some((solver, _, _)) = self.built.as_mut() else {
@@ -284,11 +287,10 @@ impl QpBackend for ClarabelBackend {
         let solve_ns = t0.elapsed().as_nanos() as u64;
         let sol = &solver.solution;
         self.z.copy_from_slice(&sol.x);
-        let ok = updated
-            && matches!(
-                sol.status,
-                SolverStatus::Solved | SolverStatus::AlmostSolved
-            );
+        let ok = matches!(
+            sol.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        );
         let violation = (&self.G * &self.z - &self.h).max().max(0.0);
         let status = if ok {
             Status::Solved

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use controller::alloc_count::{CountingAllocator, count_allocations};
 use controller::config::ControllerConfig;
-use controller::mpc::fts::{FtsConfig, Quantity};
+use controller::factory::fts_config;
+use controller::mpc::fts::{ProfileSource, Quantity};
 use shared_msgs::plant::PlantDescription;
 use tools::experiment::common::{ConfigArgs, OutputArgs};
 use tools::experiment::ffmpc::sim::{self, Lockstep, Variant, configure};
@@ -22,7 +23,7 @@ fn root() -> PathBuf {
 
 fn short_preset() -> (ControllerConfig, PlantDescription) {
     let mut c = ControllerConfig::from_file(&root().join("config/controller-fts.toml")).unwrap();
-    c.governor.fts.profile = "short".into();
+    c.governor.fts.profile = ProfileSource::Short;
     let p = PlantDescription::from_file(&root().join("config/fts.toml")).unwrap();
     (c, p)
 }
@@ -60,7 +61,7 @@ fn single_stage_runs_with_the_piezo_at_rest() {
     assert_eq!(cfg.feedback.axis[1].ki, 0.0);
     let tr = sim::run(&cfg, &p, 100, None, None).unwrap();
     assert_eq!(tr.y.len(), 1);
-    let fts = FtsConfig::new(&cfg, &p).unwrap();
+    let fts = fts_config(&cfg, &p).unwrap();
     let checks = check_limits(&fts, &tr);
     assert_eq!(checks.len(), 3, "motor: acceleration, velocity, drive");
     assert!(tr.error_2norm() > 0.0 && tr.error_2norm().is_finite());
@@ -131,12 +132,12 @@ fn short_experiment_writes_its_json_with_the_stable_keys() {
 fn a_profile_file_runs_the_same_as_the_built_in_profile() {
     let (c, p) = short_preset();
     let dt = 1.0 / c.loop_.rate_hz;
-    let samples = controller::mpc::profile::PistonProfile::short().sample(dt);
+    let samples = controller::mpc::fts::profile::PistonProfile::short().sample(dt);
     let file = std::env::temp_dir().join(format!("ffmpc-profile-{}.txt", std::process::id()));
     let text: String = samples.iter().map(|v| format!("{v:e}\n")).collect();
     std::fs::write(&file, text).unwrap();
     let mut from_file = c.clone();
-    from_file.governor.fts.profile = file.display().to_string();
+    from_file.governor.fts.profile = ProfileSource::File(file.clone());
     let a = sim::run(&c, &p, 300, None, None).unwrap();
     let b = sim::run(&from_file, &p, 300, None, None).unwrap();
     std::fs::remove_file(&file).ok();

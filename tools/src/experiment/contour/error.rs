@@ -17,7 +17,7 @@ pub enum ExperimentError {
     },
     /// The configuration is not usable.
     #[error(transparent)]
-    Config(#[from] controller::mpc::contour_governor::ContourMpcError),
+    Config(#[from] controller::mpc::contour::ContourMpcError),
     /// The controller configuration is not usable.
     #[error("{path}: {source}")]
     Controller {
@@ -28,7 +28,7 @@ pub enum ExperimentError {
     },
     /// The contour file is not usable.
     #[error(transparent)]
-    Contour(#[from] controller::contour::ContourError),
+    Contour(#[from] controller::path::ContourError),
     /// A plot could not be written.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),

@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use controller::mpc::contour_governor::ContourMpcConfig;
+use controller::mpc::contour::ContourMpcConfig;
 
 use super::report::{QpSummary, Summary, Violations};
 use super::sim::{TickRecord, Trace};

@@ -18,15 +18,13 @@
 //! Files: [`setup`], [`sim`] (the daemon's tick on the sim-plant), `run`
 //! (one run of each kind), `parts` (the four parts), [`metrics`],
 //! [`report`] (the JSON), `print` (stdout), `plots`, [`table41`] (QP
-//! recording and timing), [`reference`] (Clarabel as a backend),
-//! [`telemetry`] (`--telemetry`: a recorded daemon run).
+//! recording and timing), [`telemetry`] (`--telemetry`: a recorded daemon run).
 
 mod error;
 pub mod metrics;
 mod parts;
 mod plots;
 mod print;
-pub mod reference;
 pub mod report;
 mod run;
 pub mod setup;

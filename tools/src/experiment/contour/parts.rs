@@ -3,8 +3,8 @@
 //! with the constant-feed baseline, the `f_max` sweep (figures
 //! 4.11-4.12), the horizon sweep (figure 4.13) and Table 4.1 (section 4.7).
 
-use controller::contour::Point;
-use controller::mpc::contour_governor::ContourMpcConfig;
+use controller::mpc::contour::ContourMpcConfig;
+use controller::path::Point;
 use controller::qp::{DynProblem, Kkt, Start};
 use indicatif::ProgressBar;
 use shared_msgs::plant::PlantDescription;
@@ -324,7 +324,7 @@ pub fn table41(cx: &Context<'_>) -> Result<Vec<Table41Row>, ExperimentError> {
 fn offline_rows(cx: &Context<'_>, rec: &Recorded) -> Vec<OfflineRow> {
     let (p1, p5) = (&rec.full, &rec.down);
     let (k_cold, k_warm) = if cx.quick { (1, 3) } else { (4, 12) };
-    let st = cx.setup.mpc().solver.settings(Kkt::Reduced);
+    let st = cx.setup.mpc().solver.settings(Kkt::Reduced, false);
     let alpha5 = cx.setup.mpc().downsample;
     let time = table41::time_sequence;
     let timings = [

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use controller::contour::Point;
+use controller::path::Point;
 
 use super::error::ExperimentError;
 use super::metrics::feed;

@@ -3,10 +3,11 @@
 //! Table 4.1, and the constant-feed baseline with the bisection that finds
 //! its largest feasible feed.
 
-use controller::contour::Point;
 use controller::factory;
-use controller::mpc::contour_governor::{ContourMpc, ContourMpcConfig};
-use controller::qp::DynProblem;
+use controller::mpc::contour::{ContourMpc, ContourMpcConfig};
+use controller::path::Point;
+use controller::qp::{DynProblem, Kkt};
+use controller::reference::{ClarabelBackend, default_settings};
 use indicatif::ProgressBar;
 use shared_msgs::plant::PlantDescription;
 
@@ -15,7 +16,7 @@ use super::metrics::summarise;
 use super::report::Summary;
 use super::setup::{Setup, drive_bound};
 use super::sim::{self, ConstantFeed, Evaluation, Trace, evaluate};
-use super::{SolverChoice, reference, table41};
+use super::{SolverChoice, table41};
 
 /// Simulated seconds after the governor reports the contour done.
 const SETTLE_S: f64 = 0.05;
@@ -37,7 +38,8 @@ pub fn run_mpc(
         SolverChoice::Qp => factory::build_governor(ctx).map_err(|e| setup.controller_err(e)),
         SolverChoice::Clarabel => {
             let planner = setup.planner(ctx, mpc)?;
-            let backend = reference::ClarabelBackend::new(&planner);
+            let (n, m) = planner.qp().dims();
+            let backend = Box::new(ClarabelBackend::new(n, m, default_settings()));
             Ok(Box::new(ContourMpc::new(
                 planner,
                 backend,
@@ -82,16 +84,13 @@ pub fn run_recorded(
     let mut list = None;
     let parts = setup.parts(&config, |ctx| {
         let planner = setup.planner(ctx, mpc)?;
-        let settings = controller::qp::Settings {
-            deadline_ns: None,
-            ..mpc.solver.settings(controller::qp::Kkt::Reduced)
-        };
+        let settings = mpc.solver.settings(Kkt::Reduced, false);
         let (rec, l) =
             table41::Recorder::new(&planner, settings, mpc.solver.start.start(), from, to);
         list = Some(l);
         Ok(Box::new(ContourMpc::new(
             planner,
-            rec,
+            Box::new(rec),
             mpc.solver.accept_tolerance,
         )))
     })?;

@@ -4,12 +4,10 @@
 
 use std::path::PathBuf;
 
-use controller::config::{ConfigError, ControllerConfig};
-use controller::contour::Spline;
+use controller::config::{ConfigError, ControllerConfig, GovernorKind};
 use controller::factory::{self, BuildContext};
-use controller::mpc::contour::Tightening;
-use controller::mpc::contour_governor::ContourMpcConfig;
-use controller::mpc::contour_plan::ContourPlanner;
+use controller::mpc::contour::{ContourMpcConfig, ContourPlanner, Tightening};
+use controller::path::Spline;
 use shared_msgs::plant::PlantDescription;
 
 use super::error::{ExperimentError, input_err};
@@ -39,7 +37,7 @@ impl Setup {
         let config_path = args.inputs.controller_or(CONTROLLER);
         let mut config =
             ControllerConfig::from_file(&config_path).map_err(|e| input_err(&config_path, e))?;
-        config.governor.kind = "contour-mpc".into();
+        config.governor.kind = GovernorKind::ContourMpc;
         if let Some(c) = &args.contour {
             config.governor.contour_mpc.contour_file = c.clone();
         }

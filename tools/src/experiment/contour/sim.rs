@@ -7,11 +7,11 @@
 
 use std::time::Instant;
 
-use controller::contour::{Point, Spline, error::nearest};
 use controller::daemon::core::ControlCore;
 use controller::estimator::{Estimate, Estimator};
 use controller::feedback::Pid;
 use controller::governor::{Governor, Setpoint};
+use controller::path::{Point, Spline, error::nearest};
 use shared_msgs::plant::PlantDescription;
 use shared_msgs::{
     ActuatorCommand, EncoderFrame, Header, MAX_AXES, PlantTruth, Source, Telemetry, frame_flags,
@@ -156,7 +156,9 @@ pub fn run_with(
         let _ = core.ingest(&frame);
         plant.truth(&mut truth);
         let t0 = Instant::now();
-        wrap(k, &mut || core.compute(k, t_ns, t_ns, &mut cmd, &mut tel));
+        wrap(k, &mut || {
+            core.step(k, t_ns, t_ns, false, &mut cmd, &mut tel)
+        });
         let step_ns = t0.elapsed().as_nanos() as u64;
         plant.set_input(cmd.voltage());
         core.after_publish(t_ns);

@@ -5,20 +5,18 @@
 
 use std::sync::{Arc, Mutex};
 
-use controller::mpc::contour_governor::{ContourBackend, FixedQp, SolveReport};
-use controller::mpc::contour_plan::ContourPlanner;
-use controller::qp::{
-    DynProblem, DynSolver, Kkt, Problem, QpAllocator, Settings, Solver, Start, Status,
-};
-use nalgebra::{DefaultAllocator, Dim, Dyn};
+use controller::mpc::backend::{Fixed, QpBackend, QpView, SolveReport, fixed};
+use controller::mpc::contour::ContourPlanner;
+use controller::qp::{DynProblem, Kkt, Settings, Start};
+use nalgebra::Dyn;
 
 use crate::experiment::common::quantile;
 
-/// A [`FixedQp`] that also keeps a copy of the problems of the ticks in
-/// `[from, to)` (allocates: tools only).
+/// The fixed-size solver on `Dyn` sizes that also keeps a copy of the
+/// problems of the solves in `[from, to)` (allocates: tools only).
 #[derive(Debug)]
 pub struct Recorder {
-    inner: FixedQp<Dyn, Dyn>,
+    inner: Fixed<Dyn, Dyn>,
     from: u64,
     to: u64,
     tick: u64,
@@ -39,7 +37,7 @@ impl Recorder {
         let problems = Arc::new(Mutex::new(Vec::new()));
         (
             Self {
-                inner: FixedQp::new(n, m, settings, start).expect("valid settings"),
+                inner: Fixed::new(n, m, settings, start, None).expect("valid settings"),
                 from,
                 to,
                 tick: 0,
@@ -50,29 +48,29 @@ impl Recorder {
     }
 }
 
-impl ContourBackend for Recorder {
+impl QpBackend for Recorder {
     fn name(&self) -> &'static str {
         "qp (recording)"
     }
-    fn init(&mut self, planner: &ContourPlanner) {
-        self.inner.init(planner);
+    fn dims(&self) -> (usize, usize) {
+        self.inner.dims()
     }
-    fn begin(&mut self, planner: &mut ContourPlanner, y: &[f64]) {
-        self.inner.begin(planner, y);
+    fn data(&mut self) -> QpView<'_> {
+        self.inner.data()
+    }
+    fn solve(&mut self) -> SolveReport {
         if (self.from..self.to).contains(&self.tick) {
             let p = DynProblem::try_from_problem(self.inner.problem()).expect("Dyn sizes fit");
             self.problems.lock().expect("not poisoned").push(p);
         }
         self.tick += 1;
-    }
-    fn solve(&mut self) -> SolveReport {
         self.inner.solve()
     }
     fn solution(&self) -> &[f64] {
         self.inner.solution()
     }
-    fn forget(&mut self) {
-        self.inner.forget();
+    fn reset(&mut self) {
+        self.inner.reset();
     }
 }
 
@@ -102,66 +100,46 @@ pub struct Timing {
 
 /// Solve `problems` in order with `settings` but `kkt` from `start` (the
 /// first solve of a warm sequence starts cold and is not timed), with an
-/// iteration cap of 100 and no deadline. Problems of the preset's size are
-/// solved by the fixed-size solver the daemon uses. Each problem is first
-/// copied into the one problem the solver reads, as the governor builds
-/// its QP in place every tick: the solve then finds its data in cache as in
-/// the loop, not in a recording megabytes long.
+/// iteration cap of 100 and no deadline, on the backend the daemon builds
+/// for their size ([`fixed`]: `Const` sizes for a compiled size, such as
+/// the preset's). Each problem is first copied into the backend's one
+/// problem, as the governor builds its QP in place every tick: the solve
+/// then finds its data in cache as in the loop, not in a recording
+/// megabytes long.
 pub fn time_sequence(
     problems: &[DynProblem],
     settings: Settings,
     kkt: Kkt,
     start: Start,
 ) -> Timing {
-    use controller::mpc::contour_governor::PRESET_DIMS;
-    use controller::qp::{ConstProblem, ConstSolver};
-    let (n, m, p) = problems[0].dims();
+    let (n, m, _) = problems[0].dims();
     let settings = Settings {
         kkt,
         max_iter: 100,
         deadline_ns: None,
         ..settings
     };
-    if (n, m, p) == (PRESET_DIMS.0, PRESET_DIMS.1, 0) {
-        let fixed: Vec<ConstProblem<{ PRESET_DIMS.0 }, { PRESET_DIMS.1 }, 0>> = problems
-            .iter()
-            .map(|q| ConstProblem::try_from_problem(q).expect("preset sizes"))
-            .collect();
-        let mut solver: Box<ConstSolver<{ PRESET_DIMS.0 }, { PRESET_DIMS.1 }, 0>> =
-            Box::new(ConstSolver::new(n, m, p, settings).expect("valid settings"));
-        return timed(&fixed, &mut solver, start);
-    }
-    let mut solver = DynSolver::new(n, m, p, settings).expect("valid settings");
-    timed(problems, &mut solver, start)
-}
-
-/// Solve `problems` in order, each from one in-place copy (see
-/// [`time_sequence`]), and time the solves.
-fn timed<N: Dim, M: Dim, P: Dim>(
-    problems: &[Problem<N, M, P>],
-    solver: &mut Solver<N, M, P>,
-    start: Start,
-) -> Timing
-where
-    DefaultAllocator: QpAllocator<N, M, P>,
-{
+    let mut backend = fixed(n, m, settings, start, None).expect("valid settings");
     let mut ns = Vec::new();
     let mut cpu = Vec::new();
     let mut it = Vec::new();
     let mut solved = 0;
-    let mut work = Box::new(problems[0].clone());
     for (i, problem) in problems.iter().enumerate() {
-        (*work).clone_from(problem);
+        let mut d = backend.data();
+        d.Q.copy_from(&problem.Q);
+        d.q.copy_from(&problem.q);
+        d.G.copy_from(&problem.G);
+        d.h.copy_from(&problem.h);
         let c0 = thread_cpu_ns();
-        let info = solver.solve(&work, start);
+        let report = backend.solve();
         let c1 = thread_cpu_ns();
         if start != Start::Cold && i == 0 {
             continue;
         }
-        ns.push(info.solve_ns as f64);
+        ns.push(report.solve_ns as f64);
         cpu.push(c1.saturating_sub(c0) as f64);
-        it.push(info.iterations as f64);
-        solved += (info.status == Status::Solved) as usize;
+        it.push(report.iterations as f64);
+        solved += report.solved as usize;
     }
     let med = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);

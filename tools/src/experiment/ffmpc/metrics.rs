@@ -2,7 +2,7 @@
 //! limit (figures 3.9-3.13), the run's summary, and the order statistics
 //! of a solver's per-solve times.
 
-use controller::mpc::ffmpc_qp::Solve;
+use controller::mpc::backend::SolveReport;
 use controller::mpc::fts::{FtsConfig, Quantity};
 
 use super::report::{RunSummary, SolveStats, Violation};
@@ -100,7 +100,7 @@ pub fn summary(tr: &Trajectory, checks: &[Check]) -> RunSummary {
 }
 
 /// Order statistics of `solves` (`None` if there are none).
-pub fn stats(solves: &[Solve]) -> Option<SolveStats> {
+pub fn stats(solves: &[SolveReport]) -> Option<SolveStats> {
     let mut t: Vec<u64> = solves.iter().map(|s| s.solve_ns).collect();
     t.sort_unstable();
     let mut it: Vec<u32> = solves.iter().map(|s| s.iterations).collect();
@@ -110,7 +110,7 @@ pub fn stats(solves: &[Solve]) -> Option<SolveStats> {
         median: quantile(&t, 0.5)?,
         p99: quantile(&t, 0.99)?,
         max: quantile(&t, 1.0)?,
-        failed: solves.iter().filter(|s| !s.ok).count(),
+        failed: solves.iter().filter(|s| !s.solved).count(),
         iterations_median: quantile(&it, 0.5)?,
         iterations_max: quantile(&it, 1.0)?,
     })

@@ -23,7 +23,8 @@ pub mod sim;
 use std::path::PathBuf;
 
 use controller::config::ControllerConfig;
-use controller::mpc::fts::FtsConfig;
+use controller::factory::fts_config;
+use controller::mpc::fts::ProfileSource;
 use shared_msgs::plant::PlantDescription;
 
 pub use metrics::{Check, check_limits};
@@ -69,12 +70,12 @@ pub fn run(args: &Args) -> Result<(), Error> {
     let mut ctrl = ControllerConfig::from_file(&args.inputs.controller_or(CONTROLLER))?;
     let plant = PlantDescription::from_file(&args.inputs.plant_or(PLANT))?;
     if let Some(p) = &args.profile {
-        ctrl.governor.fts.profile = p.display().to_string();
+        ctrl.governor.fts.profile = ProfileSource::File(p.clone());
     } else if args.output.quick {
-        ctrl.governor.fts.profile = "short".into();
+        ctrl.governor.fts.profile = ProfileSource::Short;
     }
-    let cfg = FtsConfig::new(&ctrl, &plant)?;
-    let profile = cfg.profile()?;
+    let cfg = fts_config(&ctrl, &plant)?;
+    let profile = sim::profile_of(&cfg)?;
     let ticks = profile.len();
     print::header(&cfg, ticks);
     let single = case(&ctrl, &plant, &[0], ticks)?;
@@ -86,7 +87,7 @@ pub fn run(args: &Args) -> Result<(), Error> {
     print::convergence(&nd_sweep);
     let baseline_variants = run::baseline_study(&ctrl, &plant, ticks)?;
     print::baselines(&baseline_variants);
-    let solve_ns = solver_times(&solver_study(&cfg, &profile), cfg.ffmpc.tolerance);
+    let solve_ns = solver_times(&solver_study(&cfg, &profile), cfg.ffmpc.solver.tolerance);
     print::solvers(&solve_ns);
     let report = FfmpcReport {
         samples: ticks,

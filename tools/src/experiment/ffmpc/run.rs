@@ -4,13 +4,11 @@
 //! the on-line solver against Clarabel on the same QPs.
 
 use controller::config::ControllerConfig;
-use controller::mpc::ffmpc::FfMpc;
-use controller::mpc::ffmpc_qp::{
-    ClarabelBackend, QpBackend, Solve, UnconstrainedBackend, online_backend, online_settings,
-};
-use controller::mpc::fts::{FtsConfig, RepetitiveConfig};
-use controller::mpc::fts_governor::FtsGovernor;
-use controller::mpc::profile::PistonProfile;
+use controller::factory::fts_config;
+use controller::mpc::backend::SolveReport;
+use controller::mpc::fts::profile::PistonProfile;
+use controller::mpc::fts::{FfMpc, FtsConfig, FtsGovernor, RepetitiveConfig, UnconstrainedBackend};
+use controller::reference::{ClarabelBackend, tolerance_settings};
 use shared_msgs::plant::PlantDescription;
 
 use super::Error;
@@ -58,7 +56,7 @@ pub fn case(
     let ff_cfg = configure(ctrl, Variant::Ffmpc, active);
     let fb = sim::run(&fb_cfg, plant, ticks, None, None)?;
     let ff = sim::run(&ff_cfg, plant, ticks, None, None)?;
-    let cfg = FtsConfig::new(&fb_cfg, plant)?;
+    let cfg = fts_config(&fb_cfg, plant)?;
     Ok(Case {
         fb_checks: check_limits(&cfg, &fb),
         ff_checks: check_limits(&cfg, &ff),
@@ -71,15 +69,15 @@ pub fn case(
 /// same data by our solver as the daemon runs it (warm start from the
 /// shifted previous plan), by our solver warm-started from the unshifted
 /// previous solution, and by Clarabel, interleaved so that all see the same
-/// machine load. All at tolerance `governor.fts.ffmpc.tolerance`.
+/// machine load. All at tolerance `governor.fts.ffmpc.solver.tolerance`.
 #[derive(Debug)]
 pub struct SolverStudy {
     /// Ours, shifted warm start (applied).
-    pub ours: Vec<Solve>,
+    pub ours: Vec<SolveReport>,
     /// Ours, unshifted warm start.
-    pub ours_unshifted: Vec<Solve>,
+    pub ours_unshifted: Vec<SolveReport>,
     /// Clarabel.
-    pub clarabel: Vec<Solve>,
+    pub clarabel: Vec<SolveReport>,
     /// How far Clarabel's solutions were from ours.
     pub agreement: Agreement,
     /// QP sizes `(variables, inequalities)`.
@@ -90,12 +88,18 @@ pub struct SolverStudy {
 pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
     let active: Vec<usize> = (0..cfg.stages.len()).collect();
     let mut mpc = FfMpc::new(cfg, &active, cfg.ffmpc.look_ahead);
-    let settings = online_settings(&cfg.ffmpc);
-    let mut ours = online_backend(&mpc.qp, settings, Some(mpc.horizon_layout()))
-        .expect("valid solver settings");
-    let mut plain = online_backend(&mpc.qp, settings, None).expect("valid solver settings");
-    let mut clarabel = ClarabelBackend::new(&mpc.qp, cfg.ffmpc.tolerance);
+    let solver = &cfg.ffmpc.solver;
+    let backend = |horizon| {
+        mpc.qp
+            .backend(solver, false, horizon)
+            .expect("valid solver settings")
+    };
+    let mut ours = backend(Some(mpc.horizon_layout()));
+    let mut plain = backend(None);
     let (nz, m, _) = mpc.sizes();
+    let mut clarabel = ClarabelBackend::new(nz, m, tolerance_settings(solver.tolerance));
+    mpc.qp.load(&mut clarabel);
+    clarabel.prebuild();
     let mut z = nalgebra::DVector::zeros(nz);
     let (mut zp, mut zc) = (z.clone(), z.clone());
     let mut ff = vec![0.0; active.len()];
@@ -109,9 +113,10 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
     for k in 0..profile.len() {
         let end = (k + mpc.horizon() + 1).min(profile.len());
         mpc.prepare(&profile[k..end]);
-        st.ours.push(ours.solve(&mpc.qp, &mut z));
-        st.ours_unshifted.push(plain.solve(&mpc.qp, &mut zp));
-        st.clarabel.push(clarabel.solve(&mpc.qp, &mut zc));
+        st.ours.push(mpc.qp.solve_on(ours.as_mut(), &mut z));
+        st.ours_unshifted
+            .push(mpc.qp.solve_on(plain.as_mut(), &mut zp));
+        st.clarabel.push(mpc.qp.solve_on(&mut clarabel, &mut zc));
         let a = &mut st.agreement;
         a.max_disagreement = a.max_disagreement.max((&z - &zc).amax());
         let n = mpc.horizon();
@@ -137,7 +142,7 @@ pub fn nd_sweep(
     let mut c = configure(ctrl, Variant::Ffmpc, &[piezo]);
     // The pure eq. 3.6 optimum: regularised only enough to be unique.
     c.governor.fts.ffmpc.input_weight = 1e-9;
-    let cfg = FtsConfig::new(&c, plant)?;
+    let cfg = fts_config(&c, plant)?;
     let peak = profile
         .iter()
         .fold(0.0_f64, |a, v| a.max(v.abs()))

@@ -7,7 +7,7 @@
 //! positions and what the law demanded (checked against the limits in
 //! [`super::metrics`]).
 
-use controller::config::ControllerConfig;
+use controller::config::{ConfigError, ControllerConfig, GovernorKind};
 use controller::daemon::core::ControlCore;
 use controller::factory::{self, BuildContext};
 use controller::governor::Governor;
@@ -21,7 +21,7 @@ use sim_plant::Plant;
 pub enum SimError {
     /// The configuration was refused (names the key).
     #[error(transparent)]
-    Config(#[from] controller::config::ConfigError),
+    Config(#[from] ConfigError),
     /// The plant could not be built.
     #[error(transparent)]
     Plant(#[from] sim_plant::PlantSimError),
@@ -43,10 +43,9 @@ pub enum Variant {
 pub fn configure(base: &ControllerConfig, variant: Variant, active: &[usize]) -> ControllerConfig {
     let mut c = base.clone();
     c.governor.kind = match variant {
-        Variant::FeedbackOnly => "fts-feedback",
-        Variant::Ffmpc => "ffmpc",
-    }
-    .into();
+        Variant::FeedbackOnly => GovernorKind::FtsFeedback,
+        Variant::Ffmpc => GovernorKind::Ffmpc,
+    };
     let stages: Vec<_> = active
         .iter()
         .map(|&s| base.governor.fts.stage[s].clone())
@@ -191,7 +190,7 @@ impl Lockstep {
         // last good data, as in the daemon.
         let _ = self.core.ingest(&self.frame);
         self.core
-            .compute(self.tick, t, t, &mut self.cmd, &mut self.tel);
+            .step(self.tick, t, t, false, &mut self.cmd, &mut self.tel);
         self.plant.set_input(self.cmd.voltage());
         self.core.after_publish(t);
         self.tick += 1;
@@ -213,6 +212,13 @@ impl Lockstep {
     }
 }
 
+/// The configured profile of `cfg`, one sample per period; errors name the
+/// key (`governor.fts.profile`).
+pub fn profile_of(cfg: &FtsConfig) -> Result<Vec<f64>, SimError> {
+    cfg.profile()
+        .map_err(|e| ConfigError::from(e.under("governor.fts")).into())
+}
+
 /// Run `ticks` ticks of `ctrl` (built with [`configure`]) on `plant` and
 /// record the stages of `ctrl`'s `[governor.fts]` against `profile` (the
 /// configured one if `None`); `governor` replaces the configured governor.
@@ -223,11 +229,11 @@ pub fn run(
     profile: Option<&[f64]>,
     governor: Option<Box<dyn Governor>>,
 ) -> Result<Trajectory, SimError> {
-    let cfg = FtsConfig::new(ctrl, plant)?;
+    let cfg = factory::fts_config(ctrl, plant)?;
     let axes: Vec<usize> = cfg.stages.iter().map(|s| s.axis).collect();
     let profile = match profile {
         Some(p) => p.to_vec(),
-        None => cfg.profile()?,
+        None => profile_of(&cfg)?,
     };
     let mut ls = Lockstep::new(ctrl, plant, governor)?;
     let ns = axes.len();

@@ -81,6 +81,7 @@
 // count as failure.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod active_set;
 pub mod downsample;
 mod kkt;
 mod linalg;

@@ -20,6 +20,10 @@ pub enum Status {
     /// The problem data contain non-finite numbers or do not match the
     /// solver's dimensions; nothing was solved.
     InvalidInput,
+    /// `Q` is not positive semidefinite (the QP is not convex): no
+    /// stationary point is reported as a solution. Only the active-set
+    /// backend tests for it (see `active_set`).
+    NonConvex,
 }
 
 impl Status {
@@ -33,6 +37,7 @@ impl Status {
             Status::DualInfeasible => 5,
             Status::NumericalError => 6,
             Status::InvalidInput => 7,
+            Status::NonConvex => 8,
         }
     }
 
@@ -46,6 +51,7 @@ impl Status {
             5 => Status::DualInfeasible,
             6 => Status::NumericalError,
             7 => Status::InvalidInput,
+            8 => Status::NonConvex,
             _ => return None,
         })
     }
@@ -60,6 +66,7 @@ impl Status {
             Status::DualInfeasible => "dual_infeasible",
             Status::NumericalError => "numerical_error",
             Status::InvalidInput => "invalid_input",
+            Status::NonConvex => "non_convex",
         }
     }
 
@@ -103,6 +110,7 @@ mod tests {
             Status::DualInfeasible,
             Status::NumericalError,
             Status::InvalidInput,
+            Status::NonConvex,
         ];
         for (i, s) in all.iter().enumerate() {
             assert_eq!(s.code(), i as u32 + 1);

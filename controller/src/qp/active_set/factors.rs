@@ -1,0 +1,347 @@
+//! The QP as a least-distance problem (DAQP section 3): with
+//! `H = Q + rho I = L L'` (Cholesky; `rho = 0` unless `Q` is singular),
+//! `u = L'x + L^-1 f` turns `min 1/2 x'Hx + f'x` into `min 1/2 |u|^2`
+//! subject to
+//!
+//! ```text
+//! M u <= d,   M = G L'^-1,   d = h + M v,   v = L^-1 f      (DAQP eq. 6)
+//! ```
+//!
+//! and the equalities alike. Each row of `M` is scaled to unit length
+//! (its `d` with it), so the tolerances mean the same for every row and the
+//! Gram matrix of the working set has a unit diagonal.
+//!
+//! `L` and `M` depend on `Q`, `G`, `A` only: they are computed when those
+//! change (compared bit for bit with the last solve's copies, or promised
+//! constant by `Settings::constant_matrices`) and reused otherwise, so a
+//! tick whose only new data are `q`, `h`, `b` costs `O(n^2 + m n)` for
+//! `v` and `d` before the first iteration.
+
+#![allow(non_snake_case)]
+
+use super::Settings;
+use super::convexity::is_semidefinite;
+use crate::qp::linalg::{
+    all_finite, amax, axpy, cholesky_scaled, dot, nrm2, trsv_lower, trsv_lower_t,
+};
+use crate::qp::problem::size;
+use crate::qp::{Problem, QpAllocator};
+use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
+
+/// A pivot of the plain Cholesky of `Q` at most this times its own
+/// diagonal (or zero) means `Q` is singular to working precision
+/// (condition beyond ~1e12): the proximal loop takes over.
+const SINGULAR_PIVOT: f64 = 1e-12;
+
+/// Semidefiniteness tolerance of [`is_semidefinite`], relative to `max |Q_ij|`.
+const PSD_TOL: f64 = 1e-9;
+
+/// Why the factors could not be built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum FactorError {
+    /// `Q` has a direction of negative curvature.
+    NonConvex,
+    /// A non-finite number in `Q`, `G` or `A`, or a failed factorisation.
+    NotFinite,
+}
+
+/// `L`, the normalised `M` of inequalities and equalities, and the copies
+/// of `Q`, `G`, `A` they belong to.
+#[derive(Clone, Debug)]
+pub(crate) struct Factors<N: Dim, M: Dim, P: Dim>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    n: usize,
+    m: usize,
+    p: usize,
+    /// Cholesky factor of `H` (lower, inverted diagonal: see `linalg::cholesky`).
+    L: OMatrix<f64, N, N>,
+    /// Proximal weight (0: `Q` positive definite).
+    rho: f64,
+    /// Rows of `M` for `G`, row `i` contiguous (`n x m` column-major in
+    /// an `m x n` buffer, so no further allocator bound is needed).
+    Mg: OMatrix<f64, M, N>,
+    /// Rows of `M` for `A`, likewise.
+    Ma: OMatrix<f64, P, N>,
+    /// `1 / |row of G L'^-1|` (0 for a zero row of `G`).
+    sg: OVector<f64, M>,
+    /// First nonzero column of each row of `G`, `A` (`n`: a zero row).
+    fg: OVector<usize, M>,
+    fa: OVector<usize, P>,
+    /// Likewise for `A`.
+    sa: OVector<f64, P>,
+    /// The matrices the factors were built from.
+    Q_seen: OMatrix<f64, N, N>,
+    G_seen: OMatrix<f64, M, N>,
+    A_seen: OMatrix<f64, P, N>,
+    /// Bumped at every rebuild (0: never built).
+    generation: u64,
+    /// Outcome of the last build, returned again while the matrices stay.
+    state: Result<(), FactorError>,
+}
+
+/// Bit-for-bit equality (NaN is then a change like any other value, and
+/// the comparison vectorizes).
+#[inline(always)]
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.iter()
+        .zip(b)
+        .fold(true, |eq, (x, y)| eq & (x.to_bits() == y.to_bits()))
+}
+
+impl<N: Dim, M: Dim, P: Dim> Factors<N, M, P>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    pub(crate) fn new(nd: N, md: M, pd: P) -> Self {
+        Self {
+            n: nd.value(),
+            m: md.value(),
+            p: pd.value(),
+            L: OMatrix::zeros_generic(nd, nd),
+            rho: 0.0,
+            Mg: OMatrix::zeros_generic(md, nd),
+            Ma: OMatrix::zeros_generic(pd, nd),
+            sg: OVector::zeros_generic(md, U1),
+            sa: OVector::zeros_generic(pd, U1),
+            fg: OVector::from_element_generic(md, U1, 0),
+            fa: OVector::from_element_generic(pd, U1, 0),
+            Q_seen: OMatrix::zeros_generic(nd, nd),
+            G_seen: OMatrix::zeros_generic(md, nd),
+            A_seen: OMatrix::zeros_generic(pd, nd),
+            generation: 0,
+            state: Err(FactorError::NotFinite),
+        }
+    }
+
+    #[inline(always)]
+    fn sizes(&self) -> (usize, usize, usize) {
+        (size::<N>(self.n), size::<M>(self.m), size::<P>(self.p))
+    }
+
+    /// Changes whenever the factors are rebuilt (0: never built).
+    #[inline(always)]
+    pub(crate) fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// Forget the factors: the next [`Self::update`] rebuilds them.
+    pub(crate) fn invalidate(&mut self) {
+        self.generation = 0;
+    }
+
+    /// Proximal weight in use (0 when `Q` is positive definite).
+    #[inline(always)]
+    pub(crate) fn rho(&self) -> f64 {
+        self.rho
+    }
+
+    /// Bring the factors up to date with `prob`'s matrices. Returns whether
+    /// they were rebuilt.
+    #[inline(always)]
+    pub(crate) fn update(
+        &mut self,
+        prob: &Problem<N, M, P>,
+        settings: &Settings,
+    ) -> Result<bool, FactorError> {
+        if self.generation > 0
+            && (settings.constant_matrices
+                || (same_bits(prob.Q.as_slice(), self.Q_seen.as_slice())
+                    && same_bits(prob.G.as_slice(), self.G_seen.as_slice())
+                    && same_bits(prob.A.as_slice(), self.A_seen.as_slice())))
+        {
+            return self.state.map(|_| false);
+        }
+        self.Q_seen.copy_from(&prob.Q);
+        self.G_seen.copy_from(&prob.G);
+        self.A_seen.copy_from(&prob.A);
+        self.generation = self.generation.wrapping_add(1).max(1);
+        self.state = self.build(prob, settings);
+        self.state.map(|_| true)
+    }
+
+    #[inline(always)]
+    fn build(&mut self, prob: &Problem<N, M, P>, settings: &Settings) -> Result<(), FactorError> {
+        let (n, m, p) = self.sizes();
+        let q = prob.Q.as_slice();
+        // Cholesky reads one triangle of Q; the objective all of it.
+        if !(all_finite(q) & all_finite(prob.G.as_slice()) & all_finite(prob.A.as_slice())) {
+            return Err(FactorError::NotFinite);
+        }
+        let l = self.L.as_mut_slice();
+        // Plain Cholesky of Q first: positive definite is the common case.
+        l.copy_from_slice(q);
+        let bumped = cholesky_scaled(l, n, n, SINGULAR_PIVOT, f64::MIN_POSITIVE)
+            .map_err(|_| FactorError::NotFinite)?;
+        self.rho = 0.0;
+        if bumped > 0 {
+            // Singular or indefinite: only a semidefinite Q is convex.
+            l.copy_from_slice(q);
+            if !is_semidefinite(l, n, PSD_TOL * amax(q).max(f64::MIN_POSITIVE)) {
+                return Err(FactorError::NonConvex);
+            }
+            let dmax = (0..n).fold(0.0f64, |a, j| a.max(q[j + j * n]));
+            self.rho = settings.prox_eps * if dmax > 0.0 { dmax } else { 1.0 };
+            l.copy_from_slice(q);
+            for j in 0..n {
+                l[j + j * n] += self.rho;
+            }
+            let bumped = cholesky_scaled(l, n, n, SINGULAR_PIVOT, f64::MIN_POSITIVE)
+                .map_err(|_| FactorError::NotFinite)?;
+            if bumped > 0 {
+                return Err(FactorError::NotFinite);
+            }
+        }
+        // Rows of M: L^-1 G' column by column, then unit length.
+        let l = self.L.as_slice();
+        rows_of_M(
+            l,
+            prob.G.as_slice(),
+            n,
+            m,
+            self.Mg.as_mut_slice(),
+            self.fg.as_mut_slice(),
+            self.sg.as_mut_slice(),
+        )?;
+        rows_of_M(
+            l,
+            prob.A.as_slice(),
+            n,
+            p,
+            self.Ma.as_mut_slice(),
+            self.fa.as_mut_slice(),
+            self.sa.as_mut_slice(),
+        )
+    }
+
+    /// Normalised row `i` of `M` for inequality `i < m`, equality `i - m`
+    /// otherwise.
+    #[inline(always)]
+    pub(crate) fn row(&self, i: usize) -> &[f64] {
+        let (n, m, _) = self.sizes();
+        if i < m {
+            &self.Mg.as_slice()[i * n..(i + 1) * n]
+        } else {
+            let e = i - m;
+            &self.Ma.as_slice()[e * n..(e + 1) * n]
+        }
+    }
+
+    /// First column where row `i` of `M` (as [`Self::row`]) can be
+    /// nonzero: that of its row of `G` or `A`, since `L^-1` is lower
+    /// triangular. Bounds on late variables and lower block-triangular
+    /// (condensed MPC) rows then cost only their tails in every product.
+    #[inline(always)]
+    pub(crate) fn first(&self, i: usize) -> usize {
+        let m = size::<M>(self.m);
+        if i < m { self.fg[i] } else { self.fa[i - m] }
+    }
+
+    /// Row scale of constraint `i` (as [`Self::row`]; 0 for a zero row):
+    /// the multiplier of the QP is the LDP's times this.
+    #[inline(always)]
+    pub(crate) fn scale(&self, i: usize) -> f64 {
+        let m = size::<M>(self.m);
+        if i < m { self.sg[i] } else { self.sa[i - m] }
+    }
+
+    /// For the linear term `f`: `v = L^-1 f`, `dg`, `da` the normalised
+    /// right-hand sides `s (h + M_raw v)` of inequalities and equalities.
+    #[inline(always)]
+    pub(crate) fn linear(
+        &self,
+        f: &[f64],
+        h: &[f64],
+        b: &[f64],
+        v: &mut [f64],
+        dg: &mut [f64],
+        da: &mut [f64],
+    ) {
+        let (n, m, p) = self.sizes();
+        v[..n].copy_from_slice(&f[..n]);
+        trsv_lower(self.L.as_slice(), n, n, v);
+        self.mul_g(v, dg);
+        for i in 0..m {
+            dg[i] += self.sg[i] * h[i];
+        }
+        for e in 0..p {
+            da[e] = self.sa[e] * b[e] + dot(self.row(m + e), v);
+        }
+    }
+
+    /// `out = M_g u` (every inequality row).
+    #[inline(always)]
+    pub(crate) fn mul_g(&self, u: &[f64], out: &mut [f64]) {
+        let (n, m, _) = self.sizes();
+        let mg = self.Mg.as_slice();
+        for i in 0..m {
+            let f = self.fg[i];
+            out[i] = dot(&mg[i * n + f..(i + 1) * n], &u[f..n]);
+        }
+    }
+
+    /// `x = L'^-1 (u - v)`, the QP's point for the LDP's `u`.
+    #[inline(always)]
+    pub(crate) fn to_x(&self, u: &[f64], v: &[f64], x: &mut [f64]) {
+        let n = size::<N>(self.n);
+        for j in 0..n {
+            x[j] = u[j] - v[j];
+        }
+        trsv_lower_t(self.L.as_slice(), n, n, x);
+    }
+
+    /// Gram entry of constraints `i` and `j`.
+    #[inline(always)]
+    pub(crate) fn gram(&self, i: usize, j: usize) -> f64 {
+        let f = self.first(i).max(self.first(j));
+        dot(&self.row(i)[f..], &self.row(j)[f..])
+    }
+
+    /// `u += alpha M_i'`.
+    #[inline(always)]
+    pub(crate) fn axpy_row(&self, alpha: f64, i: usize, u: &mut [f64]) {
+        let f = self.first(i);
+        axpy(alpha, &self.row(i)[f..], &mut u[f..]);
+    }
+}
+
+/// The `k` rows of `M` for the `k x n` matrix `g` (column-major): column
+/// `i` of `c` (`n x k`) is `L^-1 g_i'` scaled to unit length, found from the
+/// row's first nonzero column `first[i]` on (`n` for a zero row); `s[i]` is
+/// `1 / norm` (0 for a zero row, whose column stays zero).
+#[inline(always)]
+fn rows_of_M(
+    l: &[f64],
+    g: &[f64],
+    n: usize,
+    k: usize,
+    c: &mut [f64],
+    first: &mut [usize],
+    s: &mut [f64],
+) -> Result<(), FactorError> {
+    for i in 0..k {
+        let col = &mut c[i * n..(i + 1) * n];
+        let mut f = n;
+        for j in (0..n).rev() {
+            let v = g[i + j * k];
+            col[j] = v;
+            f = if v != 0.0 { j } else { f };
+        }
+        first[i] = f;
+        if f < n {
+            // L^-1 is lower triangular: only the trailing block acts.
+            trsv_lower(&l[f + f * n..], n, n - f, &mut col[f..]);
+        }
+        let nrm = nrm2(col);
+        if !nrm.is_finite() {
+            return Err(FactorError::NotFinite);
+        }
+        let inv = if nrm > 0.0 { 1.0 / nrm } else { 0.0 };
+        for v in col.iter_mut() {
+            *v *= inv;
+        }
+        s[i] = inv;
+    }
+    Ok(())
+}

@@ -1,0 +1,813 @@
+//! The dual active-set loop (DAQP: Arnstrom, Bemporad, Axehill, "A dual
+//! active-set solver for embedded quadratic programming using recursive
+//! LDL' updates", IEEE TAC 2022, Algorithm 1), the proximal outer loop
+//! for a singular `Q` (DAQP's proximal-point extension: Arnstrom,
+//! Bemporad, Axehill, "A linear programming method based on proximal-point
+//! iterations with applications to multi-parametric programming", IEEE
+//! L-CSS 2022), warm starts from a working set and the answer in the
+//! interior-point solver's [`Info`]. Written once, generic over the
+//! nalgebra dimensions; it ends in a [`Status`], never a panic.
+
+#![allow(non_snake_case)]
+
+use super::Settings;
+use super::factors::{FactorError, Factors};
+use super::ldl::Ldl;
+use super::shift::Shift;
+use crate::qp::linalg::{all_finite, amax, dot, gemv_n, gemv_t};
+use crate::qp::problem::{dim, size};
+use crate::qp::solver::Isa;
+use crate::qp::{Info, Problem, QpAllocator, SettingsError, Start, Status};
+use nalgebra::{DefaultAllocator, Dim, OVector, U1};
+use std::time::Instant;
+use thiserror::Error;
+
+/// No index (an empty ratio test).
+const NONE: usize = usize::MAX;
+
+/// A working set given to [`ActiveSetSolver::set_working_set`] that cannot
+/// be one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
+pub enum WorkingSetError {
+    /// A row index past the inequalities.
+    #[error("working set: row {row} does not exist (inequality rows are 0..{m})")]
+    RowOutOfRange {
+        /// The row given.
+        row: usize,
+        /// Number of inequality rows.
+        m: usize,
+    },
+    /// A row given twice.
+    #[error("working set: row {0} is listed twice")]
+    Duplicate(usize),
+    /// More rows than variables can be linearly independent.
+    #[error("working set: {given} rows given, at most n = {n} can be active")]
+    TooMany {
+        /// Rows given.
+        given: usize,
+        /// Number of variables.
+        n: usize,
+    },
+}
+
+/// Dual active-set QP solver with its whole workspace.
+///
+/// `new()` allocates everything (for `Const` sizes inline in the struct:
+/// box large ones, as for the interior-point solver); `solve()` allocates
+/// nothing.
+#[derive(Debug)]
+pub struct ActiveSetSolver<N: Dim, M: Dim, P: Dim>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    settings: Settings,
+    n: usize,
+    m: usize,
+    p: usize,
+    isa: Isa,
+    fac: Factors<N, M, P>,
+    ldl: Ldl<N>,
+    /// Working set, in the order of the rows of `ldl`: inequality `i` as
+    /// `i`, equality `e` as `m + e`; `nws` in use.
+    ws: OVector<usize, N>,
+    nws: usize,
+    /// Copy of the working set while it is re-factored.
+    ws_old: OVector<usize, N>,
+    /// Multipliers of the working set (LDP scale) and the candidate `lam*`.
+    lam: OVector<f64, N>,
+    lam_star: OVector<f64, N>,
+    /// Gram row of a constraint about to enter, and its dependency on the
+    /// working set when it is linearly dependent.
+    gram: OVector<f64, N>,
+    dep: OVector<f64, N>,
+    /// Inequality in the working set?
+    active: OVector<bool, M>,
+    /// Equality linearly dependent on the others (not in the working set).
+    redundant: OVector<bool, P>,
+    /// LDP point `u`, `v = L^-1 f`, linear term `f = q - rho x_k`.
+    u: OVector<f64, N>,
+    v: OVector<f64, N>,
+    f: OVector<f64, N>,
+    /// Normalised right-hand sides and `M_g u`.
+    dg: OVector<f64, M>,
+    da: OVector<f64, P>,
+    mu: OVector<f64, M>,
+    /// Solution (a ray for `DualInfeasible`), its multipliers, and the
+    /// proximal centre.
+    x: OVector<f64, N>,
+    z: OVector<f64, M>,
+    y: OVector<f64, P>,
+    xk: OVector<f64, N>,
+    tn: OVector<f64, N>,
+    tm: OVector<f64, M>,
+    tp: OVector<f64, P>,
+    /// `ws` and `lam` are a usable warm start.
+    warm: bool,
+    /// Generation of the factors the rows of `ldl` were built on (0: `ldl`
+    /// does not describe `ws`).
+    ldl_for: u64,
+    /// `z`, `y` already hold an infeasibility certificate.
+    certificate: bool,
+    info: Info,
+}
+
+impl<N: Dim, M: Dim, P: Dim> ActiveSetSolver<N, M, P>
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    /// Allocate the solver for `n >= 1` variables, `m` inequalities and
+    /// `p` equalities (which must match `Const` sizes).
+    pub fn new(n: usize, m: usize, p: usize, settings: Settings) -> Result<Self, SettingsError> {
+        settings.validate()?;
+        if n == 0 {
+            return Err(SettingsError::OutOfRange {
+                name: "n",
+                value: 0.0,
+                allowed: "at least 1 variable",
+            });
+        }
+        let (nd, md, pd) = (dim::<N>("n", n)?, dim::<M>("m", m)?, dim::<P>("p", p)?);
+        let zn = || OVector::<f64, N>::zeros_generic(nd, U1);
+        Ok(Self {
+            settings,
+            n,
+            m,
+            p,
+            isa: Isa::detect(),
+            fac: Factors::new(nd, md, pd),
+            ldl: Ldl::new(nd),
+            ws: OVector::from_element_generic(nd, U1, 0),
+            nws: 0,
+            ws_old: OVector::from_element_generic(nd, U1, 0),
+            lam: zn(),
+            lam_star: zn(),
+            gram: zn(),
+            dep: zn(),
+            active: OVector::from_element_generic(md, U1, false),
+            redundant: OVector::from_element_generic(pd, U1, false),
+            u: zn(),
+            v: zn(),
+            f: zn(),
+            dg: OVector::zeros_generic(md, U1),
+            da: OVector::zeros_generic(pd, U1),
+            mu: OVector::zeros_generic(md, U1),
+            x: zn(),
+            z: OVector::zeros_generic(md, U1),
+            y: OVector::zeros_generic(pd, U1),
+            xk: zn(),
+            tn: zn(),
+            tm: OVector::zeros_generic(md, U1),
+            tp: OVector::zeros_generic(pd, U1),
+            warm: false,
+            ldl_for: 0,
+            certificate: false,
+            info: Info::default(),
+        })
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// Change settings between solves (none is structural).
+    pub fn update_settings(&mut self, settings: Settings) -> Result<(), SettingsError> {
+        settings.validate()?;
+        self.settings = settings;
+        Ok(())
+    }
+
+    #[inline(always)]
+    fn sizes(&self) -> (usize, usize, usize) {
+        (size::<N>(self.n), size::<M>(self.m), size::<P>(self.p))
+    }
+
+    /// `(n, m, p)`.
+    pub fn dims(&self) -> (usize, usize, usize) {
+        (self.n, self.m, self.p)
+    }
+
+    /// Primal solution (a ray when the status is `DualInfeasible`).
+    pub fn x(&self) -> &OVector<f64, N> {
+        &self.x
+    }
+    /// Inequality multipliers (a certificate for `PrimalInfeasible`).
+    pub fn z(&self) -> &OVector<f64, M> {
+        &self.z
+    }
+    /// Equality multipliers (a certificate for `PrimalInfeasible`).
+    pub fn y(&self) -> &OVector<f64, P> {
+        &self.y
+    }
+    /// Figures of the last solve.
+    pub fn info(&self) -> &Info {
+        &self.info
+    }
+
+    /// Inequality rows of the working set the next [`Start::Warm`] starts
+    /// from (after a solve: the rows active at its solution).
+    pub fn working_set(&self) -> impl Iterator<Item = usize> + '_ {
+        let m = self.m;
+        self.ws.as_slice()[..self.nws]
+            .iter()
+            .copied()
+            .filter(move |&i| i < m)
+    }
+
+    /// Forget the previous working set and the factors: the next solve is
+    /// cold and refactors `Q`, `G`, `A` (e.g. after changing them with
+    /// `Settings::constant_matrices` set).
+    pub fn reset(&mut self) {
+        self.warm = false;
+        self.nws = 0;
+        self.ldl_for = 0;
+        self.fac.invalidate();
+    }
+
+    /// Supply the inequality rows the next [`Start::Warm`] starts from
+    /// (e.g. a stored working set of a similar problem). Rows that turn out
+    /// linearly dependent on the others are left out when the solve
+    /// factors them. Allocates nothing.
+    pub fn set_working_set(&mut self, rows: &[usize]) -> Result<(), WorkingSetError> {
+        let (n, m) = (self.n, self.m);
+        if rows.len() > n {
+            return Err(WorkingSetError::TooMany {
+                given: rows.len(),
+                n,
+            });
+        }
+        self.active.fill(false);
+        for &r in rows {
+            if r >= m {
+                return Err(WorkingSetError::RowOutOfRange { row: r, m });
+            }
+            if self.active[r] {
+                self.active.fill(false);
+                return Err(WorkingSetError::Duplicate(r));
+            }
+            self.active[r] = true;
+        }
+        self.active.fill(false);
+        self.ws.as_mut_slice()[..rows.len()].copy_from_slice(rows);
+        self.lam.as_mut_slice()[..rows.len()].fill(0.0);
+        self.nws = rows.len();
+        self.warm = true;
+        self.ldl_for = 0;
+        Ok(())
+    }
+
+    /// Move the working set one stage along the horizon (see [`Shift`]):
+    /// the next [`Start::Warm`] starts from the shifted set, with the
+    /// multipliers moved alike. A shift made for another `m` is refused.
+    pub fn shift_working_set(&mut self, shift: &Shift) -> Result<(), WorkingSetError> {
+        let (n, m) = (self.n, self.m);
+        if shift.rows() > m {
+            return Err(WorkingSetError::RowOutOfRange {
+                row: shift.rows() - 1,
+                m,
+            });
+        }
+        if !self.warm {
+            return Ok(());
+        }
+        // Per-row activity and multiplier, shifted in place (the source of
+        // row i is i or i + 1, so an ascending pass reads before it writes).
+        let lam_row = self.tm.as_mut_slice();
+        lam_row.fill(0.0);
+        let flags = self.active.as_mut_slice();
+        flags.fill(false);
+        let mut neq = 0;
+        for t in 0..self.nws {
+            let id = self.ws[t];
+            if id < m {
+                flags[id] = true;
+                lam_row[id] = self.lam[t];
+            } else {
+                self.ws_old[neq] = id;
+                neq += 1;
+            }
+        }
+        for i in 0..shift.rows() {
+            let s = shift.source(i);
+            flags[i] = flags[s];
+            lam_row[i] = lam_row[s];
+        }
+        // Equalities first, then the shifted rows in row order.
+        self.ws.as_mut_slice()[..neq].copy_from_slice(&self.ws_old.as_slice()[..neq]);
+        self.lam.as_mut_slice()[..neq].fill(0.0);
+        let mut k = neq;
+        for i in 0..m {
+            if flags[i] && k < n {
+                self.ws[k] = i;
+                self.lam[k] = lam_row[i];
+                k += 1;
+            }
+        }
+        self.nws = k;
+        self.ldl_for = 0;
+        Ok(())
+    }
+
+    /// Solve `problem` from `start`: [`Start::Cold`] from the empty working
+    /// set (equalities only); [`Start::Warm`] (and `NaiveWarm`, the same
+    /// here) from the previous solution's working set and multipliers, or
+    /// the one given by [`Self::set_working_set`] or moved by
+    /// [`Self::shift_working_set`], cold when there is none. Factors of
+    /// unchanged `Q`, `G`, `A` are reused either way. Never panics; every
+    /// outcome is a [`Status`] in the returned [`Info`]. Allocates nothing.
+    pub fn solve(&mut self, problem: &Problem<N, M, P>, start: Start) -> Info {
+        let t0 = Instant::now();
+        #[cfg(target_arch = "x86_64")]
+        let info = if self.isa == Isa::Avx2Fma {
+            // SAFETY: `isa` is `Avx2Fma` only if `new()` detected AVX2 and
+            // FMA on this CPU, which is all `solve_avx2` requires.
+            unsafe { self.solve_avx2(problem, start, &t0) }
+        } else {
+            self.solve_body(problem, start, &t0)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let info = self.solve_body(problem, start, &t0);
+        self.info = info;
+        info
+    }
+
+    /// The whole solve compiled with AVX2 and FMA (everything it calls is
+    /// `#[inline(always)]`).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn solve_avx2(&mut self, prob: &Problem<N, M, P>, start: Start, t0: &Instant) -> Info {
+        self.solve_body(prob, start, t0)
+    }
+
+    #[inline(always)]
+    fn solve_body(&mut self, prob: &Problem<N, M, P>, start: Start, t0: &Instant) -> Info {
+        let mut iters = 0;
+        self.certificate = false;
+        let status = self.run(prob, start, t0, &mut iters);
+        self.finish(prob, status, iters, t0)
+    }
+
+    #[inline(always)]
+    fn run(
+        &mut self,
+        prob: &Problem<N, M, P>,
+        start: Start,
+        t0: &Instant,
+        iters: &mut u32,
+    ) -> Status {
+        let (n, m, p) = self.sizes();
+        let vectors_finite = all_finite(prob.q.as_slice())
+            & all_finite(prob.h.as_slice())
+            & all_finite(prob.b.as_slice())
+            & prob.r.is_finite();
+        if !prob.shapes_match(self.n, self.m, self.p) || !vectors_finite {
+            self.warm = false;
+            return Status::InvalidInput;
+        }
+        match self.fac.update(prob, &self.settings) {
+            Ok(_) => {}
+            Err(FactorError::NonConvex) => {
+                self.warm = false;
+                return Status::NonConvex;
+            }
+            Err(FactorError::NotFinite) => {
+                self.warm = false;
+                return if prob.is_finite() {
+                    Status::NumericalError
+                } else {
+                    Status::InvalidInput
+                };
+            }
+        }
+        // A zero row is infeasible on its own or never binds.
+        let tol = self.settings.primal_tol;
+        for i in 0..m {
+            if self.fac.scale(i) == 0.0 && prob.h[i] < -tol {
+                self.z.fill(0.0);
+                self.y.fill(0.0);
+                self.z[i] = 1.0;
+                self.certificate = true;
+                self.warm = false;
+                return Status::PrimalInfeasible;
+            }
+        }
+        for e in 0..p {
+            if self.fac.scale(m + e) == 0.0 && prob.b[e].abs() > tol {
+                self.z.fill(0.0);
+                self.y.fill(0.0);
+                self.y[e] = -prob.b[e].signum();
+                self.certificate = true;
+                self.warm = false;
+                return Status::PrimalInfeasible;
+            }
+        }
+        let warm = start != Start::Cold && self.warm;
+        if !warm {
+            self.nws = 0;
+        }
+        if !warm || self.ldl_for != self.fac.generation() {
+            self.refactor();
+        }
+        let rho = self.fac.rho();
+        if !(warm && rho > 0.0) {
+            self.xk.fill(0.0);
+        } else {
+            self.xk.copy_from(&self.x);
+        }
+        // Proximal outer loop; a single pass when Q is positive definite.
+        loop {
+            for j in 0..n {
+                self.f[j] = prob.q[j] - rho * self.xk[j];
+            }
+            self.fac.linear(
+                self.f.as_slice(),
+                prob.h.as_slice(),
+                prob.b.as_slice(),
+                self.v.as_mut_slice(),
+                self.dg.as_mut_slice(),
+                self.da.as_mut_slice(),
+            );
+            let status = self.dual_loop(iters, t0);
+            if status != Status::Solved {
+                return status;
+            }
+            self.fac
+                .to_x(self.u.as_slice(), self.v.as_slice(), self.x.as_mut_slice());
+            if rho == 0.0 {
+                return Status::Solved;
+            }
+            for j in 0..n {
+                self.tn[j] = self.x[j] - self.xk[j];
+            }
+            // Stationarity of the QP holds up to rho (x_k+1 - x_k).
+            let step = amax(self.tn.as_slice());
+            if rho * step <= self.settings.prox_tol * amax(prob.q.as_slice()).max(1.0) {
+                return Status::Solved;
+            }
+            if self.is_ray(prob) {
+                let t = &mut self.tn;
+                self.x.copy_from(t);
+                self.x /= step;
+                return Status::DualInfeasible;
+            }
+            self.xk.copy_from(&self.x);
+            *iters += 1;
+            if *iters >= self.settings.max_iter {
+                return Status::MaxIterations;
+            }
+            if self.past_deadline(t0) {
+                return Status::Deadline;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn past_deadline(&self, t0: &Instant) -> bool {
+        self.settings
+            .deadline_ns
+            .is_some_and(|b| t0.elapsed().as_nanos() as u64 >= b)
+    }
+
+    /// Right-hand side of constraint `id`.
+    #[inline(always)]
+    fn d_of(&self, id: usize) -> f64 {
+        let m = size::<M>(self.m);
+        if id < m { self.dg[id] } else { self.da[id - m] }
+    }
+
+    /// Factor the working set `ws[..nws]` anew: the equalities first (in
+    /// order; one dependent on those before is redundant), then the listed
+    /// inequalities, each skipped if dependent on those before it.
+    #[inline(always)]
+    fn refactor(&mut self) {
+        let (_, m, p) = self.sizes();
+        let old = self.nws;
+        self.ws_old.as_mut_slice()[..old].copy_from_slice(&self.ws.as_slice()[..old]);
+        self.tn.as_mut_slice()[..old].copy_from_slice(&self.lam.as_slice()[..old]);
+        self.ldl.clear();
+        self.nws = 0;
+        self.active.fill(false);
+        for e in 0..p {
+            self.redundant[e] = !(self.fac.scale(m + e) > 0.0 && self.try_add(m + e, 0.0));
+        }
+        for t in 0..old {
+            let id = self.ws_old[t];
+            if id < m && !self.active[id] && self.fac.scale(id) > 0.0 {
+                let lam = self.tn[t].max(0.0);
+                self.try_add(id, lam);
+            }
+        }
+        self.ldl_for = self.fac.generation();
+    }
+
+    /// Prepare the `ldl` row of constraint `id` against the working set;
+    /// returns its pivot.
+    #[inline(always)]
+    fn prepare(&mut self, id: usize) -> f64 {
+        let k = self.ldl.len();
+        for i in 0..k {
+            self.gram[i] = self.fac.gram(self.ws[i], id);
+        }
+        let gjj = self.fac.gram(id, id);
+        self.ldl.prepare(&self.gram.as_slice()[..k], gjj)
+    }
+
+    /// Append the prepared constraint `id` with multiplier `lam` if it is
+    /// independent of the working set.
+    #[inline(always)]
+    fn commit_if_independent(&mut self, id: usize, pivot: f64, lam: f64) -> bool {
+        if !(pivot > self.settings.sing_tol) || !self.ldl.has_room() {
+            return false;
+        }
+        let k = self.ldl.len();
+        self.ldl.commit();
+        self.ws[k] = id;
+        self.lam[k] = lam;
+        self.nws = k + 1;
+        if id < size::<M>(self.m) {
+            self.active[id] = true;
+        }
+        true
+    }
+
+    #[inline(always)]
+    fn try_add(&mut self, id: usize, lam: f64) -> bool {
+        let pivot = self.prepare(id);
+        self.commit_if_independent(id, pivot, lam)
+    }
+
+    /// Remove working-set entry `r`.
+    #[inline(always)]
+    fn drop_entry(&mut self, r: usize) {
+        let k = self.ldl.len();
+        let id = self.ws[r];
+        if id < size::<M>(self.m) {
+            self.active[id] = false;
+        }
+        self.ldl.remove(r);
+        self.ws.as_mut_slice().copy_within(r + 1..k, r);
+        self.lam.as_mut_slice().copy_within(r + 1..k, r);
+        self.nws = k - 1;
+    }
+
+    /// `u = -M_W' lam`: the LDP point of the current multipliers.
+    #[inline(always)]
+    fn primal_u(&mut self) {
+        let k = self.ldl.len();
+        let u = self.u.as_mut_slice();
+        u.fill(0.0);
+        for i in 0..k {
+            self.fac.axpy_row(-self.lam[i], self.ws[i], u);
+        }
+    }
+
+    /// The smallest ratio `num(i) / den(i)` over inequality entries with
+    /// `den(i) > 0`: `(entry, ratio)`, ties to the lowest row (Bland's
+    /// rule, against cycling on degenerate steps), `NONE` if none.
+    #[inline(always)]
+    fn ratio_test(&self, num: impl Fn(usize) -> f64, den: impl Fn(usize) -> f64) -> (usize, f64) {
+        let m = size::<M>(self.m);
+        let (mut r, mut best) = (NONE, f64::INFINITY);
+        for i in 0..self.ldl.len() {
+            let id = self.ws[i];
+            let d = den(i);
+            if id >= m || !(d > 0.0) {
+                continue;
+            }
+            let a = (num(i) / d).max(0.0);
+            if a < best || (a == best && id < self.ws[r]) {
+                (r, best) = (i, a);
+            }
+        }
+        (r, best)
+    }
+
+    /// DAQP Algorithm 1 on the current `d`, from the current working set
+    /// and dual-feasible multipliers. `Solved`: `u` (and `lam`) optimal.
+    #[inline(always)]
+    fn dual_loop(&mut self, iters: &mut u32, t0: &Instant) -> Status {
+        let (_, m, _) = self.sizes();
+        let s = self.settings;
+        loop {
+            if *iters >= s.max_iter {
+                return Status::MaxIterations;
+            }
+            if self.past_deadline(t0) {
+                return Status::Deadline;
+            }
+            let k = self.ldl.len();
+            // DAQP eq. (11): lam* = -(M_W M_W')^-1 d_W.
+            for i in 0..k {
+                self.lam_star[i] = -self.d_of(self.ws[i]);
+            }
+            self.ldl.solve(&mut self.lam_star.as_mut_slice()[..k]);
+            // A negative lam*: step from lam towards lam* until the first
+            // multiplier reaches zero, and drop its constraint.
+            let (lam, lam_star, tol) = (&self.lam, &self.lam_star, s.dual_tol);
+            let (r, alpha) = self.ratio_test(
+                |i| lam[i],
+                |i| {
+                    if lam_star[i] < -tol {
+                        lam[i] - lam_star[i]
+                    } else {
+                        0.0
+                    }
+                },
+            );
+            if r != NONE {
+                for i in 0..k {
+                    self.lam[i] += alpha * (self.lam_star[i] - self.lam[i]);
+                }
+                self.drop_entry(r);
+                *iters += 1;
+                continue;
+            }
+            self.lam
+                .as_mut_slice()
+                .copy_from_slice(self.lam_star.as_slice());
+            self.primal_u();
+            // Most violated inactive constraint (ties to the lowest row).
+            self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
+            let (mut j, mut worst) = (NONE, -s.primal_tol);
+            for i in 0..m {
+                let slack = self.dg[i] - self.mu[i];
+                if !self.active[i] && slack < worst {
+                    (j, worst) = (i, slack);
+                }
+            }
+            if j == NONE {
+                return self.check_redundant();
+            }
+            *iters += 1;
+            let pivot = self.prepare(j);
+            if self.commit_if_independent(j, pivot, 0.0) {
+                continue;
+            }
+            // M_j = sum_i c_i M_i over the working set: the dual objective
+            // rises without bound along lam_W -= t c, lam_j = t unless a
+            // multiplier with c_i > 0 reaches zero first (DAQP section 4.2).
+            self.ldl.dependency(self.dep.as_mut_slice());
+            let (lam, dep) = (&self.lam, &self.dep);
+            let (r, t) = self.ratio_test(|i| lam[i], |i| if dep[i] > tol { dep[i] } else { 0.0 });
+            if r == NONE {
+                self.farkas(j, 1.0);
+                return Status::PrimalInfeasible;
+            }
+            for i in 0..k {
+                self.lam[i] -= t * self.dep[i];
+            }
+            self.drop_entry(r);
+            // Now independent (it replaces row r in the span); if round-off
+            // says otherwise the next pass selects it again.
+            self.try_add(j, t);
+        }
+    }
+
+    /// At an optimum of the working set: every redundant equality must
+    /// hold (it follows from the others, so its residual is fixed by the
+    /// data); one that does not makes the equalities inconsistent.
+    #[inline(always)]
+    fn check_redundant(&mut self) -> Status {
+        let (_, m, p) = self.sizes();
+        for e in 0..p {
+            if !self.redundant[e] || self.fac.scale(m + e) == 0.0 {
+                continue;
+            }
+            let res = self.da[e] - dot(self.fac.row(m + e), self.u.as_slice());
+            if res.abs() > self.settings.primal_tol {
+                self.prepare(m + e);
+                self.ldl.dependency(self.dep.as_mut_slice());
+                self.farkas(m + e, -res.signum());
+                return Status::PrimalInfeasible;
+            }
+        }
+        Status::Solved
+    }
+
+    /// Farkas certificate `sign (e_j - sum_i c_i e_W(i))` (scaled back to
+    /// the QP's rows) into `z`, `y`: `G'z + A'y = 0`, `h'z + b'y < 0`,
+    /// `z >= 0`, for a constraint `j` dependent on the working set by `dep`.
+    #[inline(always)]
+    fn farkas(&mut self, j: usize, sign: f64) {
+        let m = size::<M>(self.m);
+        self.z.fill(0.0);
+        self.y.fill(0.0);
+        let mut put = |id: usize, w: f64, s: &mut Self| {
+            let w = w * s.fac.scale(id);
+            if id < m {
+                s.z[id] = w;
+            } else {
+                s.y[id - m] = w;
+            }
+        };
+        put(j, sign, self);
+        for i in 0..self.ldl.len() {
+            put(self.ws[i], -sign * self.dep[i], self);
+        }
+        self.certificate = true;
+    }
+
+    /// Is the proximal step `tn` a ray along which the objective falls
+    /// without bound: `q'd < 0` and `|Q d|, (G d)+, |A d| <= tol (-q'd)`?
+    #[inline(always)]
+    fn is_ray(&mut self, prob: &Problem<N, M, P>) -> bool {
+        let (n, m, p) = self.sizes();
+        let d = self.tn.as_slice();
+        let qd = dot(prob.q.as_slice(), d);
+        if !(qd < 0.0) {
+            return false;
+        }
+        let lim = self.settings.infeasibility_tol * -qd;
+        let t = self.f.as_mut_slice();
+        t.fill(0.0);
+        gemv_n(prob.Q.as_slice(), n, n, n, d, t);
+        let tm = self.tm.as_mut_slice();
+        tm.fill(0.0);
+        gemv_n(prob.G.as_slice(), m, m, n, d, tm);
+        let tp = self.tp.as_mut_slice();
+        tp.fill(0.0);
+        gemv_n(prob.A.as_slice(), p, p, n, d, tp);
+        amax(t) <= lim && amax(tp) <= lim && tm.iter().all(|&v| v <= lim)
+    }
+
+    /// Multipliers from the working set, the point for a status that
+    /// stopped early, and the figures.
+    #[inline(always)]
+    fn finish(
+        &mut self,
+        prob: &Problem<N, M, P>,
+        status: Status,
+        iters: u32,
+        t0: &Instant,
+    ) -> Info {
+        let (n, m, p) = self.sizes();
+        let mut info = Info {
+            status,
+            iterations: iters,
+            ..Info::default()
+        };
+        if matches!(status, Status::InvalidInput | Status::NonConvex) {
+            info.primal_residual = f64::NAN;
+            info.dual_residual = f64::NAN;
+            info.gap = f64::NAN;
+            info.objective = f64::NAN;
+            info.solve_ns = t0.elapsed().as_nanos() as u64;
+            return info;
+        }
+        if !matches!(status, Status::Solved | Status::DualInfeasible) {
+            // The latest dual-feasible iterate.
+            self.primal_u();
+            self.fac
+                .to_x(self.u.as_slice(), self.v.as_slice(), self.x.as_mut_slice());
+        }
+        if !self.certificate {
+            self.z.fill(0.0);
+            self.y.fill(0.0);
+            for i in 0..self.ldl.len() {
+                let id = self.ws[i];
+                let w = self.lam[i] * self.fac.scale(id);
+                if id < m {
+                    self.z[id] = w;
+                } else {
+                    self.y[id - m] = w;
+                }
+            }
+        }
+        let x = self.x.as_slice();
+        // Residuals on the QP's own data: s = h - Gx, Ax - b, and
+        // Qx + q + G'z + A'y.
+        let tm = self.tm.as_mut_slice();
+        for i in 0..m {
+            tm[i] = -prob.h[i];
+        }
+        gemv_n(prob.G.as_slice(), m, m, n, x, tm);
+        let tp = self.tp.as_mut_slice();
+        for e in 0..p {
+            tp[e] = -prob.b[e];
+        }
+        gemv_n(prob.A.as_slice(), p, p, n, x, tp);
+        let gviol = tm.iter().fold(0.0f64, |v, &r| v.max(r));
+        info.primal_residual = gviol.max(amax(tp));
+        info.gap = tm
+            .iter()
+            .zip(self.z.as_slice())
+            .fold(0.0, |g, (&r, &z)| g + (r * z).abs());
+        let t = self.tn.as_mut_slice();
+        t.fill(0.0);
+        gemv_n(prob.Q.as_slice(), n, n, n, x, t);
+        let xqx = dot(x, t);
+        for j in 0..n {
+            t[j] += prob.q[j];
+        }
+        gemv_t(prob.G.as_slice(), m, m, n, self.z.as_slice(), t);
+        gemv_t(prob.A.as_slice(), p, p, n, self.y.as_slice(), t);
+        info.dual_residual = amax(t);
+        info.objective = 0.5 * xqx + dot(prob.q.as_slice(), x) + prob.r;
+        self.warm = matches!(
+            status,
+            Status::Solved | Status::MaxIterations | Status::Deadline
+        );
+        info.solve_ns = t0.elapsed().as_nanos() as u64;
+        info
+    }
+}

@@ -1,0 +1,242 @@
+//! Warm starts of the active-set backend: a sequence of perturbed problems
+//! solved warm gives what a fresh cold solve gives (and needs fewer
+//! iterations), a receding-horizon shift of the working set follows a
+//! moving reference, a given working set is used, and factors of constant
+//! `Q`, `G` are reused (detected, or promised by `constant_matrices`).
+
+#![allow(non_snake_case)]
+
+use controller::qp::active_set::{ActiveSetSolver, DynActiveSetSolver, Settings, Shift};
+use controller::qp::problem_file;
+use controller::qp::{DynProblem, DynSolver, Problem, QpAllocator, Start, Status};
+use nalgebra::{Const, DefaultAllocator, Dim, Dyn};
+
+fn load(name: &str) -> DynProblem {
+    let dir = problem_file::shared_dir().expect("shared/qp-problems");
+    problem_file::read(&dir.join(format!("{name}.json")))
+        .unwrap()
+        .problem
+}
+
+/// Deterministic +-`amp` relative perturbation stream.
+struct Gen(u64);
+impl Gen {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * a.abs().max(b.abs()).max(1.0)
+}
+
+/// 20 ticks, each `h` and `q` moved by up to 1 % from the previous
+/// tick's: warm solve == fresh cold solve (objective to 1e-9, x to 1e-6).
+/// Returns the `(cold, warm)` iteration totals.
+fn sequence<N: Dim, M: Dim, P: Dim>(base: &DynProblem) -> (u32, u32)
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    let mut prob = Problem::<N, M, P>::try_from_problem::<Dyn, Dyn, Dyn>(base).unwrap();
+    let (n, m, p) = prob.dims();
+    let mut warm = Box::new(ActiveSetSolver::<N, M, P>::new(n, m, p, Settings::default()).unwrap());
+    let mut g = Gen(0x9e37_79b9_7f4a_7c15);
+    let (mut it_cold, mut it_warm) = (0, 0);
+    for tick in 0..20 {
+        for v in prob.h.iter_mut().chain(prob.q.iter_mut()) {
+            *v *= 1.0 + 0.01 * g.next();
+        }
+        let start = if tick == 0 { Start::Cold } else { Start::Warm };
+        let w = warm.solve(&prob, start);
+        let mut fresh =
+            Box::new(ActiveSetSolver::<N, M, P>::new(n, m, p, Settings::default()).unwrap());
+        let c = fresh.solve(&prob, Start::Cold);
+        assert_eq!(
+            (w.status, c.status),
+            (Status::Solved, Status::Solved),
+            "tick {tick}"
+        );
+        assert!(
+            close(w.objective, c.objective, 1e-9),
+            "tick {tick}: warm {} cold {}",
+            w.objective,
+            c.objective
+        );
+        let dx = (warm.x() - fresh.x()).amax();
+        assert!(
+            dx <= 1e-6 * fresh.x().amax().max(1.0),
+            "tick {tick}: |x_warm - x_cold| = {dx}"
+        );
+        if tick > 0 {
+            it_cold += c.iterations;
+            it_warm += w.iterations;
+        }
+    }
+    (it_cold, it_warm)
+}
+
+#[test]
+fn perturbed_sequences_solved_warm_equal_cold_on_const_and_dyn() {
+    for (name, f) in [
+        (
+            "LIPMWALK1 Const",
+            sequence::<Const<16>, Const<32>, Const<0>> as fn(&DynProblem) -> (u32, u32),
+        ),
+        ("LIPMWALK1 Dyn", sequence::<Dyn, Dyn, Dyn>),
+    ] {
+        let (c, w) = f(&load("LIPMWALK1"));
+        println!("{name}: cold {c} warm {w} iterations over 19 ticks");
+        assert!(2 * w < c, "{name}: warm {w} vs cold {c} iterations");
+    }
+    for (name, f) in [
+        (
+            "WHLIPBAL2 Const",
+            sequence::<Const<50>, Const<100>, Const<0>> as fn(&DynProblem) -> (u32, u32),
+        ),
+        ("WHLIPBAL2 Dyn", sequence::<Dyn, Dyn, Dyn>),
+    ] {
+        let (c, w) = f(&load("WHLIPBAL2"));
+        println!("{name}: cold {c} warm {w} iterations over 19 ticks");
+        assert!(2 * w < c, "{name}: warm {w} vs cold {c} iterations");
+    }
+    let (c, w) = sequence::<Const<5>, Const<10>, Const<3>>(&load("HS53"));
+    println!("HS53 Const: cold {c} warm {w}");
+    assert!(w <= c, "HS53: warm {w} vs cold {c} iterations");
+}
+
+/// A horizon of `T` stages tracking a reference that moves one stage per
+/// tick, with `-1 <= x_t <= 1` as two blocks of `T` rows: `min sum (x_t -
+/// r_t)^2 + smoothness`, `r` a sine that leaves the bounds.
+fn horizon(T: usize, tick: usize) -> DynProblem {
+    let mut p = DynProblem::zeros(T, 2 * T, 0).unwrap();
+    for t in 0..T {
+        p.Q[(t, t)] = 2.0 + 0.2;
+        if t + 1 < T {
+            p.Q[(t, t + 1)] = -0.1;
+            p.Q[(t + 1, t)] = -0.1;
+        }
+        let r = 2.0 * (0.3 * (t + tick) as f64).sin();
+        p.q[t] = -2.0 * r;
+        p.G[(t, t)] = 1.0;
+        p.h[t] = 1.0;
+        p.G[(T + t, t)] = -1.0;
+        p.h[T + t] = 1.0;
+    }
+    p
+}
+
+#[test]
+fn a_shifted_working_set_follows_a_moving_horizon() {
+    let T = 40;
+    let shift = Shift::new(2, T, 2 * T).unwrap();
+    let mut shifted = DynActiveSetSolver::new(T, 2 * T, 0, Settings::default()).unwrap();
+    let mut plain = DynActiveSetSolver::new(T, 2 * T, 0, Settings::default()).unwrap();
+    let (mut it_shift, mut it_plain, mut it_cold) = (0, 0, 0);
+    for tick in 0..15 {
+        let p = horizon(T, tick);
+        let start = if tick == 0 { Start::Cold } else { Start::Warm };
+        if tick > 0 {
+            shifted.shift_working_set(&shift).unwrap();
+        }
+        let a = shifted.solve(&p, start);
+        let b = plain.solve(&p, start);
+        let c = DynActiveSetSolver::new(T, 2 * T, 0, Settings::default())
+            .unwrap()
+            .solve(&p, Start::Cold);
+        for i in [a, b, c] {
+            assert_eq!(i.status, Status::Solved, "tick {tick}");
+        }
+        assert!(close(a.objective, c.objective, 1e-9) && close(b.objective, c.objective, 1e-9));
+        if tick > 0 {
+            it_shift += a.iterations;
+            it_plain += b.iterations;
+            it_cold += c.iterations;
+        }
+    }
+    println!(
+        "shifted warm {it_shift}, unshifted warm {it_plain}, cold {it_cold} iterations over 14 ticks"
+    );
+    assert!(it_shift < it_plain, "shift {it_shift} vs plain {it_plain}");
+    assert!(
+        3 * it_shift <= it_cold,
+        "shift {it_shift} vs cold {it_cold}"
+    );
+}
+
+#[test]
+fn a_given_working_set_is_used_as_the_start() {
+    // 85 variables, 170 bounds and an equality; 22 cold iterations.
+    let p = load("DUAL1");
+    let (n, m, k) = p.dims();
+    // The rows active at the interior-point solution.
+    let mut ipm = DynSolver::new(n, m, k, Default::default()).unwrap();
+    assert!(ipm.solve(&p, Start::Cold).status.is_solved());
+    let rows: Vec<usize> = (0..m).filter(|&i| ipm.z()[i] > ipm.s()[i]).collect();
+    assert!(rows.len() > 5, "{} active rows", rows.len());
+    let mut s = DynActiveSetSolver::new(n, m, k, Settings::default()).unwrap();
+    let cold = s.solve(&p, Start::Cold);
+    let mut t = DynActiveSetSolver::new(n, m, k, Settings::default()).unwrap();
+    t.set_working_set(&rows).unwrap();
+    let warm = t.solve(&p, Start::Warm);
+    assert_eq!(warm.status, Status::Solved);
+    assert!(close(warm.objective, cold.objective, 1e-9));
+    assert!(
+        warm.iterations < cold.iterations,
+        "given set {} vs cold {}",
+        warm.iterations,
+        cold.iterations
+    );
+    let mut got: Vec<usize> = t.working_set().collect();
+    got.sort_unstable();
+    assert_eq!(
+        got, rows,
+        "the optimal set is the one the interior point found"
+    );
+}
+
+#[test]
+fn factors_of_constant_matrices_are_reused_and_reset_forgets_them() {
+    let base = load("WHLIPBAL1");
+    let (n, m, k) = base.dims();
+    let promised = Settings {
+        constant_matrices: true,
+        ..Settings::default()
+    };
+    let mut detect = DynActiveSetSolver::new(n, m, k, Settings::default()).unwrap();
+    let mut trust = DynActiveSetSolver::new(n, m, k, promised).unwrap();
+    let mut g = Gen(7);
+    let mut p = base.clone();
+    for tick in 0..5 {
+        for v in p.h.iter_mut().chain(p.q.iter_mut()) {
+            *v *= 1.0 + 0.01 * g.next();
+        }
+        let a = detect.solve(&p, Start::Warm);
+        let b = trust.solve(&p, Start::Warm);
+        let c = DynActiveSetSolver::new(n, m, k, Settings::default())
+            .unwrap()
+            .solve(&p, Start::Cold);
+        assert!(
+            close(a.objective, c.objective, 1e-9) && close(b.objective, c.objective, 1e-9),
+            "tick {tick}"
+        );
+    }
+    // A new Q: detected by comparison; the promise holds the old factors
+    // (a different answer) until reset().
+    p.Q *= 2.0;
+    let c = DynActiveSetSolver::new(n, m, k, Settings::default())
+        .unwrap()
+        .solve(&p, Start::Cold);
+    let a = detect.solve(&p, Start::Warm);
+    assert!(close(a.objective, c.objective, 1e-9));
+    let stale = trust.solve(&p, Start::Warm);
+    assert!(
+        !close(stale.objective, c.objective, 1e-6),
+        "stale factors give the old problem's point"
+    );
+    trust.reset();
+    let b = trust.solve(&p, Start::Warm);
+    assert!(close(b.objective, c.objective, 1e-9));
+}

@@ -1,5 +1,6 @@
-//! `tools qp solve` and `tools qp bench`: the QP solver of
-//! `controller::qp` (dissertation section 4.7) on problem files in the
+//! `tools qp solve` and `tools qp bench`: the QP solvers of
+//! `controller::qp` (the interior point of dissertation section 4.7 and the
+//! dual active-set backend of `qp::active_set`) on problem files in the
 //! exchange format of `shared/qp-problems`, against Clarabel.
 
 #![allow(non_snake_case)]
@@ -7,11 +8,14 @@
 #[path = "../../controller/tests/support/clarabel_ref.rs"]
 mod clarabel_ref;
 
+use controller::qp::active_set::{ActiveSetSolver, Settings as AsSettings};
 use controller::qp::problem_file::{self, ProblemFile};
 use controller::qp::{
-    ConstProblem, ConstSolver, DynProblem, DynSolver, Info, Kkt, Settings, Start,
+    ConstProblem, ConstSolver, DynProblem, DynSolver, Info, Kkt, Problem, QpAllocator, Settings,
+    Start,
 };
 use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::{Const, DefaultAllocator, Dim, Dyn};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -22,7 +26,8 @@ use thiserror::Error;
 pub enum QpCommand {
     /// Solve one problem file and print the result.
     Solve(SolveArgs),
-    /// Time ours (Dyn cold, warm, Const) against Clarabel on every file in a directory.
+    /// Time ours (interior point and active set: Dyn cold, warm, Const)
+    /// against Clarabel on every file in a directory.
     Bench(BenchArgs),
 }
 
@@ -206,6 +211,79 @@ struct Row {
     it_warm: u32,
     it_full: Option<u32>,
     it_clarabel: u32,
+    act: ActiveSetRow,
+}
+
+/// The active-set columns of a bench row (`None`: not run).
+#[derive(Clone, Debug, Default)]
+struct ActiveSetRow {
+    solved: bool,
+    cold_ns: u64,
+    warm_ns: u64,
+    const_ns: Option<u64>,
+    const_warm_ns: Option<u64>,
+    reused_ns: u64,
+    it_cold: u32,
+    it_warm: u32,
+}
+
+/// Active-set solves of `p` on the dimension types `(N, M, P)`: median ns
+/// of cold solves (factors recomputed: `reset()` before each), of warm
+/// solves (from the solution of a 1 % perturbation of `h` and `q`, solved
+/// untimed before each; the factors of the unchanged `Q`, `G` reused) and
+/// of cold solves with reused factors; iterations of the last cold and warm
+/// solve.
+fn active_set_times<N: Dim, M: Dim, P: Dim>(
+    p: &DynProblem,
+    repeat: usize,
+) -> (u64, u64, u64, Info, Info)
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    let qp = Problem::<N, M, P>::try_from_problem::<Dyn, Dyn, Dyn>(p).expect("sizes checked");
+    let near = Problem::<N, M, P>::try_from_problem::<Dyn, Dyn, Dyn>(&perturbed(p))
+        .expect("sizes checked");
+    let (n, m, k) = p.dims();
+    let mut s =
+        Box::new(ActiveSetSolver::<N, M, P>::new(n, m, k, AsSettings::default()).expect("valid"));
+    let (cold_ns, cold) = timed(repeat, || {
+        s.reset();
+        s.solve(&qp, Start::Cold)
+    });
+    let (reused_ns, _) = timed(repeat, || s.solve(&qp, Start::Cold));
+    let mut warm_times = Vec::with_capacity(repeat);
+    let mut warm = cold;
+    for _ in 0..repeat {
+        s.solve(&near, Start::Cold);
+        let t = Instant::now();
+        warm = s.solve(&qp, Start::Warm);
+        warm_times.push(t.elapsed().as_nanos() as u64);
+    }
+    (cold_ns, median(warm_times), reused_ns, cold, warm)
+}
+
+fn active_set_bench(f: &ProblemFile, repeat: usize) -> ActiveSetRow {
+    let p = &f.problem;
+    let (cold_ns, warm_ns, reused_ns, cold, warm) = active_set_times::<Dyn, Dyn, Dyn>(p, repeat);
+    let fixed = match p.dims() {
+        (16, 32, 0) => Some(active_set_times::<Const<16>, Const<32>, Const<0>>(
+            p, repeat,
+        )),
+        (50, 100, 0) => Some(active_set_times::<Const<50>, Const<100>, Const<0>>(
+            p, repeat,
+        )),
+        _ => None,
+    };
+    ActiveSetRow {
+        solved: solved_like_reference(f, &cold),
+        cold_ns,
+        warm_ns,
+        const_ns: fixed.map(|t| t.0),
+        const_warm_ns: fixed.map(|t| t.1),
+        reused_ns,
+        it_cold: cold.iterations,
+        it_warm: warm.iterations,
+    }
 }
 
 fn median(mut v: Vec<u64>) -> u64 {
@@ -259,7 +337,8 @@ fn solved_like_reference(f: &ProblemFile, info: &Info) -> bool {
 /// problem is not one of the MPC families' sizes.
 fn const_bench(p: &DynProblem, repeat: usize) -> Option<u64> {
     fn run<const N: usize, const M: usize, const P: usize>(p: &DynProblem, repeat: usize) -> u64 {
-        let qp = ConstProblem::<N, M, P>::try_from_problem(p).expect("sizes checked");
+        let qp =
+            ConstProblem::<N, M, P>::try_from_problem::<Dyn, Dyn, Dyn>(p).expect("sizes checked");
         let mut s =
             Box::new(ConstSolver::<N, M, P>::new(N, M, P, Settings::default()).expect("valid"));
         timed(repeat, || s.solve(&qp, Start::Cold)).0
@@ -328,6 +407,7 @@ fn bench_one(f: &ProblemFile, repeat: usize) -> Result<Row, QpToolError> {
         it_warm: warm.iterations,
         it_full,
         it_clarabel: reference.iterations,
+        act: active_set_bench(f, repeat),
     })
 }
 
@@ -369,6 +449,14 @@ fn bench_cmd(a: &BenchArgs) -> Result<(), QpToolError> {
                     "clarabel_solved": r.clarabel_solved,
                     "clarabel_iterations": r.it_clarabel,
                     "ratio_clarabel_over_ours": ratio(r),
+                    "as_solved": r.act.solved,
+                    "as_cold_ns": r.act.cold_ns,
+                    "as_warm_ns": r.act.warm_ns,
+                    "as_const_ns": r.act.const_ns,
+                    "as_iterations_cold": r.act.it_cold,
+                    "as_iterations_warm": r.act.it_warm,
+                    "as_const_warm_ns": r.act.const_warm_ns,
+                    "as_cold_reused_factors_ns": r.act.reused_ns,
                 })
             })
             .collect();
@@ -394,6 +482,7 @@ fn print_table(rows: &[Row], repeat: usize, dir: &Path) {
         rows.len(),
         dir.display()
     );
+    println!("interior point:");
     println!(
         "{:10} {:>11} {:>3} | {:>9} {:>3} | {:>9} {:>3} | {:>9} | {:>10} {:>3} | {:>10} {:>10} {:>3} {:>3} | {:>7}",
         "problem",
@@ -431,6 +520,30 @@ fn print_table(rows: &[Row], repeat: usize, dir: &Path) {
             r.it_clarabel,
             if r.clarabel_solved { "yes" } else { "NO" },
             ratio(r)
+        );
+    }
+    println!(
+        "active set (cold: factors recomputed; warm: from a 1 % perturbation, factors reused; \
+         reused: cold start, factors reused):"
+    );
+    println!(
+        "{:10} {:>3} | {:>9} {:>3} | {:>9} {:>3} | {:>9} | {:>9} {:>9} | {:>8}",
+        "problem", "ok", "cold", "it", "warm", "it", "reused", "const", "c.warm", "ipm/as"
+    );
+    for r in rows {
+        let a = &r.act;
+        println!(
+            "{:10} {:>3} | {:>9} {:>3} | {:>9} {:>3} | {:>9} | {:>9} {:>9} | {:>7.1}x",
+            r.name,
+            if a.solved { "yes" } else { "NO" },
+            us(a.cold_ns),
+            a.it_cold,
+            us(a.warm_ns),
+            a.it_warm,
+            us(a.reused_ns),
+            a.const_ns.map_or("-".into(), us),
+            a.const_warm_ns.map_or("-".into(), us),
+            r.const_ns.unwrap_or(r.cold_ns) as f64 / a.const_ns.unwrap_or(a.cold_ns).max(1) as f64
         );
     }
 }

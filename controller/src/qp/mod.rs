@@ -35,6 +35,8 @@
 //! * Aliases: [`DynProblem`], [`DynSolver`] (heap sizes) and
 //!   [`ConstProblem<N, M, P>`](ConstProblem), [`ConstSolver<N, M, P>`](ConstSolver)
 //!   (compile-time sizes).
+//! * [`active_set`]: a dual active-set backend (DAQP) on the same
+//!   `Problem`, `Start`, `Info` and `Status`, warm-started from a working set.
 //! * [`downsample`]: the operator `S_d` of section 4.6 and the reduced-QP
 //!   mapping; [`problem_file`]: the JSON exchange format of
 //!   `shared/qp-problems`.

@@ -692,7 +692,7 @@ where
         let m = size::<M>(self.m);
         self.z.fill(0.0);
         self.y.fill(0.0);
-        let mut put = |id: usize, w: f64, s: &mut Self| {
+        let put = |id: usize, w: f64, s: &mut Self| {
             let w = w * s.fac.scale(id);
             if id < m {
                 s.z[id] = w;

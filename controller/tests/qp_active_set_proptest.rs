@@ -17,16 +17,9 @@ use controller::qp::{Problem, QpAllocator, Solver, Start, Status};
 use nalgebra::{Const, DefaultAllocator, Dim, Dyn};
 use proptest::prelude::*;
 
-/// Deterministic generator (xorshift) so a failing case reproduces from its seed.
-struct Gen(u64);
-impl Gen {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-}
+#[path = "support/xorshift.rs"]
+mod xorshift;
+use xorshift::Gen;
 
 /// What to build into the random QP.
 #[derive(Clone, Copy, Debug)]

@@ -18,16 +18,9 @@ fn load(name: &str) -> DynProblem {
         .problem
 }
 
-/// Deterministic +-`amp` relative perturbation stream.
-struct Gen(u64);
-impl Gen {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-}
+#[path = "support/xorshift.rs"]
+mod xorshift;
+use xorshift::Gen;
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol * a.abs().max(b.abs()).max(1.0)

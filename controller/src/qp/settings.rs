@@ -104,7 +104,9 @@ pub enum SettingsError {
     Dimension(#[from] super::problem::DimensionError),
 }
 
-fn check(
+/// `Ok` if `ok`, else the error naming the field, its value and the range
+/// (shared with the active-set settings).
+pub(crate) fn check(
     name: &'static str,
     value: f64,
     ok: bool,

@@ -3,6 +3,7 @@
 //! the proximal regularisation used when `Q` is only semidefinite.
 
 use crate::qp::SettingsError;
+use crate::qp::settings::check;
 
 /// Settings of [`super::ActiveSetSolver`]. Build with
 /// `Settings::default()` and change fields; `new()` calls
@@ -63,23 +64,6 @@ impl Default for Settings {
             infeasibility_tol: 1e-8,
             constant_matrices: false,
         }
-    }
-}
-
-fn check(
-    name: &'static str,
-    value: f64,
-    ok: bool,
-    allowed: &'static str,
-) -> Result<(), SettingsError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(SettingsError::OutOfRange {
-            name,
-            value,
-            allowed,
-        })
     }
 }
 

@@ -695,7 +695,9 @@ where
         let put = |id: usize, w: f64, s: &mut Self| {
             let w = w * s.fac.scale(id);
             if id < m {
-                s.z[id] = w;
+                // Entries the ratio test treated as zero (|c_i| <= dual_tol)
+                // may be round-off negative.
+                s.z[id] = w.max(0.0);
             } else {
                 s.y[id - m] = w;
             }

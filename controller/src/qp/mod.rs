@@ -35,6 +35,8 @@
 //! * Aliases: [`DynProblem`], [`DynSolver`] (heap sizes) and
 //!   [`ConstProblem<N, M, P>`](ConstProblem), [`ConstSolver<N, M, P>`](ConstSolver)
 //!   (compile-time sizes).
+//! * [`active_set`]: a dual active-set backend (DAQP) on the same
+//!   `Problem`, `Start`, `Info` and `Status`, warm-started from a working set.
 //! * [`problem_file`]: the JSON exchange format of `shared/qp-problems`.
 //!
 //! # Memory
@@ -79,6 +81,7 @@
 // count as failure.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod active_set;
 mod kkt;
 mod linalg;
 mod problem;

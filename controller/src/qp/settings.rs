@@ -99,7 +99,9 @@ pub enum SettingsError {
     Dimension(#[from] super::problem::DimensionError),
 }
 
-fn check(name: &str, value: f64, ok: bool, allowed: &str) -> Result<(), SettingsError> {
+/// `Ok` if `ok`, else the error naming the field, its value and the range
+/// (shared with the active-set settings).
+pub(crate) fn check(name: &str, value: f64, ok: bool, allowed: &str) -> Result<(), SettingsError> {
     Ok(crate::validate::check(ok, name, value, allowed)?)
 }
 

@@ -566,6 +566,18 @@ mod tests {
             m.contains("governor.fts.ffmpc.solver.max-iterations") && m.contains("1 to 1000"),
             "{m}"
         );
+        let m = msg("[governor.contour-mpc.solver]\nmethod = \"simplex\"\n");
+        assert!(
+            m.contains("governor.contour-mpc.solver.method")
+                && m.contains("simplex")
+                && m.contains("active-set"),
+            "{m}"
+        );
+        let m = msg("[governor.fts.ffmpc.solver]\nmethod = \"auto\"\nmax-changes = 0\n");
+        assert!(
+            m.contains("governor.fts.ffmpc.solver.max-changes") && m.contains('0'),
+            "{m}"
+        );
         let m = msg("[estimator.subcount]\norder = 9\n");
         assert!(
             m.contains("estimator.subcount.order") && m.contains('9'),

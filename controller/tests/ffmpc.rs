@@ -9,7 +9,7 @@ use controller::config::ControllerConfig;
 use controller::config::GovernorKind;
 use controller::factory::{self, BuildContext};
 use controller::governor::Setpoint;
-use controller::mpc::backend::{COMPILED, StartConfig};
+use controller::mpc::backend::{COMPILED, Method, StartConfig};
 use controller::mpc::fts::profile::PistonProfile;
 use controller::mpc::fts::{FfMpc, FtsConfig, QpData, UnconstrainedBackend};
 use controller::reference::{ClarabelBackend, tolerance_settings};
@@ -80,6 +80,65 @@ fn lifted_whole_system_prediction_matches_direct_simulation() {
 /// their size (`|dz| <= 1e-6 (1 + |z|)`, volts) and the objectives to 1e-9.
 /// (At 1e-12 our solver's reduced system loses the last digits on one of
 /// these QPs and it stops with a numerical error.)
+/// The dual active set on the FF-MPC's QP sequence (factors once, the
+/// working set shifted along the horizon): every sample solved, the same
+/// optimum as a tight interior point (objective to 1e-6 relative), and the
+/// warm starts need fewer working-set changes than cold solves of the same
+/// QPs.
+#[test]
+fn the_active_set_method_solves_the_sequence_as_the_interior_point() {
+    let cfg = preset();
+    let profile = PistonProfile::short().sample(cfg.dt);
+    let mut mpc = FfMpc::new(&cfg, &[0, 1], cfg.ffmpc.look_ahead);
+    let mut method = cfg.ffmpc.solver;
+    method.method = Method::ActiveSet;
+    let mut warm = mpc
+        .qp
+        .backend(&method, false, Some(mpc.horizon_layout()))
+        .unwrap();
+    assert_eq!(warm.name(), "active-set");
+    method.start = StartConfig::Cold;
+    let mut cold = mpc.qp.backend(&method, false, None).unwrap();
+    let mut tight = cfg.ffmpc.solver;
+    tight.tolerance = 1e-11;
+    tight.refine_steps = 3;
+    tight.start = StartConfig::Cold;
+    let mut ipm = mpc.qp.backend(&tight, false, None).unwrap();
+    let nz = mpc.qp.q.len();
+    let (mut z, mut zc, mut zi) = (DVector::zeros(nz), DVector::zeros(nz), DVector::zeros(nz));
+    let mut ff = [0.0; 2];
+    let objective = |qp: &QpData, z: &DVector<f64>| 0.5 * z.dot(&(&qp.Q * z)) + qp.q.dot(z);
+    let (mut warm_changes, mut cold_changes, mut active) = (0u64, 0u64, 0usize);
+    for k in 0..profile.len() - 21 {
+        mpc.prepare(&profile[k..k + 21]);
+        let w = mpc.qp.solve_on(warm.as_mut(), &mut z);
+        let c = mpc.qp.solve_on(cold.as_mut(), &mut zc);
+        assert!(w.solved && c.solved, "sample {k}: warm {w:?}, cold {c:?}");
+        warm_changes += u64::from(w.iterations);
+        cold_changes += u64::from(c.iterations);
+        active += usize::from(w.active > 0);
+        if k % 8 == 0 {
+            let i = mpc.qp.solve_on(ipm.as_mut(), &mut zi);
+            assert!(i.solved, "sample {k}: interior point {i:?}");
+            let (fa, fi) = (objective(&mpc.qp, &z), objective(&mpc.qp, &zi));
+            assert!(
+                (fa - fi).abs() <= 1e-6 * (1.0 + fi.abs()),
+                "sample {k}: active set {fa} vs interior point {fi}"
+            );
+        }
+        mpc.advance(&z, &mut ff);
+    }
+    assert!(
+        active > 10,
+        "constraints were active on {active} samples only"
+    );
+    assert!(
+        warm_changes < cold_changes,
+        "warm {warm_changes} vs cold {cold_changes} working-set changes"
+    );
+    eprintln!("working-set changes: warm {warm_changes}, cold {cold_changes}");
+}
+
 #[test]
 fn our_solver_agrees_with_clarabel() {
     let cfg = preset();

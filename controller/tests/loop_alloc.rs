@@ -8,6 +8,7 @@ use controller::alloc_count::{CountingAllocator, count_allocations};
 use controller::config::ControllerConfig;
 use controller::daemon::core::ControlCore;
 use controller::factory::{self, BuildContext};
+use controller::mpc::backend::Method;
 use shared_msgs::ipc::{self, Bus};
 use shared_msgs::plant::PlantDescription;
 use shared_msgs::{
@@ -74,8 +75,19 @@ fn the_iceoryx2_calls_of_the_loop_do_not_allocate() {
 
 #[test]
 fn the_control_core_does_not_allocate_per_tick() {
+    core_ticks_allocate_nothing(Method::Ipm);
+}
+
+#[test]
+fn the_control_core_on_the_active_set_does_not_allocate_per_tick() {
+    core_ticks_allocate_nothing(Method::ActiveSet);
+}
+
+/// 3000 ticks of the contour-MPC preset's control core on `method`.
+fn core_ticks_allocate_nothing(method: Method) {
     let plant = PlantDescription::from_file(&root().join("config/maps.toml")).unwrap();
-    let cfg = ControllerConfig::from_file(&root().join("config/controller-maps.toml")).unwrap();
+    let mut cfg = ControllerConfig::from_file(&root().join("config/controller-maps.toml")).unwrap();
+    cfg.governor.contour_mpc.solver.method = method;
     let period_ns = cfg.loop_.period_ns();
     let ctx = BuildContext {
         config: &cfg,
@@ -101,6 +113,7 @@ fn the_control_core_does_not_allocate_per_tick() {
         ..Default::default()
     };
     let mut count = [0i64; 2];
+    let mut qp_ticks = 0u32;
     let (n, last) = count_allocations(|| {
         for k in 0..3000u64 {
             let t = k * period_ns;
@@ -119,10 +132,21 @@ fn the_control_core_does_not_allocate_per_tick() {
             core.ingest(&frame).unwrap();
             core.step(k, t, t, false, &mut cmd, &mut tel);
             core.after_publish(t);
+            qp_ticks += u32::from(tel.qp_status != 0);
         }
         cmd
     });
-    assert_eq!(n, 0, "3000 ticks allocated {n} times");
+    assert_eq!(n, 0, "3000 ticks on {method:?} allocated {n} times");
+    assert!(qp_ticks > 100, "the QP ran on {qp_ticks} ticks only");
+    let name = factory::contour_mpc(&ctx).unwrap().backend().name();
+    assert_eq!(
+        name,
+        if method == Method::Ipm {
+            "qp"
+        } else {
+            "active-set"
+        }
+    );
     assert_eq!(core.counters.frames_received, 3000);
     assert_eq!(core.counters.frames_invalid, 0);
     assert_eq!(last.validate(2), Ok(()));

@@ -12,6 +12,13 @@
 //! [`QpBackend::solution`]. Whether a solution may be followed is the
 //! governor's decision, from the [`SolveReport`].
 //!
+//! Two methods, chosen by `solver.method` ([`Method`]): the interior point
+//! ([`Fixed`]) and the dual active set of [`crate::qp::active_set`]
+//! ([`ActiveSet`]: warm-started from the last tick's working set, shifted
+//! one step along a [`Horizon`], with factors computed once when `Q` and
+//! `G` are constant; a solve that hits its cap on working-set changes is
+//! finished by the interior point in the same tick).
+//!
 //! Sizes: a problem whose `(variables, rows)` are in [`COMPILED`] runs on
 //! `Const` sizes (the loops' trip counts known to the compiler: the FF-MPC
 //! preset measured 1.2x faster than on `Dyn`); any other size runs on `Dyn`
@@ -21,7 +28,9 @@
 //! # Configuration (`[solver]` of a governor)
 //!
 //! ```toml
-//! max-iterations = 30       # iteration cap per tick
+//! method = "ipm"            # "ipm", "active-set", or "auto" (see Method::resolve)
+//! max-iterations = 30       # iteration cap per tick (interior point)
+//! max-changes = 200         # working-set changes per tick (active set), then the interior point
 //! deadline-us = 500         # time budget per solve, us; 0 = none (lockstep always none)
 //! tolerance = 1.0e-5        # feasibility and absolute gap (rows normalised by their bounds)
 //! relative-gap = 1.0e-4     # relative duality gap; default: the governor's ratio x tolerance
@@ -39,6 +48,7 @@ use nalgebra::{Const, DMatrixViewMut, DVectorViewMut, DefaultAllocator, Dim, Dyn
 use serde::Deserialize;
 
 use crate::governor::QpStats;
+use crate::qp::active_set::{self, ActiveSetSolver, Shift};
 use crate::qp::{Kkt, Problem, QpAllocator, Settings, SettingsError, Solver, Start, Status};
 use crate::validate::{Checked, in_range, positive};
 
@@ -143,6 +153,18 @@ pub struct Horizon {
 }
 
 impl Horizon {
+    /// The same layout as the active set's shift of its working set, for
+    /// `m` rows.
+    fn rows(self, m: usize) -> Result<Shift, SettingsError> {
+        Shift::new(self.row_blocks, self.n, m).map_err(|e| {
+            SettingsError::OutOfRange(crate::validate::Invalid::new(
+                "horizon",
+                format!("{} blocks of {} rows", self.row_blocks, self.n),
+                e.to_string(),
+            ))
+        })
+    }
+
     fn shift(n: usize, blocks: usize, v: &mut [f64]) {
         for b in 0..blocks {
             v.copy_within(b * n + 1..(b + 1) * n, b * n);
@@ -228,14 +250,7 @@ where
     }
 
     fn data(&mut self) -> QpView<'_> {
-        let (n, m) = self.dims();
-        let p = &mut self.problem;
-        QpView {
-            Q: DMatrixViewMut::from_slice(p.Q.as_mut_slice(), n, n),
-            q: DVectorViewMut::from_slice(p.q.as_mut_slice(), n),
-            G: DMatrixViewMut::from_slice(p.G.as_mut_slice(), m, n),
-            h: DVectorViewMut::from_slice(p.h.as_mut_slice(), m),
-        }
+        view(&mut self.problem)
     }
 
     fn solve(&mut self) -> SolveReport {
@@ -267,6 +282,139 @@ where
     fn reset(&mut self) {
         self.solver.reset();
         self.have_previous = false;
+    }
+}
+
+/// Views of `p`'s storage.
+fn view<N: Dim, M: Dim>(p: &mut Problem<N, M, U0>) -> QpView<'_>
+where
+    DefaultAllocator: QpAllocator<N, M, U0>,
+{
+    let (n, m, _) = p.dims();
+    QpView {
+        Q: DMatrixViewMut::from_slice(p.Q.as_mut_slice(), n, n),
+        q: DVectorViewMut::from_slice(p.q.as_mut_slice(), n),
+        G: DMatrixViewMut::from_slice(p.G.as_mut_slice(), m, n),
+        h: DVectorViewMut::from_slice(p.h.as_mut_slice(), m),
+    }
+}
+
+/// The dual active-set solver ([`crate::qp::active_set`]) as a backend,
+/// with the interior point as its fallback. Every solve starts from the
+/// previous working set (with a [`Horizon`]: shifted one step; `Cold`:
+/// from the unconstrained optimum). A solve that ends at its cap on
+/// working-set changes (or in a numerical failure) is solved again by the
+/// interior point, warm from its own last point, in the same tick: the
+/// report is then the interior point's, and [`ActiveSet::fallbacks`] counts
+/// it. A deadline is not retried (the time is spent). Allocates nothing
+/// after `new()`.
+#[derive(Debug)]
+pub struct ActiveSet<N: Dim, M: Dim>
+where
+    DefaultAllocator: QpAllocator<N, M, U0>,
+{
+    problem: Problem<N, M, U0>,
+    // Boxed one by one, so that `Const` sizes pass through the stack one
+    // workspace at a time while they are built.
+    solver: Box<ActiveSetSolver<N, M, U0>>,
+    fallback: Box<Solver<N, M, U0>>,
+    start: Start,
+    shift: Option<Shift>,
+    have_previous: bool,
+    used_fallback: bool,
+    fallbacks: u64,
+}
+
+impl<N: Dim, M: Dim> ActiveSet<N, M>
+where
+    DefaultAllocator: QpAllocator<N, M, U0>,
+{
+    /// A backend for `n` variables and `m` rows: the active set with
+    /// `settings`, the interior point with `fallback`.
+    pub fn new(
+        n: usize,
+        m: usize,
+        settings: active_set::Settings,
+        fallback: Settings,
+        start: Start,
+        horizon: Option<Horizon>,
+    ) -> Result<Self, SettingsError> {
+        Ok(Self {
+            problem: Problem::<N, M, U0>::zeros(n, m, 0)?,
+            solver: Box::new(ActiveSetSolver::new(n, m, 0, settings)?),
+            fallback: Box::new(Solver::new(n, m, 0, fallback)?),
+            start,
+            shift: horizon.map(|h| h.rows(m)).transpose()?,
+            have_previous: false,
+            used_fallback: false,
+            fallbacks: 0,
+        })
+    }
+
+    /// Solves finished by the interior point.
+    pub fn fallbacks(&self) -> u64 {
+        self.fallbacks
+    }
+}
+
+impl<N: Dim, M: Dim> QpBackend for ActiveSet<N, M>
+where
+    DefaultAllocator: QpAllocator<N, M, U0>,
+    Problem<N, M, U0>: Send,
+    Solver<N, M, U0>: Send,
+    ActiveSetSolver<N, M, U0>: Send,
+{
+    fn name(&self) -> &'static str {
+        "active-set"
+    }
+
+    fn dims(&self) -> (usize, usize) {
+        let (n, m, _) = self.problem.dims();
+        (n, m)
+    }
+
+    fn data(&mut self) -> QpView<'_> {
+        view(&mut self.problem)
+    }
+
+    fn solve(&mut self) -> SolveReport {
+        if let (Some(shift), true, Start::Warm) = (&self.shift, self.have_previous, self.start) {
+            // The shifted set is a guess: if it does not fit, the solve
+            // starts from the previous set as it is.
+            let _ = self.solver.shift_working_set(shift);
+        }
+        let info = self.solver.solve(&self.problem, self.start);
+        self.used_fallback = matches!(info.status, Status::MaxIterations | Status::NumericalError);
+        let (info, active) = if self.used_fallback {
+            self.fallbacks += 1;
+            let f = self.fallback.solve(&self.problem, Start::Warm);
+            (f, self.fallback.active_count())
+        } else {
+            (info, self.solver.working_set().count() as u32)
+        };
+        self.have_previous = info.status.is_usable();
+        SolveReport::new(
+            info.status,
+            info.iterations,
+            active,
+            info.solve_ns,
+            info.primal_residual,
+        )
+    }
+
+    fn solution(&self) -> &[f64] {
+        if self.used_fallback {
+            self.fallback.x().as_slice()
+        } else {
+            self.solver.x().as_slice()
+        }
+    }
+
+    fn reset(&mut self) {
+        self.solver.reset();
+        self.fallback.reset();
+        self.have_previous = false;
+        self.used_fallback = false;
     }
 }
 
@@ -306,6 +454,22 @@ macro_rules! compiled_sizes {
                 _ => Box::new(Fixed::<Dyn, Dyn>::new(n, m, settings, start, horizon)?),
             })
         }
+
+        /// [`ActiveSet`] for an `n x m` problem, boxed, on the sizes
+        /// [`fixed`] would use.
+        pub fn active_set(
+            n: usize,
+            m: usize,
+            settings: active_set::Settings,
+            fallback: Settings,
+            start: Start,
+            horizon: Option<Horizon>,
+        ) -> Result<Box<dyn QpBackend>, SettingsError> {
+            Ok(match (n, m) {
+                $(($N, $M) => Box::new(ActiveSet::<Const<$N>, Const<$M>>::new(n, m, settings, fallback, start, horizon)?),)*
+                _ => Box::new(ActiveSet::<Dyn, Dyn>::new(n, m, settings, fallback, start, horizon)?),
+            })
+        }
     };
 }
 
@@ -331,6 +495,10 @@ pub trait SolverDefaults {
 /// The values of a `[solver]` section (see [`SolverConfig`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolverValues {
+    /// Which method solves.
+    pub method: Method,
+    /// Cap on the active set's working-set changes per tick.
+    pub max_changes: u32,
     /// Iteration cap per tick.
     pub max_iterations: u32,
     /// Time budget per solve, us; 0 = none.
@@ -353,7 +521,12 @@ pub struct SolverValues {
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case", bound = "")]
 pub struct SolverConfig<D: SolverDefaults> {
-    /// Iteration cap per tick.
+    /// Which method solves (`ipm`, `active-set`, `auto`).
+    pub method: Method,
+    /// Cap on the active set's working-set changes (additions and removals)
+    /// per tick; a solve that reaches it is finished by the interior point.
+    pub max_changes: u32,
+    /// Iteration cap per tick (interior point).
     pub max_iterations: u32,
     /// Time budget per solve, microseconds; 0 = none. Lockstep runs have
     /// none whatever this says (a deterministic run must not depend on the
@@ -380,6 +553,8 @@ impl<D: SolverDefaults> Default for SolverConfig<D> {
     fn default() -> Self {
         let v = D::DEFAULT;
         Self {
+            method: v.method,
+            max_changes: v.max_changes,
             max_iterations: v.max_iterations,
             deadline_us: v.deadline_us,
             tolerance: v.tolerance,
@@ -396,6 +571,7 @@ impl<D: SolverDefaults> SolverConfig<D> {
     /// Check the keys (relative to the `[solver]` table).
     pub fn validate(&self) -> Checked {
         in_range("max-iterations", self.max_iterations, 1..=1000)?;
+        in_range("max-changes", self.max_changes, 1..=100_000)?;
         positive("tolerance", self.tolerance)?;
         if let Some(r) = self.relative_gap {
             positive("relative-gap", r)?;
@@ -427,6 +603,62 @@ impl<D: SolverDefaults> SolverConfig<D> {
     }
 }
 
+impl<D: SolverDefaults> SolverConfig<D> {
+    /// The active set's settings: its own tolerances (DAQP's), the cap
+    /// `max-changes`, the same time budget.
+    pub fn active_set_settings(
+        &self,
+        deadlines: bool,
+        constant_matrices: bool,
+    ) -> active_set::Settings {
+        active_set::Settings {
+            max_iter: self.max_changes,
+            deadline_ns: (deadlines && self.deadline_us > 0).then_some(self.deadline_us * 1000),
+            constant_matrices,
+            ..active_set::Settings::default()
+        }
+    }
+}
+
+/// `solver.method`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The interior point of section 4.7 ([`Fixed`]).
+    #[default]
+    Ipm,
+    /// The dual active set ([`ActiveSet`]), the interior point as fallback.
+    ActiveSet,
+    /// Chosen per problem by [`Method::resolve`].
+    Auto,
+}
+
+impl Method {
+    /// The method `auto` stands for, for a problem of `shape`: the active
+    /// set when `Q` and `G` are constant (its factors are then computed
+    /// once, and a solve is a few working-set changes from the last tick's
+    /// set), the interior point otherwise (every tick refactors the
+    /// active set's `M = G L'^-1`, and the interior point's cost does not
+    /// grow with the number of active rows). Measured on the presets: see
+    /// `docs/solver.md`.
+    pub fn resolve(self, shape: Shape) -> Method {
+        match self {
+            Method::Auto if shape.constant_matrices => Method::ActiveSet,
+            Method::Auto => Method::Ipm,
+            m => m,
+        }
+    }
+}
+
+/// What a governor knows of its QPs beyond their size.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Shape {
+    /// The receding-horizon layout, for warm starts shifted one step.
+    pub horizon: Option<Horizon>,
+    /// `Q` and `G` never change after the first solve (FF-MPC).
+    pub constant_matrices: bool,
+}
+
 /// `solver.start`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -451,19 +683,26 @@ impl StartConfig {
     }
 }
 
-/// The backend a `[solver]` section describes, for an `n x m` problem.
+/// The backend a `[solver]` section describes, for an `n x m` problem of
+/// `shape`; time budgets only with `deadlines` (real time).
 pub fn backend<D: SolverDefaults>(
     cfg: &SolverConfig<D>,
     n: usize,
     m: usize,
     deadlines: bool,
-    horizon: Option<Horizon>,
+    shape: Shape,
 ) -> Result<Box<dyn QpBackend>, SettingsError> {
-    fixed(
-        n,
-        m,
-        cfg.settings(Kkt::Reduced, deadlines),
-        cfg.start.start(),
-        horizon,
-    )
+    let ipm = cfg.settings(Kkt::Reduced, deadlines);
+    let start = cfg.start.start();
+    match cfg.method.resolve(shape) {
+        Method::ActiveSet => active_set(
+            n,
+            m,
+            cfg.active_set_settings(deadlines, shape.constant_matrices),
+            ipm,
+            start,
+            shape.horizon,
+        ),
+        _ => fixed(n, m, ipm, start, shape.horizon),
+    }
 }

@@ -19,11 +19,10 @@ use shared_msgs::MAX_AXES;
 use shared_msgs::plant::PlantDescription;
 
 use super::plan::{ContourPlanner, PlanOutput};
-use super::settings::{ContourMpcConfig, ContourMpcError, ContourSolver};
+use super::settings::{ContourMpcConfig, ContourMpcError};
 use crate::estimator::Estimate;
 use crate::governor::{Governor, QpStats, Setpoint};
-use crate::mpc::backend::{QpBackend, SolveReport, SolverConfig, fixed};
-use crate::qp::{Kkt, SettingsError};
+use crate::mpc::backend::{QpBackend, Shape, SolveReport, backend};
 
 /// The contour MPC governor over a QP backend.
 #[derive(Debug)]
@@ -126,20 +125,6 @@ impl Governor for ContourMpc {
     }
 }
 
-/// The contour MPC on the fixed-size solver ([`crate::mpc::backend::fixed`])
-/// for `planner`, with the `[solver]` settings `cfg` (time budgets only
-/// with `deadlines`, i.e. in real time).
-pub fn with_fixed_qp(
-    planner: ContourPlanner,
-    cfg: &SolverConfig<ContourSolver>,
-    kkt: Kkt,
-    deadlines: bool,
-) -> Result<ContourMpc, SettingsError> {
-    let (n, m) = planner.qp().dims();
-    let backend = fixed(n, m, cfg.settings(kkt, deadlines), cfg.start.start(), None)?;
-    Ok(ContourMpc::new(planner, backend, cfg.accept_tolerance))
-}
-
 /// Build the daemon's contour MPC from its settings: plant, feedback
 /// `(Ac, Bc, Cc, Dc)` of the loop, period, and whether solves get their
 /// time budget (real time).
@@ -151,6 +136,13 @@ pub fn build(
     deadlines: bool,
 ) -> Result<ContourMpc, ContourMpcError> {
     let planner = cfg.planner(plant, feedback, dt)?;
-    with_fixed_qp(planner, &cfg.solver, Kkt::Reduced, deadlines)
-        .map_err(|e| e.under("solver").into())
+    let (n, m) = planner.qp().dims();
+    // The linearised contour rows of `G` change every tick.
+    let backend = backend(&cfg.solver, n, m, deadlines, Shape::default())
+        .map_err(|e| ContourMpcError::from(e.under("solver")))?;
+    Ok(ContourMpc::new(
+        planner,
+        backend,
+        cfg.solver.accept_tolerance,
+    ))
 }

@@ -19,7 +19,7 @@ pub mod qp;
 pub mod settings;
 pub mod tighten;
 
-pub use governor::{ContourMpc, build, with_fixed_qp};
+pub use governor::{ContourMpc, build};
 pub use plan::{ContourPlanner, ObserverNoise, PlanOutput};
 pub use qp::{ContourLimits, ContourQp, ContourQpSpec, ContourWeights};
 pub use settings::{ContourMpcConfig, ContourMpcError, ContourSolver};

@@ -47,7 +47,7 @@ use shared_msgs::plant::PlantDescription;
 
 use super::plan::{ContourPlanner, ObserverNoise};
 use super::qp::{ContourLimits, ContourQp, ContourQpSpec, ContourWeights};
-use crate::mpc::backend::{SolverConfig, SolverDefaults, SolverValues, StartConfig};
+use crate::mpc::backend::{Method, SolverConfig, SolverDefaults, SolverValues, StartConfig};
 use crate::mpc::prediction::ClosedLoop;
 use crate::path::{ContourError, Spline, file, preset};
 use crate::validate::{Checked, Invalid, check, fraction, in_range, positive};
@@ -143,6 +143,8 @@ pub struct ContourSolver;
 
 impl SolverDefaults for ContourSolver {
     const DEFAULT: SolverValues = SolverValues {
+        method: Method::Ipm,
+        max_changes: 200,
         max_iterations: 30,
         deadline_us: 500,
         tolerance: 1e-5,

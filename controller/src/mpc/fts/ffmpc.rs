@@ -129,8 +129,12 @@ impl QpData {
         deadlines: bool,
         horizon: Option<Horizon>,
     ) -> Result<Box<dyn QpBackend>, crate::qp::SettingsError> {
+        let shape = crate::mpc::backend::Shape {
+            horizon,
+            constant_matrices: true,
+        };
         let mut b =
-            crate::mpc::backend::backend(solver, self.q.len(), self.h.len(), deadlines, horizon)?;
+            crate::mpc::backend::backend(solver, self.q.len(), self.h.len(), deadlines, shape)?;
         self.load(b.as_mut());
         Ok(b)
     }

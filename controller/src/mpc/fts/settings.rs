@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use serde::Deserialize;
 
 use super::loops::Repetitive;
-use crate::mpc::backend::{SolverConfig, SolverDefaults, SolverValues, StartConfig};
+use crate::mpc::backend::{Method, SolverConfig, SolverDefaults, SolverValues, StartConfig};
 use crate::validate::{Checked, Invalid, check, fraction, in_range, positive};
 
 /// Optional repetitive compensator of a stage (`[governor.fts.stage.repetitive]`).
@@ -75,6 +75,8 @@ pub struct FfMpcSolver;
 
 impl SolverDefaults for FfMpcSolver {
     const DEFAULT: SolverValues = SolverValues {
+        method: Method::Ipm,
+        max_changes: 200,
         max_iterations: 50,
         deadline_us: 0,
         tolerance: 1e-8,

@@ -8,7 +8,9 @@
 //! Runs until SIGINT/SIGTERM (or `--ticks`), then latches a safe-stop
 //! command, prints the final statistics as one JSON line on stdout and exits
 //! 0. Set-up errors (bad file, bad key, no plant) are printed on stderr with
-//! exit code 2 (configuration) or 1 (run time).
+//! exit code 2 (configuration) or 1 (run time). `--telemetry-out run.csv`
+//! also writes `run.csv.meta.json` (what the recording is: files, units,
+//! status meanings; see `controller::daemon::telemetry`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -67,6 +69,16 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if cli.telemetry_out.is_some() {
+        daemon::telemetry::describe_recording(daemon::telemetry::RecordingInfo::new(
+            &cli.plant,
+            &plant,
+            &cli.config,
+            &config,
+            cli.mode,
+            &cli.domain,
+        ));
+    }
     let stop = shared_msgs::rt::signals::install_stop_handlers();
     let opts = Options {
         config,

@@ -382,6 +382,28 @@ pub mod status_bits {
     pub const SATURATED: u32 = 1 << 8;
     /// The trajectory or contour has finished.
     pub const DONE: u32 = 1 << 9;
+
+    /// Every bit as `(value, name, meaning)`, lowest first: what tools print
+    /// and what a recording's sidecar file documents.
+    pub const ALL: [(u32, &str, &str); 10] = [
+        (OVERRUN, "OVERRUN", "tick started more than a period after its deadline"),
+        (SAFE_STOP, "SAFE_STOP", "a safe stop (zero output) is commanded"),
+        (NO_FRAMES, "NO_FRAMES", "no valid encoder frame within the frame timeout"),
+        (INVALID_INPUT, "INVALID_INPUT", "an invalid message was refused this tick"),
+        (PLANT_WATCHDOG, "PLANT_WATCHDOG", "the plant reports its command watchdog tripped"),
+        (LOST_INPUT, "LOST_INPUT", "frames or edges were lost this tick"),
+        (ESTIMATOR_FAULT, "ESTIMATOR_FAULT", "the estimator faulted and was reset"),
+        (QP_FALLBACK, "QP_FALLBACK", "the governor's QP failed; the last plan, shifted, is followed"),
+        (SATURATED, "SATURATED", "the command was clamped to the input limits"),
+        (DONE, "DONE", "the trajectory or contour has finished"),
+    ];
+
+    /// Names of the bits set in `word`, lowest first.
+    pub fn names(word: u32) -> impl Iterator<Item = &'static str> {
+        ALL.into_iter()
+            .filter(move |(bit, _, _)| word & bit != 0)
+            .map(|(_, name, _)| name)
+    }
 }
 
 /// Controller -> tools, once per tick (`<domain>/controller/telemetry`).
@@ -525,6 +547,21 @@ mod tests {
             f.axes[0].push_edge(Edge { t_ns, count });
         }
         f
+    }
+
+    #[test]
+    fn status_bit_table_lists_each_bit_once_and_decodes_words() {
+        let mut seen = 0u32;
+        for (bit, name, meaning) in status_bits::ALL {
+            assert_eq!(bit.count_ones(), 1, "{name}");
+            assert_eq!(seen & bit, 0, "{name} twice");
+            assert!(!meaning.is_empty());
+            seen |= bit;
+        }
+        assert_eq!(seen, (status_bits::DONE << 1) - 1, "a bit is missing");
+        let w = status_bits::SAFE_STOP | status_bits::DONE;
+        assert!(status_bits::names(w).eq(["SAFE_STOP", "DONE"]));
+        assert_eq!(status_bits::names(0).count(), 0);
     }
 
     #[test]

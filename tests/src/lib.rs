@@ -148,34 +148,54 @@ impl Drop for TestDomain {
 pub struct Launch {
     /// Exit status.
     pub code: Option<i32>,
-    /// The report (stdout parsed as JSON), `Null` if none.
+    /// The report (`--report FILE` parsed), `Null` if none was written.
     pub report: serde_json::Value,
+    /// The summary on stdout.
+    pub stdout: String,
     /// Everything on stderr.
     pub stderr: String,
 }
 
-/// Run `tools` with `args` from the workspace root.
-pub fn tools(args: &[&str]) -> Output {
+/// `tools` with `args`, from the workspace root, ready to run. `CARGO` is
+/// removed from its environment: [`bins`] already built everything, and a
+/// `tools` that sees `CARGO` would rebuild the binaries itself, in another
+/// feature set than `cargo test --workspace` built them in.
+pub fn tools_command(args: &[&str]) -> Command {
     let b = bins();
-    Command::new(&b.tools)
-        .current_dir(&b.root)
-        .args(args)
-        .output()
-        .expect("run tools")
+    let mut c = Command::new(&b.tools);
+    c.current_dir(&b.root).args(args).env_remove("CARGO");
+    c
 }
 
-/// `tools launch --domain D --mode M --duration S extra...`.
+/// Run `tools` with `args` from the workspace root.
+pub fn tools(args: &[&str]) -> Output {
+    tools_command(args).output().expect("run tools")
+}
+
+/// `tools launch --domain D --mode M --duration S --report R extra...`;
+/// the report is read from R (stdout has the summary).
 pub fn launch(domain: &TestDomain, mode: &str, duration: f64, extra: &[&str]) -> Launch {
     // `--duration=X`, so a negative value reaches the launcher's own check.
     let d = format!("--duration={duration}");
-    let mut args = vec!["launch", "--domain", domain.name(), "--mode", mode, &d];
+    let report = std::env::temp_dir().join(format!("motion-report-{}.json", domain.name()));
+    let _ = std::fs::remove_file(&report);
+    let r = report.display().to_string();
+    let mut args = vec!["launch", "--domain", domain.name(), "--mode", mode, &d, "--report", &r];
     args.extend_from_slice(extra);
     let out = tools(&args);
+    let text = std::fs::read_to_string(&report).unwrap_or_default();
+    let _ = std::fs::remove_file(&report);
     Launch {
         code: out.status.code(),
-        report: serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null),
+        report: serde_json::from_str(&text).unwrap_or(serde_json::Value::Null),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
         stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
     }
+}
+
+/// The name of a CSV header column without its `[unit]`.
+pub fn column_name(h: &str) -> &str {
+    controller::daemon::telemetry::column_name(h)
 }
 
 /// A telemetry CSV recording without its wall-clock timing columns
@@ -186,7 +206,7 @@ pub fn deterministic_columns(csv: &str) -> Vec<Vec<String>> {
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
     let keep: Vec<usize> = (0..header.len())
-        .filter(|i| !timing.contains(&header[*i]))
+        .filter(|i| !timing.contains(&column_name(header[*i])))
         .collect();
     let mut rows = vec![keep.iter().map(|&i| header[i].to_string()).collect()];
     for l in lines {

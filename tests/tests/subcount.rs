@@ -5,7 +5,7 @@
 //! and the estimator status in the telemetry, and the selection changing
 //! what the stage does.
 
-use motion_tests::{TestDomain, bins, launch};
+use motion_tests::{TestDomain, bins, column_name, launch};
 
 /// A lockstep run of `seconds` with the controller config `controller`;
 /// returns the report and the telemetry recording.
@@ -45,7 +45,7 @@ fn column(csv: &str, name: &str) -> Vec<f64> {
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let i = header
         .iter()
-        .position(|h| *h == name)
+        .position(|h| column_name(h) == name)
         .unwrap_or_else(|| panic!("no column {name} in {header:?}"));
     lines
         .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())

@@ -1,5 +1,5 @@
-//! `tools jitter [--duration S] [--load]`: the OS floor against the real
-//! controller loop, in one run.
+//! `tools jitter [--duration S] [--load] [--until-stopped] [--histogram FILE]`:
+//! the OS floor against the real controller loop, in one run.
 //!
 //! 1. **Floor**: a bare absolute-deadline sleep loop (`clock_nanosleep`
 //!    `TIMER_ABSTIME`, the controller's period) with the controller's real-time
@@ -9,10 +9,18 @@
 //!    processes, real work): the controller's own wake-latency histogram.
 //!
 //! With `--load` a CPU and memory hog runs on every other CPU during both
-//! phases. Both distributions, a text histogram and the ratios
-//! controller/floor of p50, p99, p99.9 and max are printed (on a VM with
+//! phases. Both distributions (min, mean, percentiles, max), a text
+//! histogram and the ratios controller/floor are printed (on a VM with
 //! millisecond host pre-emptions the ratio, not the absolute figure, is what
 //! carries from run to run).
+//!
+//! With `--until-stopped` the two phases alternate, `S` seconds each, until
+//! Ctrl-C (SIGINT) or SIGTERM, and the figures cover every round, as
+//! cyclictest and LinuxCNC's latency-test run until stopped. A signal also
+//! ends a fixed-length run early; either way the table is still printed.
+//! `--histogram FILE` writes the 1 us histogram in cyclictest's layout (one
+//! line per microsecond: `latency_us floor controller`, then `#` totals); the
+//! JSON report has it too (`histogram`).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -49,6 +57,102 @@ pub struct JitterArgs {
     /// Also write the figures as JSON to this file.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
+    /// Alternate the two phases (--duration each) until Ctrl-C.
+    #[arg(long)]
+    pub until_stopped: bool,
+    /// Write the 1 us histogram, one line per microsecond bin, to this file.
+    #[arg(long, value_name = "FILE")]
+    pub histogram: Option<PathBuf>,
+}
+
+/// One measured series over every round: the merged 1 us histogram and the
+/// exact count, min, max and sum.
+struct Series {
+    hist: Box<LatencyHistogram>,
+    count: u64,
+    min: u64,
+    max: u64,
+    sum: f64,
+}
+
+impl Series {
+    fn new() -> Self {
+        Self {
+            hist: LatencyHistogram::boxed(),
+            count: 0,
+            min: u64::MAX,
+            max: 0,
+            sum: 0.0,
+        }
+    }
+
+    fn add_exact(&mut self, count: u64, min: u64, max: u64, mean: f64) {
+        if count > 0 {
+            self.count += count;
+            self.min = self.min.min(min);
+            self.max = self.max.max(max);
+            self.sum += mean * count as f64;
+        }
+    }
+
+    /// A floor phase.
+    fn add(&mut self, h: &LatencyHistogram) {
+        self.hist.merge(h);
+        let s = h.summary();
+        self.add_exact(s.count, s.min, s.max, s.mean);
+    }
+
+    /// A controller phase, from its report (`wake_latency_ns` and the
+    /// `histograms.wake_latency_us` bins).
+    fn add_report(&mut self, c: &serde_json::Value) {
+        let h = &c["histograms"]["wake_latency_us"];
+        for p in h["bins"].as_array().into_iter().flatten() {
+            if let (Some(us), Some(n)) = (p[0].as_u64(), p[1].as_u64()) {
+                for _ in 0..n {
+                    self.hist.record(us * 1000);
+                }
+            }
+        }
+        for _ in 0..h["overflow"].as_u64().unwrap_or(0) {
+            self.hist.record(u64::MAX / 2);
+        }
+        let w = &c["wake_latency_ns"];
+        let u = |k: &str| w[k].as_u64().unwrap_or(0);
+        self.add_exact(u("count"), u("min"), u("max"), w["mean"].as_f64().unwrap_or(0.0));
+    }
+
+    /// Percentiles from the bins, min / max / mean exact.
+    fn summary(&self) -> Summary {
+        let mut s = self.hist.summary();
+        if self.count > 0 {
+            (s.count, s.min, s.max) = (self.count, self.min, self.max);
+            s.mean = self.sum / self.count as f64;
+        }
+        s
+    }
+}
+
+/// The histogram in cyclictest's layout: `latency_us floor controller` per
+/// 1 us bin up to the largest non-empty one, then `#` totals (us).
+pub fn histogram_text(floor: (&[(u64, u64)], u64, &Summary), ctrl: (&[(u64, u64)], u64, &Summary)) -> String {
+    let top = floor.0.iter().chain(ctrl.0).map(|b| b.0).max().unwrap_or(0);
+    let count = |bins: &[(u64, u64)], us: u64| {
+        bins.binary_search_by_key(&us, |b| b.0).map_or(0, |i| bins[i].1)
+    };
+    let mut s = String::from(
+        "# tools jitter: wake latency histogram, 1 us bins\n# latency_us floor controller\n",
+    );
+    for us in 0..=top {
+        s += &format!("{us:06} {:06} {:06}\n", count(floor.0, us), count(ctrl.0, us));
+    }
+    let row = |name: &str, f: String, c: String| format!("# {name}: {f} {c}\n");
+    let (fs, cs) = (floor.2, ctrl.2);
+    s += &row("Total", fs.count.to_string(), cs.count.to_string());
+    s += &row("Min Latencies", (fs.min / 1000).to_string(), (cs.min / 1000).to_string());
+    s += &row("Avg Latencies", format!("{:.1}", fs.mean * 1e-3), format!("{:.1}", cs.mean * 1e-3));
+    s += &row("Max Latencies", (fs.max / 1000).to_string(), (cs.max / 1000).to_string());
+    s += &row("Histogram Overflows", floor.1.to_string(), ctrl.1.to_string());
+    s
 }
 
 /// Bucket edges of the text histogram, us.
@@ -153,8 +257,14 @@ impl Hog {
     }
 }
 
-/// The floor: a bare absolute-deadline loop with the controller's settings.
-fn floor(req: RtRequest, period_ns: u64, duration_s: f64) -> (Box<LatencyHistogram>, String) {
+/// The floor: a bare absolute-deadline loop with the controller's settings,
+/// for `duration_s` or until `stop`.
+fn floor(
+    req: RtRequest,
+    period_ns: u64,
+    duration_s: f64,
+    stop: &'static AtomicBool,
+) -> (Box<LatencyHistogram>, String) {
     std::thread::spawn(move || {
         let rt = match setup::apply(&req) {
             Ok(r) => r.to_string(),
@@ -166,7 +276,7 @@ fn floor(req: RtRequest, period_ns: u64, duration_s: f64) -> (Box<LatencyHistogr
         let mut t = Ticker::new(period_ns, start);
         loop {
             let w = t.wait();
-            if w.deadline_ns >= end {
+            if w.deadline_ns >= end || stop.load(Ordering::Relaxed) {
                 break;
             }
             h.record(w.latency_ns);
@@ -187,7 +297,8 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
         return Err(LaunchError::Flag {
             flag: "duration",
             value: args.duration.to_string(),
-            allowed: "seconds, greater than 0 and at most 3600".into(),
+            allowed: "seconds, greater than 0 and at most 3600 (with --until-stopped: per round)"
+                .into(),
         });
     }
     let plant_path = match &args.plant {
@@ -209,17 +320,12 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
         ..cfg.rt.request(online)
     };
     let period_ns = cfg.loop_.period_ns();
+    let stop = shared_msgs::rt::signals::install_stop_handlers();
     let hog = args.load.then(|| {
         let others: Vec<usize> = (0..online).filter(|c| Some(*c) != rt_cpu).collect();
         eprintln!("jitter: hog on CPU(s) {others:?}");
         Hog::start(&others)
     });
-    eprintln!("jitter: floor, {} s ...", args.duration);
-    let (floor_h, floor_rt) = floor(req, period_ns, args.duration);
-    eprintln!(
-        "jitter: controller (tools launch --mode realtime), {} s ...",
-        args.duration
-    );
     let la = LaunchArgs {
         mode: Mode::Realtime,
         duration: args.duration,
@@ -229,41 +335,58 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
         quiet: true,
         ..Default::default()
     };
-    let launched = launch::launch(&la);
+    let (mut fl, mut ct) = (Series::new(), Series::new());
+    let mut floor_rt = String::new();
+    let (mut rounds, mut overruns, mut missed, mut allocations) = (0u64, 0u64, 0u64, 0u64);
+    let mut failure = None;
+    if args.until_stopped {
+        eprintln!("jitter: rounds of {} s floor + {} s controller until Ctrl-C", args.duration, args.duration);
+    }
+    while !stop.load(Ordering::Relaxed) {
+        eprintln!("jitter: floor, {} s ...", args.duration);
+        let (h, rt) = floor(req.clone(), period_ns, args.duration, stop);
+        fl.add(&h);
+        floor_rt = rt;
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        eprintln!("jitter: controller (tools launch --mode realtime), {} s ...", args.duration);
+        let report = match launch::launch(&la) {
+            Ok(r) => r,
+            Err((_, e)) => {
+                failure = Some(e);
+                break;
+            }
+        };
+        let c = &report["controller"];
+        ct.add_report(c);
+        overruns += c["overruns"].as_u64().unwrap_or(0);
+        missed += c["missed_ticks"].as_u64().unwrap_or(0);
+        allocations = allocations.max(c["loop_allocations"].as_u64().unwrap_or(0));
+        rounds += 1;
+        if !args.until_stopped {
+            break;
+        }
+    }
     if let Some(h) = hog {
         h.stop();
     }
-    let report = match launched {
-        Ok(r) => r,
-        Err((_, e)) => return Err(e),
-    };
-    let c = &report["controller"];
-    let cs = |k: &str| c["wake_latency_ns"][k].as_f64().unwrap_or(f64::NAN);
-    let fs: Summary = floor_h.summary();
-    let (fb, fo) = floor_h.nonzero_bins();
-    let cbins: Vec<(u64, u64)> = c["histograms"]["wake_latency_us"]["bins"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|p| Some((p[0].as_u64()?, p[1].as_u64()?)))
-                .collect()
-        })
-        .unwrap_or_default();
-    let co = c["histograms"]["wake_latency_us"]["overflow"]
-        .as_u64()
-        .unwrap_or(0);
-    let row = |name: &str, f: f64, k: &str| {
-        let cv = cs(k);
-        format!(
-            "{name:<6} {:>10.1} {:>12.1} {:>8.2}\n",
-            f * 1e-3,
-            cv * 1e-3,
-            ratio(cv, f)
-        )
+    let interrupted = stop.load(Ordering::Relaxed);
+    if let Some(e) = failure
+        && (rounds == 0 || !interrupted)
+    {
+        return Err(e);
+    }
+    let (fs, cs) = (fl.summary(), ct.summary());
+    let (fb, fo) = fl.hist.nonzero_bins();
+    let (cb, co) = ct.hist.nonzero_bins();
+    let row = |name: &str, f: f64, c: f64| {
+        format!("{name:<6} {:>10.1} {:>12.1} {:>8.2}\n", f * 1e-3, c * 1e-3, ratio(c, f))
     };
     let mut out = format!(
-        "jitter: {} s per phase, period {} us, load: {}\nfloor real-time set-up: {floor_rt}\n\n",
+        "jitter: {} s per phase, {rounds} round(s){}, period {} us, load: {}\nfloor real-time set-up: {floor_rt}\n\n",
         args.duration,
+        if interrupted { " (stopped by a signal)" } else { "" },
         period_ns / 1000,
         if args.load {
             "CPU+memory hog on the other CPU(s)"
@@ -271,40 +394,53 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
             "none"
         }
     );
+    out += &format!("{:<6} {:>10} {:>12} {:>8}\n", "us", "floor", "controller", "ratio");
+    out += &row("min", fs.min as f64, cs.min as f64);
+    out += &row("mean", fs.mean, cs.mean);
+    out += &row("p50", fs.p50 as f64, cs.p50 as f64);
+    out += &row("p99", fs.p99 as f64, cs.p99 as f64);
+    out += &row("p99.9", fs.p999 as f64, cs.p999 as f64);
+    out += &row("max", fs.max as f64, cs.max as f64);
     out += &format!(
-        "{:<6} {:>10} {:>12} {:>8}\n",
-        "us", "floor", "controller", "ratio"
+        "samples {:>8} {:>12}   controller overruns {overruns} (missed ticks {missed}), loop allocations {allocations}\n\n",
+        fs.count, cs.count,
     );
-    out += &row("min", fs.min as f64, "min");
-    out += &row("p50", fs.p50 as f64, "p50");
-    out += &row("p99", fs.p99 as f64, "p99");
-    out += &row("p99.9", fs.p999 as f64, "p999");
-    out += &row("max", fs.max as f64, "max");
-    out += &format!(
-        "samples {:>8} {:>12}   controller overruns {} (missed ticks {}), loop allocations {}\n\n",
-        fs.count,
-        c["wake_latency_ns"]["count"],
-        c["overruns"],
-        c["missed_ticks"],
-        c["loop_allocations"]
-    );
-    out += &text_histogram(&buckets_of(&fb, fo), &buckets_of(&cbins, co));
+    out += &text_histogram(&buckets_of(&fb, fo), &buckets_of(&cb, co));
     print!("{out}");
+    if let Some(path) = &args.histogram {
+        std::fs::write(path, histogram_text((&fb, fo, &fs), (&cb, co, &cs))).map_err(|e| {
+            LaunchError::Report {
+                path: path.display().to_string(),
+                reason: e.to_string(),
+            }
+        })?;
+    }
+    let r = |a: f64, b: f64| ratio(a, b);
     let json = serde_json::json!({
         "duration_s": args.duration,
+        "until_stopped": args.until_stopped,
+        "rounds": rounds,
+        "interrupted": interrupted,
         "load": args.load,
         "period_ns": period_ns,
         "floor_ns": fs.to_json(),
-        "controller_ns": c["wake_latency_ns"],
+        "controller_ns": cs.to_json(),
         "ratio": {
-            "p50": ratio(cs("p50"), fs.p50 as f64),
-            "p99": ratio(cs("p99"), fs.p99 as f64),
-            "p999": ratio(cs("p999"), fs.p999 as f64),
-            "max": ratio(cs("max"), fs.max as f64),
+            "mean": r(cs.mean, fs.mean),
+            "p50": r(cs.p50 as f64, fs.p50 as f64),
+            "p99": r(cs.p99 as f64, fs.p99 as f64),
+            "p999": r(cs.p999 as f64, fs.p999 as f64),
+            "max": r(cs.max as f64, fs.max as f64),
         },
-        "controller_overruns": c["overruns"],
-        "controller_missed_ticks": c["missed_ticks"],
-        "loop_allocations": c["loop_allocations"],
+        "controller_overruns": overruns,
+        "controller_missed_ticks": missed,
+        "loop_allocations": allocations,
+        "histogram": {
+            "bin_us": 1,
+            "floor": fb,
+            "controller": cb,
+            "overflow": {"floor": fo, "controller": co},
+        },
     });
     if let Some(path) = &args.report {
         launch::write_report(path, &json)?;
@@ -326,5 +462,30 @@ mod tests {
         let text = text_histogram(&b, &b);
         assert!(text.contains("500 us - 1 ms"), "{text}");
         assert!(text.lines().count() == 5, "{text}");
+    }
+
+    #[test]
+    fn series_merge_rounds_and_the_histogram_file_has_one_line_per_us() {
+        let mut s = Series::new();
+        let mut h = LatencyHistogram::boxed();
+        for ns in [1_500, 2_200, 2_900] {
+            h.record(ns);
+        }
+        s.add(&h);
+        let report = serde_json::json!({
+            "wake_latency_ns": {"count": 2, "min": 4_100, "max": 30_000_000, "mean": 15_002_050.0},
+            "histograms": {"wake_latency_us": {"bins": [[4, 1]], "overflow": 1}},
+        });
+        s.add_report(&report);
+        let sum = s.summary();
+        assert_eq!((sum.count, sum.min, sum.max, sum.overflow), (5, 1_500, 30_000_000, 1));
+        assert!((sum.mean - (6_600.0 + 30_004_100.0) / 5.0).abs() < 1e-6);
+        let (b, o) = s.hist.nonzero_bins();
+        assert_eq!(b, vec![(1, 1), (2, 2), (4, 1)]);
+        let text = histogram_text((&b, o, &sum), (&[(3, 7)], 0, &Summary::default()));
+        let lines: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).collect();
+        assert_eq!(lines, ["000000 000000 000000", "000001 000001 000000", "000002 000002 000000", "000003 000000 000007", "000004 000001 000000"]);
+        assert!(text.contains("# Histogram Overflows: 1 0"), "{text}");
+        assert!(text.contains("# Max Latencies: 30000 0"), "{text}");
     }
 }

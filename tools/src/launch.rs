@@ -14,13 +14,23 @@
 //! --ticks`); real time runs for `duration` wall-clock seconds and stops the
 //! controller with SIGTERM (safe stop, report), then the plant.
 //!
+//! `tools launch` prints a short summary for people on stdout; the JSON
+//! report goes to `--report FILE.json` only. Ctrl-C (SIGINT) or SIGTERM ends
+//! the run early and cleanly: both children are stopped, the summary is
+//! printed and the report written, with `interrupted: true`.
+//!
 //! Report keys (stable): `mode`, `ticks`, `period_ns`, `overruns`,
 //! `missed_ticks`, `wake_latency_ns`, `compute_ns` and `e2e_latency_ns` (each
 //! `p50`, `p99`, `p999`, `max`, ns), `loop_allocations`, `messages` (`lost`,
 //! `invalid`, `received`, `edges_lost`), `tracking_rms` and `tracking_max`
 //! (per axis, plant length unit), `tracking_samples`, `length_unit`,
 //! `exit_codes` (`controller`, `sim_plant`), `telemetry_digest`, `monitor`,
-//! and the children's own reports under `controller` and `sim_plant`.
+//! `governor`, `estimator`, `interrupted`, what the telemetry says of the
+//! governor (`qp_ticks`, `qp_fallbacks`, `saturated_ticks`, `cycle_time_s`:
+//! first tick flagged `DONE` minus the first tick, null if never,
+//! `max_contour_error_estimate`, the governor's own contour error, and
+//! `contour_bound`, null unless the governor is `contour-mpc`), and the
+//! children's own reports under `controller` and `sim_plant`.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -55,13 +65,14 @@ pub struct LaunchArgs {
     /// Bus domain of this run.
     #[arg(long, default_value = Domain::DEFAULT)]
     pub domain: String,
-    /// Also write the report to this file.
+    /// Write the JSON report to this file (stdout has the summary only).
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
-    /// Record every telemetry sample as CSV (written by the controller).
+    /// Record every telemetry sample as CSV (written by the controller, with
+    /// units in the header and FILE.csv.meta.json beside it).
     #[arg(long, value_name = "FILE.csv")]
     pub record: Option<PathBuf>,
-    /// Do not print the human summary on stderr.
+    /// Do not print the human summary.
     #[arg(long)]
     pub quiet: bool,
 }
@@ -145,6 +156,45 @@ pub struct Tracking {
     pub truth_received: u64,
     telemetry_seq: SequenceTracker,
     truth_seq: SequenceTracker,
+    /// What the telemetry says of the governor.
+    pub governor: GovernorStats,
+}
+
+/// The governor's side of a run, from its telemetry.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GovernorStats {
+    /// Ticks that solved a QP.
+    pub qp_ticks: u64,
+    /// Ticks that followed the last plan (`QP_FALLBACK`).
+    pub qp_fallbacks: u64,
+    /// Ticks whose command was clamped (`SATURATED`).
+    pub saturated_ticks: u64,
+    /// Time of the first tick, ns.
+    pub first_t_ns: Option<u64>,
+    /// Time of the first tick flagged `DONE`, ns.
+    pub done_t_ns: Option<u64>,
+    /// Largest |contour error| the governor reported, length unit.
+    pub max_contour_error: f64,
+}
+
+impl GovernorStats {
+    /// Count one telemetry sample.
+    pub fn add(&mut self, t: &shared_msgs::Telemetry) {
+        let t_ns = t.header.t_ns;
+        self.first_t_ns.get_or_insert(t_ns);
+        if t.status & status_bits::DONE != 0 && self.done_t_ns.is_none() {
+            self.done_t_ns = Some(t_ns);
+        }
+        self.qp_ticks += (t.qp_status != 0) as u64;
+        self.qp_fallbacks += (t.status & status_bits::QP_FALLBACK != 0) as u64;
+        self.saturated_ticks += (t.status & status_bits::SATURATED != 0) as u64;
+        self.max_contour_error = self.max_contour_error.max(t.contour_error.abs());
+    }
+
+    /// First `DONE` minus first tick, s.
+    pub fn cycle_time_s(&self) -> Option<f64> {
+        Some(self.done_t_ns?.saturating_sub(self.first_t_ns?) as f64 * 1e-9)
+    }
 }
 
 /// Cubic Hermite interpolation from positions and velocities at both ends.
@@ -277,6 +327,7 @@ fn monitor(
             got = true;
             tr.telemetry_received += 1;
             let _ = tr.telemetry_seq.accept(&s.header);
+            tr.governor.add(&s);
             if s.status & (status_bits::NO_FRAMES | status_bits::SAFE_STOP) == 0 {
                 tr.reference(s.header.t_ns, s.reference);
             }
@@ -410,11 +461,18 @@ pub fn launch(
     // Run: real time for the duration (stopping early if a child dies);
     // lockstep until the controller has run its ticks.
     let mut early: Option<&'static str> = None;
+    // Set by SIGINT/SIGTERM once `run` installed the handlers.
+    let interrupt = shared_msgs::rt::signals::stop_flag();
+    let mut interrupted = false;
     let deadline = match args.mode {
         Mode::Realtime => started + Duration::from_secs_f64(args.duration),
         Mode::Lockstep => started + Duration::from_secs_f64(60.0 + 20.0 * args.duration),
     };
     while Instant::now() < deadline {
+        if interrupt.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
         if ctrl_child.try_finished().is_some() {
             if args.mode == Mode::Realtime {
                 early = Some("controller");
@@ -427,24 +485,30 @@ pub fn launch(
         }
         std::thread::sleep(Duration::from_millis(5));
     }
+    // Ctrl-C in a terminal reaches the children too; whoever ended first,
+    // an interrupted run ends here without blaming either.
     let c_done = ctrl_child.stop(Duration::from_secs(10));
     let p_done = plant_child.stop(Duration::from_secs(10));
+    interrupted |= interrupt.load(Ordering::Relaxed);
+    if interrupted {
+        early = None;
+    }
     let wall_s = started.elapsed().as_secs_f64();
     stop.store(true, Ordering::Release);
     let tracking = mon.join().unwrap_or_default();
     let _ = ipc::remove_domain_files(&domain);
 
-    let report = build_report(
+    let mut report = build_report(
         args,
         &domain,
         &plant,
-        &plant_path,
-        &ctrl_path,
+        (&plant_path, &ctrl_path, &ctrl),
         &c_done,
         &p_done,
         &tracking,
         wall_s,
     );
+    report["interrupted"] = interrupted.into();
     let mut problems = Vec::new();
     for f in [&c_done, &p_done] {
         if f.code() != 0 {
@@ -486,8 +550,7 @@ fn build_report(
     args: &LaunchArgs,
     domain: &Domain,
     plant: &PlantDescription,
-    plant_path: &Path,
-    ctrl_path: &Path,
+    (plant_path, ctrl_path, ctrl): (&Path, &Path, &ControllerConfig),
     c: &Finished,
     p: &Finished,
     tr: &Tracking,
@@ -496,6 +559,9 @@ fn build_report(
     let cj = c.json().unwrap_or(serde_json::Value::Null);
     let pj = p.json().unwrap_or(serde_json::Value::Null);
     let stat = |k: &str| pick(&cj[k], &["p50", "p99", "p999", "max"]);
+    let g = &tr.governor;
+    let contour_bound =
+        (ctrl.governor.kind == "contour-mpc").then_some(ctrl.governor.contour_mpc.contour_bound);
     serde_json::json!({
         "mode": args.mode.as_str(),
         "duration_s": args.duration,
@@ -519,6 +585,14 @@ fn build_report(
         "plant": plant.name,
         "plant_file": plant_path.display().to_string(),
         "controller_file": ctrl_path.display().to_string(),
+        "governor": ctrl.governor.kind,
+        "estimator": ctrl.estimator.kind,
+        "qp_ticks": g.qp_ticks,
+        "qp_fallbacks": g.qp_fallbacks,
+        "saturated_ticks": g.saturated_ticks,
+        "cycle_time_s": g.cycle_time_s(),
+        "max_contour_error_estimate": g.max_contour_error,
+        "contour_bound": contour_bound,
         "monitor": {
             "telemetry_received": tr.telemetry_received,
             "telemetry_lost": tr.telemetry_seq.lost,
@@ -543,26 +617,37 @@ fn us(v: &serde_json::Value) -> String {
         .unwrap_or_else(|| "-".into())
 }
 
-/// One paragraph for people.
+/// Lengths for people: nm when the unit is metres.
+fn length(v: &serde_json::Value, unit: &str) -> String {
+    match (v.as_f64(), unit) {
+        (Some(x), "m") => format!("{:.2} nm", x * 1e9),
+        (Some(x), u) => format!("{x:.4} {u}"),
+        (None, _) => "-".into(),
+    }
+}
+
+/// A few lines for people: what ran, how the loop kept time, how well it
+/// tracked, and for a contour run its cycle, contour error and fallbacks.
 pub fn summary(r: &serde_json::Value) -> String {
     let unit = r["length_unit"].as_str().unwrap_or("");
-    let scale = if unit == "m" { 1e9 } else { 1.0 };
-    let unit_shown = if unit == "m" { "nm" } else { unit };
     let rms: Vec<String> = r["tracking_rms"]
         .as_array()
-        .map(|a| {
-            a.iter()
-                .map(|v| format!("{:.2}", v.as_f64().unwrap_or(0.0) * scale))
-                .collect()
-        })
+        .map(|a| a.iter().map(|v| length(v, unit)).collect())
         .unwrap_or_default();
-    format!(
-        "launch: {} {} s, plant {}: {} ticks, {} overruns ({} missed ticks); wake latency p50 {} \
-         p99.9 {} max {}; compute p50 {} max {}; {} loop allocations; frames lost {}, invalid {}; \
-         tracking rms [{}] {}; exit codes controller {} sim-plant {}",
-        r["mode"].as_str().unwrap_or("?"),
+    let mode = r["mode"].as_str().unwrap_or("?");
+    let mut s = format!(
+        "launch: {mode}, {} s{} ({:.1} s wall){}: plant {}, governor {}, estimator {}\n",
         r["duration_s"],
+        if mode == "lockstep" { " simulated" } else { "" },
+        r["wall_s"].as_f64().unwrap_or(0.0),
+        if r["interrupted"] == true { ", interrupted" } else { "" },
         r["plant"].as_str().unwrap_or("?"),
+        r["governor"].as_str().unwrap_or("?"),
+        r["estimator"].as_str().unwrap_or("?"),
+    );
+    s += &format!(
+        "  {} ticks, {} overruns ({} missed ticks); wake latency p50 {} p99.9 {} max {}; \
+         compute p50 {} max {}\n",
         r["ticks"],
         r["overruns"],
         r["missed_ticks"],
@@ -571,28 +656,55 @@ pub fn summary(r: &serde_json::Value) -> String {
         us(&r["wake_latency_ns"]["max"]),
         us(&r["compute_ns"]["p50"]),
         us(&r["compute_ns"]["max"]),
+    );
+    s += &format!(
+        "  {} loop allocations; frames lost {}, invalid {}; true tracking error rms [{}]\n",
         r["loop_allocations"],
         r["messages"]["lost"],
         r["messages"]["invalid"],
         rms.join(", "),
-        unit_shown,
-        r["exit_codes"]["controller"],
-        r["exit_codes"]["sim_plant"],
-    )
+    );
+    if !r["contour_bound"].is_null() {
+        let cycle = r["cycle_time_s"]
+            .as_f64()
+            .map_or("not finished".into(), |t| format!("{t:.3} s"));
+        s += &format!(
+            "  contour: cycle {cycle}, max contour error {} (estimate) against the {} bound, \
+             {} QP fallbacks in {} QP ticks, {} saturated ticks\n",
+            length(&r["max_contour_error_estimate"], unit),
+            length(&r["contour_bound"], unit),
+            r["qp_fallbacks"],
+            r["qp_ticks"],
+            r["saturated_ticks"],
+        );
+    }
+    s += &format!(
+        "  exit codes controller {} sim-plant {}",
+        r["exit_codes"]["controller"], r["exit_codes"]["sim_plant"],
+    );
+    s
 }
 
-/// The subcommand: print the report on stdout (and a summary on stderr).
+/// The subcommand: the summary on stdout, the report to `--report`.
+/// SIGINT/SIGTERM end the run early and cleanly.
 pub fn run(args: &LaunchArgs) -> Result<(), LaunchError> {
+    shared_msgs::rt::signals::install_stop_handlers();
+    let said = |r: &serde_json::Value| {
+        if !args.quiet {
+            println!("{}", summary(r));
+            match &args.report {
+                Some(p) => println!("  report: {}", p.display()),
+                None => println!("  (--report FILE.json writes the full report)"),
+            }
+        }
+    };
     match launch(args) {
         Ok(r) => {
-            println!("{}", serde_json::to_string_pretty(&r).expect("serialise"));
-            if !args.quiet {
-                eprintln!("{}", summary(&r));
-            }
+            said(&r);
             Ok(())
         }
         Err((Some(r), err)) => {
-            println!("{}", serde_json::to_string_pretty(&r).expect("serialise"));
+            said(&r);
             Err(err)
         }
         Err((None, err)) => Err(err),

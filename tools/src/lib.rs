@@ -4,8 +4,12 @@
 
 pub mod bench_ipc;
 pub mod experiment;
+pub mod figures;
 pub mod jitter;
 pub mod launch;
 pub mod plot;
 pub mod procs;
 pub mod qp;
+pub mod recording;
+pub mod scope;
+pub mod signals;

@@ -21,6 +21,10 @@ struct Cli {
 enum Command {
     /// Run sim-plant and controller as separate processes and report.
     Launch(tools::launch::LaunchArgs),
+    /// Live terminal scope on the telemetry of a running loop.
+    Scope(tools::scope::ScopeArgs),
+    /// The standard figures (PNG and SVG) of a telemetry recording.
+    Plot(tools::figures::PlotArgs),
     /// OS wake-up floor against the controller loop, in one run.
     Jitter(tools::jitter::JitterArgs),
     /// Benchmarks.
@@ -58,6 +62,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
         Command::Launch(a) => tools::launch::run(&a).map_err(Into::into),
+        Command::Scope(a) => tools::scope::run(&a).map_err(Into::into),
+        Command::Plot(a) => tools::figures::run(&a).map_err(Into::into),
         Command::Jitter(a) => tools::jitter::run(&a).map_err(Into::into),
         Command::Bench {
             which: BenchCommand::Ipc(a),
@@ -66,7 +72,7 @@ fn main() -> ExitCode {
             which: BenchCommand::Estimator(a),
         } => tools::experiment::subcount::bench(&a).map_err(Into::into),
         Command::PlotDemo { dir } => plot_demo(&dir),
-        Command::Experiment { which } => tools::experiment::run(which),
+        Command::Experiment { which } => experiment(which),
         Command::Qp { which } => tools::qp::run(which),
     };
     match result {
@@ -76,6 +82,33 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `experiment contour --telemetry` matches column names exactly; until it
+/// reads names before the unit (`tools::recording`), hand it a copy of a
+/// recording whose header has no units.
+fn experiment(
+    mut which: tools::experiment::ExperimentCommand,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use tools::experiment::ExperimentCommand;
+    let mut copy = None;
+    if let ExperimentCommand::Contour(a) = &mut which
+        && let Some(path) = &a.telemetry
+        && let Ok(text) = std::fs::read_to_string(path)
+        && text.lines().next().is_some_and(|h| h.contains('['))
+    {
+        let tmp = std::env::temp_dir().join(format!("tools-contour-{}.csv", std::process::id()));
+        std::fs::write(&tmp, tools::recording::without_units(&text)).map_err(|e| {
+            format!("cannot write a unit-free copy of {} to {}: {e}", path.display(), tmp.display())
+        })?;
+        a.telemetry = Some(tmp.clone());
+        copy = Some(tmp);
+    }
+    let r = tools::experiment::run(which);
+    if let Some(tmp) = copy {
+        let _ = std::fs::remove_file(tmp);
+    }
+    r
 }
 
 fn plot_demo(dir: &std::path::Path) -> Result<(), Box<dyn std::error::Error>> {

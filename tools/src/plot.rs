@@ -1,8 +1,15 @@
 //! Line plots written as PNG and SVG, like the dissertation's figures.
 //!
 //! One small builder shared by every experiment so all figures look alike:
-//! titled axes with units, a legend, limits drawn as dashed red lines,
-//! optional log-scale x and y axes, several panels in one file.
+//! titled axes with units, a legend beside the data (never over it), limits
+//! drawn as dashed red lines across the whole x range, optional log-scale x
+//! and y axes, an equal-aspect option for x-y paths, several panels in one
+//! file.
+//!
+//! Ticks are chosen here, not by plotters: linear axes step by 1, 2 or 5
+//! times a power of ten and a tick within a rounding error of zero reads
+//! `0` (never `-1.11e-16`); log axes are labelled at 1-2-5 within each
+//! decade, or at decades when they span more than three.
 //!
 //! ```no_run
 //! use tools::plot::Figure;
@@ -23,6 +30,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 use plotters::prelude::*;
 
 /// A plot could not be written.
@@ -51,6 +59,10 @@ enum Kind {
     Line,
     Points,
     Step,
+    /// Bars from the axis bottom; each point is (left edge, height), the
+    /// right edge is the next point's left edge (the last bar repeats the
+    /// previous width).
+    Bars,
 }
 
 #[derive(Clone, Debug)]
@@ -76,6 +88,7 @@ pub struct Figure {
     limits: Vec<Limit>,
     log_x: bool,
     log_y: bool,
+    equal_aspect: bool,
 }
 
 const PALETTE: [RGBColor; 8] = [
@@ -114,7 +127,16 @@ impl Figure {
             limits: Vec::new(),
             log_x: false,
             log_y: false,
+            equal_aspect: false,
         }
+    }
+
+    /// Equal scales on both axes (one unit is as long on x as on y), as an
+    /// x-y path must be drawn; the shorter range is widened about its centre.
+    /// Ignored with a log axis.
+    pub fn equal_aspect(mut self) -> Self {
+        self.equal_aspect = true;
+        self
     }
 
     /// Label of the x axis, with its unit.
@@ -172,7 +194,14 @@ impl Figure {
         self.add(name, xs, ys, Kind::Step)
     }
 
-    /// A horizontal limit line at `value` (drawn dashed, in red).
+    /// A histogram: a bar from `edges[i]` to `edges[i + 1]` of height
+    /// `counts[i]` (on a log y axis, from the bottom of the axis).
+    pub fn bars(self, name: impl Into<String>, edges: &[f64], counts: &[f64]) -> Self {
+        self.add(name, edges, counts, Kind::Bars)
+    }
+
+    /// A horizontal limit line at `value` (drawn dashed, in red, across the
+    /// whole x range).
     pub fn limit(mut self, name: impl Into<String>, value: f64) -> Self {
         if value.is_finite() {
             self.limits.push(Limit {
@@ -220,6 +249,16 @@ impl Figure {
                 }
             }
         }
+        for s in self.series.iter().filter(|s| s.kind == Kind::Bars) {
+            // Bars stand on zero and end at their right edge.
+            let pts: Vec<(f64, f64)> = s.points.iter().filter_map(|&p| self.map(p)).collect();
+            if let Some((_, right, _)) = bar_rects(&pts).last() {
+                x.1 = x.1.max(right);
+            }
+            if !self.log_y && !pts.is_empty() {
+                y = (y.0.min(0.0), y.1.max(0.0));
+            }
+        }
         for l in &self.limits {
             if let Some(v) = self.y_map(l.value) {
                 y = (y.0.min(v), y.1.max(v));
@@ -228,51 +267,84 @@ impl Figure {
         (padded(x, 0.0), padded(y, 0.05))
     }
 
+    /// Legend entries: (name, colour, is a limit).
+    fn legend_entries(&self) -> Vec<(&str, RGBColor, bool)> {
+        let series = self
+            .series
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.name.is_empty())
+            .map(|(i, s)| (s.name.as_str(), PALETTE[i % PALETTE.len()], false));
+        let limits = self
+            .limits
+            .iter()
+            .filter(|l| !l.name.is_empty())
+            .map(|l| (l.name.as_str(), LIMIT_COLOR, true));
+        series.chain(limits).collect()
+    }
+
     fn draw<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> Result<(), String> {
-        let (xr, yr) = self.ranges();
-        let mut chart = ChartBuilder::on(area)
-            .caption(&self.title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(48)
-            .y_label_area_size(86)
-            .build_cartesian_2d(xr.clone(), yr)
-            .map_err(|e| e.to_string())?;
-        let (log_x, log_y) = (self.log_x, self.log_y);
-        let unmap = |log: bool, v: f64| {
-            if log {
-                tick_label(10f64.powf(v))
-            } else {
-                tick_label(v)
-            }
-        };
+        let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+        let area = area.titled(&self.title, ("sans-serif", 22)).map_err(e)?;
+        let legend = self.legend_entries();
+        let label_font = TextStyle::from(("sans-serif", 15).into_font());
+        // The legend gets its own strip right of the axes: it never covers
+        // data.
+        let legend_w = legend
+            .iter()
+            .map(|(name, _, _)| area.estimate_text_size(name, &label_font).map_or(0, |s| s.0))
+            .max()
+            .map_or(0, |w| w + 44);
+        let plot_w = area.dim_in_pixel().0.saturating_sub(legend_w) as i32;
+        let (plot_area, legend_area) = area.split_horizontally(plot_w);
+        let (mut xr, mut yr) = self.ranges();
+        if self.equal_aspect && !self.log_x && !self.log_y {
+            let (w, h) = plot_area.dim_in_pixel();
+            let px = (
+                w.saturating_sub(2 * MARGIN + Y_LABEL_AREA) as f64,
+                h.saturating_sub(2 * MARGIN + X_LABEL_AREA) as f64,
+            );
+            (xr, yr) = equal_aspect(xr, yr, px);
+        }
+        let (xt, yt) = (
+            Ticks::new(xr.clone(), self.log_x),
+            Ticks::new(yr.clone(), self.log_y),
+        );
+        let mut chart = ChartBuilder::on(&plot_area)
+            .margin(MARGIN)
+            .x_label_area_size(X_LABEL_AREA)
+            .y_label_area_size(Y_LABEL_AREA)
+            .build_cartesian_2d(
+                TickedAxis {
+                    range: xr.clone(),
+                    ticks: xt.clone(),
+                },
+                TickedAxis {
+                    range: yr.clone(),
+                    ticks: yt.clone(),
+                },
+            )
+            .map_err(|x| x.to_string())?;
         chart
             .configure_mesh()
             .x_desc(&self.x_label)
             .y_desc(&self.y_label)
-            .label_style(("sans-serif", 15))
+            .label_style(label_font.clone())
             .axis_desc_style(("sans-serif", 17))
-            .x_label_formatter(&|v| unmap(log_x, *v))
-            .y_label_formatter(&|v| unmap(log_y, *v))
-            .light_line_style(RGBColor(235, 235, 235))
+            .x_label_formatter(&|v| xt.label(*v))
+            .y_label_formatter(&|v| yt.label(*v))
+            .bold_line_style(RGBColor(215, 215, 215))
+            .light_line_style(RGBColor(240, 240, 240))
             .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(|x| x.to_string())?;
         for (i, s) in self.series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             let pts: Vec<(f64, f64)> = s.points.iter().filter_map(|&p| self.map(p)).collect();
-            let legend = |c: RGBColor| {
-                move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-            };
-            match s.kind {
-                Kind::Line => chart
-                    .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-                    .map_err(|e| e.to_string())?
-                    .label(&s.name)
-                    .legend(legend(color)),
-                Kind::Points => chart
-                    .draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled())))
-                    .map_err(|e| e.to_string())?
-                    .label(&s.name)
-                    .legend(legend(color)),
+            let r = match s.kind {
+                Kind::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(2))),
+                Kind::Points => {
+                    chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled())))
+                }
                 Kind::Step => {
                     let mut stair = Vec::with_capacity(pts.len() * 2);
                     for w in pts.windows(2) {
@@ -280,46 +352,258 @@ impl Figure {
                         stair.push((w[1].0, w[0].1));
                     }
                     stair.extend(pts.last());
-                    chart
-                        .draw_series(LineSeries::new(stair, color.stroke_width(2)))
-                        .map_err(|e| e.to_string())?
-                        .label(&s.name)
-                        .legend(legend(color))
+                    chart.draw_series(LineSeries::new(stair, color.stroke_width(2)))
+                }
+                Kind::Bars => {
+                    let base = yr.start;
+                    let bars = bar_rects(&pts).map(|(x0, x1, y)| {
+                        Rectangle::new([(x0, base), (x1, y)], color.mix(0.75).filled())
+                    });
+                    chart.draw_series(bars.collect::<Vec<_>>())
                 }
             };
+            r.map_err(|x| x.to_string())?;
         }
         for l in &self.limits {
             let Some(v) = self.y_map(l.value) else {
                 continue;
             };
-            let series = chart
+            chart
                 .draw_series(DashedLineSeries::new(
                     [(xr.start, v), (xr.end, v)],
                     10,
                     6,
                     LIMIT_COLOR.stroke_width(2),
                 ))
-                .map_err(|e| e.to_string())?;
-            if !l.name.is_empty() {
-                series.label(&l.name).legend(|(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], LIMIT_COLOR.stroke_width(2))
-                });
-            }
+                .map_err(|x| x.to_string())?;
         }
-        if self.series.iter().any(|s| !s.name.is_empty())
-            || self.limits.iter().any(|l| !l.name.is_empty())
-        {
-            chart
-                .configure_series_labels()
-                .label_font(("sans-serif", 15))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(|e| e.to_string())?;
+        // Legend: one row per named series and limit, top-aligned with the
+        // plotting area.
+        for (k, (name, color, dashed)) in legend.iter().enumerate() {
+            let y = (MARGIN + 10 + 22 * k as u32) as i32;
+            let line: Vec<[(i32, i32); 2]> = if *dashed {
+                vec![[(4, y), (13, y)], [(19, y), (28, y)]]
+            } else {
+                vec![[(4, y), (28, y)]]
+            };
+            for seg in line {
+                legend_area
+                    .draw(&PathElement::new(seg.to_vec(), color.stroke_width(2)))
+                    .map_err(e)?;
+            }
+            legend_area
+                .draw(&Text::new(
+                    name.to_string(),
+                    (36, y - 8),
+                    label_font.clone(),
+                ))
+                .map_err(e)?;
         }
         Ok(())
     }
+}
+
+/// Pixels around the chart, below it for the x labels, left of it for the
+/// y labels.
+const MARGIN: u32 = 12;
+const X_LABEL_AREA: u32 = 48;
+const Y_LABEL_AREA: u32 = 86;
+
+/// Bars of a [`Kind::Bars`] series: (left, right, height).
+fn bar_rects(pts: &[(f64, f64)]) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
+    pts.iter().enumerate().map(move |(i, &(x, y))| {
+        let right = match (pts.get(i + 1), i.checked_sub(1).and_then(|j| pts.get(j))) {
+            (Some(n), _) => n.0,
+            (None, Some(p)) => x + (x - p.0),
+            (None, None) => x + 1.0,
+        };
+        (x, right, y)
+    })
+}
+
+/// Widen the shorter of two ranges about its centre so one unit spans as
+/// many pixels on x as on y in a plotting area of `px` (width, height).
+fn equal_aspect(
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+    px: (f64, f64),
+) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    if px.0 <= 0.0 || px.1 <= 0.0 {
+        return (x, y);
+    }
+    let (sx, sy) = ((x.end - x.start) / px.0, (y.end - y.start) / px.1);
+    let widen = |r: std::ops::Range<f64>, len: f64| {
+        let c = 0.5 * (r.start + r.end);
+        (c - 0.5 * len)..(c + 0.5 * len)
+    };
+    if sx > sy {
+        (x, widen(y, sx * px.1))
+    } else {
+        (widen(x, sy * px.0), y)
+    }
+}
+
+/// Tick positions of one axis (in drawing coordinates: log10 on a log
+/// axis) and how to label them.
+#[derive(Clone, Debug, PartialEq)]
+struct Ticks {
+    major: Vec<f64>,
+    minor: Vec<f64>,
+    log: bool,
+    /// Linear: the step between ticks.
+    step: f64,
+}
+
+/// A linear f64 axis whose ticks are [`Ticks`] (plotters' own `f64` axis
+/// chooses its ticks itself, and its key-point wrapper loses the label
+/// formatter).
+#[derive(Clone, Debug)]
+struct TickedAxis {
+    range: std::ops::Range<f64>,
+    ticks: Ticks,
+}
+
+impl Ranged for TickedAxis {
+    type FormatOption = DefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, v: &f64, limit: (i32, i32)) -> i32 {
+        let (lo, hi) = (self.range.start, self.range.end);
+        let f = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+        limit.0 + (f * (limit.1 - limit.0) as f64).round() as i32
+    }
+
+    fn key_points<H: KeyPointHint>(&self, hint: H) -> Vec<f64> {
+        if hint.weight().allow_light_points() {
+            self.ticks.minor.clone()
+        } else {
+            self.ticks.major.clone()
+        }
+    }
+
+    fn range(&self) -> std::ops::Range<f64> {
+        self.range.clone()
+    }
+}
+
+/// The 1-2-5 step nearest above `raw`.
+fn nice_step(raw: f64) -> f64 {
+    let p = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * p)
+        .find(|s| *s >= raw * (1.0 - 1e-9))
+        .unwrap_or(10.0 * p)
+}
+
+impl Ticks {
+    fn new(r: std::ops::Range<f64>, log: bool) -> Self {
+        if log {
+            Self::log(r)
+        } else {
+            Self::linear(r)
+        }
+    }
+
+    /// About six ticks at multiples of a 1-2-5 step; ticks within a
+    /// millionth of a step of zero are zero.
+    fn linear(r: std::ops::Range<f64>) -> Self {
+        let span = r.end - r.start;
+        if !(span.is_finite() && span > 0.0) {
+            return Self {
+                major: vec![r.start],
+                minor: Vec::new(),
+                log: false,
+                step: 1.0,
+            };
+        }
+        let step = nice_step(span / 6.0);
+        let first = (r.start / step).ceil() as i64;
+        let last = (r.end / step).floor() as i64;
+        let major = (first..=last)
+            .map(|k| {
+                let v = k as f64 * step;
+                if v.abs() < step * 1e-6 { 0.0 } else { v }
+            })
+            .collect();
+        Self {
+            major,
+            minor: Vec::new(),
+            log: false,
+            step,
+        }
+    }
+
+    /// 1, 2 and 5 per decade (decades only above three decades, every n-th
+    /// decade above twelve); 1..9 as light lines.
+    fn log(r: std::ops::Range<f64>) -> Self {
+        let (lo, hi) = (r.start, r.end);
+        let (d0, d1) = (lo.floor() as i32, hi.ceil() as i32);
+        let span = hi - lo;
+        let mantissas: &[f64] = if span > 3.0 { &[1.0] } else { &[1.0, 2.0, 5.0] };
+        let every = if span > 12.0 { (span / 6.0).ceil() as i32 } else { 1 };
+        let inside = |v: f64| v >= lo - 1e-9 && v <= hi + 1e-9;
+        let mut major = Vec::new();
+        let mut minor = Vec::new();
+        for d in d0..=d1 {
+            for m in 1..10 {
+                let v = (m as f64).log10() + d as f64;
+                if !inside(v) {
+                    continue;
+                }
+                if mantissas.contains(&(m as f64)) && d.rem_euclid(every) == 0 {
+                    major.push(v);
+                } else if span <= 3.0 {
+                    minor.push(v);
+                }
+            }
+        }
+        if major.len() < 2 {
+            // Less than a decade between two 1-2-5 values: label 1..9.
+            major = minor.drain(..).chain(major).collect();
+            major.sort_by(f64::total_cmp);
+        }
+        Self {
+            major,
+            minor,
+            log: true,
+            step: 0.0,
+        }
+    }
+
+    fn label(&self, v: f64) -> String {
+        if self.log {
+            // v = log10(m 10^d) with m in 1..9.
+            let d = (v + 1e-9).floor();
+            let m = 10f64.powf(v - d).round();
+            let d = d as i32;
+            if (-3..=4).contains(&d) {
+                let decimals = (-d).max(0) as usize;
+                format!("{:.*}", decimals, m * 10f64.powi(d))
+            } else {
+                format!("{m}e{d}")
+            }
+        } else {
+            linear_label(v, self.step)
+        }
+    }
+}
+
+/// `v`, a multiple of `step`, with as many decimals as the step needs;
+/// scientific notation for very large or small steps.
+fn linear_label(v: f64, step: f64) -> String {
+    if v == 0.0 {
+        return "0".into();
+    }
+    let e = step.log10().floor();
+    if !(-4.0..6.0).contains(&e) {
+        // Digits of the step's mantissa beyond the exponent of v.
+        let ev = v.abs().log10().floor();
+        let decimals = (ev - e).max(0.0) as usize;
+        return format!("{v:.decimals$e}");
+    }
+    let decimals = (-e).max(0.0) as usize;
+    format!("{v:.decimals$}")
 }
 
 fn log_map(log: bool, v: f64) -> Option<f64> {
@@ -342,17 +626,33 @@ fn padded((lo, hi): (f64, f64), frac: f64) -> std::ops::Range<f64> {
     (lo - pad)..(hi + pad)
 }
 
-fn tick_label(v: f64) -> String {
-    let a = v.abs();
-    if a == 0.0 {
-        "0".into()
-    } else if !(1e-3..1e5).contains(&a) {
-        format!("{v:.2e}")
-    } else {
-        let s = format!("{v:.4}");
-        let s = s.trim_end_matches('0').trim_end_matches('.');
-        s.to_string()
+/// `(xs, ys)` reduced to at most about `max_points` points, keeping the
+/// smallest and largest `y` of each run of consecutive points so peaks stay
+/// visible (a line of a million points draws no better than one of a few
+/// thousand).
+pub fn decimate(xs: &[f64], ys: &[f64], max_points: usize) -> (Vec<f64>, Vec<f64>) {
+    let n = xs.len().min(ys.len());
+    let bucket = n.div_ceil((max_points / 2).max(1)).max(1);
+    if bucket == 1 {
+        return (xs[..n].to_vec(), ys[..n].to_vec());
     }
+    let (mut ox, mut oy) = (Vec::new(), Vec::new());
+    for (xc, yc) in xs[..n].chunks(bucket).zip(ys[..n].chunks(bucket)) {
+        let (mut lo, mut hi) = (0, 0);
+        for (i, v) in yc.iter().enumerate() {
+            if *v < yc[lo] {
+                lo = i;
+            }
+            if *v > yc[hi] {
+                hi = i;
+            }
+        }
+        for i in [lo.min(hi), lo.max(hi)] {
+            ox.push(xc[i]);
+            oy.push(yc[i]);
+        }
+    }
+    (ox, oy)
 }
 
 /// Write several panels, `cols` per row, into `<dir>/<stem>.png` and
@@ -437,6 +737,52 @@ mod tests {
     }
 
     #[test]
+    fn linear_ticks_step_1_2_5_and_zero_reads_0() {
+        // A range whose ticks would accumulate to -1.11e-16 at zero.
+        let t = Ticks::linear(-0.3..0.7);
+        let labels: Vec<String> = t.major.iter().map(|v| t.label(*v)).collect();
+        assert_eq!(labels, ["-0.2", "0", "0.2", "0.4", "0.6"]);
+        let t = Ticks::linear((-1.11e-16 - 3e-9)..2.9e-9);
+        assert!(t.major.contains(&0.0), "{:?}", t.major);
+        for v in &t.major {
+            let l = t.label(*v);
+            assert!(!l.contains("e-16") && !l.contains("e-17"), "{l}");
+        }
+        let t = Ticks::linear(0.0..25_000.0);
+        assert_eq!(t.label(t.major[1]), "5000");
+        let t = Ticks::linear(0.0..3.5e6);
+        assert_eq!(t.label(t.major[1]), "1e6");
+        let t = Ticks::linear(0.0..3e-5);
+        assert_eq!((t.label(t.major[1]), t.label(t.major[2])), ("5e-6".into(), "1.0e-5".into()));
+    }
+
+    #[test]
+    fn log_ticks_are_1_2_5_or_decades() {
+        let labels = |t: &Ticks| t.major.iter().map(|v| t.label(*v)).collect::<Vec<_>>();
+        let t = Ticks::log(0.0..2.0);
+        assert_eq!(labels(&t), ["1", "2", "5", "10", "20", "50", "100"]);
+        assert!(!t.minor.is_empty());
+        let t = Ticks::log(-9.0..-3.0);
+        assert_eq!(labels(&t), ["1e-9", "1e-8", "1e-7", "1e-6", "1e-5", "1e-4", "0.001"]);
+        // Inside one decade: 1..9.
+        let t = Ticks::log(0.2..0.65);
+        assert_eq!(labels(&t), ["2", "3", "4"]);
+        for t in [Ticks::log(-0.3..1.806), Ticks::log(-20.0..5.0)] {
+            assert!(labels(&t).iter().all(|l| !l.contains('.') || l.starts_with("0.")));
+        }
+    }
+
+    #[test]
+    fn equal_aspect_gives_both_axes_one_scale() {
+        let (x, y) = equal_aspect(0.0..1.0, 0.0..4.0, (800.0, 400.0));
+        assert_eq!(y, 0.0..4.0);
+        assert!(((x.end - x.start) / 800.0 - 4.0 / 400.0).abs() < 1e-12);
+        assert!((x.start + x.end - 1.0).abs() < 1e-12, "centred");
+        let (x, y) = equal_aspect(0.0..10.0, -1.0..1.0, (500.0, 500.0));
+        assert_eq!((x.clone(), y.end - y.start), (0.0..10.0, 10.0));
+    }
+
+    #[test]
     fn ranges_cover_data_and_limits() {
         let f = Figure::new("r")
             .line("a", &[0.0, 2.0], &[1.0, 3.0])
@@ -481,7 +827,20 @@ mod tests {
             labels.contains(&"10") && labels.contains(&"1"),
             "tick labels"
         );
-        assert!(!labels.contains(&"1.8"));
+        assert!(!labels.contains(&"1.8") && !labels.iter().any(|l| l.starts_with("1.58")));
+        // Bars, an equal-aspect path and a legend beside the data render.
+        let paths = Figure::new("hist")
+            .log_y()
+            .bars("n", &[0.0, 1.0, 2.0], &[5.0, 0.0, 300.0])
+            .limit("bound", 100.0)
+            .save(&dir, "bars")
+            .unwrap();
+        assert!(std::fs::read_to_string(&paths[1]).unwrap().contains("bound"));
+        Figure::new("xy")
+            .equal_aspect()
+            .line("path", &[0.0, 1.0, 0.0], &[0.0, 0.5, 1.0])
+            .save(&dir, "xy")
+            .unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

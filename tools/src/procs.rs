@@ -20,6 +20,16 @@ pub enum ProcError {
         /// Where it was looked for.
         dir: String,
     },
+    /// Bringing the binaries up to date failed.
+    #[error(
+        "cannot bring `{name}` up to date: `cargo build --workspace --bins` failed (its errors \
+         are above); fix them, or run the built `tools` binary directly to use the binaries as \
+         they are"
+    )]
+    Build {
+        /// Binary name.
+        name: String,
+    },
     /// Spawning failed.
     #[error("cannot start {path}: {reason}")]
     Spawn {
@@ -49,39 +59,55 @@ pub fn bin_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
-/// Path of the workspace binary `name`. Under `cargo run` (which builds
-/// only `tools`), a missing binary is built first, in the profile this
-/// `tools` was built in, so `cargo run --release -p tools -- launch` works
-/// on a fresh checkout.
+/// Path of the workspace binary `name`.
+///
+/// Under `cargo run` (the `CARGO` variable is set; `cargo run -p tools`
+/// builds only `tools`) the workspace binaries are brought up to date first,
+/// once per process, by `cargo build --profile <this profile> --workspace
+/// --bins`: a stale `controller` from before an edit would otherwise run
+/// silently. Cargo knows every source, feature and the lock file, so asking
+/// it is exact where comparing file times would not be (a changed
+/// dependency or feature leaves every mtime alone), and on fresh binaries it
+/// is a no-op of about a second. Without cargo (a `tools` run directly) the
+/// binaries next to it are used as they are.
 pub fn binary(name: &str) -> Result<PathBuf, ProcError> {
-    if let Some(p) = find_binary(name) {
-        return Ok(p);
+    static BUILT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    if let Some(cargo) = std::env::var_os("CARGO")
+        && !*BUILT.get_or_init(|| build_binaries(&cargo))
+    {
+        return Err(ProcError::Build {
+            name: name.into(),
+        });
     }
-    if let Some(cargo) = std::env::var_os("CARGO") {
-        // target/<profile>, or target/<profile>/deps for a test binary.
-        let mut dir = bin_dir();
-        if dir.file_name().is_some_and(|d| d == "deps") {
-            dir.pop();
-        }
-        let profile = match dir.file_name().and_then(|d| d.to_str()) {
-            Some("debug") | None => "dev".to_string(),
-            Some(p) => p.to_string(),
-        };
-        eprintln!("`{name}` is not built yet: cargo build --profile {profile} --workspace --bins");
-        let built = Command::new(cargo)
-            .args(["build", "--profile", &profile, "--workspace", "--bins"])
-            .current_dir(workspace_root())
-            .status()
-            .map(|s| s.success())
-            .unwrap_or(false);
-        if built && let Some(p) = find_binary(name) {
-            return Ok(p);
-        }
-    }
-    Err(ProcError::Missing {
+    find_binary(name).ok_or_else(|| ProcError::Missing {
         name: name.into(),
         dir: bin_dir().display().to_string(),
     })
+}
+
+/// `cargo build --profile P --workspace --bins` in this `tools`'s profile;
+/// `false` if it failed (cargo's errors are on stderr).
+fn build_binaries(cargo: &std::ffi::OsStr) -> bool {
+    // target/<profile>, or target/<profile>/deps for a test binary.
+    let mut dir = bin_dir();
+    if dir.file_name().is_some_and(|d| d == "deps") {
+        dir.pop();
+    }
+    let profile = match dir.file_name().and_then(|d| d.to_str()) {
+        Some("debug") | None => "dev".to_string(),
+        Some(p) => p.to_string(),
+    };
+    // The target directory this `tools` lives in, whatever CARGO_TARGET_DIR
+    // the shell has now.
+    let target = dir.parent().map(Path::to_path_buf);
+    eprintln!("tools: bringing controller and sim-plant up to date (cargo build --profile {profile} --workspace --bins)");
+    let mut cmd = Command::new(cargo);
+    cmd.args(["build", "--profile", &profile, "--workspace", "--bins"])
+        .current_dir(workspace_root());
+    if let Some(t) = target {
+        cmd.arg("--target-dir").arg(t);
+    }
+    cmd.status().map(|s| s.success()).unwrap_or(false)
 }
 
 fn find_binary(name: &str) -> Option<PathBuf> {

@@ -4,17 +4,36 @@
 //! which is why it happens here and not on the loop thread), optionally
 //! writes a CSV recording, and keeps a digest and tracking statistics for the
 //! final report.
+//!
+//! # Recordings
+//!
+//! A recording is a CSV file (one line per tick, header first) that numpy,
+//! pandas and MATLAB read as is, plus a sidecar JSON file
+//! [`sidecar_path`] (`<file>.meta.json`) written when the recording starts:
+//! the plant and controller files used (path, FNV-1a digest, text), rates,
+//! units, the meaning of every status bit and QP status code, versions and
+//! the start time. With a [`RecordingInfo`] (the `controller` binary gives
+//! one, [`describe_recording`]) each header column carries its unit in
+//! brackets, `position_0[m]`, `command_0[V]`, `t_ns[ns]`, `status[bits]`;
+//! the name before the bracket is the column's name ([`column_name`]), so
+//! readers match on that. The file is flushed at least every
+//! [`FLUSH_EVERY`] and at the end of the run, also one ended by
+//! SIGINT/SIGTERM.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant, SystemTime};
 
 use heapless::spsc::Consumer;
 use shared_msgs::ipc::Bus;
-use shared_msgs::{Domain, MAX_AXES, Telemetry, status_bits};
+use shared_msgs::plant::PlantDescription;
+use shared_msgs::{Domain, MAX_AXES, PROTOCOL_VERSION, Telemetry, status_bits};
 
-use super::DaemonError;
+use super::{DaemonError, Mode};
+use crate::config::ControllerConfig;
+use crate::qp::Status;
 
 /// Capacity of the queue between the loop and this thread (one slot stays
 /// free in heapless 0.9's SPSC queue): 1 s of telemetry at 1 kHz.
@@ -111,21 +130,292 @@ pub fn digest_sample(mut h: u64, t: &Telemetry) -> u64 {
     h
 }
 
-/// Header of the CSV recording.
-pub fn csv_header(n: usize) -> String {
-    let mut s = String::from(
-        "seq,tick,t_ns,wake_latency_ns,compute_ns,e2e_latency_ns,overruns,missed_ticks,\
-         loop_allocations,frames_received,frames_lost,frames_invalid,status",
+/// What a column measures, for its unit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Quantity {
+    /// A count or a number without unit.
+    Count,
+    /// Nanoseconds.
+    Ns,
+    /// A word of flag bits.
+    Bits,
+    /// An enumerated code.
+    Code,
+    /// Plant length unit.
+    Length,
+    /// Plant length unit per second.
+    Velocity,
+    /// Plant input unit.
+    Input,
+}
+
+/// The columns of a recording of `n` axes, in order.
+fn columns(n: usize) -> Vec<(String, Quantity)> {
+    use Quantity::*;
+    let mut c: Vec<(String, Quantity)> = [
+        ("seq", Count),
+        ("tick", Count),
+        ("t_ns", Ns),
+        ("wake_latency_ns", Ns),
+        ("compute_ns", Ns),
+        ("e2e_latency_ns", Ns),
+        ("overruns", Count),
+        ("missed_ticks", Count),
+        ("loop_allocations", Count),
+        ("frames_received", Count),
+        ("frames_lost", Count),
+        ("frames_invalid", Count),
+        ("status", Bits),
+    ]
+    .into_iter()
+    .map(|(n, q)| (n.to_string(), q))
+    .collect();
+    for (name, q) in [
+        ("measured", Length),
+        ("position", Length),
+        ("velocity", Velocity),
+        ("reference", Length),
+        ("command", Input),
+    ] {
+        c.extend((0..n).map(|i| (format!("{name}_{i}"), q)));
+    }
+    c.extend(
+        [
+            ("estimator_status", Bits),
+            ("qp_status", Code),
+            ("qp_iterations", Count),
+            ("qp_active", Count),
+            ("qp_solve_ns", Ns),
+            // tau: segments along the contour, or the trajectory time.
+            ("path_param", Count),
+            ("contour_error", Length),
+        ]
+        .map(|(n, q)| (n.to_string(), q)),
     );
-    for name in ["measured", "position", "velocity", "reference", "command"] {
-        for i in 0..n {
-            s.push_str(&format!(",{name}_{i}"));
+    c
+}
+
+fn unit(q: Quantity, length_unit: &str, input_unit: &str) -> Option<String> {
+    match q {
+        Quantity::Count => None,
+        Quantity::Ns => Some("ns".into()),
+        Quantity::Bits => Some("bits".into()),
+        Quantity::Code => Some("code".into()),
+        Quantity::Length => Some(length_unit.into()),
+        Quantity::Velocity => Some(format!("{length_unit}/s")),
+        Quantity::Input => Some(input_unit.into()),
+    }
+}
+
+/// Header of the CSV recording, column names only.
+pub fn csv_header(n: usize) -> String {
+    let names: Vec<String> = columns(n).into_iter().map(|(c, _)| c).collect();
+    names.join(",")
+}
+
+/// Header of the CSV recording with each unit in brackets:
+/// `t_ns[ns]`, `position_0[<length unit>]`, `command_0[<input unit>]`,
+/// `status[bits]`, `qp_status[code]`; counts have none.
+pub fn csv_header_with_units(n: usize, length_unit: &str, input_unit: &str) -> String {
+    let cols: Vec<String> = columns(n)
+        .into_iter()
+        .map(|(c, q)| match unit(q, length_unit, input_unit) {
+            Some(u) => format!("{c}[{u}]"),
+            None => c,
+        })
+        .collect();
+    cols.join(",")
+}
+
+/// The name of a header column without its unit: `position_0[m]` ->
+/// `position_0`; a column without a unit is its own name.
+pub fn column_name(header_column: &str) -> &str {
+    let h = header_column.trim();
+    match h.find('[') {
+        Some(i) if h.ends_with(']') => &h[..i],
+        _ => h,
+    }
+}
+
+/// The sidecar of the recording `csv`: `<csv>.meta.json` (`run.csv` ->
+/// `run.csv.meta.json`, which no `--report FILE.json` can be).
+pub fn sidecar_path(csv: &Path) -> PathBuf {
+    let mut s = csv.as_os_str().to_owned();
+    s.push(".meta.json");
+    PathBuf::from(s)
+}
+
+/// The recording is flushed at least this often while the run goes on.
+pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
+
+/// What the header and sidecar of a recording say about the run.
+#[derive(Clone, Debug)]
+pub struct RecordingInfo {
+    /// Plant length unit.
+    pub length_unit: String,
+    /// Plant input unit.
+    pub input_unit: String,
+    /// The sidecar's content; the start time and the columns are added when
+    /// the recording starts.
+    pub meta: serde_json::Value,
+}
+
+/// FNV-1a digest of a file's bytes as 16 hex digits, and its text.
+fn file_fingerprint(path: &Path) -> serde_json::Value {
+    let abs = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+    match std::fs::read(path) {
+        Ok(bytes) => serde_json::json!({
+            "path": abs.display().to_string(),
+            "fnv1a64": format!("{:016x}", fnv(FNV_OFFSET, &bytes)),
+            "text": String::from_utf8_lossy(&bytes),
+        }),
+        Err(e) => serde_json::json!({
+            "path": abs.display().to_string(),
+            "error": e.to_string(),
+        }),
+    }
+}
+
+impl RecordingInfo {
+    /// Everything a recording of a run of `ctrl` (read from `ctrl_path`) on
+    /// `plant` (from `plant_path`) documents.
+    pub fn new(
+        plant_path: &Path,
+        plant: &PlantDescription,
+        ctrl_path: &Path,
+        ctrl: &ControllerConfig,
+        mode: Mode,
+        domain: &Domain,
+    ) -> Self {
+        let mut qp = serde_json::Map::new();
+        qp.insert("0".into(), "none (no QP this tick)".into());
+        for s in (1..).map_while(Status::from_code) {
+            qp.insert(s.code().to_string(), s.name().into());
+        }
+        let bits: Vec<serde_json::Value> = status_bits::ALL
+            .iter()
+            .map(|(value, name, meaning)| {
+                serde_json::json!({
+                    "bit": value.trailing_zeros(),
+                    "value": value,
+                    "name": name,
+                    "meaning": meaning,
+                })
+            })
+            .collect();
+        let mut plant_file = file_fingerprint(plant_path);
+        plant_file["name"] = plant.name.clone().into();
+        plant_file["inputs"] = plant
+            .inputs
+            .iter()
+            .map(|i| serde_json::json!({"name": i.name, "limit": i.limit}))
+            .collect();
+        plant_file["outputs"] = plant
+            .outputs
+            .iter()
+            .map(|o| serde_json::json!({"name": o.name, "resolution": o.resolution}))
+            .collect();
+        let mut ctrl_file = file_fingerprint(ctrl_path);
+        ctrl_file["governor"] = ctrl.governor.kind.clone().into();
+        ctrl_file["estimator"] = ctrl.estimator.kind.clone().into();
+        if ctrl.governor.kind == "contour-mpc" {
+            ctrl_file["contour_bound"] = ctrl.governor.contour_mpc.contour_bound.into();
+        }
+        let meta = serde_json::json!({
+            "format": "motion telemetry recording: CSV, one line per tick, units in brackets",
+            "mode": mode.as_str(),
+            "domain": domain.as_str(),
+            "rate_hz": ctrl.loop_.rate_hz,
+            "period_ns": ctrl.loop_.period_ns(),
+            "plant_frame_rate_hz": plant.sim.frame_rate_hz,
+            "length_unit": plant.length_unit,
+            "input_unit": plant.input_unit,
+            "plant": plant_file,
+            "controller": ctrl_file,
+            "status_bits": bits,
+            "qp_status": qp,
+            "estimator_status": "estimator-specific status word, 0 = nominal",
+            "versions": {
+                "controller": env!("CARGO_PKG_VERSION"),
+                "protocol": PROTOCOL_VERSION,
+            },
+        });
+        Self {
+            length_unit: plant.length_unit.clone(),
+            input_unit: plant.input_unit.clone(),
+            meta,
         }
     }
-    s.push_str(
-        ",estimator_status,qp_status,qp_iterations,qp_active,qp_solve_ns,path_param,contour_error",
-    );
-    s
+
+    /// The sidecar of a recording of `n_axes` axes started at `start`.
+    fn sidecar(&self, n_axes: usize, start: SystemTime) -> serde_json::Value {
+        let unix = start
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0);
+        let mut m = self.meta.clone();
+        m["start_unix_s"] = unix.into();
+        m["start_utc"] = utc(unix as i64).into();
+        m["columns"] = columns(n_axes)
+            .into_iter()
+            .map(|(c, q)| serde_json::json!({"name": c, "unit": unit(q, &self.length_unit, &self.input_unit)}))
+            .collect();
+        m
+    }
+}
+
+/// `YYYY-MM-DDThh:mm:ssZ` of a Unix time (proleptic Gregorian calendar).
+fn utc(unix_s: i64) -> String {
+    let (days, secs) = (unix_s.div_euclid(86_400), unix_s.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        secs / 3600,
+        secs / 60 % 60,
+        secs % 60
+    )
+}
+
+/// The process's recording description. The daemon's `Options` (owned by
+/// `daemon/mod.rs`) carries only the recording's path, so the binary that
+/// knows the files hands the rest over here before the run.
+static RECORDING: OnceLock<RecordingInfo> = OnceLock::new();
+
+/// Give the telemetry thread the description of this process's recording
+/// (the first call wins; a process runs one daemon). Without one the header
+/// has no units and no sidecar is written.
+pub fn describe_recording(info: RecordingInfo) {
+    let _ = RECORDING.set(info);
+}
+
+/// Create the recording `path`: the sidecar (when described) and the CSV
+/// header.
+fn start_recording(path: &Path, n_axes: usize) -> std::io::Result<std::io::BufWriter<std::fs::File>> {
+    let f = std::fs::File::create(path)?;
+    let mut w = std::io::BufWriter::new(f);
+    match RECORDING.get() {
+        Some(info) => {
+            let meta = info.sidecar(n_axes, SystemTime::now());
+            let text = serde_json::to_string_pretty(&meta).expect("a JSON value serialises");
+            std::fs::write(sidecar_path(path), text + "\n")?;
+            writeln!(
+                w,
+                "{}",
+                csv_header_with_units(n_axes, &info.length_unit, &info.input_unit)
+            )?;
+        }
+        None => writeln!(w, "{}", csv_header(n_axes))?,
+    }
+    Ok(w)
 }
 
 /// The CSV columns that hold wall-clock timings (differ between identical
@@ -196,26 +486,6 @@ pub fn drain(
     } else {
         None
     };
-    let mut record = match &settings.record {
-        Some(path) => {
-            let f = std::fs::File::create(path).map_err(|e| DaemonError::Record {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            })?;
-            let mut w = std::io::BufWriter::new(f);
-            writeln!(w, "{}", csv_header(n_axes)).map_err(|e| DaemonError::Record {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            })?;
-            Some(w)
-        }
-        None => None,
-    };
-    let mut s = DrainSummary {
-        digest: FNV_OFFSET,
-        n_axes,
-        ..Default::default()
-    };
     let record_err = |e: std::io::Error| DaemonError::Record {
         path: settings
             .record
@@ -223,6 +493,16 @@ pub fn drain(
             .map(|p| p.display().to_string())
             .unwrap_or_default(),
         reason: e.to_string(),
+    };
+    let mut record = match &settings.record {
+        Some(path) => Some(start_recording(path, n_axes).map_err(record_err)?),
+        None => None,
+    };
+    let mut flushed = Instant::now();
+    let mut s = DrainSummary {
+        digest: FNV_OFFSET,
+        n_axes,
+        ..Default::default()
     };
     loop {
         // Read `done` before draining: samples queued before it was set are
@@ -250,6 +530,14 @@ pub fn drain(
         }
         if finished {
             break;
+        }
+        // Caught up: a good moment to flush, so a reader (or a crash) sees
+        // all but the last half second.
+        if let Some(w) = &mut record
+            && flushed.elapsed() >= FLUSH_EVERY
+        {
+            w.flush().map_err(record_err)?;
+            flushed = Instant::now();
         }
         std::thread::sleep(Duration::from_micros(500));
     }
@@ -298,5 +586,38 @@ mod tests {
         for c in TIMING_COLUMNS {
             assert!(csv_header(2).split(',').any(|h| h == c), "{c}");
         }
+    }
+
+    #[test]
+    fn units_follow_the_plant_and_stripping_them_gives_the_plain_header() {
+        let h = csv_header_with_units(2, "um", "A");
+        let cols: Vec<&str> = h.split(',').collect();
+        for c in [
+            "seq",
+            "t_ns[ns]",
+            "status[bits]",
+            "position_1[um]",
+            "velocity_0[um/s]",
+            "command_0[A]",
+            "qp_status[code]",
+            "qp_solve_ns[ns]",
+            "contour_error[um]",
+        ] {
+            assert!(cols.contains(&c), "{c} in {h}");
+        }
+        let plain: Vec<&str> = cols.iter().map(|c| column_name(c)).collect();
+        assert_eq!(plain.join(","), csv_header(2));
+        assert_eq!(column_name("x[unclosed"), "x[unclosed");
+        assert_eq!(
+            sidecar_path(Path::new("out/run.csv")),
+            Path::new("out/run.csv.meta.json")
+        );
+    }
+
+    #[test]
+    fn utc_dates_are_civil_dates() {
+        assert_eq!(utc(0), "1970-01-01T00:00:00Z");
+        assert_eq!(utc(951_782_400 + 86_399), "2000-02-29T23:59:59Z");
+        assert_eq!(utc(1_700_000_000), "2023-11-14T22:13:20Z");
     }
 }

@@ -386,15 +386,51 @@ pub mod status_bits {
     /// Every bit as `(value, name, meaning)`, lowest first: what tools print
     /// and what a recording's sidecar file documents.
     pub const ALL: [(u32, &str, &str); 10] = [
-        (OVERRUN, "OVERRUN", "tick started more than a period after its deadline"),
-        (SAFE_STOP, "SAFE_STOP", "a safe stop (zero output) is commanded"),
-        (NO_FRAMES, "NO_FRAMES", "no valid encoder frame within the frame timeout"),
-        (INVALID_INPUT, "INVALID_INPUT", "an invalid message was refused this tick"),
-        (PLANT_WATCHDOG, "PLANT_WATCHDOG", "the plant reports its command watchdog tripped"),
-        (LOST_INPUT, "LOST_INPUT", "frames or edges were lost this tick"),
-        (ESTIMATOR_FAULT, "ESTIMATOR_FAULT", "the estimator faulted and was reset"),
-        (QP_FALLBACK, "QP_FALLBACK", "the governor's QP failed; the last plan, shifted, is followed"),
-        (SATURATED, "SATURATED", "the command was clamped to the input limits"),
+        (
+            OVERRUN,
+            "OVERRUN",
+            "tick started more than a period after its deadline",
+        ),
+        (
+            SAFE_STOP,
+            "SAFE_STOP",
+            "a safe stop (zero output) is commanded",
+        ),
+        (
+            NO_FRAMES,
+            "NO_FRAMES",
+            "no valid encoder frame within the frame timeout",
+        ),
+        (
+            INVALID_INPUT,
+            "INVALID_INPUT",
+            "an invalid message was refused this tick",
+        ),
+        (
+            PLANT_WATCHDOG,
+            "PLANT_WATCHDOG",
+            "the plant reports its command watchdog tripped",
+        ),
+        (
+            LOST_INPUT,
+            "LOST_INPUT",
+            "frames or edges were lost this tick",
+        ),
+        (
+            ESTIMATOR_FAULT,
+            "ESTIMATOR_FAULT",
+            "the estimator faulted and was reset",
+        ),
+        (
+            QP_FALLBACK,
+            "QP_FALLBACK",
+            "the governor's QP failed; the last plan, shifted, is followed",
+        ),
+        (
+            SATURATED,
+            "SATURATED",
+            "the command was clamped to the input limits",
+        ),
         (DONE, "DONE", "the trajectory or contour has finished"),
     ];
 

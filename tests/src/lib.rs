@@ -180,7 +180,16 @@ pub fn launch(domain: &TestDomain, mode: &str, duration: f64, extra: &[&str]) ->
     let report = std::env::temp_dir().join(format!("motion-report-{}.json", domain.name()));
     let _ = std::fs::remove_file(&report);
     let r = report.display().to_string();
-    let mut args = vec!["launch", "--domain", domain.name(), "--mode", mode, &d, "--report", &r];
+    let mut args = vec![
+        "launch",
+        "--domain",
+        domain.name(),
+        "--mode",
+        mode,
+        &d,
+        "--report",
+        &r,
+    ];
     args.extend_from_slice(extra);
     let out = tools(&args);
     let text = std::fs::read_to_string(&report).unwrap_or_default();

@@ -45,8 +45,14 @@ fn a_recording_has_units_and_a_sidecar_and_plots_and_the_summary_says_what_ran()
     ] {
         assert!(header.contains(&c), "{c} in {header:?}");
     }
-    let plain: Vec<&str> = header.iter().map(|h| motion_tests::column_name(h)).collect();
-    assert_eq!(plain.join(","), controller::daemon::telemetry::csv_header(2));
+    let plain: Vec<&str> = header
+        .iter()
+        .map(|h| motion_tests::column_name(h))
+        .collect();
+    assert_eq!(
+        plain.join(","),
+        controller::daemon::telemetry::csv_header(2)
+    );
     assert_eq!(text.lines().count(), 1001);
 
     // Sidecar.
@@ -55,16 +61,35 @@ fn a_recording_has_units_and_a_sidecar_and_plots_and_the_summary_says_what_ran()
         serde_json::from_str(&std::fs::read_to_string(&side).unwrap()).unwrap();
     assert_eq!(m["plant"]["name"], "maps");
     assert!(m["plant"]["text"].as_str().unwrap().contains("length-unit"));
-    assert!(m["plant"]["path"].as_str().unwrap().ends_with("config/maps.toml"));
+    assert!(
+        m["plant"]["path"]
+            .as_str()
+            .unwrap()
+            .ends_with("config/maps.toml")
+    );
     assert_eq!(m["plant"]["fnv1a64"].as_str().unwrap().len(), 16);
     assert_eq!(m["controller"]["governor"], "contour-mpc");
     assert_eq!(m["controller"]["contour_bound"], 1e-8);
-    assert!(m["controller"]["text"].as_str().unwrap().contains("[governor]"));
-    assert_eq!((m["rate_hz"].as_f64(), m["period_ns"].as_u64()), (Some(1000.0), Some(1_000_000)));
-    assert_eq!((m["mode"].as_str(), m["length_unit"].as_str()), (Some("lockstep"), Some("m")));
+    assert!(
+        m["controller"]["text"]
+            .as_str()
+            .unwrap()
+            .contains("[governor]")
+    );
+    assert_eq!(
+        (m["rate_hz"].as_f64(), m["period_ns"].as_u64()),
+        (Some(1000.0), Some(1_000_000))
+    );
+    assert_eq!(
+        (m["mode"].as_str(), m["length_unit"].as_str()),
+        (Some("lockstep"), Some("m"))
+    );
     let bits = m["status_bits"].as_array().unwrap();
     assert_eq!(bits.len(), 10);
-    assert!(bits.iter().any(|b| b["name"] == "SAFE_STOP" && b["value"] == 2 && b["bit"] == 1));
+    assert!(
+        bits.iter()
+            .any(|b| b["name"] == "SAFE_STOP" && b["value"] == 2 && b["bit"] == 1)
+    );
     assert_eq!(m["qp_status"]["1"], "solved");
     assert_eq!(m["qp_status"]["2"], "max_iterations");
     assert!(m["versions"]["controller"].is_string());
@@ -74,7 +99,11 @@ fn a_recording_has_units_and_a_sidecar_and_plots_and_the_summary_says_what_ran()
     // `tools plot` draws it.
     let plots = dir.join("plots");
     let out = tools(&["plot", &csv_s, "--out", plots.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for stem in ["errors", "commands", "xy", "timing"] {
         let png = std::fs::read(plots.join(format!("{stem}.png"))).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{stem}.png");
@@ -89,7 +118,11 @@ fn a_recording_has_units_and_a_sidecar_and_plots_and_the_summary_says_what_ran()
     // The contour experiment reads the recording with units.
     let out = tools(&["experiment", "contour", "--telemetry", &csv_s]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("recorded run: 1000 ticks"), "{stdout}");
 
     // A file that is not a recording is named with what was expected.
@@ -97,6 +130,9 @@ fn a_recording_has_units_and_a_sidecar_and_plots_and_the_summary_says_what_ran()
     std::fs::write(&bad, "x,y\n1,2\n").unwrap();
     let out = tools(&["plot", bad.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("no `t_ns` column"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("no `t_ns` column"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -32,23 +32,41 @@ fn a_scope_snapshot_of_a_running_launch_summarises_it_and_the_loop_does_not_allo
     let l = launch(&d, "lockstep", 6.0, &[]);
     let out = scope.wait_with_output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    eprintln!("launch and scope: {:.1} s wall\n{text}", started.elapsed().as_secs_f64());
+    eprintln!(
+        "launch and scope: {:.1} s wall\n{text}",
+        started.elapsed().as_secs_f64()
+    );
     assert_eq!(l.code, Some(0), "{}", l.stderr);
     assert_eq!(l.report["ticks"], 6000);
-    assert_eq!(l.report["loop_allocations"], 0, "the loop allocated with a scope attached");
+    assert_eq!(
+        l.report["loop_allocations"], 0,
+        "the loop allocated with a scope attached"
+    );
     assert_eq!(l.report["controller"]["telemetry"]["dropped"], 0);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let _ = std::fs::remove_file(&json);
     assert_eq!(s["domain"], d.name());
     assert_eq!(s["samples"], n);
-    let (first, last) = (s["first_tick"].as_u64().unwrap(), s["last_tick"].as_u64().unwrap());
+    let (first, last) = (
+        s["first_tick"].as_u64().unwrap(),
+        s["last_tick"].as_u64().unwrap(),
+    );
     assert!(last > first && last <= 6000, "{first}..{last}");
     assert_eq!(s["counts"]["loop_allocations"], 0);
     assert_eq!(s["counts"]["frames_lost"], 0);
     assert!(s["counts"]["telemetry_received"].as_u64().unwrap() >= n);
-    assert!(s["state"].as_str().unwrap().starts_with("running"), "{}", s["state"]);
+    assert!(
+        s["state"].as_str().unwrap().starts_with("running"),
+        "{}",
+        s["state"]
+    );
     assert_eq!(s["input_limits_known"], true);
     let sig = |name: &str| {
         s["signals"]
@@ -71,16 +89,30 @@ fn a_scope_snapshot_of_a_running_launch_summarises_it_and_the_loop_does_not_allo
     for k in ["min", "max", "mean", "last"] {
         assert!(sig("tracking_error_1")[k].is_number(), "{k}");
     }
-    assert!(text.contains("state: running") && text.contains("tracking_error_0"), "{text}");
+    assert!(
+        text.contains("state: running") && text.contains("tracking_error_0"),
+        "{text}"
+    );
 }
 
 #[test]
 fn a_scope_snapshot_without_a_run_says_so() {
     let d = TestDomain::new("scope-none");
-    let out = tools_command(&["scope", "--domain", d.name(), "--snapshot", "5", "--timeout", "0.5"])
-        .output()
-        .unwrap();
+    let out = tools_command(&[
+        "scope",
+        "--domain",
+        d.name(),
+        "--snapshot",
+        "5",
+        "--timeout",
+        "0.5",
+    ])
+    .output()
+    .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(err.contains("no telemetry") && err.contains(d.name()), "{err}");
+    assert!(
+        err.contains("no telemetry") && err.contains(d.name()),
+        "{err}"
+    );
 }

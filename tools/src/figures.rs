@@ -133,7 +133,12 @@ pub fn draw(rec: &Recording, limits: &Limits, dir: &Path) -> Result<Vec<PathBuf>
     if samples.is_empty() {
         return Err(FiguresError::Empty(rec.path.display().to_string()));
     }
-    let sig = signals::signals(rec.n_axes, rec.n_inputs, &limits.length_unit, &limits.input_unit);
+    let sig = signals::signals(
+        rec.n_axes,
+        rec.n_inputs,
+        &limits.length_unit,
+        &limits.input_unit,
+    );
     let t = times(samples);
     let mut out = Vec::new();
 
@@ -142,9 +147,19 @@ pub fn draw(rec: &Recording, limits: &Limits, dir: &Path) -> Result<Vec<PathBuf>
     let errors = sig
         .iter()
         .filter(|s| s.group == Group::Error && (contour || s.name != "contour_error"));
-    out.extend(plot::save_grid(&time_panels(samples, &t, errors, limits), 1, dir, "errors")?);
+    out.extend(plot::save_grid(
+        &time_panels(samples, &t, errors, limits),
+        1,
+        dir,
+        "errors",
+    )?);
     let commands = sig.iter().filter(|s| s.group == Group::Command);
-    out.extend(plot::save_grid(&time_panels(samples, &t, commands, limits), 1, dir, "commands")?);
+    out.extend(plot::save_grid(
+        &time_panels(samples, &t, commands, limits),
+        1,
+        dir,
+        "commands",
+    )?);
 
     let position = |i: usize| sig.iter().find(|s| s.name == format!("position_{i}"));
     if let (Some(p0), Some(p1)) = (position(0), position(1)) {
@@ -235,7 +250,10 @@ mod tests {
         assert!(dy.contains(&7.0) && dy.contains(&-3.0));
         assert!(dt.windows(2).all(|w| w[0] <= w[1]));
         let (e, c) = histogram(&[0.2, 0.7, 3.5, 150.0]);
-        assert_eq!((e[1] - e[0], c[0], c[3], c.iter().sum::<f64>()), (1.0, 2.0, 1.0, 4.0));
+        assert_eq!(
+            (e[1] - e[0], c[0], c[3], c.iter().sum::<f64>()),
+            (1.0, 2.0, 1.0, 4.0)
+        );
         let (e, c) = histogram(&[1.0, 5000.0]);
         assert_eq!((e[1] - e[0], c.iter().sum::<f64>()), (50.0, 2.0));
     }

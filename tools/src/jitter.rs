@@ -118,7 +118,12 @@ impl Series {
         }
         let w = &c["wake_latency_ns"];
         let u = |k: &str| w[k].as_u64().unwrap_or(0);
-        self.add_exact(u("count"), u("min"), u("max"), w["mean"].as_f64().unwrap_or(0.0));
+        self.add_exact(
+            u("count"),
+            u("min"),
+            u("max"),
+            w["mean"].as_f64().unwrap_or(0.0),
+        );
     }
 
     /// Percentiles from the bins, min / max / mean exact.
@@ -134,24 +139,48 @@ impl Series {
 
 /// The histogram in cyclictest's layout: `latency_us floor controller` per
 /// 1 us bin up to the largest non-empty one, then `#` totals (us).
-pub fn histogram_text(floor: (&[(u64, u64)], u64, &Summary), ctrl: (&[(u64, u64)], u64, &Summary)) -> String {
+pub fn histogram_text(
+    floor: (&[(u64, u64)], u64, &Summary),
+    ctrl: (&[(u64, u64)], u64, &Summary),
+) -> String {
     let top = floor.0.iter().chain(ctrl.0).map(|b| b.0).max().unwrap_or(0);
     let count = |bins: &[(u64, u64)], us: u64| {
-        bins.binary_search_by_key(&us, |b| b.0).map_or(0, |i| bins[i].1)
+        bins.binary_search_by_key(&us, |b| b.0)
+            .map_or(0, |i| bins[i].1)
     };
     let mut s = String::from(
         "# tools jitter: wake latency histogram, 1 us bins\n# latency_us floor controller\n",
     );
     for us in 0..=top {
-        s += &format!("{us:06} {:06} {:06}\n", count(floor.0, us), count(ctrl.0, us));
+        s += &format!(
+            "{us:06} {:06} {:06}\n",
+            count(floor.0, us),
+            count(ctrl.0, us)
+        );
     }
     let row = |name: &str, f: String, c: String| format!("# {name}: {f} {c}\n");
     let (fs, cs) = (floor.2, ctrl.2);
     s += &row("Total", fs.count.to_string(), cs.count.to_string());
-    s += &row("Min Latencies", (fs.min / 1000).to_string(), (cs.min / 1000).to_string());
-    s += &row("Avg Latencies", format!("{:.1}", fs.mean * 1e-3), format!("{:.1}", cs.mean * 1e-3));
-    s += &row("Max Latencies", (fs.max / 1000).to_string(), (cs.max / 1000).to_string());
-    s += &row("Histogram Overflows", floor.1.to_string(), ctrl.1.to_string());
+    s += &row(
+        "Min Latencies",
+        (fs.min / 1000).to_string(),
+        (cs.min / 1000).to_string(),
+    );
+    s += &row(
+        "Avg Latencies",
+        format!("{:.1}", fs.mean * 1e-3),
+        format!("{:.1}", cs.mean * 1e-3),
+    );
+    s += &row(
+        "Max Latencies",
+        (fs.max / 1000).to_string(),
+        (cs.max / 1000).to_string(),
+    );
+    s += &row(
+        "Histogram Overflows",
+        floor.1.to_string(),
+        ctrl.1.to_string(),
+    );
     s
 }
 
@@ -340,7 +369,10 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
     let (mut rounds, mut overruns, mut missed, mut allocations) = (0u64, 0u64, 0u64, 0u64);
     let mut failure = None;
     if args.until_stopped {
-        eprintln!("jitter: rounds of {} s floor + {} s controller until Ctrl-C", args.duration, args.duration);
+        eprintln!(
+            "jitter: rounds of {} s floor + {} s controller until Ctrl-C",
+            args.duration, args.duration
+        );
     }
     while !stop.load(Ordering::Relaxed) {
         eprintln!("jitter: floor, {} s ...", args.duration);
@@ -350,7 +382,10 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
         if stop.load(Ordering::Relaxed) {
             break;
         }
-        eprintln!("jitter: controller (tools launch --mode realtime), {} s ...", args.duration);
+        eprintln!(
+            "jitter: controller (tools launch --mode realtime), {} s ...",
+            args.duration
+        );
         let report = match launch::launch(&la) {
             Ok(r) => r,
             Err((_, e)) => {
@@ -381,12 +416,21 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
     let (fb, fo) = fl.hist.nonzero_bins();
     let (cb, co) = ct.hist.nonzero_bins();
     let row = |name: &str, f: f64, c: f64| {
-        format!("{name:<6} {:>10.1} {:>12.1} {:>8.2}\n", f * 1e-3, c * 1e-3, ratio(c, f))
+        format!(
+            "{name:<6} {:>10.1} {:>12.1} {:>8.2}\n",
+            f * 1e-3,
+            c * 1e-3,
+            ratio(c, f)
+        )
     };
     let mut out = format!(
         "jitter: {} s per phase, {rounds} round(s){}, period {} us, load: {}\nfloor real-time set-up: {floor_rt}\n\n",
         args.duration,
-        if interrupted { " (stopped by a signal)" } else { "" },
+        if interrupted {
+            " (stopped by a signal)"
+        } else {
+            ""
+        },
         period_ns / 1000,
         if args.load {
             "CPU+memory hog on the other CPU(s)"
@@ -394,7 +438,10 @@ pub fn run(args: &JitterArgs) -> Result<(), LaunchError> {
             "none"
         }
     );
-    out += &format!("{:<6} {:>10} {:>12} {:>8}\n", "us", "floor", "controller", "ratio");
+    out += &format!(
+        "{:<6} {:>10} {:>12} {:>8}\n",
+        "us", "floor", "controller", "ratio"
+    );
     out += &row("min", fs.min as f64, cs.min as f64);
     out += &row("mean", fs.mean, cs.mean);
     out += &row("p50", fs.p50 as f64, cs.p50 as f64);
@@ -478,13 +525,25 @@ mod tests {
         });
         s.add_report(&report);
         let sum = s.summary();
-        assert_eq!((sum.count, sum.min, sum.max, sum.overflow), (5, 1_500, 30_000_000, 1));
+        assert_eq!(
+            (sum.count, sum.min, sum.max, sum.overflow),
+            (5, 1_500, 30_000_000, 1)
+        );
         assert!((sum.mean - (6_600.0 + 30_004_100.0) / 5.0).abs() < 1e-6);
         let (b, o) = s.hist.nonzero_bins();
         assert_eq!(b, vec![(1, 1), (2, 2), (4, 1)]);
         let text = histogram_text((&b, o, &sum), (&[(3, 7)], 0, &Summary::default()));
         let lines: Vec<&str> = text.lines().filter(|l| !l.starts_with('#')).collect();
-        assert_eq!(lines, ["000000 000000 000000", "000001 000001 000000", "000002 000002 000000", "000003 000000 000007", "000004 000001 000000"]);
+        assert_eq!(
+            lines,
+            [
+                "000000 000000 000000",
+                "000001 000001 000000",
+                "000002 000002 000000",
+                "000003 000000 000007",
+                "000004 000001 000000"
+            ]
+        );
         assert!(text.contains("# Histogram Overflows: 1 0"), "{text}");
         assert!(text.contains("# Max Latencies: 30000 0"), "{text}");
     }

@@ -640,7 +640,11 @@ pub fn summary(r: &serde_json::Value) -> String {
         r["duration_s"],
         if mode == "lockstep" { " simulated" } else { "" },
         r["wall_s"].as_f64().unwrap_or(0.0),
-        if r["interrupted"] == true { ", interrupted" } else { "" },
+        if r["interrupted"] == true {
+            ", interrupted"
+        } else {
+            ""
+        },
         r["plant"].as_str().unwrap_or("?"),
         r["governor"].as_str().unwrap_or("?"),
         r["estimator"].as_str().unwrap_or("?"),

@@ -99,7 +99,11 @@ fn experiment(
     {
         let tmp = std::env::temp_dir().join(format!("tools-contour-{}.csv", std::process::id()));
         std::fs::write(&tmp, tools::recording::without_units(&text)).map_err(|e| {
-            format!("cannot write a unit-free copy of {} to {}: {e}", path.display(), tmp.display())
+            format!(
+                "cannot write a unit-free copy of {} to {}: {e}",
+                path.display(),
+                tmp.display()
+            )
         })?;
         a.telemetry = Some(tmp.clone());
         copy = Some(tmp);

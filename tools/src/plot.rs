@@ -251,11 +251,10 @@ impl Figure {
         }
         for s in self.series.iter().filter(|s| s.kind == Kind::Bars) {
             // Bars stand on zero and end at their right edge.
-            let pts: Vec<(f64, f64)> = s.points.iter().filter_map(|&p| self.map(p)).collect();
-            if let Some((_, right, _)) = bar_rects(&pts).last() {
+            if let Some(right) = bar_rects(&s.points).last().and_then(|b| self.x_map(b.1)) {
                 x.1 = x.1.max(right);
             }
-            if !self.log_y && !pts.is_empty() {
+            if !self.log_y && !s.points.is_empty() {
                 y = (y.0.min(0.0), y.1.max(0.0));
             }
         }
@@ -292,7 +291,10 @@ impl Figure {
         // data.
         let legend_w = legend
             .iter()
-            .map(|(name, _, _)| area.estimate_text_size(name, &label_font).map_or(0, |s| s.0))
+            .map(|(name, _, _)| {
+                area.estimate_text_size(name, &label_font)
+                    .map_or(0, |s| s.0)
+            })
             .max()
             .map_or(0, |w| w + 44);
         let plot_w = area.dim_in_pixel().0.saturating_sub(legend_w) as i32;
@@ -340,8 +342,11 @@ impl Figure {
         for (i, s) in self.series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             let pts: Vec<(f64, f64)> = s.points.iter().filter_map(|&p| self.map(p)).collect();
+            // Wide strokes are joined with miters: on a dense, jagged line
+            // (noise) they overshoot each peak far beyond the data.
+            let width = if pts.len() > DENSE { 1 } else { 2 };
             let r = match s.kind {
-                Kind::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(2))),
+                Kind::Line => chart.draw_series(LineSeries::new(pts, color.stroke_width(width))),
                 Kind::Points => {
                     chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, color.filled())))
                 }
@@ -352,12 +357,19 @@ impl Figure {
                         stair.push((w[1].0, w[0].1));
                     }
                     stair.extend(pts.last());
-                    chart.draw_series(LineSeries::new(stair, color.stroke_width(2)))
+                    chart.draw_series(LineSeries::new(stair, color.stroke_width(width)))
                 }
                 Kind::Bars => {
+                    // Widths from every bin, empty ones included (a log axis
+                    // cannot show those, but they still take their width).
                     let base = yr.start;
-                    let bars = bar_rects(&pts).map(|(x0, x1, y)| {
-                        Rectangle::new([(x0, base), (x1, y)], color.mix(0.75).filled())
+                    let bars = bar_rects(&s.points).filter_map(|(x0, x1, y)| {
+                        let (x0, y) = self.map((x0, y))?;
+                        let x1 = self.x_map(x1)?;
+                        Some(Rectangle::new(
+                            [(x0, base), (x1, y)],
+                            color.mix(0.75).filled(),
+                        ))
                     });
                     chart.draw_series(bars.collect::<Vec<_>>())
                 }
@@ -402,6 +414,9 @@ impl Figure {
         Ok(())
     }
 }
+
+/// Lines of more points than this are drawn one pixel wide.
+const DENSE: usize = 300;
 
 /// Pixels around the chart, below it for the x labels, left of it for the
 /// y labels.
@@ -498,11 +513,7 @@ fn nice_step(raw: f64) -> f64 {
 
 impl Ticks {
     fn new(r: std::ops::Range<f64>, log: bool) -> Self {
-        if log {
-            Self::log(r)
-        } else {
-            Self::linear(r)
-        }
+        if log { Self::log(r) } else { Self::linear(r) }
     }
 
     /// About six ticks at multiples of a 1-2-5 step; ticks within a
@@ -541,7 +552,11 @@ impl Ticks {
         let (d0, d1) = (lo.floor() as i32, hi.ceil() as i32);
         let span = hi - lo;
         let mantissas: &[f64] = if span > 3.0 { &[1.0] } else { &[1.0, 2.0, 5.0] };
-        let every = if span > 12.0 { (span / 6.0).ceil() as i32 } else { 1 };
+        let every = if span > 12.0 {
+            (span / 6.0).ceil() as i32
+        } else {
+            1
+        };
         let inside = |v: f64| v >= lo - 1e-9 && v <= hi + 1e-9;
         let mut major = Vec::new();
         let mut minor = Vec::new();
@@ -753,7 +768,10 @@ mod tests {
         let t = Ticks::linear(0.0..3.5e6);
         assert_eq!(t.label(t.major[1]), "1e6");
         let t = Ticks::linear(0.0..3e-5);
-        assert_eq!((t.label(t.major[1]), t.label(t.major[2])), ("5e-6".into(), "1.0e-5".into()));
+        assert_eq!(
+            (t.label(t.major[1]), t.label(t.major[2])),
+            ("5e-6".into(), "1.0e-5".into())
+        );
     }
 
     #[test]
@@ -763,12 +781,19 @@ mod tests {
         assert_eq!(labels(&t), ["1", "2", "5", "10", "20", "50", "100"]);
         assert!(!t.minor.is_empty());
         let t = Ticks::log(-9.0..-3.0);
-        assert_eq!(labels(&t), ["1e-9", "1e-8", "1e-7", "1e-6", "1e-5", "1e-4", "0.001"]);
+        assert_eq!(
+            labels(&t),
+            ["1e-9", "1e-8", "1e-7", "1e-6", "1e-5", "1e-4", "0.001"]
+        );
         // Inside one decade: 1..9.
         let t = Ticks::log(0.2..0.65);
         assert_eq!(labels(&t), ["2", "3", "4"]);
         for t in [Ticks::log(-0.3..1.806), Ticks::log(-20.0..5.0)] {
-            assert!(labels(&t).iter().all(|l| !l.contains('.') || l.starts_with("0.")));
+            assert!(
+                labels(&t)
+                    .iter()
+                    .all(|l| !l.contains('.') || l.starts_with("0."))
+            );
         }
     }
 
@@ -835,7 +860,11 @@ mod tests {
             .limit("bound", 100.0)
             .save(&dir, "bars")
             .unwrap();
-        assert!(std::fs::read_to_string(&paths[1]).unwrap().contains("bound"));
+        assert!(
+            std::fs::read_to_string(&paths[1])
+                .unwrap()
+                .contains("bound")
+        );
         Figure::new("xy")
             .equal_aspect()
             .line("path", &[0.0, 1.0, 0.0], &[0.0, 0.5, 1.0])

@@ -22,7 +22,7 @@ pub enum ProcError {
     },
     /// Bringing the binaries up to date failed.
     #[error(
-        "cannot bring `{name}` up to date: `cargo build --workspace --bins` failed (its errors \
+        "cannot bring `{name}` up to date: `cargo build -p controller -p sim-plant` failed (its errors \
          are above); fix them, or run the built `tools` binary directly to use the binaries as \
          they are"
     )]
@@ -62,10 +62,13 @@ pub fn bin_dir() -> PathBuf {
 /// Path of the workspace binary `name`.
 ///
 /// Under `cargo run` (the `CARGO` variable is set; `cargo run -p tools`
-/// builds only `tools`) the workspace binaries are brought up to date first,
-/// once per process, by `cargo build --profile <this profile> --workspace
-/// --bins`: a stale `controller` from before an edit would otherwise run
-/// silently. Cargo knows every source, feature and the lock file, so asking
+/// builds only `tools`) the two binaries are brought up to date first, once
+/// per process, by `cargo build --profile <this profile> -p controller -p
+/// sim-plant --bins`: a stale `controller` from before an edit would
+/// otherwise run silently. Selecting just those packages resolves the same
+/// features as `-p tools` did, so the libraries `tools` was just built with
+/// are reused rather than built a second time (a `--workspace` build
+/// enables `shared-msgs`' default features and recompiles everything). Cargo knows every source, feature and the lock file, so asking
 /// it is exact where comparing file times would not be (a changed
 /// dependency or feature leaves every mtime alone), and on fresh binaries it
 /// is a no-op of about a second. Without cargo (a `tools` run directly) the
@@ -75,9 +78,7 @@ pub fn binary(name: &str) -> Result<PathBuf, ProcError> {
     if let Some(cargo) = std::env::var_os("CARGO")
         && !*BUILT.get_or_init(|| build_binaries(&cargo))
     {
-        return Err(ProcError::Build {
-            name: name.into(),
-        });
+        return Err(ProcError::Build { name: name.into() });
     }
     find_binary(name).ok_or_else(|| ProcError::Missing {
         name: name.into(),
@@ -85,7 +86,8 @@ pub fn binary(name: &str) -> Result<PathBuf, ProcError> {
     })
 }
 
-/// `cargo build --profile P --workspace --bins` in this `tools`'s profile;
+/// `cargo build --profile P -p controller -p sim-plant --bins` in this
+/// `tools`'s profile;
 /// `false` if it failed (cargo's errors are on stderr).
 fn build_binaries(cargo: &std::ffi::OsStr) -> bool {
     // target/<profile>, or target/<profile>/deps for a test binary.
@@ -100,9 +102,13 @@ fn build_binaries(cargo: &std::ffi::OsStr) -> bool {
     // The target directory this `tools` lives in, whatever CARGO_TARGET_DIR
     // the shell has now.
     let target = dir.parent().map(Path::to_path_buf);
-    eprintln!("tools: bringing controller and sim-plant up to date (cargo build --profile {profile} --workspace --bins)");
+    eprintln!(
+        "tools: bringing controller and sim-plant up to date \
+         (cargo build --profile {profile} -p controller -p sim-plant --bins)"
+    );
     let mut cmd = Command::new(cargo);
-    cmd.args(["build", "--profile", &profile, "--workspace", "--bins"])
+    cmd.args(["build", "--profile", &profile])
+        .args(["-p", "controller", "-p", "sim-plant", "--bins"])
         .current_dir(workspace_root());
     if let Some(t) = target {
         cmd.arg("--target-dir").arg(t);

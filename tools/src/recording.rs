@@ -174,10 +174,12 @@ impl Recording {
         }
         let side = sidecar_path(path);
         let meta = match std::fs::read_to_string(&side) {
-            Ok(s) => Some(serde_json::from_str(&s).map_err(|e| RecordingError::Sidecar {
-                path: side.display().to_string(),
-                reason: format!("not JSON: {e}"),
-            })?),
+            Ok(s) => Some(
+                serde_json::from_str(&s).map_err(|e| RecordingError::Sidecar {
+                    path: side.display().to_string(),
+                    reason: format!("not JSON: {e}"),
+                })?,
+            ),
             Err(_) => None,
         };
         Ok(Self {
@@ -250,17 +252,26 @@ mod tests {
             assert_eq!((r.n_axes, r.n_inputs, r.samples.len()), (2, 1, 2));
             let s = &r.samples[1];
             assert_eq!((s.tick, s.header.t_ns, s.status), (6, 2_000_000, 8));
-            assert_eq!((s.position[0], s.position[1], s.command[0]), (2e-9, 1.5e-9, 4.0));
+            assert_eq!(
+                (s.position[0], s.position[1], s.command[0]),
+                (2e-9, 1.5e-9, 4.0)
+            );
             assert_eq!(r.period_ns(), 1e6);
             assert!(r.meta.is_none() && r.limits().input.is_none());
         }
         assert!(without_units("a[m],b\n1,2\n") == "a,b\n1,2\n");
         std::fs::write(&p, "seq,t_ns,position_0\n0,x,1\n").unwrap();
         let e = Recording::read(&p).unwrap_err().to_string();
-        assert!(e.contains("line 2") && e.contains("`t_ns`") && e.contains("\"x\""), "{e}");
+        assert!(
+            e.contains("line 2") && e.contains("`t_ns`") && e.contains("\"x\""),
+            "{e}"
+        );
         std::fs::write(&p, "x,y\n1,2\n").unwrap();
         let e = Recording::read(&p).unwrap_err().to_string();
-        assert!(e.contains("no `t_ns` column") && e.contains("tools launch --record"), "{e}");
+        assert!(
+            e.contains("no `t_ns` column") && e.contains("tools launch --record"),
+            "{e}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -140,77 +140,55 @@ impl Signal {
 
 /// Every signal of a run with `n_axes` outputs and `n_inputs` inputs.
 pub fn signals(n_axes: usize, n_inputs: usize, length_unit: &str, input_unit: &str) -> Vec<Signal> {
-    let (n, m) = (n_axes.min(MAX_AXES), n_inputs.min(MAX_AXES));
+    use Source::*;
+    let (n, m, lu) = (n_axes.min(MAX_AXES), n_inputs.min(MAX_AXES), length_unit);
     let mut v = Vec::new();
+    let mut add = |name: String, unit: &str, fine: bool, group: Group, source: Source| {
+        v.push(Signal::new(name, unit, fine, group, source));
+    };
     for i in 0..n {
-        v.push(Signal::new(
+        add(
             format!("tracking_error_{i}"),
-            length_unit,
+            lu,
             true,
             Group::Error,
-            Source::TrackingError(i),
-        ));
+            TrackingError(i),
+        );
     }
-    v.push(Signal::new(
-        "contour_error".into(),
-        length_unit,
-        true,
-        Group::Error,
-        Source::ContourError,
-    ));
+    add("contour_error".into(), lu, true, Group::Error, ContourError);
     for i in 0..m {
-        v.push(Signal::new(
+        add(
             format!("command_{i}"),
             input_unit,
             false,
             Group::Command,
-            Source::Command(i),
-        ));
+            Command(i),
+        );
     }
     for i in 0..n {
-        v.push(Signal::new(
+        add(
             format!("position_{i}"),
-            length_unit,
+            lu,
             false,
             Group::Estimate,
-            Source::Position(i),
-        ));
-        v.push(Signal::new(
+            Position(i),
+        );
+        add(
             format!("measured_{i}"),
-            length_unit,
+            lu,
             false,
             Group::Estimate,
-            Source::Measured(i),
-        ));
+            Measured(i),
+        );
     }
-    v.push(Signal::new(
-        "qp_iterations".into(),
-        "",
-        false,
-        Group::Qp,
-        Source::QpIterations,
-    ));
-    v.push(Signal::new(
-        "qp_solve_ns".into(),
-        "ns",
-        false,
-        Group::Qp,
-        Source::QpSolve,
-    ));
-    v.push(Signal::new(
-        "wake_latency_ns".into(),
-        "ns",
-        false,
-        Group::Timing,
-        Source::WakeLatency,
-    ));
-    v.push(Signal::new(
-        "compute_ns".into(),
-        "ns",
-        false,
-        Group::Timing,
-        Source::Compute,
-    ));
+    for (name, unit, group, source) in [
+        ("qp_iterations", "", Group::Qp, QpIterations),
+        ("qp_solve_ns", "ns", Group::Qp, QpSolve),
+        ("wake_latency_ns", "ns", Group::Timing, WakeLatency),
+        ("compute_ns", "ns", Group::Timing, Compute),
+    ] {
+        add(name.into(), unit, false, group, source);
+    }
     v
 }
 

@@ -399,7 +399,10 @@ pub fn describe_recording(info: RecordingInfo) {
 
 /// Create the recording `path`: the sidecar (when described) and the CSV
 /// header.
-fn start_recording(path: &Path, n_axes: usize) -> std::io::Result<std::io::BufWriter<std::fs::File>> {
+fn start_recording(
+    path: &Path,
+    n_axes: usize,
+) -> std::io::Result<std::io::BufWriter<std::fs::File>> {
     let f = std::fs::File::create(path)?;
     let mut w = std::io::BufWriter::new(f);
     match RECORDING.get() {

@@ -22,7 +22,9 @@ pub const IDLE: Duration = Duration::from_secs(2);
 const LOOK_EVERY: Duration = Duration::from_millis(200);
 
 enum Link {
-    Waiting { looked: Option<Instant> },
+    Waiting {
+        looked: Option<Instant>,
+    },
     Attached {
         // Declared first: the port goes before its node.
         sub: Subscriber<Ipc, Telemetry, ()>,

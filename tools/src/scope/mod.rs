@@ -111,7 +111,11 @@ pub fn run(args: &ScopeArgs) -> Result<(), ScopeError> {
     };
     shared_msgs::ipc::quiet_logs();
     match args.snapshot {
-        Some(0) => Err(flag("snapshot", "0".into(), "a number of samples, at least 1")),
+        Some(0) => Err(flag(
+            "snapshot",
+            "0".into(),
+            "a number of samples, at least 1",
+        )),
         Some(n) => snapshot(args, domain, limits, n),
         None => live(domain, View::new(limits, CAPACITY, args.window)),
     }
@@ -147,7 +151,10 @@ fn snapshot(args: &ScopeArgs, domain: Domain, limits: Limits, n: usize) -> Resul
         return Err(ScopeError::NoTelemetry {
             domain: domain.to_string(),
             seconds: args.timeout,
-            detail: feed.last_error.map(|e| format!("; last error: {e}")).unwrap_or_default(),
+            detail: feed
+                .last_error
+                .map(|e| format!("; last error: {e}"))
+                .unwrap_or_default(),
         });
     }
     let snap = view.snapshot(n, domain.as_str());

@@ -85,12 +85,18 @@ fn status_line(view: &View, domain: &str, attached: bool, note: &str) -> Line<'s
     spans.push(link);
     if let Some(t) = view.last() {
         let state = signals::state_text(t.status);
-        let color = if t.status & (shared_msgs::status_bits::SAFE_STOP | shared_msgs::status_bits::NO_FRAMES) != 0 {
+        let color = if t.status
+            & (shared_msgs::status_bits::SAFE_STOP | shared_msgs::status_bits::NO_FRAMES)
+            != 0
+        {
             Color::Red
         } else {
             Color::Green
         };
-        spans.push(Span::styled(format!(" {state} "), Style::default().fg(color)));
+        spans.push(Span::styled(
+            format!(" {state} "),
+            Style::default().fg(color),
+        ));
         spans.push(Span::raw(format!(
             "| tick {} t {:.3} s | overruns {} missed {} | frames lost {} invalid {} | telemetry lost {} | allocations {} ",
             t.tick,
@@ -111,7 +117,10 @@ fn status_line(view: &View, domain: &str, attached: bool, note: &str) -> Line<'s
         ));
     }
     if !note.is_empty() {
-        spans.push(Span::styled(format!("| {note}"), Style::default().fg(Color::Yellow)));
+        spans.push(Span::styled(
+            format!("| {note}"),
+            Style::default().fg(Color::Yellow),
+        ));
     }
     Line::from(spans)
 }
@@ -146,16 +155,28 @@ fn chart<'a>(view: &View, g: Group, data: &'a [(String, Vec<(f64, f64)>, Color)]
     let sets = data
         .iter()
         .map(|(name, pts, color)| {
-            Dataset::default()
-                .name(name.as_str())
+            let d = Dataset::default()
                 .marker(Marker::Braille)
                 .graph_type(GraphType::Line)
                 .style(Style::default().fg(*color))
-                .data(pts)
+                .data(pts);
+            // Limit lines stay out of the legend.
+            if name.is_empty() {
+                d
+            } else {
+                d.name(name.as_str())
+            }
         })
         .collect();
-    let unit = panel_signals(view, g).first().map_or(String::new(), |s| s.shown_unit.clone());
-    let mut title = format!(" {} {} [{}] ", Group::ALL.iter().position(|x| *x == g).unwrap_or(0) + 1, g.title(), unit);
+    let unit = panel_signals(view, g)
+        .first()
+        .map_or(String::new(), |s| s.shown_unit.clone());
+    let mut title = format!(
+        " {} {} [{}] ",
+        Group::ALL.iter().position(|x| *x == g).unwrap_or(0) + 1,
+        g.title(),
+        unit
+    );
     if g == Group::Estimate {
         title += &format!("axis {} ('a': next) ", view.axis);
     }
@@ -187,7 +208,11 @@ fn panel_data(view: &View, g: Group, width: u16) -> Vec<(String, Vec<(f64, f64)>
         let t: Vec<f64> = view.window().map(|x| x.header.t_ns as f64 * 1e-9).collect();
         let y: Vec<f64> = view.window().map(|x| s.show(x)).collect();
         let (t, y) = plot::decimate(&t, &y, 4 * width as usize);
-        out.push((s.name.clone(), t.into_iter().zip(y).collect(), COLORS[k % COLORS.len()]));
+        out.push((
+            s.name.clone(),
+            t.into_iter().zip(y).collect(),
+            COLORS[k % COLORS.len()],
+        ));
         if let Some(l) = view.limits.of(s) {
             let l = l * s.scale;
             for v in [l, -l] {
@@ -210,7 +235,10 @@ pub fn draw(f: &mut Frame<'_>, view: &View, domain: &str, attached: bool, note: 
     rows.extend(shown.iter().map(|_| Constraint::Fill(1)));
     rows.push(Constraint::Length(1));
     let areas = Layout::vertical(rows).split(f.area());
-    f.render_widget(Paragraph::new(status_line(view, domain, attached, note)), areas[0]);
+    f.render_widget(
+        Paragraph::new(status_line(view, domain, attached, note)),
+        areas[0],
+    );
     for (g, area) in shown.iter().zip(areas[1..].iter()) {
         let data = panel_data(view, *g, area.width);
         f.render_widget(chart(view, *g, &data), *area);

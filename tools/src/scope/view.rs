@@ -68,7 +68,8 @@ impl View {
         if self.signals.is_empty() || self.samples.is_empty() {
             let n = t.n_axes as usize;
             let m = self.limits.input.as_ref().map_or(n, Vec::len);
-            self.signals = signals::signals(n, m, &self.limits.length_unit, &self.limits.input_unit);
+            self.signals =
+                signals::signals(n, m, &self.limits.length_unit, &self.limits.input_unit);
         }
         if self.paused {
             self.while_paused += 1;
@@ -269,7 +270,11 @@ impl Snapshot {
             .collect();
         s += &format!(
             "status bits set: {}\n",
-            if bits.is_empty() { "none".into() } else { bits.join(", ") }
+            if bits.is_empty() {
+                "none".into()
+            } else {
+                bits.join(", ")
+            }
         );
         if !self.input_limits_known {
             s += "no input limits known (no plant file)\n";
@@ -334,7 +339,10 @@ mod tests {
         assert_eq!(v.window().count(), 21);
         v.toggle_pause();
         v.push(&sample(151, 151));
-        assert_eq!((v.last().unwrap().tick, v.while_paused, v.lost()), (149, 1, 1));
+        assert_eq!(
+            (v.last().unwrap().tick, v.while_paused, v.lost()),
+            (149, 1, 1)
+        );
         v.toggle_pause();
         let mut t = sample(152, 152);
         t.status = status_bits::SATURATED;
@@ -344,9 +352,15 @@ mod tests {
         assert_eq!(s.state, "running [SATURATED]");
         assert_eq!(s.counts.telemetry_lost, 1);
         let c0 = s.signals.iter().find(|x| x.name == "command_0").unwrap();
-        assert_eq!((c0.min, c0.max, c0.last, c0.limit), (148.0, 152.0, 152.0, Some(10.0)));
+        assert_eq!(
+            (c0.min, c0.max, c0.last, c0.limit),
+            (148.0, 152.0, 152.0, Some(10.0))
+        );
         let text = s.text(v.signals());
-        assert!(text.contains("SATURATED 1") && text.contains("command_0"), "{text}");
+        assert!(
+            text.contains("SATURATED 1") && text.contains("command_0"),
+            "{text}"
+        );
         // A new run (sequence back to 0) starts afresh.
         v.push(&sample(0, 0));
         assert_eq!((v.len(), v.lost()), (1, 0));

@@ -82,7 +82,11 @@ fn a_scope_snapshot_of_a_running_launch_summarises_it_and_the_loop_does_not_allo
     assert!(sig("qp_iterations")["max"].as_f64().unwrap() > 0.0);
     let ce = sig("contour_error");
     assert_eq!(ce["limit"], 1e-8);
-    assert!(ce["max"].as_f64().unwrap().abs() < 1e-8, "{ce}");
+    let worst = ce["max"]
+        .as_f64()
+        .unwrap()
+        .max(-ce["min"].as_f64().unwrap());
+    assert!(worst > 0.0 && worst < 1e-8, "{ce}");
     let c0 = sig("command_0");
     let lim = c0["limit"].as_f64().unwrap();
     assert!(c0["max"].as_f64().unwrap() <= lim && c0["min"].as_f64().unwrap() >= -lim);

@@ -158,29 +158,22 @@ pub fn histogram_text(
             count(ctrl.0, us)
         );
     }
-    let row = |name: &str, f: String, c: String| format!("# {name}: {f} {c}\n");
     let (fs, cs) = (floor.2, ctrl.2);
-    s += &row("Total", fs.count.to_string(), cs.count.to_string());
-    s += &row(
-        "Min Latencies",
-        (fs.min / 1000).to_string(),
-        (cs.min / 1000).to_string(),
-    );
-    s += &row(
-        "Avg Latencies",
-        format!("{:.1}", fs.mean * 1e-3),
-        format!("{:.1}", cs.mean * 1e-3),
-    );
-    s += &row(
-        "Max Latencies",
-        (fs.max / 1000).to_string(),
-        (cs.max / 1000).to_string(),
-    );
-    s += &row(
-        "Histogram Overflows",
-        floor.1.to_string(),
-        ctrl.1.to_string(),
-    );
+    let us = |ns: u64| (ns / 1000).to_string();
+    let mean = |s: &Summary| format!("{:.1}", s.mean * 1e-3);
+    for (name, f, c) in [
+        ("Total", fs.count.to_string(), cs.count.to_string()),
+        ("Min Latencies", us(fs.min), us(cs.min)),
+        ("Avg Latencies", mean(fs), mean(cs)),
+        ("Max Latencies", us(fs.max), us(cs.max)),
+        (
+            "Histogram Overflows",
+            floor.1.to_string(),
+            ctrl.1.to_string(),
+        ),
+    ] {
+        s += &format!("# {name}: {f} {c}\n");
+    }
     s
 }
 

@@ -21,6 +21,10 @@ struct Cli {
 enum Command {
     /// Run sim-plant and controller as separate processes and report.
     Launch(tools::launch::LaunchArgs),
+    /// Live terminal scope on the telemetry of a running loop.
+    Scope(tools::scope::ScopeArgs),
+    /// The standard figures (PNG and SVG) of a telemetry recording.
+    Plot(tools::figures::PlotArgs),
     /// OS wake-up floor against the controller loop, in one run.
     Jitter(tools::jitter::JitterArgs),
     /// Benchmarks.
@@ -58,6 +62,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
         Command::Launch(a) => tools::launch::run(&a).map_err(Into::into),
+        Command::Scope(a) => tools::scope::run(&a).map_err(Into::into),
+        Command::Plot(a) => tools::figures::run(&a).map_err(Into::into),
         Command::Jitter(a) => tools::jitter::run(&a).map_err(Into::into),
         Command::Bench {
             which: BenchCommand::Ipc(a),

@@ -29,7 +29,6 @@ pub mod core;
 pub mod report;
 pub mod telemetry;
 
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use shared_msgs::ipc::IpcError;
@@ -63,7 +62,7 @@ pub struct Options {
     /// Stop after this many ticks (`None`: until a signal).
     pub max_ticks: Option<u64>,
     /// CSV recording of the telemetry.
-    pub record: Option<PathBuf>,
+    pub record: Option<telemetry::Recording>,
 }
 
 /// Why the daemon could not run (or stopped with an error).

@@ -74,7 +74,7 @@ impl Shift {
     /// at its last row, `i` elsewhere.
     #[inline(always)]
     pub fn source(&self, i: usize) -> usize {
-        if i < self.rows() && (i + 1) % self.block_rows != 0 {
+        if i < self.rows() && !(i + 1).is_multiple_of(self.block_rows) {
             i + 1
         } else {
             i

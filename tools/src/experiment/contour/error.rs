@@ -32,6 +32,9 @@ pub enum ExperimentError {
     /// A plot could not be written.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
+    /// The recording's figures could not be drawn.
+    #[error(transparent)]
+    Figures(#[from] crate::figures::FiguresError),
     /// The JSON could not be written.
     #[error(transparent)]
     Output(#[from] WriteError),

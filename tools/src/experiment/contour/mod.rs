@@ -112,6 +112,13 @@ pub fn run(args: &Args) -> Result<(), ExperimentError> {
     if let Some(path) = &args.telemetry {
         let r = telemetry::summarise(path, setup.period_ns)?;
         telemetry::print(&r);
+        if let Some(dir) = &args.output.plots {
+            let rec = crate::recording::Recording::read(path)
+                .map_err(crate::figures::FiguresError::from)?;
+            for f in crate::figures::draw(&rec, &rec.limits(), dir)? {
+                println!("{}", f.display());
+            }
+        }
         return write(args, &r);
     }
     // Check the configuration builds before the long runs.

@@ -6,6 +6,7 @@
 
 use std::path::Path;
 
+use controller::daemon::telemetry::column_name;
 use serde::Serialize;
 use shared_msgs::status_bits;
 
@@ -112,12 +113,15 @@ pub fn summarise(path: &Path, period_ns: u64) -> Result<Recording, ExperimentErr
 /// The indices of the columns [`summarise`] reads, in its order.
 fn columns(path: &Path, header: &[&str]) -> Result<[usize; 7], ExperimentError> {
     let col = |name: &str| {
-        header.iter().position(|h| *h == name).ok_or_else(|| {
-            input_err(
-                path,
-                format!("no `{name}` column: not a `tools launch --record` file"),
-            )
-        })
+        header
+            .iter()
+            .position(|h| column_name(h) == name)
+            .ok_or_else(|| {
+                input_err(
+                    path,
+                    format!("no `{name}` column: not a `tools launch --record` file"),
+                )
+            })
     };
     let [t_ns, status, qp_status, iters, solve, compute, ce] = [
         "t_ns",

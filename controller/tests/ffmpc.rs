@@ -9,11 +9,12 @@ use controller::config::ControllerConfig;
 use controller::config::GovernorKind;
 use controller::factory::{self, BuildContext};
 use controller::governor::Setpoint;
-use controller::mpc::backend::{COMPILED, Method, StartConfig};
+use controller::mpc::backend::{COMPILED, Fixed, Method, StartConfig};
 use controller::mpc::fts::profile::PistonProfile;
 use controller::mpc::fts::{FfMpc, FtsConfig, QpData, UnconstrainedBackend};
+use controller::qp::{Kkt, Start};
 use controller::reference::{ClarabelBackend, tolerance_settings};
-use nalgebra::DVector;
+use nalgebra::{DVector, Dyn};
 use shared_msgs::plant::PlantDescription;
 
 #[global_allocator]
@@ -155,7 +156,12 @@ fn our_solver_agrees_with_clarabel() {
     tight.tolerance = 1e-11;
     tight.refine_steps = 3;
     tight.start = StartConfig::Cold;
-    let mut ours = mpc.qp.backend(&tight, false, None).unwrap();
+    // The tight reference on run-time sizes, as before the sizes were
+    // compiled: on `Const` sizes the last digits differ (objective to 2e-9
+    // relative at sample 48 of this sequence, at tolerance 1e-11).
+    let settings = tight.settings(Kkt::Reduced, false);
+    let mut ours = Fixed::<Dyn, Dyn>::new(n, m, settings, Start::Cold, None).unwrap();
+    mpc.qp.load(&mut ours);
     let mut clarabel = ClarabelBackend::new(n, m, tolerance_settings(1e-11));
     mpc.qp.load(&mut clarabel);
     clarabel.prebuild();
@@ -169,7 +175,7 @@ fn our_solver_agrees_with_clarabel() {
         let s = mpc.qp.solve_on(online.as_mut(), &mut z);
         assert!(s.solved, "on-line solve {k}: {s:?}");
         if k % 8 == 0 {
-            let a = mpc.qp.solve_on(ours.as_mut(), &mut za);
+            let a = mpc.qp.solve_on(&mut ours, &mut za);
             let b = mpc.qp.solve_on(&mut clarabel, &mut zb);
             assert!(
                 a.solved && b.solved,

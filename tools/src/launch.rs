@@ -59,7 +59,7 @@ pub struct LaunchArgs {
     /// Plant description (default: config/maps.toml).
     #[arg(long, value_name = "FILE")]
     pub plant: Option<PathBuf>,
-    /// Controller configuration (default: config/controller-<plant name>.toml).
+    /// Controller configuration (default: `config/controller-<plant name>.toml`).
     #[arg(long, value_name = "FILE")]
     pub controller: Option<PathBuf>,
     /// Bus domain of this run.

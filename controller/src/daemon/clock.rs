@@ -1,5 +1,5 @@
 //! How the loop gets its ticks and talks to the plant: the clock strategy.
-//! The loop ([`super::run_loop`]) is written once over [`Clock`]; what
+//! The loop (`run_clocked` in [`super`]) is written once over [`Clock`]; what
 //! differs between the modes lives here, behind explicit start / wait /
 //! end-of-tick steps:
 //!

@@ -40,12 +40,12 @@
 //! back-propagation matrix per row gives the residual exactly.
 //!
 //! After the edges of a tick the coarse observer of section 2.3
-//! ([`super::event_based`]: clamp, covariance projection or, by default,
+//! ([`super::coarse`]: clamp, covariance projection or, by default,
 //! truncation of the prior to the measured band) keeps the estimate inside
 //! the measured count band, which bounds an open-loop unstable model.
 //!
 //! With `order = 0` and `r = 1` this is the event-based correction of
-//! section 2.2; [`super::event_based`] builds that configuration.
+//! section 2.2; [`ContinuitySettings::event_based`] builds that configuration.
 //!
 //! A state that becomes non-finite or leaves the measured band by more than
 //! `divergence_counts` is *divergence*: the estimator restarts from the

@@ -199,9 +199,19 @@ impl EstimatorConfig {
         Ok(k)
     }
 
-    /// Check the whole section without a plant.
+    /// Check the whole section without a plant. The continuity keys are
+    /// checked whichever kind is selected: a bad value is refused when the
+    /// file is read, not later when someone switches the kind.
     pub fn validate(&self) -> Result<(), EstimatorError> {
-        self.continuity_settings()?;
+        if self.kind.continuity_settings().is_some() {
+            self.continuity_settings()?;
+        } else {
+            let as_continuity = Self {
+                kind: EstimatorKind::ContinuityPosVel,
+                ..self.clone()
+            };
+            as_continuity.continuity_settings()?;
+        }
         self.kalman_settings()?;
         Ok(())
     }

@@ -7,7 +7,7 @@
 //!   (eq. 4.8, figure 4.2) that the MPC constrains, and the exact
 //!   nearest-point distance used to evaluate runs;
 //! * [`preset`]: the 12-segment diamond of section 4.8;
-//! * [`file`]: contours from a CSV of knots, so users bring their own.
+//! * [`mod@file`]: contours from a CSV of knots, so users bring their own.
 //!
 //! Everything here is set-up code except evaluation ([`Spline::point`],
 //! [`Spline::derivative`], [`error::Linearised`]), which allocates nothing

@@ -43,7 +43,7 @@ pub struct ScopeArgs {
     #[arg(long, value_name = "FILE")]
     pub plant: Option<PathBuf>,
     /// Controller configuration, for the contour bound (default:
-    /// config/controller-<plant name>.toml, as `tools launch`).
+    /// `config/controller-<plant name>.toml`, as `tools launch`).
     #[arg(long, value_name = "FILE")]
     pub controller: Option<PathBuf>,
     /// Time window shown at start, s (zoom with + and -).

@@ -325,7 +325,7 @@ impl ContourQp {
             }
         }
         let tightening = if spec.tighten {
-            tighten::factors(lp, &spec)
+            tighten::factors(lp, spec.alpha, &spec.axes, spec.dt)
         } else {
             Tightening::NONE
         };

@@ -6,7 +6,6 @@
 
 use nalgebra::DMatrix;
 
-use super::qp::ContourQpSpec;
 use crate::mpc::prediction::ClosedLoop;
 
 /// Per-family tightening factors `K_s + beta_dt / beta_DT`, between 1
@@ -33,9 +32,8 @@ impl Tightening {
 
 /// Eqs. 4.12-4.14: `K_s + beta_dt / beta_DT` in `[1, alpha]`, `K_s = 1 - dt / DT`,
 /// per family from the loop's step responses `beta(t)` (per channel,
-/// worst channel).
-pub(super) fn factors(lp: &ClosedLoop, spec: &ContourQpSpec) -> Tightening {
-    let alpha = spec.alpha;
+/// worst channel of `axes`), for nodes `alpha` periods `dt` apart.
+pub(super) fn factors(lp: &ClosedLoop, alpha: usize, axes: &[usize], dt: f64) -> Tightening {
     if alpha <= 1 {
         return Tightening::NONE;
     }
@@ -75,9 +73,9 @@ pub(super) fn factors(lp: &ClosedLoop, spec: &ContourQpSpec) -> Tightening {
         }
     };
     let mut t = Tightening::NONE;
-    for &ax in &spec.axes {
+    for &ax in axes {
         t.contour = t.contour.max(factor(sy[1][(ax, ax)], sy[alpha][(ax, ax)]));
-        let v = |k: usize| (sy[k + 1][(ax, ax)] - sy[k][(ax, ax)]) / spec.dt;
+        let v = |k: usize| (sy[k + 1][(ax, ax)] - sy[k][(ax, ax)]) / dt;
         t.velocity = t.velocity.max(factor(v(1), v(alpha)));
     }
     for i in 0..lp.cu.nrows() {

@@ -5,7 +5,7 @@
 //!
 //! How it runs in the daemon: the robust law of each loop is the daemon's
 //! own per-axis PID ([`crate::feedback::Pid`], `[[feedback.axis]]`), and the
-//! FTS governor ([`super::fts_governor`]) wires the cascade. It gives the
+//! FTS governor ([`super::governor`]) wires the cascade. It gives the
 //! slow loop the profile `r` as its reference and the fast loop the slow
 //! loop's measured tracking error `r - y1` (so the fast loop's error is the
 //! tool-tip error `r - y1 - y2`, exactly the wiring of figure 3.1), and adds

@@ -3,7 +3,7 @@
 # problem files as `tools qp bench`, in the same run, interleaved with our
 # bench, and print medians and ratios against our active-set times.
 #
-#   tools/peers/peers.sh [DIR]          (default: the shared qp-problems)
+#   tools/peers/peers.sh [DIR]          (default: the workspace's qp-problems/)
 #   ROUNDS=3 REPEAT=51 tools/peers/peers.sh
 #   PEERS_JSON=out.json tools/peers/peers.sh    (also write the figures)
 #
@@ -13,15 +13,7 @@
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
-find_shared() {
-    local d="$root"
-    while [ "$d" != "/" ]; do
-        if [ -d "$d/shared/qp-problems" ]; then echo "$d/shared/qp-problems"; return; fi
-        d="$(dirname "$d")"
-    done
-    echo "/work/shared/qp-problems"
-}
-dir="${1:-${QP_PROBLEMS:-$(find_shared)}}"
+dir="${1:-${QP_PROBLEMS:-$root/qp-problems}}"
 if [ ! -d "$dir" ]; then
     echo "peers.sh: problem directory $dir not found (give it as the first argument or set QP_PROBLEMS)" >&2
     exit 2

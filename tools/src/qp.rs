@@ -71,14 +71,16 @@ pub struct SolveArgs {
 /// Arguments of `tools qp bench`.
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    /// Directory of problem files.
-    pub dir: PathBuf,
+    /// Directory of problem files (default: the public test problems
+    /// shipped in the workspace, `qp-problems/`).
+    pub dir: Option<PathBuf>,
     /// Timed solves per problem and solver (median reported).
     #[arg(long, default_value_t = 51)]
     pub repeat: usize,
-    /// Print `{"problems": [...]}` instead of a table.
-    #[arg(long)]
-    pub json: bool,
+    /// Write `{"problems": [...]}` (stable keys) to FILE instead of the
+    /// table; `-` or no FILE: to stdout.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
+    pub json: Option<PathBuf>,
 }
 
 /// What went wrong in `tools qp`.
@@ -108,6 +110,19 @@ pub enum QpToolError {
     /// The directory holds no problem files.
     #[error("{0}: no *.json problem files")]
     Empty(String),
+    /// No directory given and none shipped.
+    #[error(
+        "no problem directory: give one, or set QP_PROBLEMS (the workspace's qp-problems/ is missing)"
+    )]
+    NoProblems,
+    /// The JSON could not be written.
+    #[error("cannot write {path}: {reason}")]
+    Write {
+        /// The file.
+        path: String,
+        /// What the OS said.
+        reason: String,
+    },
 }
 
 /// Run `tools qp ...`.
@@ -414,9 +429,13 @@ fn bench_cmd(a: &BenchArgs) -> Result<(), QpToolError> {
     if a.repeat == 0 {
         return Err(QpToolError::Repeat(a.repeat));
     }
-    let files = problem_file::read_dir(&a.dir)?;
+    let dir = match &a.dir {
+        Some(d) => d.clone(),
+        None => problem_file::shared_dir().ok_or(QpToolError::NoProblems)?,
+    };
+    let files = problem_file::read_dir(&dir)?;
     if files.is_empty() {
-        return Err(QpToolError::Empty(a.dir.display().to_string()));
+        return Err(QpToolError::Empty(dir.display().to_string()));
     }
     let bar = ProgressBar::new(files.len() as u64).with_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").expect("valid template"),
@@ -428,7 +447,7 @@ fn bench_cmd(a: &BenchArgs) -> Result<(), QpToolError> {
         bar.inc(1);
     }
     bar.finish_and_clear();
-    if a.json {
+    if let Some(out) = &a.json {
         let problems: Vec<Value> = rows
             .iter()
             .map(|r| {
@@ -459,9 +478,17 @@ fn bench_cmd(a: &BenchArgs) -> Result<(), QpToolError> {
                 })
             })
             .collect();
-        println!("{}", json!({ "repeat": a.repeat, "problems": problems }));
+        let text = json!({ "repeat": a.repeat, "problems": problems }).to_string();
+        if out.as_os_str() == "-" {
+            println!("{text}");
+        } else {
+            std::fs::write(out, text + "\n").map_err(|e| QpToolError::Write {
+                path: out.display().to_string(),
+                reason: e.to_string(),
+            })?;
+        }
     } else {
-        print_table(&rows, a.repeat, &a.dir);
+        print_table(&rows, a.repeat, &dir);
     }
     Ok(())
 }

@@ -101,17 +101,14 @@ pub enum ProblemFileError {
     },
 }
 
-/// The shared test-problem directory: `$QP_PROBLEMS` if set, else
-/// `shared/qp-problems` next to the repository checkout.
+/// The test-problem directory: `$QP_PROBLEMS` if set, else the copy
+/// shipped in the workspace (`qp-problems/`, from `shared/qp-problems`).
 pub fn shared_dir() -> Option<PathBuf> {
     if let Some(d) = std::env::var_os("QP_PROBLEMS") {
         return Some(PathBuf::from(d));
     }
-    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
-    here.ancestors()
-        .map(|a| a.join("shared").join("qp-problems"))
-        .chain(std::iter::once(PathBuf::from("/work/shared/qp-problems")))
-        .find(|d| d.is_dir())
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../qp-problems");
+    shipped.is_dir().then_some(shipped)
 }
 
 /// Every `*.json` problem in `dir`, sorted by file name.

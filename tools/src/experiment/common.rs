@@ -40,15 +40,30 @@ pub struct ConfigArgs {
 }
 
 impl ConfigArgs {
-    /// `--controller`, else `preset`.
-    pub fn controller_or(&self, preset: impl Into<PathBuf>) -> PathBuf {
-        self.controller.clone().unwrap_or_else(|| preset.into())
+    /// `--controller`, else the preset `preset` (see [`preset_path`]).
+    pub fn controller_or(&self, preset: impl AsRef<Path>) -> PathBuf {
+        self.controller
+            .clone()
+            .unwrap_or_else(|| preset_path(preset.as_ref()))
     }
 
-    /// `--plant`, else `preset`.
-    pub fn plant_or(&self, preset: impl Into<PathBuf>) -> PathBuf {
-        self.plant.clone().unwrap_or_else(|| preset.into())
+    /// `--plant`, else the preset `preset` (see [`preset_path`]).
+    pub fn plant_or(&self, preset: impl AsRef<Path>) -> PathBuf {
+        self.plant
+            .clone()
+            .unwrap_or_else(|| preset_path(preset.as_ref()))
     }
+}
+
+/// A preset file (`config/...`, relative to the workspace): from the
+/// current directory if it has one there (a user's edited copy), else from
+/// the workspace this binary was built from, so the experiments run from
+/// any directory.
+pub fn preset_path(preset: &Path) -> PathBuf {
+    if preset.is_absolute() || preset.is_file() {
+        return preset.to_path_buf();
+    }
+    crate::procs::workspace_root().join(preset)
 }
 
 /// A result file could not be written.

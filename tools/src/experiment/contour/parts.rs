@@ -3,6 +3,7 @@
 //! with the constant-feed baseline, the `f_max` sweep (figures
 //! 4.11-4.12), the horizon sweep (figure 4.13) and Table 4.1 (section 4.7).
 
+use controller::mpc::backend::Method;
 use controller::mpc::contour::ContourMpcConfig;
 use controller::path::Point;
 use controller::qp::{DynProblem, Kkt, Start};
@@ -327,29 +328,44 @@ fn offline_rows(cx: &Context<'_>, rec: &Recorded) -> Vec<OfflineRow> {
     let st = cx.setup.mpc().solver.settings(Kkt::Reduced, false);
     let alpha5 = cx.setup.mpc().downsample;
     let time = table41::time_sequence;
+    let ipm = Method::Ipm;
     let timings = [
         (
             "primal-dual, full KKT, cold (50-step horizon)",
             0.0088,
-            time(&p1[..k_cold.min(p1.len())], st, Kkt::Full, Start::Cold),
+            time(&p1[..k_cold.min(p1.len())], st, Kkt::Full, Start::Cold, ipm),
             1,
         ),
         (
             "+ warm start (residual regulation)",
             0.088,
-            time(&p1[..k_warm.min(p1.len())], st, Kkt::Full, Start::Warm),
+            time(&p1[..k_warm.min(p1.len())], st, Kkt::Full, Start::Warm, ipm),
             1,
         ),
         (
             "+ analytic (reduced) inversion",
             1.0,
-            time(p1, st, Kkt::Reduced, Start::Warm),
+            time(p1, st, Kkt::Reduced, Start::Warm, ipm),
             1,
         ),
         (
             "+ down-sampling (5 points)",
             1000.0,
-            time(p5, st, Kkt::Reduced, Start::Warm),
+            time(p5, st, Kkt::Reduced, Start::Warm, ipm),
+            alpha5,
+        ),
+        // Not in the dissertation: the dual active set warm-started from
+        // the last tick's working set, against the rows it would replace.
+        (
+            "dual active set (warm working set), 50-step horizon",
+            1.0,
+            time(p1, st, Kkt::Reduced, Start::Warm, Method::ActiveSet),
+            1,
+        ),
+        (
+            "dual active set (warm working set), down-sampling (5 points)",
+            1000.0,
+            time(p5, st, Kkt::Reduced, Start::Warm, Method::ActiveSet),
             alpha5,
         ),
     ];

@@ -5,7 +5,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use controller::mpc::backend::{Fixed, QpBackend, QpView, SolveReport, fixed};
+use controller::mpc::backend::{Fixed, Method, QpBackend, QpView, SolveReport, active_set, fixed};
 use controller::mpc::contour::ContourPlanner;
 use controller::qp::{DynProblem, Kkt, Settings, Start};
 use nalgebra::Dyn;
@@ -100,9 +100,10 @@ pub struct Timing {
 
 /// Solve `problems` in order with `settings` but `kkt` from `start` (the
 /// first solve of a warm sequence starts cold and is not timed), with an
-/// iteration cap of 100 and no deadline, on the backend the daemon builds
-/// for their size ([`fixed`]: `Const` sizes for a compiled size, such as
-/// the preset's). Each problem is first copied into the backend's one
+/// iteration cap of 100 and no deadline, on the backend of `method` the
+/// daemon builds for their size (`Const` sizes for a compiled size, such
+/// as the preset's; the active set with its default settings and the
+/// interior point as its fallback). Each problem is first copied into the backend's one
 /// problem, as the governor builds its QP in place every tick: the solve
 /// then finds its data in cache as in the loop, not in a recording
 /// megabytes long.
@@ -111,6 +112,7 @@ pub fn time_sequence(
     settings: Settings,
     kkt: Kkt,
     start: Start,
+    method: Method,
 ) -> Timing {
     let (n, m, _) = problems[0].dims();
     let settings = Settings {
@@ -119,7 +121,11 @@ pub fn time_sequence(
         deadline_ns: None,
         ..settings
     };
-    let mut backend = fixed(n, m, settings, start, None).expect("valid settings");
+    let mut backend = match method {
+        Method::ActiveSet => active_set(n, m, Default::default(), settings, start, None),
+        _ => fixed(n, m, settings, start, None),
+    }
+    .expect("valid settings");
     let mut ns = Vec::new();
     let mut cpu = Vec::new();
     let mut it = Vec::new();

@@ -13,6 +13,7 @@ use controller::feedback::{Decoupling, Pid};
 use shared_msgs::plant::PlantDescription;
 
 use super::{SubcountArgs, SubcountError, TICK_NS};
+use crate::experiment::common::preset_path;
 
 /// Everything a run needs besides its estimators: the model the estimators
 /// and the controller use, the stage the sim-plant emulates, and the
@@ -119,15 +120,13 @@ fn translational(d: &PlantDescription) -> PlantDescription {
 }
 
 fn config_file(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(name)
+    preset_path(&Path::new("config").join(name))
 }
 
 /// The model, the stage and the controller configuration the arguments
 /// select, checked against each other.
 pub fn load_setup(args: &SubcountArgs) -> Result<Setup, SubcountError> {
-    let model_path = args.inputs.plant_or(config_file("pilm-coarse.toml"));
+    let model_path = args.inputs.plant_or("config/pilm-coarse.toml");
     let model = PlantDescription::from_file(&model_path)?;
     let mut stage = if args.ideal {
         model.clone()
@@ -147,7 +146,7 @@ pub fn load_setup(args: &SubcountArgs) -> Result<Setup, SubcountError> {
     check_fit(&model, &stage)?;
     let controller_path = args
         .inputs
-        .controller_or(config_file("controller-pilm-subcount.toml"));
+        .controller_or("config/controller-pilm-subcount.toml");
     let controller = ControllerConfig::from_file(&controller_path)?;
     let setup = Setup {
         model,

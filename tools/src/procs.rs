@@ -22,7 +22,7 @@ pub enum ProcError {
     },
     /// Bringing the binaries up to date failed.
     #[error(
-        "cannot bring `{name}` up to date: `cargo build -p controller -p sim-plant` failed (its errors \
+        "cannot bring `{name}` up to date: `cargo build -p tools -p controller -p sim-plant` failed (its errors \
          are above); fix them, or run the built `tools` binary directly to use the binaries as \
          they are"
     )]
@@ -63,12 +63,12 @@ pub fn bin_dir() -> PathBuf {
 ///
 /// Under `cargo run` (the `CARGO` variable is set; `cargo run -p tools`
 /// builds only `tools`) the two binaries are brought up to date first, once
-/// per process, by `cargo build --profile <this profile> -p controller -p
-/// sim-plant --bins`: a stale `controller` from before an edit would
-/// otherwise run silently. Selecting just those packages resolves the same
-/// features as `-p tools` did, so the libraries `tools` was just built with
-/// are reused rather than built a second time (a `--workspace` build
-/// enables `shared-msgs`' default features and recompiles everything). Cargo knows every source, feature and the lock file, so asking
+/// per process, by `cargo build --profile <this profile> -p tools -p
+/// controller -p sim-plant --bins`: a stale `controller` from before an
+/// edit would otherwise run silently. With `tools` in the selection the
+/// features resolve as in the `cargo run -p tools` that started us
+/// (`tools` enables the controller's `reference` feature), so the libraries
+/// `tools` was just built with are reused rather than built a second time. Cargo knows every source, feature and the lock file, so asking
 /// it is exact where comparing file times would not be (a changed
 /// dependency or feature leaves every mtime alone), and on fresh binaries it
 /// is a no-op of about a second. Without cargo (a `tools` run directly) the
@@ -104,11 +104,19 @@ fn build_binaries(cargo: &std::ffi::OsStr) -> bool {
     let target = dir.parent().map(Path::to_path_buf);
     eprintln!(
         "tools: bringing controller and sim-plant up to date \
-         (cargo build --profile {profile} -p controller -p sim-plant --bins)"
+         (cargo build --profile {profile} -p tools -p controller -p sim-plant --bins)"
     );
     let mut cmd = Command::new(cargo);
     cmd.args(["build", "--profile", &profile])
-        .args(["-p", "controller", "-p", "sim-plant", "--bins"])
+        .args([
+            "-p",
+            "tools",
+            "-p",
+            "controller",
+            "-p",
+            "sim-plant",
+            "--bins",
+        ])
         .current_dir(workspace_root());
     if let Some(t) = target {
         cmd.arg("--target-dir").arg(t);

@@ -92,3 +92,42 @@ fn the_old_spellings_short_and_config_still_parse() {
         }
     }
 }
+
+/// The experiments find their presets from any working directory: the
+/// quick chapter 3 experiment run from an empty temporary directory writes
+/// its JSON there, and the chapter 4 one reads its presets before it
+/// refuses a missing recording (the error names the recording, not a
+/// preset).
+#[test]
+fn experiments_run_from_another_directory() {
+    let dir = std::env::temp_dir().join(format!("tools-cwd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_tools"))
+            .args(args)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, err) = run(&["experiment", "ffmpc", "--quick", "--json", "ffmpc.json"]);
+    assert_eq!(code, Some(0), "{err}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("ffmpc.json")).unwrap()).unwrap();
+    assert!(report["samples"].as_u64().unwrap() > 0, "{report}");
+    let (code, err) = run(&["experiment", "contour", "--telemetry", "missing.csv"]);
+    assert_ne!(code, Some(0));
+    assert!(
+        err.contains("missing.csv") && !err.contains("config/"),
+        "{err}"
+    );
+    let (code, err) = run(&["qp", "bench", "--repeat", "1", "--json", "qp.json"]);
+    assert_eq!(code, Some(0), "{err}");
+    let bench: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("qp.json")).unwrap()).unwrap();
+    assert!(bench["problems"].as_array().unwrap().len() >= 20, "{bench}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -341,8 +341,8 @@ where
     ) -> Result<Self, SettingsError> {
         Ok(Self {
             problem: Problem::<N, M, U0>::zeros(n, m, 0)?,
-            solver: Box::new(ActiveSetSolver::new(n, m, 0, settings)?),
-            fallback: Box::new(Solver::new(n, m, 0, fallback)?),
+            solver: boxed_part(|| ActiveSetSolver::new(n, m, 0, settings))?,
+            fallback: boxed_part(|| Solver::new(n, m, 0, fallback))?,
             start,
             shift: horizon.map(|h| h.rows(m)).transpose()?,
             have_previous: false,
@@ -418,6 +418,24 @@ where
     }
 }
 
+/// `make()` boxed, in a frame of its own: a `Const` workspace (up to
+/// ~0.7 MB) then passes through the stack alone, not next to the
+/// temporaries of every other size and method a caller could have built
+/// (the dispatch below inlined into one frame overflowed a 2 MB test
+/// thread).
+#[inline(never)]
+fn boxed<B: QpBackend + 'static>(
+    make: impl FnOnce() -> Result<B, SettingsError>,
+) -> Result<Box<dyn QpBackend>, SettingsError> {
+    Ok(Box::new(make()?))
+}
+
+/// `make()` boxed in a frame of its own (see [`boxed`]).
+#[inline(never)]
+fn boxed_part<T>(make: impl FnOnce() -> Result<T, SettingsError>) -> Result<Box<T>, SettingsError> {
+    Ok(Box::new(make()?))
+}
+
 /// A problem size compiled with `Const` dimensions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct CompiledSize {
@@ -449,10 +467,10 @@ macro_rules! compiled_sizes {
             start: Start,
             horizon: Option<Horizon>,
         ) -> Result<Box<dyn QpBackend>, SettingsError> {
-            Ok(match (n, m) {
-                $(($N, $M) => Box::new(Fixed::<Const<$N>, Const<$M>>::new(n, m, settings, start, horizon)?),)*
-                _ => Box::new(Fixed::<Dyn, Dyn>::new(n, m, settings, start, horizon)?),
-            })
+            match (n, m) {
+                $(($N, $M) => boxed(|| Fixed::<Const<$N>, Const<$M>>::new(n, m, settings, start, horizon)),)*
+                _ => boxed(|| Fixed::<Dyn, Dyn>::new(n, m, settings, start, horizon)),
+            }
         }
 
         /// [`ActiveSet`] for an `n x m` problem, boxed, on the sizes
@@ -465,10 +483,10 @@ macro_rules! compiled_sizes {
             start: Start,
             horizon: Option<Horizon>,
         ) -> Result<Box<dyn QpBackend>, SettingsError> {
-            Ok(match (n, m) {
-                $(($N, $M) => Box::new(ActiveSet::<Const<$N>, Const<$M>>::new(n, m, settings, fallback, start, horizon)?),)*
-                _ => Box::new(ActiveSet::<Dyn, Dyn>::new(n, m, settings, fallback, start, horizon)?),
-            })
+            match (n, m) {
+                $(($N, $M) => boxed(|| ActiveSet::<Const<$N>, Const<$M>>::new(n, m, settings, fallback, start, horizon)),)*
+                _ => boxed(|| ActiveSet::<Dyn, Dyn>::new(n, m, settings, fallback, start, horizon)),
+            }
         }
     };
 }

@@ -195,7 +195,12 @@ mod tests {
                 c.inputs.controller_or("preset.toml"),
                 PathBuf::from("c.toml")
             );
-            assert_eq!(c.inputs.plant_or("plant.toml"), PathBuf::from("plant.toml"));
+            // A preset missing here comes from the workspace.
+            assert_eq!(
+                c.inputs.plant_or("config/maps.toml"),
+                crate::procs::workspace_root().join("config/maps.toml")
+            );
+            assert!(c.inputs.plant_or("config/maps.toml").is_file());
         }
         let none = Cli::try_parse_from(["x"]).unwrap();
         assert!(!none.output.quick && none.output.json.is_none());

@@ -328,15 +328,20 @@ mod tests {
             input: Some(vec![10.0, 10.0]),
             ..Default::default()
         };
+        // Below the shortest window: clamped to it.
         let mut v = View::new(lim, 100, 0.01);
+        assert_eq!(v.window_s, WINDOW_RANGE.0);
         for k in 0..150 {
             v.push(&sample(k, k));
         }
         assert_eq!((v.len(), v.received), (100, 150));
-        // 10 ms window at 1 ms ticks: ticks 139..=149.
-        assert_eq!(v.window().count(), 11);
+        // 50 ms window at 1 ms ticks: ticks 99..=149.
+        assert_eq!(v.window().count(), 51);
+        // 100 ms: more than the 100 samples held.
         v.zoom(false);
-        assert_eq!(v.window().count(), 21);
+        assert_eq!(v.window().count(), 100);
+        v.zoom(true);
+        assert_eq!(v.window().count(), 51);
         v.toggle_pause();
         v.push(&sample(151, 151));
         assert_eq!(

@@ -18,7 +18,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut, DefaultAllocator, Dim};
+use nalgebra::{DMatrix, DVector, DefaultAllocator, Dim};
 
 use crate::mpc::backend::{QpBackend, QpView, SolveReport};
 use crate::qp::{Problem, QpAllocator, Status};
@@ -257,13 +257,7 @@ impl QpBackend for ClarabelBackend {
     }
 
     fn data(&mut self) -> QpView<'_> {
-        let (n, m) = (self.q.len(), self.h.len());
-        QpView {
-            Q: DMatrixViewMut::from_slice(self.Q.as_mut_slice(), n, n),
-            q: DVectorViewMut::from_slice(self.q.as_mut_slice(), n),
-            G: DMatrixViewMut::from_slice(self.G.as_mut_slice(), m, n),
-            h: DVectorViewMut::from_slice(self.h.as_mut_slice(), m),
-        }
+        QpView::of(&mut self.Q, &mut self.q, &mut self.G, &mut self.h)
     }
 
     fn solve(&mut self) -> SolveReport {

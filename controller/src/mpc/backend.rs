@@ -120,6 +120,32 @@ pub struct QpView<'a> {
     pub h: DVectorViewMut<'a, f64>,
 }
 
+#[allow(non_snake_case)]
+impl<'a> QpView<'a> {
+    /// Views of `(Q, q, G, h)` held in any nalgebra storage
+    /// (`n = q.len()`, `m = h.len()`).
+    pub fn of<SQ, Sq, SG, Sh, N: Dim, M: Dim>(
+        Q: &'a mut nalgebra::Matrix<f64, N, N, SQ>,
+        q: &'a mut nalgebra::Matrix<f64, N, nalgebra::U1, Sq>,
+        G: &'a mut nalgebra::Matrix<f64, M, N, SG>,
+        h: &'a mut nalgebra::Matrix<f64, M, nalgebra::U1, Sh>,
+    ) -> Self
+    where
+        SQ: nalgebra::RawStorageMut<f64, N, N> + nalgebra::IsContiguous,
+        Sq: nalgebra::RawStorageMut<f64, N> + nalgebra::IsContiguous,
+        SG: nalgebra::RawStorageMut<f64, M, N> + nalgebra::IsContiguous,
+        Sh: nalgebra::RawStorageMut<f64, M> + nalgebra::IsContiguous,
+    {
+        let (n, m) = (q.len(), h.len());
+        Self {
+            Q: DMatrixViewMut::from_slice(Q.as_mut_slice(), n, n),
+            q: DVectorViewMut::from_slice(q.as_mut_slice(), n),
+            G: DMatrixViewMut::from_slice(G.as_mut_slice(), m, n),
+            h: DVectorViewMut::from_slice(h.as_mut_slice(), m),
+        }
+    }
+}
+
 /// A QP solver a governor can solve on. Real-time backends allocate in
 /// their constructor only.
 pub trait QpBackend: Send + std::fmt::Debug {
@@ -290,13 +316,7 @@ fn view<N: Dim, M: Dim>(p: &mut Problem<N, M, U0>) -> QpView<'_>
 where
     DefaultAllocator: QpAllocator<N, M, U0>,
 {
-    let (n, m, _) = p.dims();
-    QpView {
-        Q: DMatrixViewMut::from_slice(p.Q.as_mut_slice(), n, n),
-        q: DVectorViewMut::from_slice(p.q.as_mut_slice(), n),
-        G: DMatrixViewMut::from_slice(p.G.as_mut_slice(), m, n),
-        h: DVectorViewMut::from_slice(p.h.as_mut_slice(), m),
-    }
+    QpView::of(&mut p.Q, &mut p.q, &mut p.G, &mut p.h)
 }
 
 /// The dual active-set solver ([`crate::qp::active_set`]) as a backend,

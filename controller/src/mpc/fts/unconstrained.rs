@@ -7,7 +7,7 @@
 
 use std::time::Instant;
 
-use nalgebra::{DMatrix, DMatrixViewMut, DVector, DVectorViewMut};
+use nalgebra::{DMatrix, DVector};
 
 use super::ffmpc::QpData;
 use crate::mpc::backend::{QpBackend, QpView, SolveReport};
@@ -57,13 +57,7 @@ impl QpBackend for UnconstrainedBackend {
     }
 
     fn data(&mut self) -> QpView<'_> {
-        let (n, m) = (self.q.len(), self.h.len());
-        QpView {
-            Q: DMatrixViewMut::from_slice(self.Q.as_mut_slice(), n, n),
-            q: DVectorViewMut::from_slice(self.q.as_mut_slice(), n),
-            G: DMatrixViewMut::from_slice(self.G.as_mut_slice(), m, n),
-            h: DVectorViewMut::from_slice(self.h.as_mut_slice(), m),
-        }
+        QpView::of(&mut self.Q, &mut self.q, &mut self.G, &mut self.h)
     }
 
     fn solve(&mut self) -> SolveReport {

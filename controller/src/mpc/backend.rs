@@ -208,8 +208,11 @@ pub struct Fixed<N: Dim, M: Dim>
 where
     DefaultAllocator: QpAllocator<N, M, U0>,
 {
-    problem: Problem<N, M, U0>,
-    solver: Solver<N, M, U0>,
+    // Boxed one by one (see `boxed_part`): for `Const` sizes each is up to
+    // ~0.5 MB, and a struct holding both inline passed through a 2 MB test
+    // thread's stack more than once while it was built and boxed.
+    problem: Box<Problem<N, M, U0>>,
+    solver: Box<Solver<N, M, U0>>,
     start: Start,
     horizon: Option<Horizon>,
     have_previous: bool,
@@ -232,10 +235,10 @@ where
         start: Start,
         horizon: Option<Horizon>,
     ) -> Result<Self, SettingsError> {
-        let problem = Problem::<N, M, U0>::zeros(n, m, 0)?;
+        let problem = boxed_part(|| Problem::<N, M, U0>::zeros(n, m, 0).map_err(Into::into))?;
         let (x, y, z) = (problem.q.clone(), problem.b, problem.h.clone());
         Ok(Self {
-            solver: Solver::new(n, m, 0, settings)?,
+            solver: boxed_part(|| Solver::new(n, m, 0, settings))?,
             start,
             horizon,
             have_previous: false,
@@ -333,9 +336,9 @@ pub struct ActiveSet<N: Dim, M: Dim>
 where
     DefaultAllocator: QpAllocator<N, M, U0>,
 {
-    problem: Problem<N, M, U0>,
     // Boxed one by one, so that `Const` sizes pass through the stack one
     // workspace at a time while they are built.
+    problem: Box<Problem<N, M, U0>>,
     solver: Box<ActiveSetSolver<N, M, U0>>,
     fallback: Box<Solver<N, M, U0>>,
     start: Start,
@@ -360,7 +363,7 @@ where
         horizon: Option<Horizon>,
     ) -> Result<Self, SettingsError> {
         Ok(Self {
-            problem: Problem::<N, M, U0>::zeros(n, m, 0)?,
+            problem: boxed_part(|| Problem::<N, M, U0>::zeros(n, m, 0).map_err(Into::into))?,
             solver: boxed_part(|| ActiveSetSolver::new(n, m, 0, settings))?,
             fallback: boxed_part(|| Solver::new(n, m, 0, fallback))?,
             start,

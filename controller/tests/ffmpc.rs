@@ -154,11 +154,12 @@ fn our_solver_agrees_with_clarabel() {
         .unwrap();
     let mut tight = cfg.ffmpc.solver;
     tight.tolerance = 1e-11;
+    // The preset's relative gap (1e-8) would stop the reference early.
+    tight.relative_gap = None;
     tight.refine_steps = 3;
     tight.start = StartConfig::Cold;
-    // The tight reference on run-time sizes, as before the sizes were
-    // compiled: on `Const` sizes the last digits differ (objective to 2e-9
-    // relative at sample 48 of this sequence, at tolerance 1e-11).
+    // The tight reference on run-time sizes, independent of the compiled
+    // `Const` path the on-line solver runs on.
     let settings = tight.settings(Kkt::Reduced, false);
     let mut ours = Fixed::<Dyn, Dyn>::new(n, m, settings, Start::Cold, None).unwrap();
     mpc.qp.load(&mut ours);

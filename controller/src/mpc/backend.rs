@@ -680,7 +680,7 @@ impl Method {
     /// once, and a solve is a few working-set changes from the last tick's
     /// set), the interior point otherwise (every tick refactors the
     /// active set's `M = G L'^-1`, and the interior point's cost does not
-    /// grow with the number of active rows). Measured on the presets: see
+    /// grow with the number of active rows). Measured on the presets:
     /// `docs/solver.md`.
     pub fn resolve(self, shape: Shape) -> Method {
         match self {

@@ -313,13 +313,17 @@ fn record(cx: &Context<'_>) -> Result<Recorded, ExperimentError> {
 /// recorded QPs, then the full horizon on line.
 pub fn table41(cx: &Context<'_>) -> Result<Vec<Table41Row>, ExperimentError> {
     let rec = record(cx)?;
-    let mut rows: Vec<Table41Row> = offline_rows(cx, &rec)
-        .into_iter()
-        .map(Table41Row::Offline)
-        .collect();
+    let mut offline = offline_rows(cx, &rec).into_iter().map(Table41Row::Offline);
+    // The dissertation's rows and the on-line row first, so that their
+    // places in the JSON stay; then the rows the dissertation has not.
+    let mut rows: Vec<Table41Row> = offline.by_ref().take(DISSERTATION_ROWS).collect();
     rows.push(Table41Row::Online(online_row(cx, &rec)));
+    rows.extend(offline);
     Ok(rows)
 }
+
+/// Rows of [`offline_rows`] that are Table 4.1's own.
+const DISSERTATION_ROWS: usize = 4;
 
 /// Table 4.1's rows in the dissertation's order: each adds one technique.
 fn offline_rows(cx: &Context<'_>, rec: &Recorded) -> Vec<OfflineRow> {

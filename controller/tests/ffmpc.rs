@@ -84,8 +84,8 @@ fn lifted_whole_system_prediction_matches_direct_simulation() {
 /// The dual active set on the FF-MPC's QP sequence (factors once, the
 /// working set shifted along the horizon): every sample solved, the same
 /// optimum as a tight interior point (objective to 1e-6 relative), and the
-/// warm starts need fewer working-set changes than cold solves of the same
-/// QPs.
+/// warm starts need at most a third of the working-set changes of cold
+/// solves of the same QPs.
 #[test]
 fn the_active_set_method_solves_the_sequence_as_the_interior_point() {
     let cfg = preset();
@@ -133,8 +133,10 @@ fn the_active_set_method_solves_the_sequence_as_the_interior_point() {
         active > 10,
         "constraints were active on {active} samples only"
     );
+    // Warm starts need at most a third of the cold solves' changes
+    // (measured: 315 against 3858 on this sequence).
     assert!(
-        warm_changes < cold_changes,
+        3 * warm_changes <= cold_changes,
         "warm {warm_changes} vs cold {cold_changes} working-set changes"
     );
     eprintln!("working-set changes: warm {warm_changes}, cold {cold_changes}");

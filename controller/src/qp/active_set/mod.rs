@@ -5,7 +5,7 @@
 //! `solve()`, one implementation generic over `Const` and `Dyn`), for the
 //! small dense receding-horizon QPs where a warm-started active-set method
 //! needs a handful of cheap iterations per tick and an interior point
-//! cannot start on the boundary (issue 17).
+//! cannot start on the boundary.
 //!
 //! # Algorithm and why
 //!

@@ -80,9 +80,10 @@ fn trajectory(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), Experiment
     }
     let (rx, ry) = xy(&r.nominal, |r| r.reference);
     let (px, py) = xy(&r.mismatch, |r| r.pos);
-    Figure::new("Fig. 4.7: reference r for the diamond")
+    Figure::new(format!("Fig. 4.7: reference r for {}", contour_name(setup)))
         .x_label("x [um]")
         .y_label("y [um]")
+        .equal_aspect()
         .line("contour S", &cx, &cy)
         .line("reference r (nominal)", &rx, &ry)
         .line("position (mismatch + noise)", &px, &py)
@@ -170,30 +171,45 @@ fn error_velocity(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), Experi
     Ok(())
 }
 
+/// Whether a tick has a constraint active.
+type Flag<'a> = dyn Fn(&TickRecord) -> f64 + 'a;
+
 /// Figure 4.10: the ticks where a constraint is active (within 2 % of its
-/// bound), nominal vs mismatch.
+/// bound): one row per constraint family and plant, each 1 (active) or 0.
 fn active(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), ExperimentError> {
     let (eps, vb) = bounds(setup);
-    let flags = |t: &Trace, off: f64| {
-        let (ts, c) = series(t, |r| {
-            (r.contour_error.abs() > 0.98 * eps) as u8 as f64 * 3.0 + off
-        });
-        let (_, v) = series(t, |r| {
-            (r.vel_avg[0].abs().max(r.vel_avg[1].abs()) > 0.98 * vb) as u8 as f64 * 3.0 + off + 0.5
-        });
-        (ts, c, v)
+    let contour = |r: &TickRecord| f64::from(u8::from(r.contour_error.abs() > 0.98 * eps));
+    let velocity = |r: &TickRecord| {
+        f64::from(u8::from(
+            r.vel_avg[0].abs().max(r.vel_avg[1].abs()) > 0.98 * vb,
+        ))
     };
-    let (ta, ca, va) = flags(&r.nominal, 0.0);
-    let (tb, cb, vb2) = flags(&r.mismatch, 0.1);
-    Figure::new("Fig. 4.10: active constraints (within 2 % of the bound)")
-        .x_label("time [s]")
-        .y_label("active (3) / inactive (0)")
-        .step("contour, nominal", &ta, &ca)
-        .step("velocity, nominal", &ta, &va)
-        .step("contour, mismatch", &tb, &cb)
-        .step("velocity, mismatch", &tb, &vb2)
-        .save(dir, "fig4_10_active")?;
+    let families: [(&str, &Flag); 2] = [("contour bound", &contour), ("velocity bound", &velocity)];
+    let mut rows = Vec::new();
+    for (family, flag) in families {
+        for (plant, t) in [("nominal", &r.nominal), ("mismatch + noise", &r.mismatch)] {
+            let (ts, v) = series(t, flag);
+            rows.push(
+                Figure::new(format!("Fig. 4.10: {family} active, {plant}"))
+                    .x_label("time [s]")
+                    .y_label("active (1) / inactive (0)")
+                    .step(family, &ts, &v),
+            );
+        }
+    }
+    save_grid(&rows, 1, dir, "fig4_10_active")?;
     Ok(())
+}
+
+/// The contour's name for titles: the file's stem, else the preset's name.
+fn contour_name(setup: &Setup) -> String {
+    let mpc = setup.mpc();
+    match std::path::Path::new(&mpc.contour_file).file_stem() {
+        Some(stem) if !mpc.contour_file.as_os_str().is_empty() => {
+            stem.to_string_lossy().into_owned()
+        }
+        _ => format!("the {}", mpc.contour),
+    }
 }
 
 /// Figures 4.11-4.12: contour error and largest axis velocity per `f_max`,
@@ -223,7 +239,9 @@ fn fmax(dir: &Path, setup: &Setup, traces: &Traces<'_>) -> Result<(), Experiment
                 .line("max(|vx|, |vy|)", &ts, &vx)
                 .limit("bound", vb * UM),
         );
-        f12 = f12.line(format!("f_max = {:.3} um/s", f * UM), &ts, &fd);
+        f12 = f12
+            .line(format!("f_max = {:.3} um/s", f * UM), &ts, &fd)
+            .limit(format!("limit f_max = {:.3} um/s", f * UM), f * UM);
     }
     if !traces.fmax.is_empty() {
         save_grid(&f11, 2, dir, "fig4_11_fmax")?;

@@ -117,7 +117,7 @@ fn core_ticks_allocate_nothing(method: Method) {
     let (n, last) = count_allocations(|| {
         for k in 0..3000u64 {
             let t = k * period_ns;
-            frame.header = Header::new(Source::SimPlant, k, t);
+            frame.header = Header::new(Source::SimPlant, 1, k, t);
             // A few edges per axis and tick, walking up and down.
             for (i, ax) in frame.axes[..2].iter_mut().enumerate() {
                 ax.clear_edges();

@@ -617,7 +617,7 @@ mod tests {
             assert_eq!(reader.read().header.version, 0, "never written");
             let writer = ctrl.command_writer().unwrap();
             let mut c = ActuatorCommand {
-                header: Header::new(Source::Controller, 3, 1000),
+                header: Header::new(Source::Controller, 1, 3, 1000),
                 n_axes: 2,
                 ..Default::default()
             };
@@ -628,7 +628,7 @@ mod tests {
             let sub = ctrl.encoder_subscriber().unwrap();
             let publ = plant.encoder_publisher().unwrap();
             let f = EncoderFrame {
-                header: Header::new(Source::SimPlant, 7, 2000),
+                header: Header::new(Source::SimPlant, 1, 7, 2000),
                 ..Default::default()
             };
             publ.send_copy(f).unwrap();

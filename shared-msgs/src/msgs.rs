@@ -13,7 +13,7 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// Version of this protocol. A receiver refuses messages of another version.
 /// Bump it on any change of layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Largest number of encoder axes (plant outputs) and actuator channels
 /// (plant inputs) a message can carry.
@@ -49,6 +49,11 @@ pub struct Header {
     pub version: u32,
     /// [`Source`] as `u32`.
     pub source: u32,
+    /// Run identity of the sender: a non-zero number drawn once when the
+    /// process starts (`shared_msgs::rt::new_epoch`). A restarted plant or
+    /// bridge is a new source: its sequence numbers and times start again,
+    /// and the receiver sees a new epoch instead of a jump backwards.
+    pub epoch: u64,
     /// Per-sender, per-service sequence number, starting at 0 and
     /// incrementing by one per message.
     pub seq: u64,
@@ -58,10 +63,11 @@ pub struct Header {
 
 impl Header {
     /// A header of the current protocol version.
-    pub const fn new(source: Source, seq: u64, t_ns: u64) -> Self {
+    pub const fn new(source: Source, epoch: u64, seq: u64, t_ns: u64) -> Self {
         Self {
             version: PROTOCOL_VERSION,
             source: source as u32,
+            epoch,
             seq,
             t_ns,
         }
@@ -152,6 +158,8 @@ pub mod frame_flags {
     pub const SAFE_STOP: u32 = 1 << 2;
     /// The plant (or bridge) reports a fault of its own; see the bridge docs.
     pub const FAULT: u32 = 1 << 3;
+    /// Every flag this protocol version defines.
+    pub const ALL: u32 = WATCHDOG | LOCKSTEP | SAFE_STOP | FAULT;
 }
 
 /// Plant -> controller, once per sensor frame (`<domain>/plant/encoder`).
@@ -186,6 +194,7 @@ impl Default for EncoderFrame {
 
 /// Why a message was refused. Small and `Copy` so the hot path can count it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
 pub enum MsgError {
     /// The header's version is not [`PROTOCOL_VERSION`].
     Version,
@@ -207,6 +216,62 @@ pub enum MsgError {
     /// A value outside its allowed range (e.g. a flag this version does not
     /// define).
     Range,
+    /// The count moved by more than the edges reported since the previous
+    /// frame allow (each edge moves it by one), or by more than the stage
+    /// can travel in the time between the frames.
+    Motion,
+    /// The frame time lies ahead of the receiver's clock by more than the
+    /// allowed window, or the sequence number jumps further than the time
+    /// since the previous frame allows.
+    Future,
+    /// The frame was produced in the other clock mode.
+    Mode,
+    /// Epoch zero, or a new epoch (a restarted source) where the receiver
+    /// expects the one it runs with.
+    Epoch,
+}
+
+impl MsgError {
+    /// Every variant, in a fixed order (index = position, for counters).
+    pub const ALL: [MsgError; 13] = [
+        MsgError::Version,
+        MsgError::AxisCount,
+        MsgError::EdgeCount,
+        MsgError::EdgeTime,
+        MsgError::CountJump,
+        MsgError::NonFinite,
+        MsgError::Sequence,
+        MsgError::TimeBackwards,
+        MsgError::Range,
+        MsgError::Motion,
+        MsgError::Future,
+        MsgError::Mode,
+        MsgError::Epoch,
+    ];
+
+    /// Position in [`MsgError::ALL`].
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Stable snake-case name (reports, telemetry tools).
+    pub const fn name(self) -> &'static str {
+        match self {
+            MsgError::Version => "version",
+            MsgError::AxisCount => "axis_count",
+            MsgError::EdgeCount => "edge_count",
+            MsgError::EdgeTime => "edge_time",
+            MsgError::CountJump => "count_jump",
+            MsgError::NonFinite => "non_finite",
+            MsgError::Sequence => "sequence",
+            MsgError::TimeBackwards => "time_backwards",
+            MsgError::Range => "range",
+            MsgError::Motion => "motion",
+            MsgError::Future => "future",
+            MsgError::Mode => "mode",
+            MsgError::Epoch => "epoch",
+        }
+    }
 }
 
 impl EncoderFrame {
@@ -222,8 +287,14 @@ impl EncoderFrame {
         if self.header.version != PROTOCOL_VERSION {
             return Err(MsgError::Version);
         }
+        if self.header.epoch == 0 {
+            return Err(MsgError::Epoch);
+        }
         if self.n_axes as usize != expected_axes || expected_axes == 0 || expected_axes > MAX_AXES {
             return Err(MsgError::AxisCount);
+        }
+        if self.flags & !frame_flags::ALL != 0 || self.axes().iter().any(|a| a.overflow > 1) {
+            return Err(MsgError::Range);
         }
         for axis in self.axes() {
             if axis.n_edges as usize > MAX_EDGES {
@@ -382,10 +453,13 @@ pub mod status_bits {
     pub const SATURATED: u32 = 1 << 8;
     /// The trajectory or contour has finished.
     pub const DONE: u32 = 1 << 9;
+    /// The loop is in its latched fault state (`Telemetry::fault` says why):
+    /// zero output with `SAFE_STOP` until re-armed.
+    pub const FAULT: u32 = 1 << 10;
 
     /// Every bit as `(value, name, meaning)`, lowest first: what tools print
     /// and what a recording's sidecar file documents.
-    pub const ALL: [(u32, &str, &str); 10] = [
+    pub const ALL: [(u32, &str, &str); 11] = [
         (
             OVERRUN,
             "OVERRUN",
@@ -432,6 +506,11 @@ pub mod status_bits {
             "the command was clamped to the input limits",
         ),
         (DONE, "DONE", "the trajectory or contour has finished"),
+        (
+            FAULT,
+            "FAULT",
+            "latched fault: zero output with SAFE_STOP until re-armed (see fault)",
+        ),
     ];
 
     /// Names of the bits set in `word`, lowest first.
@@ -439,6 +518,85 @@ pub mod status_bits {
         ALL.into_iter()
             .filter(move |(bit, _, _)| word & bit != 0)
             .map(|(_, name, _)| name)
+    }
+}
+
+/// Codes of [`Telemetry::fault`]: why the loop latched its fault state.
+pub mod fault_codes {
+    /// No fault.
+    pub const NONE: u32 = 0;
+    /// No valid encoder frame within `loop.frame-timeout-ms`.
+    pub const FRAME_TIMEOUT: u32 = 1;
+    /// `loop.max-invalid-frames` refused frames in a row.
+    pub const INVALID_FRAMES: u32 = 2;
+    /// Frames from a new plant epoch (the plant or bridge restarted).
+    pub const NEW_EPOCH: u32 = 3;
+    /// Frames of the other clock mode (lockstep against real time).
+    pub const MODE_MISMATCH: u32 = 4;
+    /// A non-finite estimate or command.
+    pub const NON_FINITE: u32 = 5;
+    /// The governor's QP failed and no fallback plan was left.
+    pub const QP_EXHAUSTED: u32 = 6;
+    /// Reference minus estimate beyond `loop.following-error` on an axis.
+    pub const FOLLOWING_ERROR: u32 = 7;
+    /// Missed deadlines beyond `loop.max-missed-consecutive` or
+    /// `loop.max-missed-share` per second: the loop cannot keep its period.
+    pub const DEADLINES: u32 = 8;
+    /// The plant or bridge reports a fault of its own (frame flag `FAULT`).
+    pub const PLANT_FAULT: u32 = 9;
+
+    /// Every code as `(value, name, meaning)`.
+    pub const ALL: [(u32, &str, &str); 10] = [
+        (NONE, "none", "no fault"),
+        (
+            FRAME_TIMEOUT,
+            "frame_timeout",
+            "no valid encoder frame within loop.frame-timeout-ms",
+        ),
+        (
+            INVALID_FRAMES,
+            "invalid_frames",
+            "loop.max-invalid-frames refused frames in a row",
+        ),
+        (
+            NEW_EPOCH,
+            "new_epoch",
+            "frames from a new plant epoch: the plant or bridge restarted",
+        ),
+        (
+            MODE_MISMATCH,
+            "mode_mismatch",
+            "frames of the other clock mode (lockstep vs realtime)",
+        ),
+        (NON_FINITE, "non_finite", "a non-finite estimate or command"),
+        (
+            QP_EXHAUSTED,
+            "qp_exhausted",
+            "the governor's QP failed and its fallback plan ran out",
+        ),
+        (
+            FOLLOWING_ERROR,
+            "following_error",
+            "reference minus estimate beyond loop.following-error",
+        ),
+        (
+            DEADLINES,
+            "deadlines",
+            "missed deadlines beyond the loop's budget: it cannot keep its period",
+        ),
+        (
+            PLANT_FAULT,
+            "plant_fault",
+            "the plant or bridge reports a fault of its own",
+        ),
+    ];
+
+    /// Name of `code` (`"unknown"` for a code this version does not define).
+    pub fn name(code: u32) -> &'static str {
+        match ALL.iter().find(|(c, _, _)| *c == code) {
+            Some((_, n, _)) => n,
+            None => "unknown",
+        }
     }
 }
 
@@ -475,6 +633,12 @@ pub struct Telemetry {
     pub n_axes: u32,
     /// [`status_bits`].
     pub status: u32,
+    /// Latched fault reason ([`fault_codes`], 0 = none).
+    pub fault: u32,
+    /// Re-arms since start.
+    pub rearms: u32,
+    /// Time the fault latched, ns (0 = none).
+    pub fault_t_ns: u64,
     /// Quantised measurement, count times resolution, per output.
     pub measured: [f64; MAX_AXES],
     /// Estimated position per output (the feedback source).
@@ -518,6 +682,9 @@ impl Default for Telemetry {
             frames_invalid: 0,
             n_axes: 0,
             status: 0,
+            fault: 0,
+            rearms: 0,
+            fault_t_ns: 0,
             measured: [0.0; MAX_AXES],
             position: [0.0; MAX_AXES],
             velocity: [0.0; MAX_AXES],
@@ -575,7 +742,7 @@ mod tests {
 
     fn frame_with_edges(counts: &[(u64, i64)], t: u64) -> EncoderFrame {
         let mut f = EncoderFrame {
-            header: Header::new(Source::SimPlant, 0, t),
+            header: Header::new(Source::SimPlant, 1, 0, t),
             n_axes: 1,
             ..Default::default()
         };
@@ -594,7 +761,7 @@ mod tests {
             assert!(!meaning.is_empty());
             seen |= bit;
         }
-        assert_eq!(seen, (status_bits::DONE << 1) - 1, "a bit is missing");
+        assert_eq!(seen, (status_bits::FAULT << 1) - 1, "a bit is missing");
         let w = status_bits::SAFE_STOP | status_bits::DONE;
         assert!(status_bits::names(w).eq(["SAFE_STOP", "DONE"]));
         assert_eq!(status_bits::names(0).count(), 0);
@@ -648,7 +815,7 @@ mod tests {
     #[test]
     fn command_validation() {
         let mut c = ActuatorCommand {
-            header: Header::new(Source::Controller, 0, 0),
+            header: Header::new(Source::Controller, 1, 0, 0),
             n_axes: 2,
             ..Default::default()
         };
@@ -663,14 +830,14 @@ mod tests {
     #[test]
     fn sequence_tracker_counts_gaps_and_refuses_replays() {
         let mut s = SequenceTracker::default();
-        assert_eq!(s.accept(&Header::new(Source::SimPlant, 5, 100)), Ok(0));
-        assert_eq!(s.accept(&Header::new(Source::SimPlant, 8, 200)), Ok(2));
+        assert_eq!(s.accept(&Header::new(Source::SimPlant, 1, 5, 100)), Ok(0));
+        assert_eq!(s.accept(&Header::new(Source::SimPlant, 1, 8, 200)), Ok(2));
         assert_eq!(
-            s.accept(&Header::new(Source::SimPlant, 8, 300)),
+            s.accept(&Header::new(Source::SimPlant, 1, 8, 300)),
             Err(MsgError::Sequence)
         );
         assert_eq!(
-            s.accept(&Header::new(Source::SimPlant, 9, 150)),
+            s.accept(&Header::new(Source::SimPlant, 1, 9, 150)),
             Err(MsgError::TimeBackwards)
         );
         assert_eq!(s.lost, 2);

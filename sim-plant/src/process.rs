@@ -97,6 +97,8 @@ pub struct Process {
     last_cmd: ActuatorCommand,
     safe_stop: bool,
     frame_seq: u64,
+    /// This run's source epoch (`Header::epoch`).
+    epoch: u64,
     /// Counters.
     pub stats: Stats,
 }
@@ -145,6 +147,7 @@ impl Process {
             last_cmd: ActuatorCommand::default(),
             safe_stop: false,
             frame_seq: 0,
+            epoch: shared_msgs::rt::new_epoch(),
             stats: Stats::default(),
         })
     }
@@ -183,7 +186,7 @@ impl Process {
 
     fn publish(&mut self, flags: u32) {
         let t = self.plant.time_ns();
-        self.frame.header = Header::new(Source::SimPlant, self.frame_seq, t);
+        self.frame.header = Header::new(Source::SimPlant, self.epoch, self.frame_seq, t);
         self.frame.flags = flags
             | if self.safe_stop {
                 frame_flags::SAFE_STOP
@@ -195,7 +198,7 @@ impl Process {
             self.stats.publish_errors += 1;
         }
         self.plant.truth(&mut self.truth);
-        self.truth.header = Header::new(Source::SimPlant, self.frame_seq, t);
+        self.truth.header = Header::new(Source::SimPlant, self.epoch, self.frame_seq, t);
         self.truth.command_seq = self.frame.command_seq;
         if self.ports.truth.send_copy(self.truth).is_err() {
             self.stats.publish_errors += 1;

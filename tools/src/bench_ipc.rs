@@ -98,7 +98,7 @@ fn echo(domain: &Domain, strategy: Strategy) -> Result<(), LaunchError> {
             if c.safe_stop() {
                 return Ok(());
             }
-            frame.header = Header::new(Source::SimPlant, c.header.seq, c.header.t_ns);
+            frame.header = Header::new(Source::SimPlant, 1, c.header.seq, c.header.t_ns);
             let _ = frames.send_copy(frame);
             if strategy == Strategy::Event {
                 let _ = beat.notify();
@@ -206,7 +206,7 @@ fn measure(domain: &Domain, strategy: Strategy, samples: usize) -> Result<RoundT
         let mut seq = 0u64;
         for k in 0..(WARMUP + samples) {
             seq += 1;
-            cmd.header = Header::new(Source::Controller, seq, now_ns());
+            cmd.header = Header::new(Source::Controller, 1, seq, now_ns());
             let t0 = now_ns();
             writer.write(&cmd);
             if strategy == Strategy::Event {
@@ -241,7 +241,7 @@ fn measure(domain: &Domain, strategy: Strategy, samples: usize) -> Result<RoundT
                 }
             }
         }
-        cmd.header = Header::new(Source::Controller, seq + 1, now_ns());
+        cmd.header = Header::new(Source::Controller, 1, seq + 1, now_ns());
         cmd.flags = command_flags::SAFE_STOP;
         writer.write(&cmd);
         let _ = wake.notify();

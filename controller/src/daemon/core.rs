@@ -11,36 +11,9 @@ use crate::estimator::{EdgeBatch, Estimate, Estimator};
 use crate::feedback::Pid;
 use crate::governor::{Governor, Setpoint};
 
-/// Number of [`MsgError`] variants, for per-reason counters.
-pub const MSG_ERROR_KINDS: usize = 9;
-
-/// Index of a [`MsgError`] in [`Counters::invalid_by_reason`].
-pub const fn msg_error_index(e: MsgError) -> usize {
-    match e {
-        MsgError::Version => 0,
-        MsgError::AxisCount => 1,
-        MsgError::EdgeCount => 2,
-        MsgError::EdgeTime => 3,
-        MsgError::CountJump => 4,
-        MsgError::NonFinite => 5,
-        MsgError::Sequence => 6,
-        MsgError::TimeBackwards => 7,
-        MsgError::Range => 8,
-    }
-}
-
-/// Names of the reasons, in [`msg_error_index`] order, for reports.
-pub const MSG_ERROR_NAMES: [&str; MSG_ERROR_KINDS] = [
-    "version",
-    "axis_count",
-    "edge_count",
-    "edge_time",
-    "count_jump",
-    "non_finite",
-    "sequence",
-    "time_backwards",
-    "range",
-];
+/// Number of [`MsgError`] variants, for per-reason counters (index:
+/// [`MsgError::index`], name: [`MsgError::name`]).
+pub const MSG_ERROR_KINDS: usize = MsgError::ALL.len();
 
 /// Message counters since start.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -95,6 +68,8 @@ pub struct ControlCore {
     demanded: [f64; MAX_AXES],
     command_seq: u64,
     telemetry_seq: u64,
+    /// This controller's source epoch in its commands and telemetry.
+    epoch: u64,
     /// Counters since start.
     pub counters: Counters,
 }
@@ -154,6 +129,7 @@ impl ControlCore {
             demanded: [0.0; MAX_AXES],
             command_seq: 0,
             telemetry_seq: 0,
+            epoch: 1,
             counters: Counters::default(),
         }
     }
@@ -206,7 +182,7 @@ impl ControlCore {
         let r = self.check(f);
         if let Err(e) = r {
             self.counters.frames_invalid += 1;
-            self.counters.invalid_by_reason[msg_error_index(e)] += 1;
+            self.counters.invalid_by_reason[e.index()] += 1;
             self.status |= status_bits::INVALID_INPUT;
             return r;
         }
@@ -408,7 +384,7 @@ impl ControlCore {
 
     fn fill_command(&mut self, tick: u64, t_ns: u64, flags: u32, cmd: &mut ActuatorCommand) {
         *cmd = ActuatorCommand {
-            header: Header::new(Source::Controller, self.command_seq, t_ns),
+            header: Header::new(Source::Controller, self.epoch, self.command_seq, t_ns),
             tick,
             frame_seq: self.tracker.last_seq().unwrap_or(u64::MAX),
             next_t_ns: t_ns + self.period_ns,
@@ -424,7 +400,7 @@ impl ControlCore {
         if self.plant_flags & frame_flags::WATCHDOG != 0 {
             self.status |= status_bits::PLANT_WATCHDOG;
         }
-        tel.header = Header::new(Source::Controller, self.telemetry_seq, t_ns);
+        tel.header = Header::new(Source::Controller, self.epoch, self.telemetry_seq, t_ns);
         self.telemetry_seq += 1;
         tel.tick = tick;
         tel.frames_received = self.counters.frames_received;
@@ -510,7 +486,7 @@ mod tests {
 
     fn frame(seq: u64, t: u64, total: u64, edges: &[(u64, i64)], count: i64) -> EncoderFrame {
         let mut f = EncoderFrame {
-            header: Header::new(Source::SimPlant, seq, t),
+            header: Header::new(Source::SimPlant, 1, seq, t),
             n_axes: 1,
             ..Default::default()
         };
@@ -541,10 +517,7 @@ mod tests {
         bad.n_axes = 2;
         assert_eq!(c.ingest(&bad), Err(MsgError::AxisCount));
         assert_eq!(c.counters.frames_invalid, 3);
-        assert_eq!(
-            c.counters.invalid_by_reason[msg_error_index(MsgError::Sequence)],
-            1
-        );
+        assert_eq!(c.counters.invalid_by_reason[MsgError::Sequence.index()], 1);
         assert_eq!(c.counters.frames_received, 3);
         assert_eq!(c.frame_t_ns(), 400);
     }

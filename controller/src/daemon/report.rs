@@ -14,7 +14,6 @@
 
 use shared_msgs::rt::setup::{Outcome, RtReport};
 
-use super::core::MSG_ERROR_NAMES;
 use super::telemetry::DrainSummary;
 use super::{LoopOutcome, Options};
 
@@ -29,9 +28,13 @@ impl Report {
     /// Assemble from the loop's and the telemetry thread's results.
     pub fn new(opts: &Options, period_ns: u64, o: LoopOutcome, d: DrainSummary) -> Self {
         let mut by_reason = serde_json::Map::new();
-        for (name, n) in MSG_ERROR_NAMES.iter().zip(o.counters.invalid_by_reason) {
+        for (name, n) in shared_msgs::MsgError::ALL
+            .iter()
+            .map(|e| e.name())
+            .zip(o.counters.invalid_by_reason)
+        {
             if n > 0 {
-                by_reason.insert((*name).into(), n.into());
+                by_reason.insert(name.into(), n.into());
             }
         }
         let bins = |h: &crate::rt::stats::LatencyHistogram| {

@@ -67,3 +67,24 @@ mod tests {
         assert!(now_ns() >= t0);
     }
 }
+
+/// A fresh, non-zero source epoch for [`crate::Header::epoch`], drawn once
+/// per process start: the wall clock in ns mixed with the process id, so two
+/// starts (even two in the same nanosecond, in two processes) differ.
+pub fn new_epoch() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: as in `now_ns`; CLOCK_REALTIME always exists on Linux.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts);
+    }
+    let wall = ts.tv_sec as u64 * NS_PER_S + ts.tv_nsec as u64;
+    // SplitMix64 finaliser of the two: distinct inputs, well spread bits.
+    let mut z = wall ^ ((std::process::id() as u64) << 40) ^ now_ns().rotate_left(17);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    z.max(1)
+}

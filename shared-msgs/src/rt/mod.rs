@@ -11,6 +11,8 @@ pub mod clock;
 pub mod setup;
 pub mod signals;
 
+pub use clock::new_epoch;
+
 use core::fmt;
 use core::str::FromStr;
 use std::format;

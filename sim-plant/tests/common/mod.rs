@@ -74,7 +74,7 @@ pub fn run_frames(plant: &mut Plant, times: &[u64]) -> Vec<EncoderFrame> {
     let mut frames = Vec::new();
     for (seq, &t) in times.iter().enumerate() {
         let mut f = EncoderFrame {
-            header: Header::new(Source::SimPlant, seq as u64, t),
+            header: Header::new(Source::SimPlant, 1, seq as u64, t),
             ..Default::default()
         };
         let t_start = plant.time_ns();

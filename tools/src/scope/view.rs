@@ -311,7 +311,7 @@ mod tests {
 
     fn sample(seq: u64, ms: u64) -> Telemetry {
         let mut t = Telemetry {
-            header: Header::new(Source::Controller, seq, ms * 1_000_000),
+            header: Header::new(Source::Controller, 1, seq, ms * 1_000_000),
             tick: seq,
             n_axes: 2,
             ..Default::default()

@@ -149,7 +149,7 @@ pub fn run_with(
             a.clear_edges();
         }
         plant.advance_to(t_ns, &mut frame);
-        frame.header = Header::new(Source::SimPlant, k, t_ns);
+        frame.header = Header::new(Source::SimPlant, 1, k, t_ns);
         frame.flags = frame_flags::LOCKSTEP;
         frame.command_seq = if k == 0 { u64::MAX } else { k - 1 };
         // A frame the core refuses shows as a missing tick below.

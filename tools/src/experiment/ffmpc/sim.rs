@@ -183,7 +183,7 @@ impl Lockstep {
             a.clear_edges();
         }
         self.plant.advance_to(t, &mut self.frame);
-        self.frame.header = Header::new(Source::SimPlant, self.tick, t);
+        self.frame.header = Header::new(Source::SimPlant, 1, self.tick, t);
         self.frame.command_seq = self.cmd.header.seq;
         self.plant.truth(&mut self.truth);
         // A refused frame is counted inside; the tick still runs on the

@@ -83,25 +83,86 @@ pub struct ControllerConfig {
     pub telemetry: TelemetryConfig,
 }
 
-/// `[loop]`: rate and timeouts.
+/// `[loop]`: rate, timeouts and the fault supervision (what latches the
+/// fault state: zero output with `SAFE_STOP` until re-armed).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct LoopConfig {
     /// Control rate, Hz.
     pub rate_hz: f64,
-    /// Real-time mode: no valid frame for this long zeroes the output.
+    /// Real-time mode: no valid frame for this long latches the fault
+    /// `frame_timeout`. Default 20 ms: 20 ticks at 1 kHz. On a PREEMPT_RT
+    /// machine a few frame periods is right; on a shared virtual machine,
+    /// whose host pre-empts a process for 1-10 ms at times, less than about
+    /// 15 ms trips on healthy runs.
     pub frame_timeout_ms: f64,
     /// How long to wait for the plant's first frame (and, in lockstep, for
     /// any frame).
     pub start_timeout_s: f64,
+    /// Real-time mode: a frame stamped later than the controller's clock
+    /// plus this is refused (`future`). Both sides read the same
+    /// `CLOCK_MONOTONIC`, so a genuine frame is never ahead; the window
+    /// covers a bridge whose latch time is taken from its own hardware clock.
+    pub frame_window_ms: f64,
+    /// This many refused frames in a row latch the fault `invalid_frames`.
+    pub max_invalid_frames: u32,
+    /// Per plant output, the largest |reference - estimate| before the
+    /// fault `following_error` latches (LinuxCNC's `FERROR`), in the plant's
+    /// length unit. One value for every axis, or one per output. Default:
+    /// [`LoopConfig::default_following_error`].
+    pub following_error: Option<PerAxis>,
+    /// Real-time mode: more deadlines than this missed in one go latch the
+    /// fault `deadlines` (the plant held a stale command that long).
+    /// Default: the frame timeout in periods.
+    pub max_missed_consecutive: Option<u64>,
+    /// Real-time mode: a larger share of missed deadlines over one second
+    /// latches the fault `deadlines`: a loop that cannot keep its period must
+    /// not keep driving.
+    pub max_missed_share: f64,
+    /// Re-arm on its own this long after the cause of a fault is gone;
+    /// 0 (the default) = never, only `tools arm` re-arms.
+    pub auto_rearm_ms: f64,
+}
+
+/// One value for every axis, or one per axis.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum PerAxis {
+    /// The same for every axis.
+    All(f64),
+    /// One per axis, in the plant's output order.
+    Each(Vec<f64>),
+}
+
+impl PerAxis {
+    /// The value of axis `i` (the last given for axes past the list).
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            PerAxis::All(v) => *v,
+            PerAxis::Each(v) => v.get(i).or(v.last()).copied().unwrap_or(f64::NAN),
+        }
+    }
+
+    fn values(&self) -> &[f64] {
+        match self {
+            PerAxis::All(v) => core::slice::from_ref(v),
+            PerAxis::Each(v) => v,
+        }
+    }
 }
 
 impl Default for LoopConfig {
     fn default() -> Self {
         Self {
             rate_hz: 1000.0,
-            frame_timeout_ms: 50.0,
+            frame_timeout_ms: 20.0,
             start_timeout_s: 10.0,
+            frame_window_ms: 1.0,
+            max_invalid_frames: 10,
+            following_error: None,
+            max_missed_consecutive: None,
+            max_missed_share: 0.5,
+            auto_rearm_ms: 0.0,
         }
     }
 }
@@ -110,6 +171,30 @@ impl LoopConfig {
     /// The control period, ns.
     pub fn period_ns(&self) -> u64 {
         (1e9 / self.rate_hz).round() as u64
+    }
+
+    /// Following-error limit of an output of resolution `resolution` when
+    /// `loop.following-error` is not given: 2000 counts, kept between 1 um
+    /// and 1 mm. The presets track within a few counts (tens at start-up);
+    /// 2000 counts is far outside that and far inside a runaway, and the
+    /// clamp keeps a sub-nm interferometer from tripping on noise and a
+    /// coarse encoder from allowing a crash.
+    pub fn default_following_error(resolution: f64) -> f64 {
+        (2000.0 * resolution).clamp(1e-6, 1e-3)
+    }
+
+    /// The following-error limit of output `i`.
+    pub fn following_error(&self, i: usize, resolution: f64) -> f64 {
+        match &self.following_error {
+            Some(p) => p.get(i),
+            None => Self::default_following_error(resolution),
+        }
+    }
+
+    /// Consecutive missed deadlines that latch the fault `deadlines`.
+    pub fn max_missed_consecutive(&self) -> u64 {
+        self.max_missed_consecutive
+            .unwrap_or_else(|| ((self.frame_timeout_ms * self.rate_hz * 1e-3).ceil() as u64).max(1))
     }
 }
 
@@ -446,6 +531,41 @@ impl ControllerConfig {
         )?;
         positive("loop.frame-timeout-ms", l.frame_timeout_ms)?;
         positive("loop.start-timeout-s", l.start_timeout_s)?;
+        check(
+            l.frame_window_ms.is_finite() && (0.0..=1000.0).contains(&l.frame_window_ms),
+            "loop.frame-window-ms",
+            l.frame_window_ms,
+            "0 to 1000",
+        )?;
+        in_range(
+            "loop.max-invalid-frames",
+            l.max_invalid_frames,
+            1..=1_000_000,
+        )?;
+        if let Some(f) = &l.following_error {
+            let v = f.values();
+            check(
+                !v.is_empty() && v.iter().all(|x| x.is_finite() && *x > 0.0),
+                "loop.following-error",
+                format!("{v:?}"),
+                "a positive length (plant length unit), or a list of one per output",
+            )?;
+        }
+        if let Some(n) = l.max_missed_consecutive {
+            in_range("loop.max-missed-consecutive", n, 1..=1_000_000)?;
+        }
+        check(
+            l.max_missed_share.is_finite() && l.max_missed_share > 0.0 && l.max_missed_share <= 1.0,
+            "loop.max-missed-share",
+            l.max_missed_share,
+            "more than 0, at most 1 (1 = never)",
+        )?;
+        check(
+            l.auto_rearm_ms.is_finite() && l.auto_rearm_ms >= 0.0,
+            "loop.auto-rearm-ms",
+            l.auto_rearm_ms,
+            "0 (off) or a hold-off in ms",
+        )?;
         let r = &self.rt;
         in_range("rt.priority", r.priority, 1..=99).map_err(|e| Invalid {
             allowed: "1 to 99 (SCHED_FIFO priorities)".into(),

@@ -44,6 +44,9 @@ pub struct Setpoint {
     pub fallback: bool,
     /// The trajectory or contour is finished; the reference holds still.
     pub done: bool,
+    /// The governor has no plan left to follow (its QP failed for longer
+    /// than its last plan reaches): the loop must stop driving.
+    pub exhausted: bool,
 }
 
 /// Computes the setpoint of every tick.
@@ -53,6 +56,15 @@ pub trait Governor: Send {
 
     /// Restart at tick 0 from the current estimate.
     fn reset(&mut self, t_ns: u64, estimate: &Estimate);
+
+    /// Start again after a fault, from the current estimate at rest, where
+    /// the stage is now: bumpless (the first reference is the measured
+    /// position). The default restarts the job ([`Governor::reset`]); a
+    /// governor whose job is tied to absolute positions (a contour) resumes
+    /// from the point nearest the stage instead.
+    fn resume(&mut self, t_ns: u64, estimate: &Estimate) {
+        self.reset(t_ns, estimate);
+    }
 
     /// The setpoint for tick `tick` at time `t_ns`.
     fn step(&mut self, tick: u64, t_ns: u64, estimate: &Estimate, out: &mut Setpoint);

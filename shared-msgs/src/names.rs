@@ -30,17 +30,21 @@ pub enum ServiceKind {
     /// `controller/wake`: event, controller -> plant ("a command is ready";
     /// drives the plant in lockstep).
     CommandReady,
+    /// `controller/arm`: event, tools -> controller: re-arm after a latched
+    /// fault (`tools arm`); honoured only once the fault's cause is gone.
+    Arm,
 }
 
 impl ServiceKind {
     /// Every service, for set-up and clean-up loops.
-    pub const ALL: [ServiceKind; 6] = [
+    pub const ALL: [ServiceKind; 7] = [
         ServiceKind::Encoder,
         ServiceKind::Command,
         ServiceKind::Telemetry,
         ServiceKind::Truth,
         ServiceKind::Heartbeat,
         ServiceKind::CommandReady,
+        ServiceKind::Arm,
     ];
 
     /// The part after the domain.
@@ -52,6 +56,7 @@ impl ServiceKind {
             ServiceKind::Truth => "plant/truth",
             ServiceKind::Heartbeat => "plant/heartbeat",
             ServiceKind::CommandReady => "controller/wake",
+            ServiceKind::Arm => "controller/arm",
         }
     }
 }

@@ -291,11 +291,15 @@ impl PlantDescription {
             }
         }
         for (i, out) in self.outputs.iter().enumerate() {
-            if !(out.resolution.is_finite() && out.resolution > 0.0) {
+            // Counts are i64 and positions count x resolution in f64: below
+            // 1e-15 of the unit a metre of travel overflows the f64 mantissa
+            // (2^53 counts) and a kilometre the count itself.
+            if !(out.resolution.is_finite() && (1e-15..=1e3).contains(&out.resolution)) {
                 return Err(invalid(
                     alloc::format!("output[{i}].resolution"),
                     out.resolution,
-                    "a finite number > 0",
+                    "1e-15 to 1e3 (length unit per count; below 1e-15 the count of a \
+                     metre of travel cannot be represented exactly)",
                 ));
             }
         }

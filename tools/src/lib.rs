@@ -2,6 +2,7 @@
 //! tests and benches. Each subcommand lives in its own module.
 #![deny(missing_docs)]
 
+pub mod arm;
 pub mod bench_estimator;
 pub mod bench_ipc;
 pub mod experiment;

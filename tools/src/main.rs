@@ -21,6 +21,8 @@ struct Cli {
 enum Command {
     /// Run sim-plant and controller as separate processes and report.
     Launch(tools::launch::LaunchArgs),
+    /// Re-arm a controller whose loop latched a fault (once the cause is gone).
+    Arm(tools::arm::ArmArgs),
     /// Live terminal scope on the telemetry of a running loop.
     Scope(tools::scope::ScopeArgs),
     /// The standard figures (PNG and SVG) of a telemetry recording.
@@ -62,6 +64,19 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<(), Box<dyn std::error::Error>> = match cli.command {
         Command::Launch(a) => tools::launch::run(&a).map_err(Into::into),
+        Command::Arm(a) => match tools::arm::run(&a) {
+            Ok(true) => Ok(()),
+            Ok(false) => return ExitCode::FAILURE,
+            Err(e) => {
+                use tools::arm::ArmError;
+                eprintln!("error: {e}");
+                return ExitCode::from(match e {
+                    ArmError::NoController { .. } => 3,
+                    ArmError::Flag { .. } | ArmError::Domain(_) => 2,
+                    ArmError::Ipc(_) => 1,
+                });
+            }
+        },
         Command::Scope(a) => tools::scope::run(&a).map_err(Into::into),
         Command::Plot(a) => tools::figures::run(&a).map_err(Into::into),
         Command::Jitter(a) => tools::jitter::run(&a).map_err(Into::into),

@@ -50,6 +50,7 @@ pub struct Ports {
     command: CommandWriter,
     wake: iceoryx2::port::notifier::Notifier<Ipc>,
     heartbeat: iceoryx2::port::listener::Listener<Ipc>,
+    arm: iceoryx2::port::listener::Listener<Ipc>,
     _bus: Bus,
     /// Notify calls that failed.
     pub notify_errors: u64,
@@ -72,6 +73,7 @@ impl Ports {
             command: bus.command_writer()?,
             wake: bus.notifier(ServiceKind::CommandReady)?,
             heartbeat: bus.listener(ServiceKind::Heartbeat)?,
+            arm: bus.listener(ServiceKind::Arm)?,
             _bus: bus,
             notify_errors: 0,
         })
@@ -102,6 +104,16 @@ impl Ports {
         }
     }
 
+    /// Pass a re-arm request (`tools arm`) on to `core`.
+    #[inline]
+    fn poll_arm(&self, core: &mut ControlCore) {
+        let mut asked = false;
+        let _ = self.arm.try_wait(|_| asked = true);
+        if asked {
+            core.request_rearm();
+        }
+    }
+
     /// Wait for a heartbeat for up to one slice.
     fn wait_slice(&self) {
         let _ = self.heartbeat.timed_wait(|_| {}, WAIT_SLICE);
@@ -111,6 +123,7 @@ impl Ports {
     fn warm_up(&self) {
         let _ = self.wake.notify();
         let _ = self.heartbeat.try_wait(|_| {});
+        let _ = self.arm.try_wait(|_| {});
     }
 }
 
@@ -186,6 +199,7 @@ pub struct Realtime {
     period_ns: u64,
     max_ticks: u64,
     frame_timeout_ns: u64,
+    frame_window_ns: u64,
     start_timeout_ns: u64,
     start_timeout_s: f64,
     domain: Domain,
@@ -195,13 +209,13 @@ pub struct Realtime {
 
 impl Realtime {
     /// Ticks every `period_ns` until `max_ticks`; input older than
-    /// `frame_timeout_ns` is stale; the first frame must come within
-    /// `start_timeout_s`.
+    /// `frame_timeout_ns` is stale; frames may be `frame_window_ns` ahead of
+    /// our clock; the first frame must come within `start_timeout_s`.
     pub fn new(
         ports: Ports,
         period_ns: u64,
         max_ticks: u64,
-        frame_timeout_ns: u64,
+        (frame_timeout_ns, frame_window_ns): (u64, u64),
         start_timeout_s: f64,
         domain: Domain,
     ) -> Self {
@@ -211,6 +225,7 @@ impl Realtime {
             period_ns,
             max_ticks,
             frame_timeout_ns,
+            frame_window_ns,
             start_timeout_ns: (start_timeout_s * 1e9) as u64,
             start_timeout_s,
             domain,
@@ -220,16 +235,19 @@ impl Realtime {
     }
 }
 
-/// Wait for the first valid frame, calling `kick` between waits.
+/// Wait for the first valid frame (or a fault the frames latched: the
+/// other clock mode, say), calling `kick` between waits; `horizon` gives the
+/// latest frame time to accept at a given moment.
 fn wait_first_frame(
     ports: &mut Ports,
     core: &mut ControlCore,
     stop: &AtomicBool,
     timeout_ns: u64,
     mut kick: impl FnMut(&mut Ports, u64),
+    horizon: impl Fn(u64) -> u64,
 ) -> Result<bool, ()> {
     let t_start = now_ns();
-    while !core.have_frame() {
+    while !core.have_frame() && core.fault().is_none() {
         if stop.load(Ordering::Relaxed) {
             return Ok(false);
         }
@@ -239,6 +257,7 @@ fn wait_first_frame(
         }
         kick(ports, now);
         ports.wait_slice();
+        core.set_horizon(horizon(now_ns()));
         ports.drain(core);
     }
     ports.warm_up();
@@ -247,12 +266,14 @@ fn wait_first_frame(
 
 impl Clock for Realtime {
     fn start(&mut self, core: &mut ControlCore, stop: &AtomicBool) -> Result<bool, DaemonError> {
+        let window = self.frame_window_ns;
         let started = wait_first_frame(
             &mut self.ports,
             core,
             stop,
             self.start_timeout_ns,
             |_, _| {},
+            |now| now + window,
         )
         .map_err(|()| DaemonError::NoPlant {
             domain: self.domain.to_string(),
@@ -274,8 +295,12 @@ impl Clock for Realtime {
             return None;
         }
         self.next_tick = w.tick + 1;
+        core.set_horizon(now_ns() + self.frame_window_ns);
         self.ports.drain(core);
-        if core.fresh_frames() > 0 {
+        self.ports.poll_arm(core);
+        // Stale: no healthy frame (valid among the frames seen, accepted or
+        // not: a restarted plant's frames keep the input fresh for a re-arm).
+        if core.ok_frames() > 0 {
             self.last_frame_seen_ns = w.woke_ns;
         }
         Some(Tick {
@@ -334,6 +359,9 @@ pub struct Lockstep {
     ports: Ports,
     max_ticks: u64,
     next_tick: u64,
+    /// Time the latched command asked the plant to advance to: the time of
+    /// the next tick, and the latest time a frame may carry.
+    expected_t_ns: u64,
     start_timeout_ns: u64,
     start_timeout_s: f64,
     domain: Domain,
@@ -347,6 +375,7 @@ impl Lockstep {
             ports,
             max_ticks,
             next_tick: 0,
+            expected_t_ns: 0,
             start_timeout_ns: (start_timeout_s * 1e9) as u64,
             start_timeout_s,
             domain,
@@ -371,6 +400,7 @@ impl Clock for Lockstep {
                     last_kick = now;
                 }
             },
+            |_| 0,
         )
         .map_err(|()| DaemonError::NoPlant {
             domain: self.domain.to_string(),
@@ -385,8 +415,10 @@ impl Clock for Lockstep {
         }
         let tick = self.next_tick;
         self.next_tick += 1;
-        // The frame that ended the last period is in `core` already.
-        let t = core.frame_t_ns();
+        // The frame that ended the last period is in `core` already (or was
+        // refused: the tick keeps its time, the input is what it was).
+        let t = self.expected_t_ns;
+        self.ports.poll_arm(core);
         Some(Tick {
             tick,
             t_ns: t,
@@ -398,6 +430,7 @@ impl Clock for Lockstep {
     }
 
     fn latch(&mut self, cmd: &ActuatorCommand) {
+        self.expected_t_ns = cmd.next_t_ns;
         self.ports.latch(cmd, true);
     }
 
@@ -437,9 +470,10 @@ impl Clock for Lockstep {
         // Wait for the frame that ends this period (also after the last
         // tick, so the last command is applied before the safe stop).
         let sent_at = now_ns();
+        core.set_horizon(self.expected_t_ns);
         loop {
             self.ports.drain(core);
-            if core.fresh_frames() > 0 || stop.load(Ordering::Relaxed) {
+            if core.arrived_frames() > 0 || stop.load(Ordering::Relaxed) {
                 return Ok(());
             }
             if now_ns() - sent_at > self.start_timeout_ns {

@@ -1,10 +1,46 @@
 //! One tick of the control law, apart from transport and waiting: frame
 //! intake with validation, estimate, governor, feedback, clamp, command and
-//! telemetry records. Everything is preallocated; no method allocates.
+//! telemetry records, and the fault supervision. Everything is
+//! preallocated; no method allocates.
+//!
+//! # Frame validation
+//!
+//! A frame is taken in only if it passes, in this order: the structural
+//! checks of `EncoderFrame::validate` (version, non-zero epoch, axes, flags,
+//! edge lists); the clock mode ([`Supervision::lockstep`]); the time
+//! horizon (no frame ahead of the controller's clock plus
+//! `loop.frame-window-ms`, in lockstep none past the time the last command
+//! asked for); and the history of the accepted stream: the same epoch,
+//! sequence advancing and time not going back, a sequence jump no larger
+//! than the time since the previous frame allows (at most one frame per
+//! microsecond, plus the subscriber buffer), and per axis a count change no
+//! larger than the edges since the previous frame (each edge moves the count
+//! by one, so `|dcount| <= dedges` with the same parity) and, where the
+//! plant file gives `max-velocity`, no larger than the stage can travel.
+//! A refused frame changes nothing but the counters, so one crafted frame
+//! (a time 3 s ahead, a sequence of 2^62) never blocks the genuine ones
+//! after it.
+//!
+//! # The fault state
+//!
+//! `Running -> Fault(reason)` ([`shared_msgs::fault_codes`]) on: frames stale
+//! beyond the frame timeout, [`Supervision::max_invalid_frames`] refused
+//! frames in a row, a new plant epoch (the plant restarted), frames of the
+//! other clock mode, a non-finite estimate or command, the governor's plan
+//! exhausted, a following error beyond the axis limit, missed deadlines
+//! beyond the budget, a plant that flags a fault of its own. In `Fault` the
+//! output is zero with `SAFE_STOP` in every command, the reason and time are
+//! in every telemetry sample, and only a re-arm leaves it
+//! ([`ControlCore::request_rearm`], or [`Supervision::auto_rearm_ticks`]),
+//! and only once the cause is gone: the newest frames are valid among
+//! themselves (whatever epoch), recent, and without the plant's fault flag.
+//! A re-arm starts over from the measured position as at start-up (the
+//! newest epoch adopted, the count taken as it is, estimator, feedback and
+//! governor reset, the governor resumed where the stage is).
 
 use shared_msgs::{
-    ActuatorCommand, EncoderFrame, Header, MAX_AXES, MsgError, SequenceTracker, Source, Telemetry,
-    command_flags, frame_flags, status_bits,
+    ActuatorCommand, EncoderFrame, Header, MAX_AXES, MsgError, Source, Telemetry, command_flags,
+    fault_codes, frame_flags, status_bits,
 };
 
 use crate::estimator::{EdgeBatch, Estimate, Estimator};
@@ -30,6 +66,157 @@ pub struct Counters {
     pub invalid_by_reason: [u64; MSG_ERROR_KINDS],
     /// `receive()` calls that failed.
     pub receive_errors: u64,
+    /// Faults latched since start.
+    pub faults: u64,
+    /// Re-arms since start.
+    pub rearms: u64,
+    /// Re-arm requests refused (no fault latched, or its cause not gone).
+    pub rearms_refused: u64,
+    /// The first fault of the run.
+    pub first_fault: Option<Fault>,
+}
+
+/// A latched fault: why, and when.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Fault {
+    /// [`shared_msgs::fault_codes`].
+    pub code: u32,
+    /// Tick at which it latched.
+    pub tick: u64,
+    /// Tick (or frame) time at which it latched, ns.
+    pub t_ns: u64,
+}
+
+impl Fault {
+    /// The code's stable name.
+    pub fn name(&self) -> &'static str {
+        fault_codes::name(self.code)
+    }
+}
+
+/// What the supervision watches, and its limits. [`Supervision::off`]
+/// leaves only the frame validation (in-process experiments); the daemon
+/// builds it from `[loop]` and the plant file.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Supervision {
+    /// Latch the faults of the module docs (the daemon). Off, only the
+    /// frame validation runs and a stale input is the one fault.
+    pub supervised: bool,
+    /// The `LOCKSTEP` frame flag expected (`None`: not checked).
+    pub lockstep: Option<bool>,
+    /// Refused frames in a row that latch `invalid_frames`.
+    pub max_invalid_frames: u32,
+    /// Per output, the largest |reference - estimate|.
+    pub following_error: [f64; MAX_AXES],
+    /// Per output, the largest speed (length unit per s) a count change
+    /// may imply (`INFINITY`: unchecked).
+    pub max_velocity: [f64; MAX_AXES],
+    /// Deadlines missed in one go that latch `deadlines`.
+    pub max_missed_consecutive: u64,
+    /// Largest share of missed deadlines over a window of `window_ticks`.
+    pub max_missed_share: f64,
+    /// Length of that window, ticks (one second).
+    pub window_ticks: u64,
+    /// Ticks without a cause after which a fault re-arms on its own (0:
+    /// never).
+    pub auto_rearm_ticks: u64,
+    /// How long a frame that shows the cause gone stays recent, ns.
+    pub frame_timeout_ns: u64,
+}
+
+impl Supervision {
+    /// Validation only: no fault latches but a stale input.
+    pub const fn off() -> Self {
+        Self {
+            supervised: false,
+            lockstep: None,
+            max_invalid_frames: u32::MAX,
+            following_error: [f64::INFINITY; MAX_AXES],
+            max_velocity: [f64::INFINITY; MAX_AXES],
+            max_missed_consecutive: u64::MAX,
+            max_missed_share: f64::INFINITY,
+            window_ticks: u64::MAX,
+            auto_rearm_ticks: 0,
+            frame_timeout_ns: u64::MAX,
+        }
+    }
+}
+
+/// The newest frame of a stream, to check the next one against.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct History {
+    valid: bool,
+    epoch: u64,
+    seq: u64,
+    t_ns: u64,
+    count: [i64; MAX_AXES],
+    edge_total: [u64; MAX_AXES],
+}
+
+/// Frames the subscriber buffers and some: a sequence jump this large is a
+/// burst of lost frames whatever the time between them.
+const SEQ_SLACK: u64 = shared_msgs::ipc::ENCODER_BUFFER as u64 * 4;
+
+impl History {
+    /// `f` against the newest frame (structure checked already). `Ok(gap)`:
+    /// frames missing in between.
+    fn check(
+        &self,
+        f: &EncoderFrame,
+        resolution: &[f64],
+        max_velocity: &[f64],
+    ) -> Result<u64, MsgError> {
+        if !self.valid {
+            return Ok(0);
+        }
+        let h = &f.header;
+        if h.epoch != self.epoch {
+            return Err(MsgError::Epoch);
+        }
+        if h.seq <= self.seq {
+            return Err(MsgError::Sequence);
+        }
+        if h.t_ns < self.t_ns {
+            return Err(MsgError::TimeBackwards);
+        }
+        let gap = h.seq - self.seq - 1;
+        let dt_ns = h.t_ns - self.t_ns;
+        // At most one frame per microsecond (the plant file's limit).
+        if gap > dt_ns / 1_000 + SEQ_SLACK {
+            return Err(MsgError::Future);
+        }
+        for (i, ax) in f.axes().iter().enumerate() {
+            let Some(de) = ax
+                .edge_total
+                .checked_sub(self.edge_total[i])
+                .filter(|de| *de >= ax.n_edges as u64)
+            else {
+                return Err(MsgError::CountJump);
+            };
+            let dc = ax.count.abs_diff(self.count[i]);
+            if dc > de || (de - dc) % 2 != 0 {
+                return Err(MsgError::Motion);
+            }
+            let v = max_velocity[i];
+            if v.is_finite()
+                && dc as f64 * resolution[i] > v * dt_ns as f64 * 1e-9 + 2.0 * resolution[i]
+            {
+                return Err(MsgError::Motion);
+            }
+        }
+        Ok(gap)
+    }
+
+    fn record(&mut self, f: &EncoderFrame) {
+        self.valid = true;
+        self.epoch = f.header.epoch;
+        self.seq = f.header.seq;
+        self.t_ns = f.header.t_ns;
+        for (i, ax) in f.axes().iter().enumerate() {
+            self.count[i] = ax.count;
+            self.edge_total[i] = ax.edge_total;
+        }
+    }
 }
 
 /// Where the control law is.
@@ -39,6 +226,8 @@ pub enum Phase {
     Waiting,
     /// Estimator, governor and feedback run from the measured start.
     Running,
+    /// A fault latched: zero output with `SAFE_STOP` until re-armed.
+    Fault,
 }
 
 /// The loop's state.
@@ -51,8 +240,37 @@ pub struct ControlCore {
     governor: Box<dyn Governor>,
     pid: Pid,
     batch: EdgeBatch,
-    tracker: SequenceTracker,
-    edge_total: [u64; MAX_AXES],
+    /// The accepted stream (what the law runs on).
+    accepted: History,
+    /// Every frame that passed the structural checks: tells whether the
+    /// newest frames are valid among themselves (a fault's cause gone).
+    seen: History,
+    sup: Supervision,
+    fault: Option<Fault>,
+    /// The newest seen frame was valid among the frames seen, recent, and
+    /// without the plant's fault flag.
+    frame_ok: bool,
+    /// Tick time at which `frame_ok` was last set, ns.
+    ok_seen_t_ns: u64,
+    /// Frames that passed the structural checks since the last tick, and
+    /// the `frame_ok` ones among them.
+    seen_frames: u32,
+    ok_frames: u32,
+    /// Frames received since the last tick, valid or not.
+    arrived_frames: u32,
+    /// Refused frames in a row.
+    invalid_run: u32,
+    /// Latest time a frame may carry (set by the clock before a drain).
+    horizon_ns: u64,
+    rearm_requested: bool,
+    /// Ticks in a row the cause of the fault has been gone.
+    cause_gone_ticks: u64,
+    /// Resume the governor (after a re-arm) rather than start it.
+    resume: bool,
+    last_tick: Option<u64>,
+    last_t_ns: u64,
+    window_ticks: u64,
+    window_missed: u64,
     /// A valid frame has been taken in since start (or since the last
     /// restart after frames stopped).
     have_frame: bool,
@@ -115,8 +333,24 @@ impl ControlCore {
                 n_axes: n,
                 ..Default::default()
             },
-            tracker: SequenceTracker::default(),
-            edge_total: [0; MAX_AXES],
+            accepted: History::default(),
+            seen: History::default(),
+            sup: Supervision::off(),
+            fault: None,
+            frame_ok: false,
+            ok_seen_t_ns: 0,
+            seen_frames: 0,
+            ok_frames: 0,
+            arrived_frames: 0,
+            invalid_run: 0,
+            horizon_ns: u64::MAX,
+            rearm_requested: false,
+            cause_gone_ticks: 0,
+            resume: false,
+            last_tick: None,
+            last_t_ns: 0,
+            window_ticks: 0,
+            window_missed: 0,
             have_frame: false,
             fresh_frames: 0,
             newest_edge_ns: 0,
@@ -175,66 +409,152 @@ impl ControlCore {
         &self.demanded[..self.n]
     }
 
+    /// Supervise with `sup` (the daemon; the default is
+    /// [`Supervision::off`]).
+    pub fn supervise(&mut self, sup: Supervision) {
+        self.sup = sup;
+    }
+
+    /// Stamp this controller's commands and telemetry with `epoch`.
+    pub fn set_epoch(&mut self, epoch: u64) {
+        self.epoch = epoch.max(1);
+    }
+
+    /// The latest time a frame taken in from now on may carry (the clock
+    /// sets it before each drain: real time, its clock plus the window;
+    /// lockstep, the time the last command asked for).
+    pub fn set_horizon(&mut self, t_ns: u64) {
+        self.horizon_ns = t_ns;
+    }
+
+    /// The latched fault, if any.
+    pub fn fault(&self) -> Option<Fault> {
+        self.fault
+    }
+
+    /// Ask for a re-arm: honoured at the next tick if a fault is latched and
+    /// its cause is gone, refused (counted) otherwise.
+    pub fn request_rearm(&mut self) {
+        self.rearm_requested = true;
+    }
+
+    /// Frames that passed the structural checks since the last tick
+    /// (accepted or not): in lockstep, the plant has answered.
+    pub fn seen_frames(&self) -> u32 {
+        self.seen_frames
+    }
+
+    /// Frames received since the last tick, valid or not (lockstep: the
+    /// plant has answered).
+    pub fn arrived_frames(&self) -> u32 {
+        self.arrived_frames
+    }
+
+    /// Frames since the last tick that show a healthy plant (valid among
+    /// the frames seen, whatever the accepted stream says): what keeps the
+    /// input from going stale.
+    pub fn ok_frames(&self) -> u32 {
+        self.ok_frames
+    }
+
+    fn latch(&mut self, code: u32, t_ns: u64) {
+        if self.fault.is_some() {
+            return;
+        }
+        let tick = self.last_tick.map_or(0, |t| t + 1);
+        let f = Fault { code, tick, t_ns };
+        self.fault = Some(f);
+        self.counters.faults += 1;
+        self.counters.first_fault.get_or_insert(f);
+        self.phase = Phase::Fault;
+        self.cause_gone_ticks = 0;
+    }
+
     /// Validate `f` and take its edges into the tick's batch. A refused
-    /// frame changes nothing but the counters.
+    /// frame changes nothing but the counters (and may latch a fault).
     #[inline]
     pub fn ingest(&mut self, f: &EncoderFrame) -> Result<(), MsgError> {
+        self.arrived_frames = self.arrived_frames.saturating_add(1);
         let r = self.check(f);
         if let Err(e) = r {
             self.counters.frames_invalid += 1;
             self.counters.invalid_by_reason[e.index()] += 1;
             self.status |= status_bits::INVALID_INPUT;
-            return r;
+            self.invalid_run = self.invalid_run.saturating_add(1);
+            match e {
+                MsgError::Mode => {
+                    self.latch(fault_codes::MODE_MISMATCH, f.header.t_ns);
+                }
+                MsgError::Epoch if f.header.epoch != 0 && self.sup.supervised => {
+                    self.latch(fault_codes::NEW_EPOCH, f.header.t_ns);
+                }
+                _ => {}
+            }
+            if self.invalid_run >= self.sup.max_invalid_frames {
+                self.latch(fault_codes::INVALID_FRAMES, f.header.t_ns);
+            }
+            return Err(e);
         }
-        let gap = self.tracker.accept(&f.header).unwrap_or(0);
+        self.invalid_run = 0;
+        let gap = r.unwrap_or(0);
         if gap > 0 {
             self.counters.frames_lost += gap;
             self.status |= status_bits::LOST_INPUT;
         }
-        let first = !self.have_frame;
+        let first = !self.accepted.valid;
         for (i, ax) in f.axes().iter().enumerate() {
             if !first {
-                let expected = self.edge_total[i] + ax.n_edges as u64;
+                let expected = self.accepted.edge_total[i] + ax.n_edges as u64;
                 if ax.edge_total > expected {
                     self.counters.edges_lost += ax.edge_total - expected;
                     self.batch.overflow[i] = true;
                     self.status |= status_bits::LOST_INPUT;
                 }
             }
-            self.edge_total[i] = ax.edge_total;
             for e in ax.edges() {
                 self.batch.push(i, *e);
                 self.newest_edge_ns = self.newest_edge_ns.max(e.t_ns);
             }
             self.batch.counts[i] = ax.count;
         }
+        self.accepted.record(f);
         if f.axes().iter().all(|a| a.n_edges == 0) {
             self.newest_edge_ns = self.newest_edge_ns.max(f.header.t_ns);
         }
         self.batch.frame_t_ns = f.header.t_ns;
         self.plant_flags = f.flags;
+        if f.flags & frame_flags::FAULT != 0 && self.sup.supervised {
+            self.latch(fault_codes::PLANT_FAULT, f.header.t_ns);
+        }
         self.have_frame = true;
         self.fresh_frames += 1;
         self.counters.frames_received += 1;
         Ok(())
     }
 
-    fn check(&self, f: &EncoderFrame) -> Result<(), MsgError> {
+    /// The checks of the module docs; `Ok(gap)` with the frames missing
+    /// before `f`. Also keeps the seen stream (whether the newest frames
+    /// are valid among themselves).
+    fn check(&mut self, f: &EncoderFrame) -> Result<u64, MsgError> {
         f.validate(self.n)?;
-        // Sequence and time against a copy: only an accepted frame moves the
-        // tracker.
-        let mut t = self.tracker;
-        t.accept(&f.header)?;
-        if self.have_frame {
-            for (i, ax) in f.axes().iter().enumerate() {
-                // The running edge count never decreases (a plant restart
-                // must use a new domain or restart the controller).
-                if ax.edge_total < self.edge_total[i] + ax.n_edges as u64 {
-                    return Err(MsgError::CountJump);
-                }
-            }
+        if let Some(lockstep) = self.sup.lockstep
+            && (f.flags & frame_flags::LOCKSTEP != 0) != lockstep
+        {
+            return Err(MsgError::Mode);
         }
-        Ok(())
+        if f.header.t_ns > self.horizon_ns {
+            return Err(MsgError::Future);
+        }
+        let n = self.n;
+        let (res, vmax) = (&self.resolution[..n], &self.sup.max_velocity[..n]);
+        let consistent = self.seen.check(f, res, vmax).is_ok();
+        self.seen.record(f);
+        self.seen_frames += 1;
+        self.frame_ok = consistent && f.flags & frame_flags::FAULT == 0;
+        if self.frame_ok {
+            self.ok_frames += 1;
+        }
+        self.accepted.check(f, res, vmax)
     }
 
     /// Where the control law is.
@@ -242,17 +562,10 @@ impl ControlCore {
         self.phase
     }
 
-    /// Forget the frames seen, so the next valid frame restarts estimator
-    /// and governor (real time: frames stopped for longer than the timeout).
-    pub fn restart(&mut self) {
-        self.phase = Phase::Waiting;
-        self.have_frame = false;
-        self.batch.clear();
-    }
-
     /// Start the control law at tick time `t_ns` from the measured position
-    /// (the counts of the newest frame), at rest: estimator, governor and
-    /// feedback reset; the edges seen so far are consumed.
+    /// (the counts of the newest frame), at rest: estimator, governor (reset
+    /// at start-up, resumed after a re-arm) and feedback reset; the edges
+    /// seen so far are consumed.
     pub fn start(&mut self, t_ns: u64) {
         let n = self.n;
         let counts = self.batch.counts;
@@ -262,17 +575,76 @@ impl ControlCore {
             self.estimate.position[i] = counts[i] as f64 * self.resolution[i];
             self.estimate.velocity[i] = 0.0;
         }
-        self.governor.reset(t_ns, &self.estimate);
+        if self.resume {
+            self.governor.resume(t_ns, &self.estimate);
+        } else {
+            self.governor.reset(t_ns, &self.estimate);
+        }
+        self.resume = false;
         self.pid.reset();
         self.phase = Phase::Running;
     }
 
+    /// Deadline budget: `tick` jumps where deadlines were missed.
+    fn account_deadlines(&mut self, tick: u64, t_ns: u64) {
+        if let Some(last) = self.last_tick {
+            let missed = tick.saturating_sub(last + 1);
+            let running = self.phase == Phase::Running;
+            if running && missed > self.sup.max_missed_consecutive {
+                self.latch(fault_codes::DEADLINES, t_ns);
+            }
+            self.window_missed += missed;
+            self.window_ticks += missed + 1;
+            if self.window_ticks >= self.sup.window_ticks {
+                let share = self.window_missed as f64 / self.window_ticks as f64;
+                if running && share > self.sup.max_missed_share {
+                    self.latch(fault_codes::DEADLINES, t_ns);
+                }
+                self.window_ticks = 0;
+                self.window_missed = 0;
+            }
+        }
+        self.last_tick = Some(tick);
+        self.last_t_ns = t_ns;
+    }
+
+    /// In `Fault`: re-arm if asked (or on its own after the hold-off) and
+    /// the cause is gone. `true` if re-armed.
+    fn try_rearm(&mut self, t_ns: u64, stale: bool) -> bool {
+        let recent = t_ns.saturating_sub(self.ok_seen_t_ns) <= self.sup.frame_timeout_ns;
+        let gone = self.frame_ok && recent && !stale;
+        self.cause_gone_ticks = if gone { self.cause_gone_ticks + 1 } else { 0 };
+        let auto =
+            self.sup.auto_rearm_ticks > 0 && self.cause_gone_ticks >= self.sup.auto_rearm_ticks;
+        let asked = core::mem::take(&mut self.rearm_requested);
+        if !(gone && (asked || auto)) {
+            if asked {
+                self.counters.rearms_refused += 1;
+            }
+            return false;
+        }
+        self.fault = None;
+        self.counters.rearms += 1;
+        self.phase = Phase::Waiting;
+        self.have_frame = false;
+        // The newest frames are the truth now: a new epoch, a count that
+        // jumped, a sequence that restarted.
+        self.accepted = History::default();
+        self.batch.clear();
+        self.invalid_run = 0;
+        self.window_ticks = 0;
+        self.window_missed = 0;
+        self.resume = true;
+        true
+    }
+
     /// Tick `tick` at tick time `t_ns`, the estimate taken at `t_est_ns`
-    /// (>= every edge of the batch): with `stale` input (frames stopped for
-    /// longer than the timeout) zero output with `SAFE_STOP` and back to
-    /// waiting; waiting without a frame, zero output with `STARTING`; at the
-    /// first frame the law starts ([`ControlCore::start`]); then the
-    /// command. Writes `cmd` and the per-tick part of `tel`.
+    /// (>= every edge of the batch): with `stale` input (no healthy frame
+    /// for longer than the timeout, real time) the fault `frame_timeout`;
+    /// in a fault zero output with `SAFE_STOP` until re-armed; waiting
+    /// without a frame, zero output with `STARTING`; at the first frame the
+    /// law starts ([`ControlCore::start`]); then the command. Writes `cmd`
+    /// and the per-tick part of `tel`.
     #[inline]
     pub fn step(
         &mut self,
@@ -283,17 +655,31 @@ impl ControlCore {
         cmd: &mut ActuatorCommand,
         tel: &mut Telemetry,
     ) {
-        if stale {
-            self.restart();
-            self.idle(
-                tick,
-                t_ns,
-                command_flags::SAFE_STOP,
-                status_bits::NO_FRAMES,
-                cmd,
-                tel,
-            );
-            return;
+        if self.ok_frames > 0 {
+            self.ok_seen_t_ns = t_ns;
+        }
+        self.account_deadlines(tick, t_ns);
+        if stale && self.phase != Phase::Fault {
+            self.latch(fault_codes::FRAME_TIMEOUT, t_ns);
+        }
+        if self.phase == Phase::Fault {
+            if self.rearm_requested && self.fault.is_none() {
+                self.rearm_requested = false;
+            }
+            if !self.try_rearm(t_ns, stale) {
+                self.idle(
+                    tick,
+                    t_ns,
+                    command_flags::SAFE_STOP,
+                    status_bits::SAFE_STOP,
+                    cmd,
+                    tel,
+                );
+                return;
+            }
+        } else if core::mem::take(&mut self.rearm_requested) {
+            // Nothing to re-arm.
+            self.counters.rearms_refused += 1;
         }
         if self.phase == Phase::Waiting {
             if !self.have_frame {
@@ -336,6 +722,16 @@ impl ControlCore {
         let mut e = [0.0; MAX_AXES];
         for i in 0..n {
             e[i] = self.setpoint.position[i] - self.estimate.position[i];
+            let finite =
+                self.estimate.position[i].is_finite() && self.estimate.velocity[i].is_finite();
+            if !finite && self.sup.supervised {
+                self.latch(fault_codes::NON_FINITE, t_ns);
+            } else if e[i].abs() > self.sup.following_error[i] {
+                self.latch(fault_codes::FOLLOWING_ERROR, t_ns);
+            }
+        }
+        if self.setpoint.exhausted && self.sup.supervised {
+            self.latch(fault_codes::QP_EXHAUSTED, t_ns);
         }
         let mut u = [0.0; MAX_AXES];
         self.pid.step(&e[..n], &mut u[..n]);
@@ -343,10 +739,14 @@ impl ControlCore {
             let raw = u[i] + self.setpoint.feedforward[i];
             self.demanded[i] = raw;
             let l = self.limit[i];
-            // A non-finite command (a diverged estimator) becomes zero.
+            // A non-finite command (a diverged estimator) becomes zero, and
+            // a fault where supervised.
             let v = if raw.is_finite() {
                 raw.clamp(-l, l)
             } else {
+                if self.sup.supervised {
+                    self.latch(fault_codes::NON_FINITE, t_ns);
+                }
                 0.0
             };
             if v != raw {
@@ -354,19 +754,31 @@ impl ControlCore {
             }
             u[i] = v;
         }
-        self.u = u;
         if self.setpoint.fallback {
             self.status |= status_bits::QP_FALLBACK;
         }
         if self.setpoint.done {
             self.status |= status_bits::DONE;
         }
+        if self.phase == Phase::Fault {
+            // Latched this tick: nothing of this law goes out.
+            self.idle(
+                tick,
+                t_ns,
+                command_flags::SAFE_STOP,
+                status_bits::SAFE_STOP,
+                cmd,
+                tel,
+            );
+            return;
+        }
+        self.u = u;
         self.fill_command(tick, t_ns, 0, cmd);
         self.fill_telemetry(tick, t_ns, tel);
     }
 
     /// A tick without control: zero output with `flags` (STARTING before the
-    /// first frame, SAFE_STOP when frames stopped or on shutdown).
+    /// first frame, SAFE_STOP in a fault or on shutdown).
     fn idle(
         &mut self,
         tick: u64,
@@ -386,7 +798,11 @@ impl ControlCore {
         *cmd = ActuatorCommand {
             header: Header::new(Source::Controller, self.epoch, self.command_seq, t_ns),
             tick,
-            frame_seq: self.tracker.last_seq().unwrap_or(u64::MAX),
+            frame_seq: if self.accepted.valid {
+                self.accepted.seq
+            } else {
+                u64::MAX
+            },
             next_t_ns: t_ns + self.period_ns,
             n_axes: self.n as u32,
             flags,
@@ -407,6 +823,15 @@ impl ControlCore {
         tel.frames_lost = self.counters.frames_lost;
         tel.frames_invalid = self.counters.frames_invalid;
         tel.n_axes = n as u32;
+        if let Some(f) = self.fault {
+            self.status |= status_bits::FAULT | status_bits::SAFE_STOP;
+            tel.fault = f.code;
+            tel.fault_t_ns = f.t_ns;
+        } else {
+            tel.fault = fault_codes::NONE;
+            tel.fault_t_ns = 0;
+        }
+        tel.rearms = self.counters.rearms as u32;
         tel.status = self.status;
         for i in 0..n {
             tel.measured[i] = self.batch.counts[i] as f64 * self.resolution[i];
@@ -433,6 +858,9 @@ impl ControlCore {
         }
         self.batch.clear();
         self.fresh_frames = 0;
+        self.seen_frames = 0;
+        self.ok_frames = 0;
+        self.arrived_frames = 0;
         self.newest_edge_ns = 0;
         self.status = 0;
     }
@@ -549,5 +977,202 @@ mod tests {
         assert!(tel.status & status_bits::SATURATED != 0);
         let stop = c.safe_stop_command(3, 4_000);
         assert!(stop.safe_stop() && stop.voltage[0] == 0.0 && stop.next_t_ns == 4_000);
+    }
+
+    fn supervised() -> ControlCore {
+        let mut c = core();
+        c.supervise(Supervision {
+            supervised: true,
+            lockstep: Some(true),
+            max_invalid_frames: 3,
+            following_error: [50e-6; MAX_AXES],
+            max_velocity: [f64::INFINITY; MAX_AXES],
+            max_missed_consecutive: 5,
+            max_missed_share: 0.5,
+            window_ticks: 100,
+            auto_rearm_ticks: 0,
+            frame_timeout_ns: 3_000_000,
+        });
+        c
+    }
+
+    /// A lockstep frame of one axis at rest at `count`, `total` edges so far.
+    fn lock_frame(seq: u64, t: u64, total: u64, count: i64) -> EncoderFrame {
+        let mut f = frame(seq, t, total, &[], count);
+        f.flags = frame_flags::LOCKSTEP;
+        f
+    }
+
+    /// One tick at `k` ms with frame `f` (seq `k`, rest at `count`).
+    fn tick(c: &mut ControlCore, k: u64, f: &EncoderFrame) -> (ActuatorCommand, Telemetry) {
+        let (mut cmd, mut tel) = (ActuatorCommand::default(), Telemetry::default());
+        let _ = c.ingest(f);
+        let t = k * 1_000_000;
+        c.step(k, t, t, false, &mut cmd, &mut tel);
+        c.after_publish(t);
+        (cmd, tel)
+    }
+
+    fn faulted(cmd: &ActuatorCommand, tel: &Telemetry, code: u32) -> bool {
+        cmd.safe_stop()
+            && cmd.voltage[0] == 0.0
+            && tel.status & status_bits::FAULT != 0
+            && tel.fault == code
+    }
+
+    #[test]
+    fn a_count_change_without_edges_is_refused_and_repeated_ones_latch_a_fault() {
+        let mut c = supervised();
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 0));
+        // 10^6 counts, no edge: refused (the edges bound the count change).
+        let jump = lock_frame(1, 1_000_000, 0, 1_000_000);
+        assert_eq!(c.ingest(&jump), Err(MsgError::Motion));
+        assert_eq!(c.counters.invalid_by_reason[MsgError::Motion.index()], 1);
+        // Parity: 3 edges cannot net 2 counts.
+        let mut odd = frame(1, 1_000_000, 3, &[(10, 1), (20, 2)], 2);
+        odd.flags = frame_flags::LOCKSTEP;
+        assert_eq!(c.ingest(&odd), Err(MsgError::Motion));
+        // The genuine frame after them is taken.
+        let (cmd, _) = tick(&mut c, 1, &lock_frame(1, 1_000_000, 0, 0));
+        assert!(!cmd.safe_stop() && c.phase() == Phase::Running);
+        // A plant that keeps reporting the jump: three in a row latch.
+        let mut last = (cmd, Telemetry::default());
+        for k in 2..5 {
+            last = tick(&mut c, k, &lock_frame(k, k * 1_000_000, 0, 1_000_000));
+        }
+        assert!(faulted(&last.0, &last.1, fault_codes::INVALID_FRAMES));
+    }
+
+    #[test]
+    fn one_crafted_frame_in_the_future_or_far_ahead_in_sequence_blocks_nothing() {
+        let mut c = supervised();
+        c.set_horizon(0);
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 0));
+        c.set_horizon(1_000_000);
+        assert_eq!(
+            c.ingest(&lock_frame(1, 3_000_000_000, 0, 0)),
+            Err(MsgError::Future)
+        );
+        assert_eq!(
+            c.ingest(&lock_frame(1 << 62, 1_000_000, 0, 0)),
+            Err(MsgError::Future)
+        );
+        for k in 1..20 {
+            c.set_horizon(k * 1_000_000);
+            let (cmd, _) = tick(&mut c, k, &lock_frame(k, k * 1_000_000, 0, 0));
+            assert!(!cmd.safe_stop(), "tick {k}");
+        }
+        assert_eq!(c.counters.frames_invalid, 2);
+        assert_eq!(c.counters.frames_lost, 0);
+    }
+
+    #[test]
+    fn a_new_epoch_latches_and_a_rearm_adopts_it_bumplessly() {
+        let mut c = supervised();
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 40));
+        tick(&mut c, 1, &lock_frame(1, 1_000_000, 0, 40));
+        // The plant restarted: a new epoch, sequence and time from 0, the
+        // stage 7 counts away.
+        let mut f = lock_frame(0, 0, 0, 47);
+        f.header.epoch = 2;
+        let (cmd, tel) = tick(&mut c, 2, &f);
+        assert!(faulted(&cmd, &tel, fault_codes::NEW_EPOCH));
+        // Latched: frames of the new epoch do not drive anything.
+        f.header.seq = 1;
+        let (cmd, tel) = tick(&mut c, 3, &f);
+        assert!(faulted(&cmd, &tel, fault_codes::NEW_EPOCH));
+        // Re-arm: the newest frames are healthy, so it is honoured; the law
+        // starts at the next frame from where the stage is: zero command.
+        c.request_rearm();
+        f.header.seq = 2;
+        let (cmd, tel) = tick(&mut c, 4, &f);
+        assert_eq!(tel.fault, fault_codes::NONE);
+        assert_eq!(tel.rearms, 1);
+        assert!(cmd.flags & command_flags::STARTING != 0 || !cmd.safe_stop());
+        f.header.seq = 3;
+        let (cmd, tel) = tick(&mut c, 5, &f);
+        assert!(!cmd.safe_stop() && cmd.voltage[0].abs() < 1e-12);
+        assert_eq!(tel.reference[0], 47.0 * 1e-6);
+        assert_eq!(
+            c.counters.first_fault.map(|f| f.code),
+            Some(fault_codes::NEW_EPOCH)
+        );
+    }
+
+    #[test]
+    fn a_stale_input_latches_and_a_rearm_waits_for_the_cause_to_go() {
+        let mut c = supervised();
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 0));
+        let (mut cmd, mut tel) = (ActuatorCommand::default(), Telemetry::default());
+        c.step(1, 1_000_000, 1_000_000, true, &mut cmd, &mut tel);
+        c.after_publish(1_000_000);
+        assert!(faulted(&cmd, &tel, fault_codes::FRAME_TIMEOUT));
+        // Asked while frames are still missing: refused, still latched.
+        c.request_rearm();
+        c.step(2, 2_000_000, 2_000_000, true, &mut cmd, &mut tel);
+        c.after_publish(2_000_000);
+        assert!(faulted(&cmd, &tel, fault_codes::FRAME_TIMEOUT));
+        assert_eq!(c.counters.rearms_refused, 1);
+        // Frames again, but no request: it stays latched (no auto re-arm).
+        let (cmd, tel) = tick(&mut c, 3, &lock_frame(3, 3_000_000, 0, 0));
+        assert!(faulted(&cmd, &tel, fault_codes::FRAME_TIMEOUT));
+        c.request_rearm();
+        let (_, tel) = tick(&mut c, 4, &lock_frame(4, 4_000_000, 0, 0));
+        assert_eq!(tel.fault, fault_codes::NONE);
+    }
+
+    #[test]
+    fn auto_rearm_after_its_hold_off() {
+        let mut c = supervised();
+        c.sup.auto_rearm_ticks = 3;
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 0));
+        let mut f = lock_frame(1, 1_000_000, 0, 0);
+        f.flags |= frame_flags::FAULT;
+        let (cmd, tel) = tick(&mut c, 1, &f);
+        assert!(faulted(&cmd, &tel, fault_codes::PLANT_FAULT));
+        let mut faulted_ticks = 0;
+        for k in 2..10 {
+            let (_, tel) = tick(&mut c, k, &lock_frame(k, k * 1_000_000, 0, 0));
+            if tel.fault != 0 {
+                faulted_ticks += 1;
+            }
+        }
+        assert_eq!(faulted_ticks, 2, "re-armed on the third healthy tick");
+        assert_eq!(c.counters.rearms, 1);
+    }
+
+    #[test]
+    fn other_clock_mode_following_error_and_deadlines_latch() {
+        let mut c = supervised();
+        let (cmd, tel) = tick(&mut c, 0, &frame(0, 0, 0, &[], 0));
+        assert!(faulted(&cmd, &tel, fault_codes::MODE_MISMATCH));
+
+        // The Hold governor holds the start; a stage 60 um away (60 counts
+        // of 1 um, moved with its edges) is beyond the 50 um limit.
+        let mut c = supervised();
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 0));
+        let edges: Vec<(u64, i64)> = (1..=60).map(|k| (k as u64 * 1_000, k)).collect();
+        let mut f = frame(1, 1_000_000, 60, &edges, 60);
+        f.flags = frame_flags::LOCKSTEP;
+        let (cmd, tel) = tick(&mut c, 1, &f);
+        assert!(faulted(&cmd, &tel, fault_codes::FOLLOWING_ERROR));
+
+        let mut c = supervised();
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 0));
+        // 6 deadlines missed in one go (the budget is 5).
+        let (cmd, tel) = tick(&mut c, 7, &lock_frame(1, 7_000_000, 0, 0));
+        assert!(faulted(&cmd, &tel, fault_codes::DEADLINES));
+
+        // Every other deadline missed for a second: share 0.5 is not more
+        // than 0.5; two in three is.
+        let mut c = supervised();
+        let mut k = 0;
+        let mut seq = 0;
+        while k < 300 && c.fault().is_none() {
+            tick(&mut c, k, &lock_frame(seq, k * 1_000_000, 0, 0));
+            k += 3;
+            seq += 1;
+        }
+        assert_eq!(c.fault().map(|f| f.code), Some(fault_codes::DEADLINES));
     }
 }

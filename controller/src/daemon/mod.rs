@@ -151,6 +151,8 @@ pub struct LoopOutcome {
     pub exit: &'static str,
     /// Estimator and governor names.
     pub parts: (&'static str, &'static str),
+    /// The fault latched when the loop ended.
+    pub fault_at_exit: Option<self::core::Fault>,
 }
 
 struct LoopInput<'q> {
@@ -160,9 +162,42 @@ struct LoopInput<'q> {
     period_ns: u64,
     max_ticks: u64,
     frame_timeout_ns: u64,
+    frame_window_ns: u64,
     start_timeout_s: f64,
     rt_request: RtRequest,
     domain: Domain,
+}
+
+/// The fault supervision of a daemon run, from `[loop]` and the plant.
+pub fn supervision(
+    cfg: &ControllerConfig,
+    plant: &PlantDescription,
+    mode: Mode,
+) -> self::core::Supervision {
+    let l = &cfg.loop_;
+    let mut following_error = [f64::INFINITY; shared_msgs::MAX_AXES];
+    for (i, o) in plant.outputs.iter().enumerate().take(shared_msgs::MAX_AXES) {
+        following_error[i] = l.following_error(i, o.resolution);
+    }
+    let realtime = mode == Mode::Realtime;
+    let per_ms = l.rate_hz * 1e-3;
+    self::core::Supervision {
+        supervised: true,
+        lockstep: Some(!realtime),
+        max_invalid_frames: l.max_invalid_frames,
+        following_error,
+        max_velocity: [f64::INFINITY; shared_msgs::MAX_AXES],
+        // Lockstep has no deadlines to miss.
+        max_missed_consecutive: if realtime {
+            l.max_missed_consecutive()
+        } else {
+            u64::MAX
+        },
+        max_missed_share: l.max_missed_share,
+        window_ticks: (l.rate_hz.round() as u64).max(1),
+        auto_rearm_ticks: (l.auto_rearm_ms * per_ms).ceil() as u64,
+        frame_timeout_ns: (l.frame_timeout_ms * 1e6) as u64,
+    }
 }
 
 /// Build, run until stopped, return the report.
@@ -182,7 +217,9 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
     let (_, _, p) = opts.plant.dims();
     let resolution: Vec<f64> = opts.plant.outputs.iter().map(|o| o.resolution).collect();
     let limits: Vec<f64> = opts.plant.inputs.iter().map(|i| i.limit).collect();
-    let core = ControlCore::new(p, period_ns, &resolution, &limits, estimator, governor, pid);
+    let mut core = ControlCore::new(p, period_ns, &resolution, &limits, estimator, governor, pid);
+    core.set_epoch(shared_msgs::rt::new_epoch());
+    core.supervise(supervision(cfg, &opts.plant, opts.mode));
     let rt_request = cfg.rt.request(setup::online_cpus());
     let mut queue: Box<TelemetryQueue> = Box::default();
     let (producer, consumer) = queue.split();
@@ -199,6 +236,7 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
         period_ns,
         max_ticks: opts.max_ticks.unwrap_or(u64::MAX),
         frame_timeout_ns: (cfg.loop_.frame_timeout_ms * 1e6) as u64,
+        frame_window_ns: (cfg.loop_.frame_window_ms * 1e6) as u64,
         start_timeout_s: cfg.loop_.start_timeout_s,
         rt_request,
         domain: opts.domain.clone(),
@@ -241,7 +279,7 @@ fn run_loop(inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Daemon
                 ports,
                 inp.period_ns,
                 inp.max_ticks,
-                inp.frame_timeout_ns,
+                (inp.frame_timeout_ns, inp.frame_window_ns),
                 inp.start_timeout_s,
                 inp.domain.clone(),
             );
@@ -392,5 +430,6 @@ fn outcome<C: Clock>(
         sleep_errors: c.sleep_errors,
         exit,
         parts: inp.core.part_names(),
+        fault_at_exit: inp.core.fault(),
     }
 }

@@ -24,6 +24,10 @@ pub struct Report {
     loop_allocations: u64,
 }
 
+fn fault_json(f: super::core::Fault) -> serde_json::Value {
+    serde_json::json!({"code": f.code, "name": f.name(), "tick": f.tick, "t_ns": f.t_ns})
+}
+
 impl Report {
     /// Assemble from the loop's and the telemetry thread's results.
     pub fn new(opts: &Options, period_ns: u64, o: LoopOutcome, d: DrainSummary) -> Self {
@@ -76,6 +80,11 @@ impl Report {
             "plant": opts.plant.name,
             "domain": opts.domain.as_str(),
             "exit": o.exit,
+            "fault": o.counters.first_fault.map(fault_json),
+            "fault_at_exit": o.fault_at_exit.map(fault_json),
+            "faults": o.counters.faults,
+            "rearms": o.counters.rearms,
+            "rearms_refused": o.counters.rearms_refused,
             "histograms": {
                 "wake_latency_us": bins(&o.wake_latency),
                 "compute_us": bins(&o.compute),

@@ -91,6 +91,12 @@ impl Governor for ContourMpc {
         self.last = PlanOutput::default();
     }
 
+    fn resume(&mut self, _t_ns: u64, _estimate: &Estimate) {
+        self.planner.resume();
+        self.backend.reset();
+        self.last = PlanOutput::default();
+    }
+
     fn step(&mut self, _tick: u64, _t_ns: u64, estimate: &Estimate, out: &mut Setpoint) {
         let p = self.p;
         self.y[..p].copy_from_slice(&estimate.position[..p]);
@@ -122,6 +128,7 @@ impl Governor for ContourMpc {
         out.qp = QpStats::from(report);
         out.fallback = self.last.fallback && !self.planner.is_done();
         out.done = self.last.done;
+        out.exhausted = self.last.exhausted && !self.planner.is_done();
     }
 }
 

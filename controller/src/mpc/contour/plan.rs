@@ -50,6 +50,8 @@ pub struct PlanOutput {
     pub fallback: bool,
     /// The contour is finished.
     pub done: bool,
+    /// Following the fallback plan past its end: no plan is left.
+    pub exhausted: bool,
 }
 
 /// Tick-to-tick state of the contour MPC.
@@ -82,6 +84,9 @@ pub struct ContourPlanner {
     done: bool,
     fallbacks: u64,
     relative: bool,
+    /// The next start resumes from the foot point of the measured position
+    /// (after a fault) instead of starting the contour over.
+    resuming: bool,
 }
 
 impl ContourPlanner {
@@ -140,6 +145,7 @@ impl ContourPlanner {
             done: false,
             fallbacks: 0,
             relative,
+            resuming: false,
             qp,
         }
     }
@@ -182,6 +188,37 @@ impl ContourPlanner {
         self.started = false;
         self.done = false;
         self.fallbacks = 0;
+    }
+
+    /// Restart after a fault: the next `begin` starts from rest at the
+    /// measured position, on the contour where it stopped: the path
+    /// parameter of the contour point nearest the stage, the reference the
+    /// measured position (bumpless), the contour where the first start put
+    /// it (a relative contour is not moved again).
+    pub fn resume(&mut self) {
+        let started_before = self.started || self.resuming;
+        self.reset();
+        self.resuming = started_before;
+    }
+
+    /// The path parameter of the contour point nearest `here`: a scan of
+    /// the whole contour, then a few projections.
+    fn nearest_tau(&self, here: Point) -> f64 {
+        const SCAN: usize = 512;
+        let end = self.tau_end();
+        let mut best = (f64::INFINITY, 0.0);
+        for k in 0..=SCAN {
+            let t = end * k as f64 / SCAN as f64;
+            let d = (self.qp.point(t) - here).norm_squared();
+            if d < best.0 {
+                best = (d, t);
+            }
+        }
+        let mut tau = best.1;
+        for _ in 0..3 {
+            tau = (tau + self.qp.linearise(tau).delta_tau(&here)).clamp(0.0, end);
+        }
+        tau
     }
 
     /// Where the contour starts (after the shift of a relative start).
@@ -243,19 +280,27 @@ impl ContourPlanner {
             self.held[..self.p].copy_from_slice(&y[..self.p]);
             let s0 = self.qp.spline().point(0.0);
             let here = Point::new(y[axes[0]], y[axes[1]]);
-            self.qp.set_shift(if self.relative {
-                here - s0
-            } else {
-                Point::zeros()
-            });
-            self.start = self.qp.point(0.0);
+            let resuming = core::mem::take(&mut self.resuming);
+            if !resuming {
+                self.qp.set_shift(if self.relative {
+                    here - s0
+                } else {
+                    Point::zeros()
+                });
+                self.start = self.qp.point(0.0);
+            }
             self.qp.set_held(&self.held[..self.p]);
             self.xp_rest.gemv(1.0, &self.rest, &self.y, 0.0);
             self.observer.reset(&self.xp_rest, &self.xc_zero);
-            self.plan_r.fill(self.start);
-            self.plan_tau.fill(0.0);
+            let (r0, tau0) = if resuming {
+                (here, self.nearest_tau(here))
+            } else {
+                (self.start, 0.0)
+            };
+            self.plan_r.fill(r0);
+            self.plan_tau.fill(tau0);
             self.offset = 0;
-            self.tau0 = 0.0;
+            self.tau0 = tau0;
         } else {
             self.observer.correct(&self.y);
         }
@@ -371,6 +416,7 @@ impl ContourPlanner {
             contour_error: lin.error(&pos),
             fallback,
             done: self.done,
+            exhausted: fallback && self.offset >= self.plan_r.len(),
             ..PlanOutput::default()
         };
         out.reference[..self.p].copy_from_slice(self.r.as_slice());

@@ -34,7 +34,8 @@
 //! assert_eq!(frame.axes[0].edges()[1].t_ns, 2_828_427);
 //! ```
 //!
-//! Modules: [`rng`] (seeded xoshiro256++ and normal sampler), `dynamics`
+//! Modules: [`rng`] (seeded xoshiro256++ and normal sampler), [`faults`]
+//! (the `--fault` schedule of the binary: contract breaks on purpose), `dynamics`
 //! (power-of-two ZOH table, balancing, Taylor series of the outputs),
 //! `encoder` (the edge search, root finding and count convention), `noise`
 //! (band-limited position noise, and the same process held piecewise
@@ -49,6 +50,7 @@
 
 mod dynamics;
 mod encoder;
+pub mod faults;
 mod noise;
 pub mod rng;
 
@@ -237,15 +239,32 @@ impl Plant {
     /// missing ones are 0. A step of `D u` (if `D != 0`) shows as edges at
     /// the time of the next [`Plant::advance_to`] call.
     pub fn set_input(&mut self, u: &[f64]) {
+        self.set_input_with(u, true);
+    }
+
+    /// [`Plant::set_input`] with the clamp optional, returning how many
+    /// entries lay beyond their `input[j].limit`. `clamp = false` applies
+    /// them as they are (fault injection: an amplifier without limits); a
+    /// non-finite entry still drives 0.
+    pub fn set_input_with(&mut self, u: &[f64], clamp: bool) -> usize {
+        let mut beyond = 0;
         for j in 0..self.m {
             let v = u.get(j).copied().unwrap_or(0.0);
             self.u[j] = if v.is_finite() {
-                v.clamp(-self.limit[j], self.limit[j])
+                if v.abs() > self.limit[j] {
+                    beyond += 1;
+                }
+                if clamp {
+                    v.clamp(-self.limit[j], self.limit[j])
+                } else {
+                    v
+                }
             } else {
                 0.0
             };
         }
         self.update_effective_input();
+        beyond
     }
 
     /// `u_eff = u + d` with the disturbance of the current grid interval.

@@ -3,20 +3,53 @@
 //! ```text
 //! sim-plant --plant config/maps.toml [--mode realtime|lockstep] [--domain NAME]
 //!           [--priority N | --no-rt] [--cpu N|none] [--rt-fatal]
+//!           [--fault KIND[=VALUE][@T]]...
 //! ```
 //!
 //! Runs until SIGINT/SIGTERM, then prints its counters as one JSON line on
-//! stdout and exits 0. See the `process` module for the two modes.
+//! stdout and exits 0 (a closed stdout is reported on stderr, not a panic).
+//! See the `process` module for the two modes.
+//!
+//! # Fault injection
+//!
+//! `--fault KIND[=VALUE][@T]` (repeatable, at most 16) makes the plant break
+//! the bus contract on purpose at plant time `T` seconds (lockstep:
+//! simulated time, real time: wall time since the start; default 0). A bad
+//! spec is a usage error (exit 2) naming what was wrong and the kinds. Fired
+//! faults are counted in the stats (`"faults_injected":{"drop":1,...}`) and
+//! listed on stderr at exit. The kinds (details and the choices behind them
+//! in `sim_plant::faults`):
+//!
+//! | kind | effect |
+//! |---|---|
+//! | `drop=N` | the next N frames are not published: a sequence gap, their edges lost, `edge_total` counting them |
+//! | `duplicate` | one frame published twice (same sequence number) |
+//! | `reorder` | one frame held back and published after the next one |
+//! | `seq-jump=K` | K added to the frame sequence numbers from T on |
+//! | `time-jump=S` | ONE frame stamped S seconds in the future (negative: the past) |
+//! | `count-jump=K` | axis 0 reports K counts more from T on, with no edge for the step |
+//! | `stall=S` | no frames, command reads or heartbeats for S wall seconds, then resume |
+//! | `die` | `_exit(137)`: no clean-up, no report |
+//! | `ignore-commands` | commands no longer applied; the last stays held (the watchdog still runs) |
+//! | `new-epoch` | a restarted plant without a restart: new epoch, sequence and `edge_total` from 0 |
+//! | `wrong-mode` | frames carry the other clock mode's `LOCKSTEP` bit |
+//! | `no-watchdog` | the command watchdog never trips |
+//! | `ignore-safe-stop` | `SAFE_STOP` not honoured: voltages applied, no `SAFE_STOP` frame flag |
+//! | `no-limits` | commands applied beyond the plant file's input limits (normally clamped) |
+//! | `no-echo` | frames' `command_seq` stays `u64::MAX` |
+//! | `plant-fault` | frames carry `frame_flags::FAULT` |
 
 mod process;
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches, Parser};
 use shared_msgs::Domain;
 use shared_msgs::plant::PlantDescription;
 use shared_msgs::rt::setup::RtRequest;
+use sim_plant::faults::Faults;
 
 use process::Process;
 use shared_msgs::rt::ClockMode;
@@ -50,11 +83,25 @@ struct Cli {
     /// A refused real-time step is fatal.
     #[arg(long)]
     rt_fatal: bool,
+    /// Inject a fault: KIND[=VALUE][@T], T in seconds of plant time
+    /// (repeatable; the kinds are listed below).
+    #[arg(long = "fault", value_name = "SPEC")]
+    faults: Vec<String>,
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let matches = Cli::command()
+        .after_help(sim_plant::faults::help_text())
+        .get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     shared_msgs::ipc::quiet_logs();
+    let faults = match Faults::parse(&cli.faults) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("sim-plant: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let cpu = match cli.cpu.as_str() {
         "none" => None,
         s => match s.parse::<usize>() {
@@ -73,7 +120,7 @@ fn main() -> ExitCode {
         }
     };
     let stop = shared_msgs::rt::signals::install_stop_handlers();
-    let mut p = match Process::new(&desc, &cli.domain) {
+    let mut p = match Process::new(&desc, &cli.domain, faults) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("sim-plant: {}: {e}", cli.plant.display());
@@ -100,6 +147,15 @@ fn main() -> ExitCode {
             p.run_realtime(stop)
         }
     }
-    println!("{}", p.stats_json(mode));
+    let _ = p.report_faults(&mut std::io::stderr().lock());
+    // A closed stdout (EPIPE) must not turn a clean stop into a panic: say
+    // so on stderr, with the report, and still exit 0.
+    let json = p.stats_json(mode);
+    if let Err(e) = writeln!(std::io::stdout().lock(), "{json}") {
+        let _ = writeln!(
+            std::io::stderr(),
+            "sim-plant: cannot write the report to stdout ({e}): {json}"
+        );
+    }
     ExitCode::SUCCESS
 }

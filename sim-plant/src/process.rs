@@ -19,8 +19,18 @@
 //!
 //! A command is refused (counted, never applied) if it fails
 //! `ActuatorCommand::validate` or, in lockstep, asks to go back in time.
-//! `SAFE_STOP` drives zero and flags the frames.
+//! `SAFE_STOP` drives zero and flags the frames. Voltages beyond the plant
+//! file's `input[j].limit` are clamped to it (an amplifier's saturation) and
+//! counted (`commands_clamped`).
+//!
+//! Both loops consult one [`Faults`] schedule (`--fault`, see
+//! `sim_plant::faults`) on one code path: `poll` at the frame time about to
+//! be latched, then `die`/`stall`, the command faults in `hold`, the frame
+//! faults in `publish`. Fired faults are counted in the stats
+//! (`faults_injected`) and listed on stderr at exit, never printed from the
+//! frame loop.
 
+use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -33,6 +43,7 @@ use shared_msgs::{
     ActuatorCommand, Domain, EncoderFrame, Header, MAX_AXES, PlantTruth, ServiceKind, Source,
     frame_flags,
 };
+use sim_plant::faults::{Faults, FrameAction};
 use sim_plant::{Plant, PlantSimError};
 
 /// Why the process could not run.
@@ -58,6 +69,12 @@ pub struct Stats {
     pub commands: u64,
     /// Commands refused.
     pub commands_invalid: u64,
+    /// Commands with a voltage beyond its input limit (clamped to it, or
+    /// under `no-limits` applied as it is).
+    pub commands_clamped: u64,
+    /// Lockstep under `ignore-commands`: commands that only clocked the
+    /// plant.
+    pub commands_ignored: u64,
     /// Real time: commands overwritten before the plant saw them (sequence
     /// gaps; harmless for a latched register, shown for diagnosis).
     pub commands_skipped: u64,
@@ -73,6 +90,8 @@ pub struct Stats {
     pub t_end_ns: u64,
     /// Real-time set-up.
     pub rt: Option<RtReport>,
+    /// Fired injections per kind, in the order of `FaultKind::ALL`.
+    pub faults_injected: [u64; sim_plant::faults::FaultKind::ALL.len()],
 }
 
 struct Ports {
@@ -99,6 +118,17 @@ pub struct Process {
     frame_seq: u64,
     /// This run's source epoch (`Header::epoch`).
     epoch: u64,
+    /// The `--fault` schedule.
+    faults: Faults,
+    /// `ignore-commands`: the `command_seq` frames keep echoing.
+    frozen_echo: Option<Option<u64>>,
+    /// Plant edge totals at the last `new-epoch` (reported totals start
+    /// from them).
+    edge_base: [u64; MAX_AXES],
+    /// The frame on the wire (the latched one with the frame faults).
+    out: EncoderFrame,
+    /// `reorder`: the frame held back, if any.
+    held: Option<EncoderFrame>,
     /// Counters.
     pub stats: Stats,
 }
@@ -124,7 +154,11 @@ enum Latest {
 
 impl Process {
     /// Build the plant and its ports.
-    pub fn new(desc: &PlantDescription, domain: &Domain) -> Result<Self, ProcessError> {
+    pub fn new(
+        desc: &PlantDescription,
+        domain: &Domain,
+        faults: Faults,
+    ) -> Result<Self, ProcessError> {
         let plant = Plant::new(desc)?;
         let bus = Bus::new(domain, "sim-plant")?;
         let ports = Ports {
@@ -148,6 +182,11 @@ impl Process {
             safe_stop: false,
             frame_seq: 0,
             epoch: shared_msgs::rt::new_epoch(),
+            faults,
+            frozen_echo: None,
+            edge_base: [0; MAX_AXES],
+            out: EncoderFrame::default(),
+            held: None,
             stats: Stats::default(),
         })
     }
@@ -174,18 +213,70 @@ impl Process {
     }
 
     fn hold(&mut self, c: &ActuatorCommand) {
-        self.safe_stop = c.safe_stop();
+        let fx = *self.faults.persistent();
+        self.safe_stop = c.safe_stop() && !fx.ignore_safe_stop;
         if self.safe_stop {
             self.plant.set_input(&[0.0; MAX_AXES]);
-        } else {
-            self.plant.set_input(c.voltage());
+        } else if self.plant.set_input_with(c.voltage(), !fx.no_limits) > 0 {
+            self.stats.commands_clamped += 1;
         }
         self.last_cmd = *c;
         self.stats.commands += 1;
     }
 
+    /// Fire the faults due at `t_rel_ns` (plant time since the start) and
+    /// act on the process-level ones. Returns true after a stall.
+    fn process_faults(&mut self, t_rel_ns: u64) -> bool {
+        self.faults.poll(t_rel_ns);
+        if self.faults.persistent().ignore_commands && self.frozen_echo.is_none() {
+            self.frozen_echo = Some(self.last_seq);
+        }
+        if self.faults.take_die() {
+            let _ = writeln!(
+                std::io::stderr(),
+                "sim-plant: fault injected at {:.3} s: die",
+                t_rel_ns as f64 * 1e-9
+            );
+            // SAFETY: _exit(2) ends the process at once, as a crash would:
+            // no destructors, no atexit handlers, no flush; that is the point.
+            unsafe { libc::_exit(137) };
+        }
+        let stall = self.faults.take_stall_ns();
+        if stall > 0 {
+            std::thread::sleep(Duration::from_nanos(stall));
+            return true;
+        }
+        false
+    }
+
+    fn send(&mut self, frame: &EncoderFrame) {
+        if self.ports.frames.send_copy(*frame).is_err() {
+            self.stats.publish_errors += 1;
+        } else {
+            self.stats.frames += 1;
+        }
+    }
+
     fn publish(&mut self, flags: u32) {
         let t = self.plant.time_ns();
+        if self.faults.take_new_epoch() {
+            // A restarted bridge: fresh epoch, sequence and edge totals, no
+            // history (no edges, no applied command yet).
+            let old = self.epoch;
+            while self.epoch == old {
+                self.epoch = shared_msgs::rt::new_epoch();
+            }
+            self.frame_seq = 0;
+            self.edge_base = self.plant.edge_totals();
+            self.clear_edges();
+            self.last_seq = None;
+            if self.frozen_echo.is_some() {
+                self.frozen_echo = Some(None);
+            }
+        }
+        self.frame_seq = self.frame_seq.wrapping_add(self.faults.take_seq_jump());
+        let fx = *self.faults.persistent();
+        let applied = self.last_seq.unwrap_or(u64::MAX);
         self.frame.header = Header::new(Source::SimPlant, self.epoch, self.frame_seq, t);
         self.frame.flags = flags
             | if self.safe_stop {
@@ -193,18 +284,56 @@ impl Process {
             } else {
                 0
             };
-        self.frame.command_seq = self.last_seq.unwrap_or(u64::MAX);
-        if self.ports.frames.send_copy(self.frame).is_err() {
-            self.stats.publish_errors += 1;
+        self.frame.command_seq = applied;
+        for (a, base) in self.frame.axes.iter_mut().zip(self.edge_base) {
+            a.edge_total = a.edge_total.wrapping_sub(base);
         }
+        // The frame on the wire: the latched one with the frame faults.
+        self.out = self.frame;
+        let out = &mut self.out;
+        if let Some(echo) = self.frozen_echo {
+            out.command_seq = echo.unwrap_or(u64::MAX);
+        }
+        if fx.no_echo {
+            out.command_seq = u64::MAX;
+        }
+        if fx.wrong_mode {
+            out.flags ^= frame_flags::LOCKSTEP;
+        }
+        if fx.plant_fault {
+            out.flags |= frame_flags::FAULT;
+        }
+        if fx.count_offset != 0 {
+            let a = &mut out.axes[0];
+            a.count = a.count.wrapping_add(fx.count_offset);
+            let n = a.edges().len();
+            for e in &mut a.edges[..n] {
+                e.count = e.count.wrapping_add(fx.count_offset);
+            }
+        }
+        out.header.t_ns = t.saturating_add_signed(self.faults.take_time_jump_ns());
+        let out = self.out;
+        match self.faults.frame_action() {
+            FrameAction::Drop => {}
+            FrameAction::HoldBack => self.held = Some(out),
+            a @ (FrameAction::Publish | FrameAction::Duplicate) => {
+                self.send(&out);
+                if a == FrameAction::Duplicate {
+                    self.send(&out);
+                }
+                if let Some(h) = self.held.take() {
+                    self.send(&h);
+                }
+            }
+        }
+        // The truth is not faulted: every latched frame, the applied command.
         self.plant.truth(&mut self.truth);
         self.truth.header = Header::new(Source::SimPlant, self.epoch, self.frame_seq, t);
-        self.truth.command_seq = self.frame.command_seq;
+        self.truth.command_seq = applied;
         if self.ports.truth.send_copy(self.truth).is_err() {
             self.stats.publish_errors += 1;
         }
-        self.frame_seq += 1;
-        self.stats.frames += 1;
+        self.frame_seq = self.frame_seq.wrapping_add(1);
     }
 
     fn clear_edges(&mut self) {
@@ -232,9 +361,17 @@ impl Process {
                         self.stats.commands_invalid += 1;
                         continue;
                     }
-                    self.hold(&c);
-                    self.clear_edges();
                     let target = c.next_t_ns;
+                    // The fault time is the time of the frame this command
+                    // produces; a stall delays the answer.
+                    self.process_faults(target);
+                    if self.faults.persistent().ignore_commands {
+                        // It only clocks the plant.
+                        self.stats.commands_ignored += 1;
+                    } else {
+                        self.hold(&c);
+                    }
+                    self.clear_edges();
                     self.plant.advance_to(target, &mut self.frame);
                     self.publish(frame_flags::LOCKSTEP);
                     if self.ports.heartbeat.notify().is_err() {
@@ -244,6 +381,7 @@ impl Process {
             }
         }
         self.stats.t_end_ns = self.plant.time_ns();
+        self.stats.faults_injected = *self.faults.injected();
     }
 
     /// Real time until `stop`.
@@ -267,20 +405,28 @@ impl Process {
                 self.stats.missed_frames += skipped;
                 deadline += skipped * period;
             }
+            if self.process_faults(deadline - t0) {
+                // Stalled: the next pass is late and propagates the whole
+                // elapsed time, as after an overrun.
+                continue;
+            }
             self.clear_edges();
             self.plant.advance_to(deadline, &mut self.frame);
             let flags = if tripped { frame_flags::WATCHDOG } else { 0 };
             self.publish(flags);
+            let fx = *self.faults.persistent();
             // The command for the next interval.
-            match self.look() {
-                Latest::New(c) => {
-                    self.hold(&c);
-                    last_cmd_ns = now;
-                    tripped = false;
+            if !fx.ignore_commands {
+                match self.look() {
+                    Latest::New(c) => {
+                        self.hold(&c);
+                        last_cmd_ns = now;
+                        tripped = false;
+                    }
+                    Latest::Same | Latest::Refused => {}
                 }
-                Latest::Same | Latest::Refused => {}
             }
-            if !tripped && now - last_cmd_ns > self.watchdog_ns {
+            if !tripped && !fx.no_watchdog && now - last_cmd_ns > self.watchdog_ns {
                 tripped = true;
                 self.stats.watchdog_trips += 1;
                 self.plant.set_input(&[0.0; MAX_AXES]);
@@ -292,6 +438,7 @@ impl Process {
             deadline += period;
         }
         self.stats.t_end_ns = self.plant.time_ns();
+        self.stats.faults_injected = *self.faults.injected();
     }
 
     /// The counters as JSON.
@@ -306,20 +453,30 @@ impl Process {
         };
         format!(
             "{{\"process\":\"sim-plant\",\"mode\":\"{}\",\"frames\":{},\"commands\":{},\
-             \"commands_invalid\":{},\"commands_skipped\":{},\"watchdog_trips\":{},\
-             \"overruns\":{},\"missed_frames\":{},\"publish_errors\":{},\"t_end_ns\":{},\"rt\":{}}}",
+             \"commands_invalid\":{},\"commands_clamped\":{},\"commands_ignored\":{},\
+             \"commands_skipped\":{},\"watchdog_trips\":{},\
+             \"overruns\":{},\"missed_frames\":{},\"publish_errors\":{},\"t_end_ns\":{},\"rt\":{},\
+             \"faults_injected\":{}}}",
             mode.as_str(),
             s.frames,
             s.commands,
             s.commands_invalid,
+            s.commands_clamped,
+            s.commands_ignored,
             s.commands_skipped,
             s.watchdog_trips,
             s.overruns,
             s.missed_frames,
             s.publish_errors,
             s.t_end_ns,
-            rt
+            rt,
+            self.faults.injected_json()
         )
+    }
+
+    /// One stderr line per fired fault (at exit, not from the frame loop).
+    pub fn report_faults(&self, out: &mut impl Write) -> std::io::Result<()> {
+        self.faults.report(out)
     }
 
     /// Apply real-time settings to the calling thread (real-time mode).

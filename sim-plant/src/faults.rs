@@ -42,8 +42,9 @@
 //! * `new-epoch`: what a restarted bridge does: a fresh epoch, sequence
 //!   numbers from 0, `edge_total` from 0 with the count read fresh (the
 //!   counter is absolute), no edges in its first frame (a fresh process has
-//!   no previous reading), `command_seq` `u64::MAX` until it applies the
-//!   latched command again. Plant time continues.
+//!   no previous reading) and `command_seq` `u64::MAX` in it (no command
+//!   applied yet; the latched one is not applied twice, so lockstep keeps one
+//!   frame per command). Plant time continues.
 //! * `stall`, real time: after the stall the plant propagates the whole
 //!   elapsed time exactly, as after an overrun (the stall shows in the
 //!   `overruns` and `missed_frames` counters). Lockstep: the plant sleeps

@@ -122,6 +122,8 @@ pub struct Process {
     faults: Faults,
     /// `ignore-commands`: the `command_seq` frames keep echoing.
     frozen_echo: Option<Option<u64>>,
+    /// `last_seq` before the newest look at the command register.
+    prev_seq: Option<u64>,
     /// Plant edge totals at the last `new-epoch` (reported totals start
     /// from them).
     edge_base: [u64; MAX_AXES],
@@ -184,6 +186,7 @@ impl Process {
             epoch: shared_msgs::rt::new_epoch(),
             faults,
             frozen_echo: None,
+            prev_seq: None,
             edge_base: [0; MAX_AXES],
             out: EncoderFrame::default(),
             held: None,
@@ -197,6 +200,7 @@ impl Process {
             // Never written, or already seen.
             return Latest::Same;
         }
+        self.prev_seq = self.last_seq;
         if let Some(prev) = self.last_seq
             && c.header.seq > prev + 1
         {
@@ -228,9 +232,6 @@ impl Process {
     /// act on the process-level ones. Returns true after a stall.
     fn process_faults(&mut self, t_rel_ns: u64) -> bool {
         self.faults.poll(t_rel_ns);
-        if self.faults.persistent().ignore_commands && self.frozen_echo.is_none() {
-            self.frozen_echo = Some(self.last_seq);
-        }
         if self.faults.take_die() {
             let _ = writeln!(
                 std::io::stderr(),
@@ -259,9 +260,12 @@ impl Process {
 
     fn publish(&mut self, flags: u32) {
         let t = self.plant.time_ns();
-        if self.faults.take_new_epoch() {
+        let restarted = self.faults.take_new_epoch();
+        if restarted {
             // A restarted bridge: fresh epoch, sequence and edge totals, no
-            // history (no edges, no applied command yet).
+            // history (no edges, no applied command yet in its first frame;
+            // the latched command is not applied twice, which keeps one
+            // frame per lockstep command).
             let old = self.epoch;
             while self.epoch == old {
                 self.epoch = shared_msgs::rt::new_epoch();
@@ -269,10 +273,6 @@ impl Process {
             self.frame_seq = 0;
             self.edge_base = self.plant.edge_totals();
             self.clear_edges();
-            self.last_seq = None;
-            if self.frozen_echo.is_some() {
-                self.frozen_echo = Some(None);
-            }
         }
         self.frame_seq = self.frame_seq.wrapping_add(self.faults.take_seq_jump());
         let fx = *self.faults.persistent();
@@ -294,7 +294,7 @@ impl Process {
         if let Some(echo) = self.frozen_echo {
             out.command_seq = echo.unwrap_or(u64::MAX);
         }
-        if fx.no_echo {
+        if fx.no_echo || restarted {
             out.command_seq = u64::MAX;
         }
         if fx.wrong_mode {
@@ -366,7 +366,9 @@ impl Process {
                     // produces; a stall delays the answer.
                     self.process_faults(target);
                     if self.faults.persistent().ignore_commands {
-                        // It only clocks the plant.
+                        // It only clocks the plant; frames keep echoing the
+                        // last applied command.
+                        self.frozen_echo.get_or_insert(self.prev_seq);
                         self.stats.commands_ignored += 1;
                     } else {
                         self.hold(&c);
@@ -416,7 +418,9 @@ impl Process {
             self.publish(flags);
             let fx = *self.faults.persistent();
             // The command for the next interval.
-            if !fx.ignore_commands {
+            if fx.ignore_commands {
+                self.frozen_echo.get_or_insert(self.last_seq);
+            } else {
                 match self.look() {
                     Latest::New(c) => {
                         self.hold(&c);

@@ -70,3 +70,86 @@ fn sigterm_stops_it_with_its_counters() {
     );
     shared_msgs::ipc::remove_domain_files(&shared_msgs::Domain::new(&domain).unwrap()).unwrap();
 }
+
+#[test]
+fn bad_fault_specs_are_usage_errors_that_name_the_problem() {
+    let run = |spec: &str| {
+        let out = plant()
+            .args(["--plant", "config/maps.toml", "--fault", spec])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{spec}");
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    let err = run("explode@1");
+    assert!(
+        err.contains("unknown kind \"explode\"")
+            && err.contains("allowed: drop=N, duplicate, reorder, seq-jump=K")
+            && err.contains("plant-fault"),
+        "{err}"
+    );
+    let err = run("drop");
+    assert!(
+        err.contains("`drop` needs a value") && err.contains(">= 1"),
+        "{err}"
+    );
+    let err = run("seq-jump=lots");
+    assert!(
+        err.contains("value \"lots\" of `seq-jump`") && err.contains("integer"),
+        "{err}"
+    );
+    let err = run("stall=0.5@-1");
+    assert!(
+        err.contains("time \"-1\" after `@`") && err.contains(">= 0"),
+        "{err}"
+    );
+    let err = run("die=now");
+    assert!(err.contains("`die` takes no value"), "{err}");
+}
+
+#[test]
+fn help_lists_the_fault_kinds() {
+    let out = plant().arg("--help").output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let help = String::from_utf8_lossy(&out.stdout);
+    for kind in sim_plant::faults::FaultKind::ALL {
+        assert!(
+            help.contains(kind.usage()) && help.contains(kind.help()),
+            "{kind} missing from --help:\n{help}"
+        );
+    }
+    assert!(help.contains("--fault <SPEC>"), "{help}");
+}
+
+#[test]
+fn a_closed_stdout_is_no_panic() {
+    let domain = format!("plant-cli-epipe-{}", std::process::id());
+    let mut child = plant()
+        .args([
+            "--plant",
+            "config/maps.toml",
+            "--mode",
+            "lockstep",
+            "--domain",
+            &domain,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the report is written.
+    drop(child.stdout.take());
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("cannot write the report to stdout")
+            && err.contains("\"process\":\"sim-plant\""),
+        "{err}"
+    );
+    shared_msgs::ipc::remove_domain_files(&shared_msgs::Domain::new(&domain).unwrap()).unwrap();
+}

@@ -1,6 +1,8 @@
 //! Helpers shared by the sim-plant integration tests.
 #![allow(dead_code)]
 
+pub mod bus;
+
 use nalgebra::DMatrix;
 use shared_msgs::plant::{InputSpec, OutputSpec, PlantDescription, SimSettings, StateSpace};
 use shared_msgs::{Edge, EncoderFrame, Header, Source};

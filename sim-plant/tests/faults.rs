@@ -336,3 +336,62 @@ fn no_watchdog_holds_the_last_command_forever() {
         "{stdout}"
     );
 }
+
+#[test]
+fn ignore_commands_in_real_time_stops_following_and_the_watchdog_still_runs() {
+    // The controller commands 0.1 V, then (after the fault at 0.2 s) 0.5 V,
+    // every 2 ms. The plant never applies the 0.5 V; its watchdog, fed by
+    // applied commands only, trips unless `no-watchdog` is given too.
+    for (tag, faults, tripped) in [
+        ("ign-rt", &["ignore-commands@0.2"][..], true),
+        (
+            "ign-rt-nowd",
+            &["ignore-commands@0.2", "no-watchdog"][..],
+            false,
+        ),
+    ] {
+        let mut fc = FakeController::start(tag, "realtime", 0.0, faults);
+        let (mut frames, mut truths) = (Vec::new(), Vec::new());
+        let start = Instant::now();
+        let mut first = None;
+        let mut first_new_seq = None;
+        while first.is_none_or(|t: Instant| t.elapsed() < Duration::from_millis(600)) {
+            assert!(start.elapsed() < Duration::from_secs(20), "no frames");
+            let late = first.is_some_and(|t: Instant| t.elapsed() > Duration::from_millis(300));
+            fc.write(if late { 0.5 } else { 0.1 }, 0);
+            if late && first_new_seq.is_none() {
+                first_new_seq = Some(fc.seq);
+            }
+            fc.receive_frames(&mut frames);
+            fc.receive_truths(&mut truths);
+            if first.is_none() && !frames.is_empty() {
+                first = Some(Instant::now());
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let out = fc.stop();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.contains("\"ignore-commands\":1"), "{tag}: {stdout}");
+        assert!(
+            truths.iter().any(|t| t.u[0] == 0.1),
+            "{tag}: 0.1 V never applied"
+        );
+        assert!(
+            truths.iter().all(|t| t.u[0] != 0.5),
+            "{tag}: 0.5 V was applied"
+        );
+        let new = first_new_seq.unwrap();
+        assert!(
+            frames
+                .iter()
+                .all(|(_, f)| f.command_seq < new || f.command_seq == u64::MAX),
+            "{tag}: a command after the fault was echoed"
+        );
+        let last = truths.last().unwrap().u[0];
+        let watchdog = frames
+            .iter()
+            .any(|(_, f)| f.flags & frame_flags::WATCHDOG != 0 && f.command_seq != u64::MAX);
+        assert_eq!(watchdog, tripped, "{tag}");
+        assert_eq!(last, if tripped { 0.0 } else { 0.1 }, "{tag}");
+    }
+}

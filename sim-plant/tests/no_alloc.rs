@@ -88,3 +88,33 @@ fn frame_loop_allocates_nothing() {
         assert_eq!(n, 0, "{name}: {n} allocations in 5000 frames");
     }
 }
+
+#[test]
+fn the_fault_schedule_allocates_nothing_after_start_up() {
+    use sim_plant::faults::{Faults, FrameAction};
+    let mut f = Faults::parse(&[
+        "drop=3@0.001",
+        "duplicate@0.002",
+        "reorder@0.003",
+        "seq-jump=4611686018427387904@0.004",
+        "time-jump=0.5@0.005",
+        "count-jump=7@0.006",
+        "new-epoch@0.007",
+        "no-limits@0.008",
+        "no-limits@1",
+    ])
+    .unwrap();
+    let before = ALLOCS.with(Cell::get);
+    let mut acted = 0;
+    for k in 0..5_000u64 {
+        f.poll(k * 100_000);
+        acted += u64::from(f.take_new_epoch()) + f.take_seq_jump().min(1);
+        acted += u64::from(f.take_time_jump_ns() != 0) + f.take_stall_ns();
+        acted += u64::from(f.frame_action() != FrameAction::Publish);
+        std::hint::black_box((*f.persistent(), f.take_die()));
+    }
+    let n = ALLOCS.with(Cell::get) - before;
+    assert_eq!(f.persistent().count_offset, 7);
+    assert_eq!(acted, 1 + 1 + 1 + 3 + 1 + 1);
+    assert_eq!(n, 0, "{n} allocations in 5000 polls");
+}

@@ -227,6 +227,13 @@ impl FakeController {
         }
     }
 
+    /// Truths received so far.
+    pub fn receive_truths(&self, out: &mut Vec<PlantTruth>) {
+        while let Ok(Some(t)) = self.p().truth.receive() {
+            out.push(*t);
+        }
+    }
+
     /// The newest truth, if one came.
     pub fn latest_truth(&self) -> Option<PlantTruth> {
         let mut last = None;

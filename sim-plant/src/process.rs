@@ -63,7 +63,8 @@ pub enum ProcessError {
 /// Counters of a run, printed as one JSON line at exit.
 #[derive(Clone, Debug, Default)]
 pub struct Stats {
-    /// Frames published.
+    /// Frames published (sent successfully; a `duplicate` counts twice,
+    /// a `drop`ped frame not at all).
     pub frames: u64,
     /// Commands applied.
     pub commands: u64,
@@ -238,8 +239,10 @@ impl Process {
                 "sim-plant: fault injected at {:.3} s: die",
                 t_rel_ns as f64 * 1e-9
             );
-            // SAFETY: _exit(2) ends the process at once, as a crash would:
-            // no destructors, no atexit handlers, no flush; that is the point.
+            // SAFETY: `_exit` ends the process at once, as a crash would: no
+            // destructors, no atexit handlers, no flush; that is the point.
+            // Nothing after it runs, so no Rust invariant can be observed
+            // broken.
             unsafe { libc::_exit(137) };
         }
         let stall = self.faults.take_stall_ns();

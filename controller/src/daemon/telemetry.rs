@@ -187,6 +187,9 @@ fn columns(n: usize) -> Vec<(String, Quantity)> {
             // tau: segments along the contour, or the trajectory time.
             ("path_param", Count),
             ("contour_error", Length),
+            // The latched fault (shared_msgs::fault_codes), re-arms so far.
+            ("fault", Code),
+            ("rearms", Count),
         ]
         .map(|(n, q)| (n.to_string(), q)),
     );
@@ -341,6 +344,12 @@ impl RecordingInfo {
             "plant": plant_file,
             "controller": ctrl_file,
             "status_bits": bits,
+            "fault_codes": shared_msgs::fault_codes::ALL
+                .iter()
+                .map(|(code, name, meaning)| {
+                    serde_json::json!({"code": code, "name": name, "meaning": meaning})
+                })
+                .collect::<Vec<_>>(),
             "qp_status": qp,
             "estimator_status": "estimator-specific status word, 0 = nominal",
             "versions": {
@@ -456,14 +465,16 @@ fn csv_line(w: &mut impl Write, t: &Telemetry) -> std::io::Result<()> {
     }
     writeln!(
         w,
-        ",{},{},{},{},{},{:e},{:e}",
+        ",{},{},{},{},{},{:e},{:e},{},{}",
         t.estimator_status,
         t.qp_status,
         t.qp_iterations,
         t.qp_active,
         t.qp_solve_ns,
         t.path_param,
-        t.contour_error
+        t.contour_error,
+        t.fault,
+        t.rearms
     )
 }
 

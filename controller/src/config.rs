@@ -158,7 +158,7 @@ impl Default for LoopConfig {
             frame_timeout_ms: 20.0,
             start_timeout_s: 10.0,
             frame_window_ms: 1.0,
-            max_invalid_frames: 10,
+            max_invalid_frames: 3,
             following_error: None,
             max_missed_consecutive: None,
             max_missed_share: 0.5,

@@ -73,6 +73,124 @@ fn the_iceoryx2_calls_of_the_loop_do_not_allocate() {
     ipc::remove_domain_files(&d).unwrap();
 }
 
+/// What the loop's thread does per tick on the bus (real time): receive
+/// the frames, write the command, poll the re-arm listener.
+struct LoopSide {
+    sub: iceoryx2::port::subscriber::Subscriber<ipc::Ipc, EncoderFrame, ()>,
+    writer: ipc::CommandWriter,
+    arm: iceoryx2::port::listener::Listener<ipc::Ipc>,
+    _bus: Bus,
+}
+
+impl LoopSide {
+    fn tick(&self, k: u64) -> usize {
+        let mut seen = 0;
+        while let Ok(Some(_)) = self.sub.receive() {
+            seen += 1;
+        }
+        let mut cmd = ActuatorCommand::default();
+        cmd.header.seq = k;
+        self.writer.write(&cmd);
+        let _ = self.arm.try_wait(|_| {});
+        seen
+    }
+}
+
+#[test]
+fn processes_joining_and_leaving_the_services_do_not_make_the_loop_allocate() {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    ipc::quiet_logs();
+    let d = Domain::new(&format!("join-{}", std::process::id())).unwrap();
+    // 0: running, 1..: a newcomer has joined (see below), 99: stop.
+    let phase = AtomicU32::new(0);
+    std::thread::scope(|s| {
+        // The plant: frames every 100 us.
+        s.spawn(|| {
+            let bus = Bus::new(&d, "plant").unwrap();
+            let publ = bus.encoder_publisher().unwrap();
+            let _reader = bus.command_reader().unwrap();
+            let mut k = 0u64;
+            while phase.load(Ordering::Relaxed) != 99 {
+                let mut f = EncoderFrame::default();
+                f.header.seq = k;
+                let _ = publ.send_copy(f);
+                k += 1;
+                std::thread::sleep(Duration::from_micros(100));
+            }
+        });
+        // Newcomers, one after the other: a subscriber of the frames (a
+        // scope, a checker), a second would-be publisher of frames, a
+        // notifier on the re-arm service (`tools arm`), a second command
+        // reader; each then leaves.
+        s.spawn(|| {
+            while phase.load(Ordering::Relaxed) == 0 {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            let bus = Bus::new(&d, "newcomer").unwrap();
+            {
+                let _sub = bus.encoder_subscriber().unwrap();
+                phase.store(2, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(30));
+            }
+            {
+                // Refused or not, it must not disturb the loop.
+                let _publ = bus.encoder_publisher();
+                phase.store(3, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(30));
+            }
+            {
+                let n = bus.notifier(ServiceKind::Arm).unwrap();
+                let _ = n.notify();
+                phase.store(4, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(30));
+            }
+            {
+                let _r = bus.command_reader().unwrap();
+                phase.store(5, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(30));
+            }
+            phase.store(6, Ordering::Relaxed);
+        });
+        let bus = Bus::new(&d, "controller").unwrap();
+        let side = LoopSide {
+            sub: bus.encoder_subscriber().unwrap(),
+            writer: bus.command_writer().unwrap(),
+            arm: bus.listener(ServiceKind::Arm).unwrap(),
+            _bus: bus,
+        };
+        // Connected once before counting, as the daemon does at start.
+        let t0 = std::time::Instant::now();
+        while side.tick(0) == 0 && t0.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let mut by_phase = [0u64; 7];
+        let mut frames = 0;
+        phase.store(1, Ordering::Relaxed);
+        let mut k = 1;
+        loop {
+            let p = phase.load(Ordering::Relaxed) as usize;
+            let (n, seen) = count_allocations(|| side.tick(k));
+            by_phase[p.min(6)] += n;
+            frames += seen;
+            k += 1;
+            if p == 6 {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        phase.store(99, Ordering::Relaxed);
+        eprintln!(
+            "allocations by phase (running, subscriber, publisher, arm notifier, reader): {by_phase:?}"
+        );
+        assert!(frames > 0);
+        assert_eq!(
+            by_phase, [0; 7],
+            "the loop thread allocated while others joined"
+        );
+    });
+    ipc::remove_domain_files(&d).unwrap();
+}
+
 #[test]
 fn the_control_core_does_not_allocate_per_tick() {
     core_ticks_allocate_nothing(Method::Ipm);

@@ -25,7 +25,7 @@
 //! | service | pattern | direction | real-time side uses |
 //! |---|---|---|---|
 //! | `plant/encoder` | publish-subscribe, [`ENCODER_BUFFER`] deep, safe overflow | plant -> controller | `receive()` only |
-//! | `controller/command` | blackboard, one [`ActuatorCommand`] under key [`COMMAND_KEY`] (a latched register) | controller -> plant | `update_with_copy()` |
+//! | `controller/command` | blackboard: a latched [`ActuatorCommand`] register, one slot per controller generation ([`COMMAND_SLOTS`]) | controller -> plant | `update_with_copy()` |
 //! | `controller/wake` | event | controller -> plant | `notify()` (lockstep: "command ready") |
 //! | `plant/heartbeat` | event | plant -> controller | `timed_wait()` (lockstep: "frame ready") |
 //! | `controller/telemetry` | publish-subscribe | controller's non-real-time thread -> tools | (not on the RT thread) |
@@ -80,8 +80,13 @@ use crate::names::{Domain, ServiceKind};
 /// ports (no internal mutex).
 pub type Ipc = iceoryx2::service::ipc::Service;
 
-/// Blackboard key of the latched [`ActuatorCommand`].
-pub const COMMAND_KEY: u64 = 0;
+/// Blackboard keys of the latched [`ActuatorCommand`]: one slot per
+/// controller generation. iceoryx2 0.10 does not release a writer's entry
+/// handle when its process dies (dead-node clean-up removes the writer port
+/// but the entry stays "held"), so a controller restarted after a SIGKILL
+/// against a live plant could never write key 0 again. A new controller
+/// takes the first free slot; a reader follows the slot written last.
+pub const COMMAND_SLOTS: u64 = 8;
 
 /// Frames the encoder subscriber buffers: 25.6 ms at the default 10 kHz frame
 /// rate, so a controller pre-empted for a few host milliseconds loses none.
@@ -389,7 +394,14 @@ impl Bus {
                         .blackboard_creator::<u64>()
                         .max_readers(MAX_SUBSCRIBERS)
                         .max_nodes(MAX_NODES)
-                        .add::<ActuatorCommand>(COMMAND_KEY, ActuatorCommand::default())
+                        .add::<ActuatorCommand>(0, ActuatorCommand::default())
+                        .add::<ActuatorCommand>(1, ActuatorCommand::default())
+                        .add::<ActuatorCommand>(2, ActuatorCommand::default())
+                        .add::<ActuatorCommand>(3, ActuatorCommand::default())
+                        .add::<ActuatorCommand>(4, ActuatorCommand::default())
+                        .add::<ActuatorCommand>(5, ActuatorCommand::default())
+                        .add::<ActuatorCommand>(6, ActuatorCommand::default())
+                        .add::<ActuatorCommand>(7, ActuatorCommand::default())
                         .create()
                     {
                         Ok(f) => return Ok((name, f)),
@@ -428,14 +440,28 @@ impl Bus {
                 e,
             )
         })?;
-        let entry = writer
-            .entry::<ActuatorCommand>(&COMMAND_KEY)
-            .map_err(|e| service_err(&name, "get the command entry", e))?;
-        Ok(CommandWriter {
-            entry,
-            _writer: writer,
-            _factory: factory,
-        })
+        // The first slot no (dead) writer holds.
+        for key in 0..COMMAND_SLOTS {
+            match writer.entry::<ActuatorCommand>(&key) {
+                Ok(entry) => {
+                    return Ok(CommandWriter {
+                        entry,
+                        _writer: writer,
+                        _factory: factory,
+                    });
+                }
+                Err(iceoryx2::port::writer::EntryHandleMutError::HandleAlreadyExists) => continue,
+                Err(e) => return Err(service_err(&name, "get the command entry", e)),
+            }
+        }
+        Err(service_err(
+            &name,
+            "get a command slot",
+            format!(
+                "all {COMMAND_SLOTS} slots are held by controllers that died without clean-up; \
+                 restart the plant (or bridge) of this domain, or use another --domain"
+            ),
+        ))
     }
 
     /// Plant (or bridge) side of `controller/command`.
@@ -445,11 +471,17 @@ impl Bus {
             .reader_builder()
             .create()
             .map_err(|e| service_err(&name, "create a reader", e))?;
-        let entry = reader
-            .entry::<ActuatorCommand>(&COMMAND_KEY)
-            .map_err(|e| service_err(&name, "get the command entry", e))?;
+        let entries = (0..COMMAND_SLOTS)
+            .map(|key| {
+                reader
+                    .entry::<ActuatorCommand>(&key)
+                    .map_err(|e| service_err(&name, "get the command entries", e))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(CommandReader {
-            entry,
+            entries,
+            seen: core::cell::Cell::new([(0, 0, 0); COMMAND_SLOTS as usize]),
+            current: core::cell::Cell::new(0),
             _reader: reader,
             _factory: factory,
         })
@@ -478,9 +510,13 @@ impl CommandWriter {
     }
 }
 
-/// The plant's handle on the latched command.
+/// The plant's handle on the latched command: it follows the slot that
+/// changed last (see [`COMMAND_SLOTS`]).
 pub struct CommandReader {
-    entry: EntryHandle<Ipc, u64, ActuatorCommand>,
+    entries: Vec<EntryHandle<Ipc, u64, ActuatorCommand>>,
+    /// `(version, epoch, seq)` of every slot at the last read.
+    seen: core::cell::Cell<[(u32, u64, u64); COMMAND_SLOTS as usize]>,
+    current: core::cell::Cell<usize>,
     _reader: Reader<Ipc, u64>,
     _factory: BlackboardFactory<Ipc, u64>,
 }
@@ -492,11 +528,28 @@ impl core::fmt::Debug for CommandReader {
 }
 
 impl CommandReader {
-    /// The newest command (a copy). `header.version == 0` means no
-    /// controller has written one yet.
+    /// The newest command (a copy), from the slot written last.
+    /// `header.version == 0` means no controller has written one yet.
+    /// Allocation-free.
     #[inline]
     pub fn read(&self) -> ActuatorCommand {
-        *self.entry.get()
+        let mut seen = self.seen.get();
+        let mut current = self.current.get();
+        let mut newest = *self.entries[current].get();
+        for (k, e) in self.entries.iter().enumerate() {
+            let c = *e.get();
+            let id = (c.header.version, c.header.epoch, c.header.seq);
+            if id != seen[k] {
+                seen[k] = id;
+                if c.header.version != 0 {
+                    current = k;
+                    newest = c;
+                }
+            }
+        }
+        self.seen.set(seen);
+        self.current.set(current);
+        newest
     }
 }
 

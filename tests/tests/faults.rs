@@ -198,25 +198,26 @@ fn latched_from(csv: &Csv, from: usize, code: u32) {
 
 #[test]
 fn a_count_jump_without_edges_drives_nothing_and_latches() {
-    // Finding 1: 10^6 counts with no edge was accepted and drove full scale.
+    // Finding 1: 10^6 counts with no edge was accepted and drove full scale
+    // for 300 ticks. Now the frames are refused (`motion`) and three in a row
+    // latch the fault (or the following error first: the estimate is frozen
+    // while the reference moves on).
     let (code, r, csv) = lockstep("pilm", "cjump", &["count-jump=1000000@0.3"], "", 600);
-    assert_eq!(r["fault"]["name"], "invalid_frames", "{r}");
+    let name = r["fault"]["name"].as_str().unwrap_or("none");
+    assert!(["invalid_frames", "following_error"].contains(&name), "{r}");
     assert!(
         r["messages"]["invalid_by_reason"]["motion"]
             .as_u64()
             .unwrap()
-            >= 10
+            >= 3
     );
     assert_ne!(code, Some(0), "a run that faulted exits non-zero");
     let row = csv.first_fault_row().unwrap();
-    // Before the jump the law ran; after it nothing of it went out.
-    let before = csv.max_command(0..290);
-    assert!(before > 0.0);
-    assert!(
-        csv.max_command(290..row) <= before * 1.5 + 1e-3,
-        "the refused frames drove the stage"
-    );
-    latched_from(&csv, row, fault_codes::INVALID_FRAMES);
+    assert!((300..=305).contains(&row), "latched at row {row}");
+    // Before the fault the law ran on a frozen estimate for a few ticks:
+    // far from the 5 V limit (finding 1 was full scale).
+    assert!(csv.max_command(0..row) < 0.5, "{}", csv.max_command(0..row));
+    latched_from(&csv, row, csv.get(row, "fault") as u32);
 }
 
 #[test]
@@ -486,20 +487,26 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
 
 #[test]
 fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
-    // Finding 12: the fts preset in realtime kept driving with 79% of its
-    // ticks missed. 50 kHz (a 20 us period) is below the wake-up latency of
-    // a kernel without PREEMPT_RT: most deadlines are missed, whatever the
-    // machine.
+    // Finding 12: the fts preset in realtime ran 1326 of 10000 ticks and
+    // kept driving (tool-tip tracking RMS 1.16 mm on a +-10 um servo). Its
+    // FF-MPC QP takes longer than the 100 us period: more than half of the
+    // deadlines are missed, which latches `deadlines`. (The frame timeout is
+    // raised to 50 ms here so that only the deadline budget can trip.)
     let d = TestDomain::new("slow");
     let csv = csv_path(&d);
-    let text = std::fs::read_to_string(plant_file("controller-pilm.toml")).unwrap();
-    let text = text.replacen("rate-hz = 1000.0", "rate-hz = 50000.0", 1);
+    let text = std::fs::read_to_string(plant_file("controller-fts.toml")).unwrap();
+    assert!(text.contains("frame-timeout-ms = 5.0"));
+    let text = text.replacen("frame-timeout-ms = 5.0", "frame-timeout-ms = 50.0", 1);
     let cfg = std::env::temp_dir().join(format!("motion-faults-slow-{}.toml", std::process::id()));
     std::fs::write(&cfg, text).unwrap();
-    let c = controller(&d, "realtime", &cfg, &plant_file("pilm.toml"), None, &csv);
-    let p = plant(&d, "realtime", &plant_file("pilm.toml"), &[]);
+    let c = controller(&d, "realtime", &cfg, &plant_file("fts.toml"), None, &csv);
+    let p = plant(&d, "realtime", &plant_file("fts.toml"), &[]);
     let bus = Bus::new(d.domain(), "test-watch").unwrap();
     let reader = bus.command_reader().unwrap();
+    let t0 = Instant::now();
+    while reader.read().header.version == 0 && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let latched = watch_command(&bus, &reader, Duration::from_secs(10), |c| c.safe_stop());
     std::thread::sleep(Duration::from_millis(100));
     stop(&c);
@@ -510,7 +517,7 @@ fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
     let r = report(&out, &err);
     assert!(latched.is_some(), "never stopped driving: {r}");
     eprintln!(
-        "50 kHz loop: fault {} after {:.0} ms; {} ticks run, {} missed",
+        "fts at 10 kHz: fault {} after {:.0} ms of commands; {} ticks run, {} missed",
         r["fault"]["name"],
         latched.unwrap().as_secs_f64() * 1e3,
         r["ticks"],

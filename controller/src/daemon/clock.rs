@@ -236,15 +236,13 @@ impl Realtime {
 }
 
 /// Wait for the first valid frame (or a fault the frames latched: the
-/// other clock mode, say), calling `kick` between waits; `horizon` gives the
-/// latest frame time to accept at a given moment.
+/// other clock mode, say), calling `kick` between waits.
 fn wait_first_frame(
     ports: &mut Ports,
     core: &mut ControlCore,
     stop: &AtomicBool,
     timeout_ns: u64,
     mut kick: impl FnMut(&mut Ports, u64),
-    horizon: impl Fn(u64) -> u64,
 ) -> Result<bool, ()> {
     let t_start = now_ns();
     while !core.have_frame() && core.fault().is_none() {
@@ -257,7 +255,6 @@ fn wait_first_frame(
         }
         kick(ports, now);
         ports.wait_slice();
-        core.set_horizon(horizon(now_ns()));
         ports.drain(core);
     }
     ports.warm_up();
@@ -266,14 +263,13 @@ fn wait_first_frame(
 
 impl Clock for Realtime {
     fn start(&mut self, core: &mut ControlCore, stop: &AtomicBool) -> Result<bool, DaemonError> {
-        let window = self.frame_window_ns;
+        core.set_clock_horizon(self.frame_window_ns);
         let started = wait_first_frame(
             &mut self.ports,
             core,
             stop,
             self.start_timeout_ns,
             |_, _| {},
-            |now| now + window,
         )
         .map_err(|()| DaemonError::NoPlant {
             domain: self.domain.to_string(),
@@ -295,7 +291,6 @@ impl Clock for Realtime {
             return None;
         }
         self.next_tick = w.tick + 1;
-        core.set_horizon(now_ns() + self.frame_window_ns);
         self.ports.drain(core);
         self.ports.poll_arm(core);
         // Stale: no healthy frame (valid among the frames seen, accepted or
@@ -388,6 +383,7 @@ impl Clock for Lockstep {
         // Command 0 (STARTING, zero output, next_t_ns = 0), re-sent until
         // the plant connects and answers with its frame at time 0.
         let cmd = core.starting_command();
+        core.set_horizon(0);
         let mut last_kick = 0u64;
         wait_first_frame(
             &mut self.ports,
@@ -400,7 +396,6 @@ impl Clock for Lockstep {
                     last_kick = now;
                 }
             },
-            |_| 0,
         )
         .map_err(|()| DaemonError::NoPlant {
             domain: self.domain.to_string(),

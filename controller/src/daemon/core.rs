@@ -260,8 +260,13 @@ pub struct ControlCore {
     arrived_frames: u32,
     /// Refused frames in a row.
     invalid_run: u32,
-    /// Latest time a frame may carry (set by the clock before a drain).
+    /// Latest time a frame may carry (lockstep: set by the clock before a
+    /// drain).
     horizon_ns: u64,
+    /// Real time: frames may be this far ahead of `CLOCK_MONOTONIC`, read
+    /// when a frame looks late (a loop pre-empted between a clock read and
+    /// the drain must not refuse the frames of that gap).
+    clock_window_ns: Option<u64>,
     rearm_requested: bool,
     /// Ticks in a row the cause of the fault has been gone.
     cause_gone_ticks: u64,
@@ -344,6 +349,7 @@ impl ControlCore {
             arrived_frames: 0,
             invalid_run: 0,
             horizon_ns: u64::MAX,
+            clock_window_ns: None,
             rearm_requested: false,
             cause_gone_ticks: 0,
             resume: false,
@@ -420,11 +426,18 @@ impl ControlCore {
         self.epoch = epoch.max(1);
     }
 
-    /// The latest time a frame taken in from now on may carry (the clock
-    /// sets it before each drain: real time, its clock plus the window;
-    /// lockstep, the time the last command asked for).
+    /// The latest time a frame taken in from now on may carry (lockstep:
+    /// the time the last command asked for).
     pub fn set_horizon(&mut self, t_ns: u64) {
         self.horizon_ns = t_ns;
+        self.clock_window_ns = None;
+    }
+
+    /// Real time: no frame may be more than `window_ns` ahead of
+    /// `CLOCK_MONOTONIC` (read when a frame is later than the last read).
+    pub fn set_clock_horizon(&mut self, window_ns: u64) {
+        self.clock_window_ns = Some(window_ns);
+        self.horizon_ns = crate::rt::clock::now_ns() + window_ns;
     }
 
     /// The latched fault, if any.
@@ -541,6 +554,11 @@ impl ControlCore {
             && (f.flags & frame_flags::LOCKSTEP != 0) != lockstep
         {
             return Err(MsgError::Mode);
+        }
+        if f.header.t_ns > self.horizon_ns
+            && let Some(w) = self.clock_window_ns
+        {
+            self.horizon_ns = crate::rt::clock::now_ns() + w;
         }
         if f.header.t_ns > self.horizon_ns {
             return Err(MsgError::Future);

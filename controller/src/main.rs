@@ -12,6 +12,7 @@
 //! also writes `run.csv.meta.json` (what the recording is: files, units,
 //! status meanings; see `controller::daemon::telemetry`).
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -20,6 +21,14 @@ use controller::config::ControllerConfig;
 use controller::daemon::{self, DaemonError, Mode, Options};
 use shared_msgs::Domain;
 use shared_msgs::plant::PlantDescription;
+
+/// `eprintln!` that cannot panic: a closed stderr loses the line, nothing
+/// else.
+macro_rules! err {
+    ($($t:tt)*) => {{
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
 
 #[global_allocator]
 static ALLOC: controller::alloc_count::CountingAllocator =
@@ -58,14 +67,14 @@ fn main() -> ExitCode {
     let config = match ControllerConfig::from_file(&cli.config) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("controller: {e}");
+            err!("controller: {e}");
             return ExitCode::from(2);
         }
     };
     let plant = match PlantDescription::from_file(&cli.plant) {
         Ok(p) => p,
         Err(e) => {
-            eprintln!("controller: {e}");
+            err!("controller: {e}");
             return ExitCode::from(2);
         }
     };
@@ -91,15 +100,20 @@ fn main() -> ExitCode {
     };
     match daemon::run(opts, stop) {
         Ok(report) => {
-            println!("{}", report.json());
+            // Not `println!`: it panics when stdout is a pipe whose reader
+            // is gone (a launcher killed by Ctrl-C). The run itself was fine.
+            let mut out = std::io::stdout().lock();
+            if let Err(e) = writeln!(out, "{}", report.json()).and_then(|()| out.flush()) {
+                err!("controller: the report could not be written to stdout: {e}");
+            }
             ExitCode::SUCCESS
         }
         Err(e @ DaemonError::Config(_)) => {
-            eprintln!("controller: {}: {e}", cli.config.display());
+            err!("controller: {}: {e}", cli.config.display());
             ExitCode::from(2)
         }
         Err(e) => {
-            eprintln!("controller: {e}");
+            err!("controller: {e}");
             ExitCode::from(1)
         }
     }

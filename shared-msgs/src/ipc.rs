@@ -1,15 +1,28 @@
 //! iceoryx2 set-up shared by every process on the bus: the controller, the
 //! sim-plant, a hardware bridge, the tools.
 //!
-//! # Domains
+//! # Domains and users
 //!
-//! A [`Bus`] belongs to one [`Domain`]. Its services are named
+//! A [`Bus`] belongs to one [`Domain`] of one user. Its services are named
 //! `<domain>/...` ([`ServiceKind::suffix`]) and every file iceoryx2 creates
-//! for it (shared memory in `/dev/shm`, service and node files under
-//! `/tmp/iceoryx2`) starts with [`file_prefix`] = `iox2_<domain>.`. The dot
-//! cannot occur in a domain, so the prefix of domain `a` is no prefix of
-//! domain `a_b`'s, and [`remove_domain_files`] removes exactly one run's
-//! files. Two runs with different domains never see each other.
+//! for it starts with [`file_prefix`] = `iox2_<uid>_<domain>.`: shared memory
+//! in `/dev/shm`, node and service files under the user's own root
+//! [`root_dir`] = `/tmp/iceoryx2-<uid>` (0700, checked by [`ensure_root`] to
+//! be ours and writable by nobody else). The dot cannot occur in a domain
+//! and a uid is digits only, so no domain's prefix is a prefix of another
+//! domain's or another user's, and [`remove_domain_files`] removes exactly
+//! one domain's files of this user. Two runs with different domains, or of
+//! different users, never see each other.
+//!
+//! `/dev/shm` is writable by everyone, so another user can still put a file
+//! under our prefix there: [`prepare`] (run by [`Bus::new`]) refuses the
+//! domain with the file, its owner and the fix. iceoryx2 makes the node
+//! counter (`...global_mgmt`) 0666; [`Bus::new`] takes the group and other
+//! bits off every file of its domain, so no other user can corrupt it.
+//!
+//! A run holds its domain's [`DomainLock`] (`flock` on
+//! `<root>/<domain>.lock`) for its whole length: of two launches at once in
+//! one domain exactly one starts.
 //!
 //! # Transport and the real-time path
 //!
@@ -67,7 +80,7 @@ use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::writer::{EntryHandleMut, Writer};
 use iceoryx2::prelude::{
-    CallbackProgression, FileName, LogLevel, NodeName, SemanticString, ServiceName,
+    CallbackProgression, FileName, LogLevel, NodeName, Path, SemanticString, ServiceName,
     SignalHandlingMode, ZeroCopySend,
 };
 use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
@@ -134,6 +147,25 @@ pub enum IpcError {
         /// What iceoryx2 said, and a hint where one helps.
         reason: String,
     },
+    /// A file or directory of this user's domains is another user's, or
+    /// others may write it.
+    #[error("{path} {what}: {fix}")]
+    Foreign {
+        /// The file or directory.
+        path: String,
+        /// What is wrong with it.
+        what: String,
+        /// How to fix it.
+        fix: String,
+    },
+    /// Another run holds the domain's lock ([`DomainLock`]).
+    #[error("domain {domain:?} is in use by {holder}; use another --domain")]
+    InUse {
+        /// Domain.
+        domain: String,
+        /// Who holds it, as it wrote into the lock file.
+        holder: String,
+    },
     /// The domain does not make a valid iceoryx2 file prefix or service name.
     #[error("domain {domain:?} is not usable by iceoryx2: {reason}")]
     Domain {
@@ -144,21 +176,256 @@ pub enum IpcError {
     },
 }
 
-/// The prefix of every file of `domain`: `iox2_<domain>.`.
-pub fn file_prefix(domain: &Domain) -> String {
-    format!("iox2_{}.", domain.as_str())
+/// The effective user id of this process: the owner of its domains.
+pub fn uid() -> u32 {
+    // SAFETY: geteuid(2) cannot fail and touches no memory.
+    unsafe { libc::geteuid() }
 }
 
-/// The iceoryx2 configuration of `domain`: the defaults with a per-domain
-/// file prefix.
+/// iceoryx2's root directory for this user: `/tmp/iceoryx2-<uid>`, created
+/// 0700 by [`prepare`]. Node and service files of every domain of this user
+/// live under it, where no other user can write.
+pub fn root_dir() -> std::path::PathBuf {
+    std::path::PathBuf::from(format!("/tmp/iceoryx2-{}", uid()))
+}
+
+/// The prefix of every file of `domain` of this user: `iox2_<uid>_<domain>.`.
+/// A uid is digits only, so the first `_` ends it; a domain has no dot, so
+/// no prefix is a prefix of another user's or another domain's.
+pub fn file_prefix(domain: &Domain) -> String {
+    format!("iox2_{}_{}.", uid(), domain.as_str())
+}
+
+/// The iceoryx2 configuration of `domain`: the defaults with this user's
+/// root directory ([`root_dir`]) and a per-user, per-domain file prefix.
+/// Pure: [`prepare`] checks the directory and the files.
 pub fn config_for(domain: &Domain) -> Result<Config, IpcError> {
+    let bad = |what: &str, e: &dyn core::fmt::Debug| IpcError::Domain {
+        domain: domain.to_string(),
+        reason: format!("{what}: {e:?}"),
+    };
     let mut config = Config::default();
     let prefix = file_prefix(domain);
-    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| IpcError::Domain {
-        domain: domain.to_string(),
-        reason: format!("{e:?}"),
-    })?;
+    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| bad("file prefix", &e))?;
+    let root = root_dir();
+    let root = Path::new(root.to_string_lossy().as_bytes()).map_err(|e| bad("root path", &e))?;
+    config.global.set_root_path(&root);
     Ok(config)
+}
+
+/// Where shared memory lives.
+const SHM_DIR: &str = "/dev/shm";
+
+/// A file or directory that would let another user deny or spy on this
+/// user's runs, with the command that fixes it.
+fn foreign(path: &std::path::Path, what: String, fix: String) -> IpcError {
+    IpcError::Foreign {
+        path: path.display().to_string(),
+        what,
+        fix,
+    }
+}
+
+/// Check this user's root directory ([`root_dir`]), creating it 0700 if
+/// missing: it must be a directory (no symlink), owned by us, writable by
+/// nobody else.
+pub fn ensure_root() -> Result<std::path::PathBuf, IpcError> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+    let root = root_dir();
+    let me = uid();
+    match std::fs::DirBuilder::new().mode(0o700).create(&root) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => {
+            return Err(foreign(
+                &root,
+                format!("cannot be created: {e}"),
+                "check that /tmp is writable".into(),
+            ));
+        }
+    }
+    let rm = format!(
+        "remove it (`rm -rf {}`) as its owner or root",
+        root.display()
+    );
+    let m = std::fs::symlink_metadata(&root)
+        .map_err(|e| foreign(&root, format!("cannot be read: {e}"), rm.clone()))?;
+    if !m.file_type().is_dir() {
+        return Err(foreign(&root, "is not a directory".into(), rm));
+    }
+    if m.uid() != me {
+        return Err(foreign(
+            &root,
+            format!("is owned by uid {}, not you (uid {me})", m.uid()),
+            rm,
+        ));
+    }
+    if m.mode() & 0o022 != 0 {
+        return Err(foreign(
+            &root,
+            format!(
+                "has mode {:o}: other users can write in it",
+                m.mode() & 0o7777
+            ),
+            format!("`chmod 700 {}`", root.display()),
+        ));
+    }
+    Ok(root)
+}
+
+/// Check `domain` before a node of it is made: this user's root directory
+/// ([`ensure_root`]) and no file in `/dev/shm` with the domain's prefix that
+/// another user owns (one pre-created there would make every node of the
+/// domain fail, e.g. with `UnableToGenerateUniqueNodeId`).
+pub fn prepare(domain: &Domain) -> Result<(), IpcError> {
+    use std::os::unix::fs::MetadataExt;
+    ensure_root()?;
+    let me = uid();
+    for p in shm_files(domain) {
+        let Ok(m) = std::fs::symlink_metadata(&p) else {
+            continue; // removed meanwhile
+        };
+        if m.uid() != me {
+            return Err(foreign(
+                &p,
+                format!("is owned by uid {}, not you (uid {me})", m.uid()),
+                format!("remove it (`rm {}`) or use another --domain", p.display()),
+            ));
+        }
+        if !m.file_type().is_file() {
+            return Err(foreign(
+                &p,
+                "is not a plain file".into(),
+                format!("remove it (`rm {}`) or use another --domain", p.display()),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// iceoryx2 makes a few files of a domain writable by everyone (the node
+/// counter `...global_mgmt` is 0666): take the group and other bits off
+/// every file of `domain` this user owns, so no other user can corrupt it.
+/// The processes of a run are all this user's, and open them as the owner.
+fn restrict_modes(domain: &Domain) {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let me = uid();
+    for p in shm_files(domain) {
+        if let Ok(m) = std::fs::symlink_metadata(&p)
+            && m.file_type().is_file()
+            && m.uid() == me
+            && m.mode() & 0o077 != 0
+        {
+            let _ = std::fs::set_permissions(&p, std::fs::Permissions::from_mode(m.mode() & 0o700));
+        }
+    }
+}
+
+/// Files in `/dev/shm` with `domain`'s prefix, whoever owns them.
+fn shm_files(domain: &Domain) -> Vec<std::path::PathBuf> {
+    let prefix = file_prefix(domain);
+    let Ok(entries) = std::fs::read_dir(SHM_DIR) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_str()
+                .is_some_and(|n| n.starts_with(&prefix))
+        })
+        .map(|e| e.path())
+        .collect()
+}
+
+/// The lock file of `domain`: `<root>/<domain>.lock` ([`root_dir`]). Its
+/// name has no [`file_prefix`], so [`remove_domain_files`] never touches it.
+pub fn lock_path(domain: &Domain) -> std::path::PathBuf {
+    root_dir().join(format!("{}.lock", domain.as_str()))
+}
+
+/// An exclusive `flock` on [`lock_path`], held for a whole run of the
+/// domain (`tools launch`). Dropping it removes the file, then unlocks.
+#[derive(Debug)]
+pub struct DomainLock {
+    file: std::fs::File,
+    path: std::path::PathBuf,
+}
+
+impl DomainLock {
+    /// Take the lock of `domain` for `holder` (e.g. "tools launch pid 42",
+    /// written into the file for whoever is refused), or fail at once with
+    /// [`IpcError::InUse`]. Atomic: of two processes at once exactly one
+    /// gets it.
+    pub fn acquire(domain: &Domain, holder: &str) -> Result<Self, IpcError> {
+        use std::io::{Read, Seek, Write};
+        use std::os::fd::AsRawFd;
+        use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+        ensure_root()?;
+        let path = lock_path(domain);
+        let io = |what: &str, e: std::io::Error| {
+            foreign(
+                &path,
+                format!("cannot {what}: {e}"),
+                "check the directory".into(),
+            )
+        };
+        loop {
+            let mut file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .mode(0o600)
+                .custom_flags(libc::O_NOFOLLOW)
+                .open(&path)
+                .map_err(|e| io("open", e))?;
+            // SAFETY: flock(2) on a descriptor we own.
+            if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+                let e = std::io::Error::last_os_error();
+                if e.raw_os_error() != Some(libc::EWOULDBLOCK) {
+                    return Err(io("lock", e));
+                }
+                let mut who = String::new();
+                let _ = file.read_to_string(&mut who);
+                let who = who.trim();
+                return Err(IpcError::InUse {
+                    domain: domain.to_string(),
+                    holder: if who.is_empty() {
+                        "another process".into()
+                    } else {
+                        who.to_string()
+                    },
+                });
+            }
+            // The holder before us may have removed the file between our
+            // open and our lock: then we hold a lock nobody sees; retry.
+            let ours = file.metadata().map_err(|e| io("stat", e))?;
+            match std::fs::symlink_metadata(&path) {
+                Ok(now) if now.ino() == ours.ino() && now.dev() == ours.dev() => {}
+                _ => continue,
+            }
+            file.set_len(0).map_err(|e| io("write", e))?;
+            file.rewind().map_err(|e| io("write", e))?;
+            file.write_all(holder.as_bytes())
+                .map_err(|e| io("write", e))?;
+            return Ok(Self { file, path });
+        }
+    }
+
+    /// The lock file.
+    pub fn path(&self) -> &std::path::Path {
+        &self.path
+    }
+}
+
+impl Drop for DomainLock {
+    fn drop(&mut self) {
+        // Removed while still locked (see `acquire`'s inode check); the
+        // lock goes with the descriptor.
+        let _ = std::fs::remove_file(&self.path);
+        let _ = &self.file;
+    }
 }
 
 /// Make iceoryx2 log only errors (its warnings during a normal open-or-create
@@ -188,6 +455,7 @@ impl Bus {
     /// dead nodes of this domain are cleaned up on the way.
     pub fn new(domain: &Domain, node_name: &str) -> Result<Self, IpcError> {
         let config = config_for(domain)?;
+        prepare(domain)?;
         let name = NodeName::new(node_name).map_err(|e| IpcError::Node {
             node: node_name.to_string(),
             domain: domain.to_string(),
@@ -201,8 +469,13 @@ impl Bus {
             .map_err(|e| IpcError::Node {
                 node: node_name.to_string(),
                 domain: domain.to_string(),
-                reason: format!("{e:?}"),
+                reason: format!(
+                    "{e:?} (a file of the domain may be damaged: once no process of the \
+                     domain runs, `rm {SHM_DIR}/{}*`, or use another --domain)",
+                    file_prefix(domain)
+                ),
             })?;
+        restrict_modes(domain);
         Ok(Self {
             domain: domain.clone(),
             node,
@@ -503,6 +776,7 @@ impl CommandReader {
 /// Call `f` with the state of every node (process or thread) of `domain`.
 fn for_each_node(domain: &Domain, mut f: impl FnMut(NodeState<Ipc>)) -> Result<(), IpcError> {
     let config = config_for(domain)?;
+    prepare(domain)?;
     Node::<Ipc>::list(&config, |state| {
         f(state);
         CallbackProgression::Continue
@@ -544,33 +818,33 @@ pub fn live_nodes(domain: &Domain) -> Result<usize, IpcError> {
     Ok(n)
 }
 
-/// Files of `domain` that exist now: every file whose name starts with
-/// [`file_prefix`] in `/dev/shm` and (recursively) in iceoryx2's root path.
+/// Files of `domain` of this user that exist now: every file whose name
+/// starts with [`file_prefix`] in `/dev/shm` (whoever owns it) and
+/// (recursively) in this user's root directory ([`root_dir`]).
 pub fn domain_files(domain: &Domain) -> Result<Vec<std::path::PathBuf>, IpcError> {
-    let config = config_for(domain)?;
     let prefix = file_prefix(domain);
-    let mut found = Vec::new();
-    for dir in [
-        std::path::PathBuf::from("/dev/shm"),
-        std::path::PathBuf::from(config.global.root_path().as_str()),
-    ] {
-        walk(&dir, &mut |p| {
-            if p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with(&prefix))
-            {
-                found.push(p.to_path_buf());
-            }
-        });
-    }
+    let mut found = shm_files(domain);
+    walk(&root_dir(), &mut |p| {
+        if p.file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with(&prefix))
+        {
+            found.push(p.to_path_buf());
+        }
+    });
     Ok(found)
 }
 
-/// Delete every file of `domain` ([`domain_files`]). Call it only when no
-/// process of that run is alive. Returns the paths removed.
+/// Delete every file of `domain` ([`domain_files`]) this user owns (a file
+/// another user put in `/dev/shm` under our prefix stays, and [`prepare`]
+/// reports it). Call it only when no process of that run is alive. Returns
+/// the paths removed.
 pub fn remove_domain_files(domain: &Domain) -> Result<Vec<std::path::PathBuf>, IpcError> {
+    use std::os::unix::fs::MetadataExt;
+    let me = uid();
     Ok(domain_files(domain)?
         .into_iter()
+        .filter(|p| std::fs::symlink_metadata(p).is_ok_and(|m| m.uid() == me))
         .filter(|p| std::fs::remove_file(p).is_ok())
         .collect())
 }
@@ -603,7 +877,15 @@ mod tests {
         let a = Domain::new("a").unwrap();
         let ab = Domain::new("a_b").unwrap();
         assert!(!file_prefix(&ab).starts_with(&file_prefix(&a)));
-        assert_eq!(config_for(&a).unwrap().global.prefix.as_str(), "iox2_a.");
+        let me = uid();
+        assert_eq!(
+            config_for(&a).unwrap().global.prefix.as_str(),
+            format!("iox2_{me}_a.")
+        );
+        assert_eq!(
+            config_for(&a).unwrap().global.root_path().as_str(),
+            format!("/tmp/iceoryx2-{me}")
+        );
     }
 
     #[test]

@@ -35,7 +35,7 @@
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use controller::config::{ControllerConfig, GovernorKind};
@@ -47,14 +47,36 @@ use crate::procs::{self, Finished, ProcError};
 
 pub use shared_msgs::rt::ClockMode as Mode;
 
+/// The exit codes, for `tools launch --help`.
+const EXIT_CODES_HELP: &str = "\
+Exit codes:
+  0    the run went as asked
+  1    the run went wrong: no ticks, fewer ticks than asked (lockstep), a
+       deadline, a child that failed, was killed or stopped early, loop
+       allocations, a latched fault (one line on stderr; `failures` in the
+       report)
+  2    usage: a bad flag, file or output path (nothing was started)
+  3    cannot start: the domain is in use, a file of it belongs to another
+       user, a binary is missing
+  130  interrupted by SIGINT (Ctrl-C) or SIGTERM: children stopped cleanly,
+       summary and report still written";
+
 /// `tools launch` arguments.
 #[derive(Clone, Debug, clap::Args)]
+#[command(after_help = EXIT_CODES_HELP)]
 pub struct LaunchArgs {
     /// Clock mode.
     #[arg(long, default_value = "realtime")]
     pub mode: Mode,
-    /// Run length, s (lockstep: simulated).
-    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    /// Run length, s (lockstep: simulated); greater than 0, at most 86400,
+    /// and at least one control period.
+    #[arg(
+        long,
+        default_value_t = 10.0,
+        value_name = "S",
+        allow_negative_numbers = true,
+        value_parser = parse_duration
+    )]
     pub duration: f64,
     /// Plant description (default: config/maps.toml).
     #[arg(long, value_name = "FILE")]
@@ -90,6 +112,47 @@ impl Default for LaunchArgs {
             quiet: false,
         }
     }
+}
+
+/// The range of `--duration`, s.
+const MAX_DURATION_S: f64 = 86_400.0;
+
+/// What `--duration` allows, for messages.
+const DURATION_RANGE: &str = "seconds, greater than 0 and at most 86400";
+
+/// clap's parser of `--duration`: a number in range, or a message naming
+/// the range (clap adds the flag and the value).
+fn parse_duration(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("not a number; {DURATION_RANGE}"))?;
+    if duration_ok(v) {
+        Ok(v)
+    } else {
+        Err(format!("out of range; {DURATION_RANGE}"))
+    }
+}
+
+fn duration_ok(v: f64) -> bool {
+    v.is_finite() && v > 0.0 && v <= MAX_DURATION_S
+}
+
+/// Exit codes of `tools launch` (also in its `--help` and the README).
+pub mod exit_code {
+    /// The run went as asked.
+    pub const OK: i32 = 0;
+    /// The run went wrong: see `failures` in the report and the line on
+    /// stderr (no ticks, fewer ticks than asked, a deadline, a child that
+    /// failed or stopped early, loop allocations, a latched fault).
+    pub const RUN_FAILED: i32 = 1;
+    /// A bad flag, file or output path (clap's own errors exit 2 too).
+    pub const USAGE: i32 = 2;
+    /// The run could not start: the domain is in use, a file of it belongs
+    /// to another user, a binary is missing.
+    pub const CANNOT_START: i32 = 3;
+    /// Stopped by SIGINT or SIGTERM (summary and report still written).
+    pub const INTERRUPTED: i32 = 130;
 }
 
 /// Why a launch failed.
@@ -128,6 +191,12 @@ pub enum LaunchError {
     /// A child failed; the report (if any) was still printed.
     #[error("{0}")]
     Child(String),
+    /// The run went wrong (its report lists `failures`).
+    #[error("run failed: {}", .0.join("; "))]
+    Failed(Vec<String>),
+    /// SIGINT or SIGTERM stopped the run; the report was still written.
+    #[error("interrupted: the run was stopped early and cleanly (report `interrupted: true`)")]
+    Interrupted,
     /// Writing the report failed.
     #[error("cannot write the report {path}: {reason}")]
     Report {
@@ -136,6 +205,56 @@ pub enum LaunchError {
         /// What the OS said.
         reason: String,
     },
+}
+
+impl LaunchError {
+    /// The process exit code for this error ([`exit_code`]).
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            LaunchError::Flag { .. } | LaunchError::File(_) => exit_code::USAGE,
+            LaunchError::Proc(_) | LaunchError::Ipc(_) | LaunchError::DomainInUse { .. } => {
+                exit_code::CANNOT_START
+            }
+            LaunchError::Interrupted => exit_code::INTERRUPTED,
+            LaunchError::Child(_) | LaunchError::Failed(_) | LaunchError::Report { .. } => {
+                exit_code::RUN_FAILED
+            }
+        }
+    }
+}
+
+/// Check that `path` can be written, before anything starts: its directory
+/// exists, and the file can be opened for writing (created and removed
+/// again if it did not exist).
+pub fn check_output(flag: &'static str, path: &Path) -> Result<(), LaunchError> {
+    let bad = |allowed: String| LaunchError::Flag {
+        flag,
+        value: path.display().to_string(),
+        allowed,
+    };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(bad(format!(
+            "the directory {} does not exist; create it or write elsewhere",
+            dir.display()
+        )));
+    }
+    if path.is_dir() {
+        return Err(bad("is a directory; name a file".into()));
+    }
+    let existed = path.exists();
+    std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(path)
+        .map_err(|x| bad(format!("cannot be written: {x}")))?;
+    if !existed {
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(())
 }
 
 /// What the launcher saw on the bus.
@@ -294,6 +413,7 @@ fn monitor(
     n_axes: usize,
     ready: std::sync::mpsc::Sender<Result<(), ipc::IpcError>>,
     stop: Arc<AtomicBool>,
+    seen: Arc<AtomicU64>,
 ) -> Tracking {
     let mut tr = Tracking {
         n_axes,
@@ -326,6 +446,7 @@ fn monitor(
         while let Ok(Some(s)) = tel.receive() {
             got = true;
             tr.telemetry_received += 1;
+            seen.store(tr.telemetry_received, Ordering::Release);
             let _ = tr.telemetry_seq.accept(&s.header);
             tr.governor.add(&s);
             if s.status & (status_bits::NO_FRAMES | status_bits::SAFE_STOP) == 0 {
@@ -369,11 +490,11 @@ pub fn launch(
     args: &LaunchArgs,
 ) -> Result<serde_json::Value, (Option<serde_json::Value>, LaunchError)> {
     let e = |x: LaunchError| (None, x);
-    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 86_400.0) {
+    if !duration_ok(args.duration) {
         return Err(e(LaunchError::Flag {
             flag: "duration",
             value: args.duration.to_string(),
-            allowed: "seconds, greater than 0 and at most 86400".into(),
+            allowed: DURATION_RANGE.into(),
         }));
     }
     let domain = Domain::new(&args.domain).map_err(|x| {
@@ -395,9 +516,32 @@ pub fn launch(
     };
     let ctrl =
         ControllerConfig::from_file(&ctrl_path).map_err(|x| e(LaunchError::File(x.to_string())))?;
+    let rate_hz = ctrl.loop_.rate_hz;
+    if args.duration * rate_hz < 1.0 {
+        return Err(e(LaunchError::Flag {
+            flag: "duration",
+            value: args.duration.to_string(),
+            allowed: format!(
+                "shorter than one control period ({} s at the {rate_hz} Hz of {}); pass at \
+                 least that",
+                1.0 / rate_hz,
+                ctrl_path.display()
+            ),
+        }));
+    }
+    for (flag, path) in [("report", &args.report), ("record", &args.record)] {
+        if let Some(p) = path {
+            check_output(flag, p).map_err(e)?;
+        }
+    }
     let controller_bin = procs::binary("controller").map_err(|x| e(x.into()))?;
     let plant_bin = procs::binary("sim-plant").map_err(|x| e(x.into()))?;
 
+    // Held to the end of the run, files removed: of two launches at once in
+    // one domain exactly one gets past here.
+    let _lock =
+        ipc::DomainLock::acquire(&domain, &format!("tools launch pid {}", std::process::id()))
+            .map_err(|x| e(x.into()))?;
     ipc::cleanup_dead_nodes(&domain).map_err(|x| e(x.into()))?;
     let live = ipc::live_nodes(&domain).map_err(|x| e(x.into()))?;
     if live > 0 {
@@ -411,10 +555,11 @@ pub fn launch(
 
     let (_, _, p) = plant.dims();
     let stop = Arc::new(AtomicBool::new(false));
+    let seen = Arc::new(AtomicU64::new(0));
     let (tx, rx) = std::sync::mpsc::channel();
     let mon = {
-        let (d, s) = (domain.clone(), stop.clone());
-        std::thread::spawn(move || monitor(d, p, tx, s))
+        let (d, s, n) = (domain.clone(), stop.clone(), seen.clone());
+        std::thread::spawn(move || monitor(d, p, tx, s, n))
     };
     match rx.recv() {
         Ok(Ok(())) => {}
@@ -422,7 +567,7 @@ pub fn launch(
         Err(_) => return Err(e(LaunchError::Child("the monitor thread died".into()))),
     }
 
-    let ticks = (args.duration * ctrl.loop_.rate_hz).round() as u64;
+    let ticks = (args.duration * rate_hz).round() as u64;
     let mut c_args = vec![
         "--config".to_string(),
         ctrl_path.display().to_string(),
@@ -461,14 +606,35 @@ pub fn launch(
     // Run: real time for the duration (stopping early if a child dies);
     // lockstep until the controller has run its ticks.
     let mut early: Option<&'static str> = None;
+    let mut deadline_hit = false;
     // Set by SIGINT/SIGTERM once `run` installed the handlers.
     let interrupt = shared_msgs::rt::signals::stop_flag();
     let mut interrupted = false;
+    // Real time: `duration` from the loop's first tick (its first telemetry
+    // sample), so a short run is not stopped before the controller is up;
+    // the controller's own start timeout ends a run whose plant never
+    // answers, and `deadline` one whose controller never ticks.
     let deadline = match args.mode {
-        Mode::Realtime => started + Duration::from_secs_f64(args.duration),
+        Mode::Realtime => {
+            started + Duration::from_secs_f64(ctrl.loop_.start_timeout_s + 10.0 + args.duration)
+        }
         Mode::Lockstep => started + Duration::from_secs_f64(60.0 + 20.0 * args.duration),
     };
-    while Instant::now() < deadline {
+    let mut rt_end: Option<Instant> = None;
+    loop {
+        let now = Instant::now();
+        if now >= deadline {
+            deadline_hit = true;
+            break;
+        }
+        if args.mode == Mode::Realtime {
+            if rt_end.is_none() && seen.load(Ordering::Acquire) > 0 {
+                rt_end = Some(now + Duration::from_secs_f64(args.duration));
+            }
+            if rt_end.is_some_and(|end| now >= end) {
+                break;
+            }
+        }
         if interrupt.load(Ordering::Relaxed) {
             interrupted = true;
             break;
@@ -485,13 +651,15 @@ pub fn launch(
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    // Ctrl-C in a terminal reaches the children too; whoever ended first,
-    // an interrupted run ends here without blaming either.
+    // The children run in their own process group ([`procs::spawn`]): a
+    // Ctrl-C in the terminal reaches only us, and we stop them in order,
+    // the controller first (safe stop, report), then the plant.
     let c_done = ctrl_child.stop(Duration::from_secs(10));
     let p_done = plant_child.stop(Duration::from_secs(10));
     interrupted |= interrupt.load(Ordering::Relaxed);
     if interrupted {
         early = None;
+        deadline_hit = false;
     }
     let wall_s = started.elapsed().as_secs_f64();
     stop.store(true, Ordering::Release);
@@ -511,11 +679,10 @@ pub fn launch(
     report["interrupted"] = interrupted.into();
     let mut problems = Vec::new();
     for f in [&c_done, &p_done] {
-        if f.code() != 0 {
-            problems.push(format!("{} exited with code {}", f.name, f.code()));
-        }
         if f.killed {
             problems.push(format!("{} did not stop on SIGTERM and was killed", f.name));
+        } else if f.code() != 0 {
+            problems.push(format!("{} exited with code {}", f.name, f.code()));
         }
     }
     if let Some(who) = early {
@@ -524,6 +691,20 @@ pub fn launch(
     if c_done.json().is_none() {
         problems.push("the controller printed no report".into());
     }
+    // The children's failures make an error; the run's own (no ticks, a
+    // deadline, allocations, a fault) are in `failures` for the caller to
+    // judge (`tools launch` exits 1 on them, `tools jitter` keeps its round).
+    let mut failures = problems.clone();
+    if let Some(cj) = c_done.json() {
+        failures.extend(run_failures(
+            &cj,
+            args.mode,
+            ticks,
+            deadline_hit.then_some(deadline - started),
+            interrupted,
+        ));
+    }
+    report["failures"] = failures.into();
     if let Some(path) = &args.report
         && let Err(x) = write_report(path, &report)
     {
@@ -534,6 +715,70 @@ pub fn launch(
     } else {
         Err((Some(report), LaunchError::Child(problems.join("; "))))
     }
+}
+
+/// What went wrong in a run, from the controller's report `cj`: one line
+/// each. `asked` is the lockstep tick count; `deadline` is set when the
+/// launcher's lockstep deadline ended the run. An interrupted run may have
+/// fewer ticks; the other checks hold for it too.
+pub fn run_failures(
+    cj: &serde_json::Value,
+    mode: Mode,
+    asked: u64,
+    deadline: Option<Duration>,
+    interrupted: bool,
+) -> Vec<String> {
+    let mut f = Vec::new();
+    let ticks = cj["ticks"].as_u64().unwrap_or(0);
+    if let Some(d) = deadline {
+        f.push(match mode {
+            Mode::Lockstep => format!(
+                "the lockstep run hit the launcher's deadline of {:.0} s after {ticks} of \
+                 {asked} ticks",
+                d.as_secs_f64()
+            ),
+            Mode::Realtime => format!(
+                "the controller's loop did not start within the launcher's deadline of {:.0} s",
+                d.as_secs_f64()
+            ),
+        });
+    }
+    if ticks == 0 && !interrupted {
+        f.push(format!(
+            "the controller ran 0 ticks (it says: {})",
+            cj["exit"].as_str().unwrap_or("?")
+        ));
+    } else if mode == Mode::Lockstep && ticks < asked && !interrupted && deadline.is_none() {
+        f.push(format!(
+            "the lockstep run stopped after {ticks} of {asked} ticks (the controller says: {})",
+            cj["exit"].as_str().unwrap_or("?")
+        ));
+    }
+    if mode == Mode::Realtime
+        && !interrupted
+        && let Some(x) = cj["exit"].as_str()
+        && x != "stopped by signal"
+    {
+        f.push(format!("the real-time controller ended by itself: {x}"));
+    }
+    match cj["loop_allocations"].as_u64() {
+        Some(0) | None => {}
+        Some(n) => f.push(format!(
+            "the control loop allocated {n} times (loop_allocations must be 0)"
+        )),
+    }
+    // `fault`: null, absent (an older controller) or the latched fault.
+    if let Some(x) = cj.get("fault").filter(|x| !x.is_null()) {
+        f.push(format!(
+            "the controller latched fault {} (code {}) at tick {}, t = {} ns; {} re-arms",
+            x["name"].as_str().unwrap_or("?"),
+            x["code"],
+            x["tick"],
+            x["t_ns"],
+            cj.get("rearms").unwrap_or(&serde_json::Value::Null),
+        ));
+    }
+    f
 }
 
 /// Write `report` as pretty JSON to `path`.
@@ -689,29 +934,61 @@ pub fn summary(r: &serde_json::Value) -> String {
     s
 }
 
+/// Print `text` and a newline on stdout, ignoring a closed stdout (a
+/// pipe whose reader is gone must not panic the launcher).
+fn say(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{text}");
+    let _ = out.flush();
+}
+
 /// The subcommand: the summary on stdout, the report to `--report`.
-/// SIGINT/SIGTERM end the run early and cleanly.
+/// SIGINT/SIGTERM end the run early and cleanly. Exits with the codes of
+/// [`exit_code`]: errors other than [`exit_code::RUN_FAILED`] print their
+/// line on stderr and exit here.
 pub fn run(args: &LaunchArgs) -> Result<(), LaunchError> {
     shared_msgs::rt::signals::install_stop_handlers();
     let said = |r: &serde_json::Value| {
         if !args.quiet {
-            println!("{}", summary(r));
+            say(&summary(r));
             match &args.report {
-                Some(p) => println!("  report: {}", p.display()),
-                None => println!("  (--report FILE.json writes the full report)"),
+                Some(p) => say(&format!("  report: {}", p.display())),
+                None => say("  (--report FILE.json writes the full report)"),
             }
         }
     };
-    match launch(args) {
-        Ok(r) => {
-            said(&r);
-            Ok(())
+    let (report, err) = match launch(args) {
+        Ok(r) => (Some(r), None),
+        Err((r, err)) => (r, Some(err)),
+    };
+    if let Some(r) = &report {
+        said(r);
+    }
+    let interrupted = report.as_ref().is_some_and(|r| r["interrupted"] == true);
+    let failures: Vec<String> = report
+        .as_ref()
+        .and_then(|r| r["failures"].as_array())
+        .map(|a| {
+            a.iter()
+                .filter_map(|f| f.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    let err = match err {
+        _ if interrupted => LaunchError::Interrupted,
+        Some(e @ LaunchError::Report { .. }) => e,
+        _ if !failures.is_empty() => LaunchError::Failed(failures),
+        Some(e) => e,
+        None => return Ok(()),
+    };
+    match err.exit_code() {
+        exit_code::RUN_FAILED => Err(err),
+        code => {
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "error: {err}");
+            std::process::exit(code)
         }
-        Err((Some(r), err)) => {
-            said(&r);
-            Err(err)
-        }
-        Err((None, err)) => Err(err),
     }
 }
 
@@ -750,6 +1027,62 @@ mod tests {
         late.truth(1000, y, v);
         late.reference(500, y);
         assert_eq!((late.samples, late.unmatched), (0, 1));
+    }
+
+    #[test]
+    fn run_failures_name_each_reason() {
+        use serde_json::json;
+        let ok = json!({"ticks": 1000, "loop_allocations": 0, "exit": "tick limit reached"});
+        assert!(run_failures(&ok, Mode::Lockstep, 1000, None, false).is_empty());
+        // `fault` null or absent (a controller without the key) is no fault.
+        let mut null_fault = ok.clone();
+        null_fault["fault"] = json!(null);
+        null_fault["rearms"] = json!(0);
+        assert!(run_failures(&null_fault, Mode::Lockstep, 1000, None, false).is_empty());
+        let zero =
+            json!({"ticks": 0, "loop_allocations": 0, "exit": "stopped before the plant answered"});
+        let f = run_failures(&zero, Mode::Realtime, 0, None, false);
+        assert!(f[0].contains("0 ticks"), "{f:?}");
+        let short = json!({"ticks": 80, "loop_allocations": 0, "exit": "tick limit reached"});
+        let f = run_failures(&short, Mode::Lockstep, 1000, None, false);
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(f[0].contains("80 of 1000"), "{f:?}");
+        let f = run_failures(
+            &short,
+            Mode::Lockstep,
+            1000,
+            Some(Duration::from_secs(80)),
+            false,
+        );
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(
+            f[0].contains("deadline") && f[0].contains("80 of 1000"),
+            "{f:?}"
+        );
+        // Interrupted: fewer ticks are expected.
+        assert!(run_failures(&short, Mode::Lockstep, 1000, None, true).is_empty());
+        let allocs = json!({"ticks": 1000, "loop_allocations": 57});
+        let f = run_failures(&allocs, Mode::Lockstep, 1000, None, false);
+        assert!(f[0].contains("57"), "{f:?}");
+        let fault = json!({"ticks": 1000, "loop_allocations": 0,
+            "fault": {"code": 3, "name": "stale_frames", "t_ns": 5, "tick": 7}, "rearms": 1});
+        let f = run_failures(&fault, Mode::Lockstep, 1000, None, false);
+        assert!(
+            f[0].contains("stale_frames") && f[0].contains("tick 7"),
+            "{f:?}"
+        );
+        let rt = json!({"ticks": 10, "loop_allocations": 0, "exit": "tick limit reached"});
+        let f = run_failures(&rt, Mode::Realtime, 0, None, false);
+        assert!(f[0].contains("tick limit reached"), "{f:?}");
+    }
+
+    #[test]
+    fn duration_parser_names_the_range() {
+        assert_eq!(parse_duration("2.5"), Ok(2.5));
+        for bad in ["-1", "0", "1e9", "nan", "inf", "x"] {
+            let e = parse_duration(bad).unwrap_err();
+            assert!(e.contains("greater than 0 and at most 86400"), "{bad}: {e}");
+        }
     }
 
     #[test]

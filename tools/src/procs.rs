@@ -201,18 +201,37 @@ impl Finished {
     }
 }
 
-/// Start `path args...`.
+/// Start `path args...` in a process group of its own, so a Ctrl-C in the
+/// terminal (SIGINT to the foreground group) reaches only the launcher,
+/// which stops its children in order ([`Running::stop`]). Should the
+/// launcher die without stopping it, the child gets SIGTERM
+/// (`PR_SET_PDEATHSIG`), its clean stop.
 pub fn spawn(name: &'static str, path: &Path, args: &[String]) -> Result<Running, ProcError> {
-    let mut child = Command::new(path)
-        .args(args)
+    use std::os::unix::process::CommandExt;
+    // SAFETY: getpid(2) has no preconditions.
+    let parent = unsafe { libc::getpid() };
+    let mut cmd = Command::new(path);
+    cmd.args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
-        .spawn()
-        .map_err(|e| ProcError::Spawn {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        .process_group(0);
+    // SAFETY: between fork and exec the closure calls only prctl(2),
+    // getppid(2) and _exit(2), all async-signal-safe, and allocates nothing.
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong);
+            // The launcher died before the prctl: it cannot stop us.
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    let mut child = cmd.spawn().map_err(|e| ProcError::Spawn {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
     let out = child.stdout.take().expect("piped stdout");
     let stdout = std::thread::spawn(move || read_lines(out));
     Ok(Running {

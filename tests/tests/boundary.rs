@@ -195,7 +195,7 @@ fn files_of(uid: u32, domain: &str) -> Vec<PathBuf> {
 }
 
 fn assert_no_panic(what: &str, text: &str) {
-    for bad in ["panicked", "Broken pipe", "RUST_BACKTRACE"] {
+    for bad in ["panicked", "failed printing", "RUST_BACKTRACE"] {
         assert!(!text.contains(bad), "{what} has {bad:?}:\n{text}");
     }
 }
@@ -221,8 +221,13 @@ fn two_users_run_one_domain_name_at_once() {
     let their_args = launch_args(&d, "lockstep", 2.0, &theirs);
     let t0 = Instant::now();
     let (me, them) = std::thread::scope(|s| {
-        let a = s.spawn(|| run(tools(&strs(&my_args)), Some(&mine)));
-        let b = s.spawn(|| run(tools_as(OTHER_UID, &strs(&their_args)), Some(&theirs)));
+        let a = s.spawn(|| run(tools(&strs(&my_args)), Some(mine.as_path())));
+        let b = s.spawn(|| {
+            run(
+                tools_as(OTHER_UID, &strs(&their_args)),
+                Some(theirs.as_path()),
+            )
+        });
         (a.join().unwrap(), b.join().unwrap())
     });
     println!(
@@ -257,13 +262,15 @@ fn two_users_run_one_domain_name_at_once() {
 #[test]
 fn a_foreign_file_or_root_directory_is_refused_with_the_fix() {
     let d = TestDomain::new("foreign");
-    // Our own files of a domain are writable by us alone, iceoryx2's 0666
-    // node counter included.
+    // Our own files of a domain in /dev/shm are ours alone, iceoryx2's
+    // 0666 node counter included (the rest is under our 0700 root).
     {
         let bus = ipc::Bus::new(d.domain(), "probe").unwrap();
         let files = ipc::domain_files(d.domain()).unwrap();
-        assert!(!files.is_empty());
-        for f in &files {
+        println!("files of a node: {files:?}");
+        let shm: Vec<_> = files.iter().filter(|f| f.starts_with("/dev/shm")).collect();
+        assert!(!shm.is_empty(), "{files:?}");
+        for f in shm {
             let m = std::fs::symlink_metadata(f).unwrap();
             assert_eq!(m.uid(), ipc::uid(), "{}", f.display());
             assert_eq!(m.mode() & 0o077, 0, "{} is {:o}", f.display(), m.mode());
@@ -282,7 +289,7 @@ fn a_foreign_file_or_root_directory_is_refused_with_the_fix() {
     // A file of another user under our prefix (as a local user can make
     // one in /dev/shm) would fail every node of the domain.
     let planted = PathBuf::from(format!(
-        "/dev/shm/{}node.0_10_0.global_mgmt",
+        "/dev/shm/{}9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt",
         ipc::file_prefix(d.domain())
     ));
     std::fs::write(&planted, b"garbage").unwrap();
@@ -293,7 +300,7 @@ fn a_foreign_file_or_root_directory_is_refused_with_the_fix() {
     let report = report_path(&d, "foreign");
     let l = run(
         tools(&strs(&launch_args(&d, "lockstep", 0.5, &report))),
-        Some(&report),
+        Some(report.as_path()),
     );
     let _ = std::fs::remove_file(&planted);
     assert_eq!(l.code, Some(3), "{}", l.stderr);
@@ -308,7 +315,7 @@ fn a_foreign_file_or_root_directory_is_refused_with_the_fix() {
     // Removed, the domain works again.
     let l = run(
         tools(&strs(&launch_args(&d, "lockstep", 0.5, &report))),
-        Some(&report),
+        Some(report.as_path()),
     );
     assert_eq!(l.code, Some(0), "{}", l.stderr);
     assert_eq!(l.report["ticks"], 500);
@@ -323,7 +330,7 @@ fn a_foreign_file_or_root_directory_is_refused_with_the_fix() {
     let r = std::env::temp_dir().join(format!("motion-boundary-{}-65533.json", d.name()));
     let l = run(
         tools_as(uid, &strs(&launch_args(&d, "lockstep", 0.5, &r))),
-        Some(&r),
+        Some(r.as_path()),
     );
     let _ = std::fs::remove_dir_all(&theirs);
     assert_eq!(l.code, Some(3), "{}", l.stderr);
@@ -348,7 +355,7 @@ fn two_launches_at_once_in_one_domain_exactly_one_runs() {
         let r = report_path(&d, "held");
         let l = run(
             tools(&strs(&launch_args(&d, "lockstep", 1.0, &r))),
-            Some(&r),
+            Some(r.as_path()),
         );
         assert_eq!(l.code, Some(3), "{}", l.stderr);
         let want = format!(
@@ -373,11 +380,11 @@ fn two_launches_at_once_in_one_domain_exactly_one_runs() {
     let (la, lb) = std::thread::scope(|s| {
         let ja = s.spawn(|| {
             go.wait();
-            run(tools(&strs(&aa)), Some(&ra))
+            run(tools(&strs(&aa)), Some(ra.as_path()))
         });
         let jb = s.spawn(|| {
             go.wait();
-            run(tools(&strs(&ab)), Some(&rb))
+            run(tools(&strs(&ab)), Some(rb.as_path()))
         });
         (ja.join().unwrap(), jb.join().unwrap())
     });
@@ -484,6 +491,8 @@ fn sigint_or_sigterm_to_the_launch_group_stops_it_cleanly() {
         assert!(stderr.contains("interrupted"), "{name}: {stderr}");
         assert_no_panic(name, &stderr);
         assert_no_panic(name, &stdout);
+        // The launcher read every child's report to the end.
+        assert!(!stderr.contains("Broken pipe"), "{name}: {stderr}");
         assert_eq!(report["interrupted"], true, "{name}");
         assert_eq!(report["failures"], serde_json::json!([]), "{name}");
         assert!(report["ticks"].as_u64().unwrap() > 0, "{name}");
@@ -570,7 +579,7 @@ fn children_named(ppid: u32, comm: &str) -> Vec<u32> {
         };
         let name = &stat[open + 1..close];
         let parent = stat[close + 2..].split(' ').nth(1);
-        if name == comm && parent == Some(&ppid.to_string()) {
+        if name == comm && parent == Some(ppid.to_string().as_str()) {
             found.push(stat[..open].trim().parse().unwrap());
         }
     }
@@ -653,11 +662,11 @@ fn bad_flags_and_outputs_are_refused_before_anything_starts() {
             vec!["--duration", "one control period", "0.001 s"],
         ),
         (
-            vec!["--duration", "1", "--report", &missing],
+            vec!["--duration", "1", "--report", missing.as_str()],
             vec!["--report", "does not exist"],
         ),
         (
-            vec!["--duration", "1", "--report", &dirs],
+            vec!["--duration", "1", "--report", dirs.as_str()],
             vec!["--report", "is a directory"],
         ),
         (

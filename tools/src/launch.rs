@@ -11,13 +11,21 @@
 //! Order: the controller starts first (it waits for the plant's first
 //! frame), then the plant, so the plant's command watchdog does not trip at
 //! start. Lockstep runs exactly `duration x rate` ticks (`controller
-//! --ticks`); real time runs for `duration` wall-clock seconds and stops the
-//! controller with SIGTERM (safe stop, report), then the plant.
+//! --ticks`); real time runs for `duration` wall-clock seconds from the
+//! loop's first tick and stops the controller with SIGTERM (safe stop,
+//! report), then the plant.
+//!
+//! One launch per domain: the launcher holds the domain's
+//! [`ipc::DomainLock`] for the whole run, and refuses a domain with live
+//! processes (a controller or plant started by hand).
 //!
 //! `tools launch` prints a short summary for people on stdout; the JSON
-//! report goes to `--report FILE.json` only. Ctrl-C (SIGINT) or SIGTERM ends
-//! the run early and cleanly: both children are stopped, the summary is
-//! printed and the report written, with `interrupted: true`.
+//! report goes to `--report FILE.json` only. The children run in their own
+//! process group, so a Ctrl-C in the terminal (SIGINT) reaches the launcher
+//! alone; it, or SIGTERM, ends the run early and cleanly: both children are
+//! stopped in order, the summary is printed and the report written, with
+//! `interrupted: true`, and the exit code is 130 ([`exit_code`]). A run that
+//! went wrong exits 1 and lists why in `failures` ([`run_failures`]).
 //!
 //! Report keys (stable): `mode`, `ticks`, `period_ns`, `overruns`,
 //! `missed_ticks`, `wake_latency_ns`, `compute_ns` and `e2e_latency_ns` (each
@@ -25,7 +33,8 @@
 //! `invalid`, `received`, `edges_lost`), `tracking_rms` and `tracking_max`
 //! (per axis, plant length unit), `tracking_samples`, `length_unit`,
 //! `exit_codes` (`controller`, `sim_plant`), `telemetry_digest`, `monitor`,
-//! `governor`, `estimator`, `interrupted`, what the telemetry says of the
+//! `governor`, `estimator`, `interrupted`, `failures` (one line per thing
+//! that went wrong, empty for a good run), what the telemetry says of the
 //! governor (`qp_ticks`, `qp_fallbacks`, `saturated_ticks`, `cycle_time_s`:
 //! first tick flagged `DONE` minus the first tick, null if never,
 //! `max_contour_error_estimate`, the governor's own contour error, and

@@ -7,8 +7,10 @@
 //!
 //! Runs until SIGINT/SIGTERM (or `--ticks`), then latches a safe-stop
 //! command, prints the final statistics as one JSON line on stdout and exits
-//! 0. Set-up errors (bad file, bad key, no plant) are printed on stderr with
-//! exit code 2 (configuration) or 1 (run time). `--telemetry-out run.csv`
+//! 0, or 3 if the loop latched a fault during the run (the report's `fault`
+//! says which and when; a line on stderr too). Set-up errors (bad file, bad
+//! key, no plant) are printed on stderr with exit code 2 (configuration) or
+//! 1 (run time). `--telemetry-out run.csv`
 //! also writes `run.csv.meta.json` (what the recording is: files, units,
 //! status meanings; see `controller::daemon::telemetry`).
 
@@ -106,7 +108,19 @@ fn main() -> ExitCode {
             if let Err(e) = writeln!(out, "{}", report.json()).and_then(|()| out.flush()) {
                 err!("controller: the report could not be written to stdout: {e}");
             }
-            ExitCode::SUCCESS
+            let j = report.json();
+            if j["fault"].is_null() {
+                ExitCode::SUCCESS
+            } else {
+                err!(
+                    "controller: the loop latched the fault {} at tick {} ({} faults, {} re-arms in the run)",
+                    j["fault"]["name"].as_str().unwrap_or("?"),
+                    j["fault"]["tick"],
+                    j["faults"],
+                    j["rearms"]
+                );
+                ExitCode::from(3)
+            }
         }
         Err(e @ DaemonError::Config(_)) => {
             err!("controller: {}: {e}", cli.config.display());

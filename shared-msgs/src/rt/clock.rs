@@ -52,22 +52,6 @@ pub fn sleep_until_ns(deadline_ns: u64) -> Result<(), i32> {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sleeps_until_an_absolute_deadline_and_past_deadlines_return() {
-        let t0 = now_ns();
-        let deadline = t0 + 2_000_000;
-        sleep_until_ns(deadline).unwrap();
-        assert!(now_ns() >= deadline);
-        // A deadline in the past returns without sleeping (and without error).
-        sleep_until_ns(t0).unwrap();
-        assert!(now_ns() >= t0);
-    }
-}
-
 /// A fresh, non-zero source epoch for [`crate::Header::epoch`], drawn once
 /// per process start: the wall clock in ns mixed with the process id, so two
 /// starts (even two in the same nanosecond, in two processes) differ.
@@ -87,4 +71,20 @@ pub fn new_epoch() -> u64 {
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     z ^= z >> 31;
     z.max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sleeps_until_an_absolute_deadline_and_past_deadlines_return() {
+        let t0 = now_ns();
+        let deadline = t0 + 2_000_000;
+        sleep_until_ns(deadline).unwrap();
+        assert!(now_ns() >= deadline);
+        // A deadline in the past returns without sleeping (and without error).
+        sleep_until_ns(t0).unwrap();
+        assert!(now_ns() >= t0);
+    }
 }

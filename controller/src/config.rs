@@ -109,7 +109,7 @@ pub struct LoopConfig {
     /// Per plant output, the largest |reference - estimate| before the
     /// fault `following_error` latches (LinuxCNC's `FERROR`), in the plant's
     /// length unit. One value for every axis, or one per output. Default:
-    /// [`LoopConfig::default_following_error`].
+    /// [`LoopConfig::default_following_error`] (a runaway guard).
     pub following_error: Option<PerAxis>,
     /// Real-time mode: more deadlines than this missed in one go latch the
     /// fault `deadlines` (the plant held a stale command that long).
@@ -174,13 +174,15 @@ impl LoopConfig {
     }
 
     /// Following-error limit of an output of resolution `resolution` when
-    /// `loop.following-error` is not given: 2000 counts, kept between 1 um
-    /// and 1 mm. The presets track within a few counts (tens at start-up);
-    /// 2000 counts is far outside that and far inside a runaway, and the
-    /// clamp keeps a sub-nm interferometer from tripping on noise and a
-    /// coarse encoder from allowing a crash.
+    /// `loop.following-error` is not given: 2000 counts, kept between
+    /// 0.1 mm and 10 mm. A runaway guard, not a tracking bound: the presets'
+    /// own trajectories run up to ~10 um from their references in real
+    /// time on a loaded machine (the `pilm` demo at start, the `fts`
+    /// profile's motor), so anything tighter is the user's to set; 0.1 mm is
+    /// still ten times inside the 1.16 mm the `fts` preset reached when its
+    /// loop could not keep its period.
     pub fn default_following_error(resolution: f64) -> f64 {
-        (2000.0 * resolution).clamp(1e-6, 1e-3)
+        (2000.0 * resolution).clamp(1e-4, 1e-2)
     }
 
     /// The following-error limit of output `i`.

@@ -529,3 +529,40 @@ fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
     let row = csv.first_fault_row().unwrap();
     latched_from(&csv, row, fault_codes::DEADLINES);
 }
+
+#[test]
+fn a_soak_with_a_cpu_hog_on_each_core_loses_nothing_and_ends_on_its_own() {
+    // Short form (10 s; the probe ran 60 s): two busy threads at normal
+    // priority compete with both processes for the two cores.
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| {
+                let mut x = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            });
+        }
+        let d = TestDomain::new("soak");
+        let l = motion_tests::launch(&d, "realtime", 10.0, &[]);
+        stop.store(true, Ordering::Relaxed);
+        let r = &l.report;
+        eprintln!(
+            "soak: exit {:?}, {} ticks, {} overruns, {} missed, lost {}, allocations {}, fault {}",
+            l.code,
+            r["ticks"],
+            r["overruns"],
+            r["missed_ticks"],
+            r["messages"]["lost"],
+            r["loop_allocations"],
+            r["controller"]["fault"]
+        );
+        assert_eq!(l.code, Some(0), "{}", l.stderr);
+        assert_eq!(r["messages"]["lost"], 0);
+        assert_eq!(r["loop_allocations"], 0);
+        assert_eq!(r["controller"]["fault"], serde_json::Value::Null);
+        assert!(r["ticks"].as_u64().unwrap() > 5_000);
+    });
+}

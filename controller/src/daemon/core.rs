@@ -33,7 +33,9 @@
 //! in every telemetry sample, and only a re-arm leaves it
 //! ([`ControlCore::request_rearm`], or [`Supervision::auto_rearm_ticks`]),
 //! and only once the cause is gone: the newest frames are valid among
-//! themselves (whatever epoch), recent, and without the plant's fault flag.
+//! themselves (whatever epoch), recent, and without the plant's fault flag,
+//! and the stage has come to rest (no axis moved more than a few counts over
+//! the last 10 ms).
 //! A re-arm starts over from the measured position as at start-up (the
 //! newest epoch adopted, the count taken as it is, estimator, feedback and
 //! governor reset, the governor resumed where the stage is).
@@ -153,6 +155,12 @@ struct History {
     edge_total: [u64; MAX_AXES],
 }
 
+/// Rest detection window, ns of frame time, and the largest count change
+/// over it that still counts as rest (position noise of a count or two, and
+/// below 1 um/s on the presets' finest encoders).
+const REST_WINDOW_NS: u64 = 10_000_000;
+const REST_COUNTS: u64 = 8;
+
 /// Frames the subscriber buffers and some: a sequence jump this large is a
 /// burst of lost frames whatever the time between them.
 const SEQ_SLACK: u64 = shared_msgs::ipc::ENCODER_BUFFER as u64 * 4;
@@ -270,6 +278,10 @@ pub struct ControlCore {
     rearm_requested: bool,
     /// Ticks in a row the cause of the fault has been gone.
     cause_gone_ticks: u64,
+    /// Rest detection on the seen frames: the time and counts at the start
+    /// of the current window, and whether the last full window was still.
+    rest_ref: Option<(u64, [i64; MAX_AXES])>,
+    at_rest: bool,
     /// Resume the governor (after a re-arm) rather than start it.
     resume: bool,
     last_tick: Option<u64>,
@@ -352,6 +364,8 @@ impl ControlCore {
             clock_window_ns: None,
             rearm_requested: false,
             cause_gone_ticks: 0,
+            rest_ref: None,
+            at_rest: false,
             resume: false,
             last_tick: None,
             last_t_ns: 0,
@@ -564,8 +578,14 @@ impl ControlCore {
             return Err(MsgError::Future);
         }
         let n = self.n;
-        let (res, vmax) = (&self.resolution[..n], &self.sup.max_velocity[..n]);
+        let (res, vmax) = (self.resolution, self.sup.max_velocity);
+        let (res, vmax) = (&res[..n], &vmax[..n]);
         let consistent = self.seen.check(f, res, vmax).is_ok();
+        if !consistent {
+            self.rest_ref = None;
+            self.at_rest = false;
+        }
+        self.watch_rest(f);
         self.seen.record(f);
         self.seen_frames += 1;
         self.frame_ok = consistent && f.flags & frame_flags::FAULT == 0;
@@ -573,6 +593,30 @@ impl ControlCore {
             self.ok_frames += 1;
         }
         self.accepted.check(f, res, vmax)
+    }
+
+    /// Rest detection: over every window of [`REST_WINDOW_NS`] of frame
+    /// time, no axis moved more than [`REST_COUNTS`] counts. A re-arm waits
+    /// for a stage at rest: starting over "from the measured position, at
+    /// rest" on a stage still coasting would brake it with a step.
+    fn watch_rest(&mut self, f: &EncoderFrame) {
+        let counts = |f: &EncoderFrame| {
+            let mut c = [0i64; MAX_AXES];
+            for (i, a) in f.axes().iter().enumerate() {
+                c[i] = a.count;
+            }
+            c
+        };
+        match self.rest_ref {
+            Some((t0, c0)) if f.header.t_ns >= t0 => {
+                if f.header.t_ns - t0 >= REST_WINDOW_NS {
+                    let c = counts(f);
+                    self.at_rest = (0..self.n).all(|i| c[i].abs_diff(c0[i]) <= REST_COUNTS);
+                    self.rest_ref = Some((f.header.t_ns, c));
+                }
+            }
+            _ => self.rest_ref = Some((f.header.t_ns, counts(f))),
+        }
     }
 
     /// Where the control law is.
@@ -630,7 +674,7 @@ impl ControlCore {
     /// the cause is gone. `true` if re-armed.
     fn try_rearm(&mut self, t_ns: u64, stale: bool) -> bool {
         let recent = t_ns.saturating_sub(self.ok_seen_t_ns) <= self.sup.frame_timeout_ns;
-        let gone = self.frame_ok && recent && !stale;
+        let gone = self.frame_ok && recent && !stale && self.at_rest;
         self.cause_gone_ticks = if gone { self.cause_gone_ticks + 1 } else { 0 };
         let auto =
             self.sup.auto_rearm_ticks > 0 && self.cause_gone_ticks >= self.sup.auto_rearm_ticks;
@@ -1091,30 +1135,65 @@ mod tests {
         tick(&mut c, 1, &lock_frame(1, 1_000_000, 0, 40));
         // The plant restarted: a new epoch, sequence and time from 0, the
         // stage 7 counts away.
-        let mut f = lock_frame(0, 0, 0, 47);
-        f.header.epoch = 2;
-        let (cmd, tel) = tick(&mut c, 2, &f);
+        let restarted = |seq: u64| {
+            let mut f = lock_frame(seq, seq * 1_000_000, 0, 47);
+            f.header.epoch = 2;
+            f
+        };
+        let (cmd, tel) = tick(&mut c, 2, &restarted(0));
         assert!(faulted(&cmd, &tel, fault_codes::NEW_EPOCH));
-        // Latched: frames of the new epoch do not drive anything.
-        f.header.seq = 1;
-        let (cmd, tel) = tick(&mut c, 3, &f);
-        assert!(faulted(&cmd, &tel, fault_codes::NEW_EPOCH));
-        // Re-arm: the newest frames are healthy, so it is honoured; the law
-        // starts at the next frame from where the stage is: zero command.
+        // Latched: frames of the new epoch do not drive anything; a re-arm
+        // before the stage is known to be at rest (10 ms of frames) is
+        // refused.
         c.request_rearm();
-        f.header.seq = 2;
-        let (cmd, tel) = tick(&mut c, 4, &f);
+        let (cmd, tel) = tick(&mut c, 3, &restarted(1));
+        assert!(faulted(&cmd, &tel, fault_codes::NEW_EPOCH));
+        assert_eq!(c.counters.rearms_refused, 1);
+        for k in 4..14 {
+            let (cmd, tel) = tick(&mut c, k, &restarted(k - 2));
+            assert!(faulted(&cmd, &tel, fault_codes::NEW_EPOCH));
+        }
+        // Re-arm: healthy and still, so it is honoured; the law starts at
+        // the next frame from where the stage is: zero command.
+        c.request_rearm();
+        let (cmd, tel) = tick(&mut c, 14, &restarted(12));
         assert_eq!(tel.fault, fault_codes::NONE);
         assert_eq!(tel.rearms, 1);
         assert!(cmd.flags & command_flags::STARTING != 0 || !cmd.safe_stop());
-        f.header.seq = 3;
-        let (cmd, tel) = tick(&mut c, 5, &f);
+        let (cmd, tel) = tick(&mut c, 15, &restarted(13));
         assert!(!cmd.safe_stop() && cmd.voltage[0].abs() < 1e-12);
         assert_eq!(tel.reference[0], 47.0 * 1e-6);
         assert_eq!(
             c.counters.first_fault.map(|f| f.code),
             Some(fault_codes::NEW_EPOCH)
         );
+    }
+
+    #[test]
+    fn a_rearm_waits_for_a_stage_at_rest() {
+        let mut c = supervised();
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 0));
+        let mut f = lock_frame(1, 1_000_000, 0, 0);
+        f.flags |= frame_flags::FAULT;
+        tick(&mut c, 1, &f);
+        // Coasting: 5 counts per ms, with the edges to match.
+        let mut count = 0i64;
+        for k in 2..30u64 {
+            let edges: Vec<(u64, i64)> = (1..=5)
+                .map(|j| (k * 1_000_000 - 500 + j as u64, count + j))
+                .collect();
+            count += 5;
+            let mut f = frame(k, k * 1_000_000, 5 * (k - 1), &edges, count);
+            f.flags = frame_flags::LOCKSTEP;
+            c.request_rearm();
+            let (_, tel) = tick(&mut c, k, &f);
+            assert_eq!(
+                tel.fault,
+                fault_codes::PLANT_FAULT,
+                "re-armed while moving at tick {k}"
+            );
+        }
+        assert!(c.counters.rearms_refused >= 28);
     }
 
     #[test]
@@ -1131,11 +1210,14 @@ mod tests {
         c.after_publish(2_000_000);
         assert!(faulted(&cmd, &tel, fault_codes::FRAME_TIMEOUT));
         assert_eq!(c.counters.rearms_refused, 1);
-        // Frames again, but no request: it stays latched (no auto re-arm).
-        let (cmd, tel) = tick(&mut c, 3, &lock_frame(3, 3_000_000, 0, 0));
-        assert!(faulted(&cmd, &tel, fault_codes::FRAME_TIMEOUT));
+        // Frames again (10 ms of them, at rest), but no request: it stays
+        // latched (no auto re-arm).
+        for k in 3..15 {
+            let (cmd, tel) = tick(&mut c, k, &lock_frame(k, k * 1_000_000, 0, 0));
+            assert!(faulted(&cmd, &tel, fault_codes::FRAME_TIMEOUT));
+        }
         c.request_rearm();
-        let (_, tel) = tick(&mut c, 4, &lock_frame(4, 4_000_000, 0, 0));
+        let (_, tel) = tick(&mut c, 15, &lock_frame(15, 15_000_000, 0, 0));
         assert_eq!(tel.fault, fault_codes::NONE);
     }
 
@@ -1148,14 +1230,16 @@ mod tests {
         f.flags |= frame_flags::FAULT;
         let (cmd, tel) = tick(&mut c, 1, &f);
         assert!(faulted(&cmd, &tel, fault_codes::PLANT_FAULT));
-        let mut faulted_ticks = 0;
-        for k in 2..10 {
+        let mut first_clear = None;
+        for k in 2..30 {
             let (_, tel) = tick(&mut c, k, &lock_frame(k, k * 1_000_000, 0, 0));
-            if tel.fault != 0 {
-                faulted_ticks += 1;
+            if tel.fault == 0 && first_clear.is_none() {
+                first_clear = Some(k);
             }
         }
-        assert_eq!(faulted_ticks, 2, "re-armed on the third healthy tick");
+        // At rest known at 10 ms (the first full window), then three
+        // healthy ticks.
+        assert_eq!(first_clear, Some(12));
         assert_eq!(c.counters.rearms, 1);
     }
 

@@ -407,7 +407,7 @@ fn a_stalled_plant_latches_and_only_an_explicit_rearm_restarts_bumplessly() {
     let _ = finish(p);
     let r = report(&out, &err);
     assert_eq!(r["fault"]["name"], "frame_timeout", "{r}");
-    assert_eq!(r["rearms"], 1);
+    assert_eq!(r["rearms"], 1, "{r}");
     let csv = Csv::read(&csv);
     let row = csv.first_fault_row().unwrap();
     let rearmed = (row..csv.rows.len())
@@ -491,12 +491,17 @@ fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
     // kept driving (tool-tip tracking RMS 1.16 mm on a +-10 um servo). Its
     // FF-MPC QP takes longer than the 100 us period: more than half of the
     // deadlines are missed, which latches `deadlines`. (The frame timeout is
-    // raised to 50 ms here so that only the deadline budget can trip.)
+    // raised to 50 ms and the following-error limit to 1 m here so that only
+    // the deadline budget can trip.)
     let d = TestDomain::new("slow");
     let csv = csv_path(&d);
     let text = std::fs::read_to_string(plant_file("controller-fts.toml")).unwrap();
     assert!(text.contains("frame-timeout-ms = 5.0"));
-    let text = text.replacen("frame-timeout-ms = 5.0", "frame-timeout-ms = 50.0", 1);
+    let text = text.replacen(
+        "frame-timeout-ms = 5.0",
+        "frame-timeout-ms = 50.0\nfollowing-error = 1.0",
+        1,
+    );
     let cfg = std::env::temp_dir().join(format!("motion-faults-slow-{}.toml", std::process::id()));
     std::fs::write(&cfg, text).unwrap();
     let c = controller(&d, "realtime", &cfg, &plant_file("fts.toml"), None, &csv);

@@ -5,7 +5,8 @@
 //! `daemon::core`). `tools arm` notifies `<domain>/controller/arm`, then
 //! watches the telemetry until the loop answers: re-armed (the re-arm
 //! counter moved and no fault is latched), or still faulted because the
-//! cause is not gone (the request is refused; the reason is printed). Exit
+//! cause is not gone (no recent valid frames, the plant's fault flag, a
+//! stage not yet at rest: the request is refused and says so). Exit
 //! codes: 0 re-armed, 1 not re-armed (still faulted, or no fault to re-arm),
 //! 2 usage, 3 no controller answering in the domain.
 
@@ -163,8 +164,8 @@ pub fn run(args: &ArmArgs) -> Result<bool, ArmError> {
         ArmOutcome::StillFaulted { fault } => {
             eprintln!(
                 "not re-armed: fault {} is still latched because its cause is not gone \
-                 (no recent valid frames, or the plant still flags a fault); fix the cause \
-                 and arm again",
+                 (no recent valid frames, the plant still flags a fault, or the stage has \
+                 not come to rest); fix the cause and arm again",
                 fault_codes::name(fault)
             );
             Ok(false)

@@ -204,6 +204,14 @@ pub fn supervision(
 pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonError> {
     let cfg = &opts.config;
     cfg.validate()?;
+    // The recording's path is checked before anything moves, not found
+    // unwritable after a run that drove the stage blind.
+    if let Some(rec) = &opts.record {
+        std::fs::File::create(&rec.path).map_err(|e| DaemonError::Record {
+            path: rec.path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+    }
     let period_ns = cfg.loop_.period_ns();
     let ctx = BuildContext {
         config: cfg,

@@ -272,7 +272,8 @@ fn a_new_plant_epoch_latches_and_a_rearm_resumes_bumplessly() {
         .find(|&i| csv.get(i, "fault") == 0.0)
         .unwrap();
     // Bumpless: the first commands after the re-arm are as small as at a
-    // normal start (printed both).
+    // normal start (printed both): the contour is abandoned, the reference
+    // holds where the stage stopped.
     let start = csv.max_command(0..5);
     let restart = csv.max_command(rearmed..rearmed + 5);
     eprintln!("first commands: start {start:.3e}, after the re-arm {restart:.3e}");
@@ -346,9 +347,9 @@ fn a_killed_plant_gives_zero_output_within_the_frame_timeout_and_stays_latched()
     for _ in 0..trials() {
         let d = TestDomain::new("pkill");
         let csv = csv_path(&d);
-        let cfg = plant_file("controller-pilm.toml");
-        let c = controller(&d, "realtime", &cfg, &plant_file("pilm.toml"), None, &csv);
-        let p = plant(&d, "realtime", &plant_file("pilm.toml"), &[]);
+        let cfg = plant_file("controller-maps.toml");
+        let c = controller(&d, "realtime", &cfg, &plant_file("maps.toml"), None, &csv);
+        let p = plant(&d, "realtime", &plant_file("maps.toml"), &[]);
         let bus = Bus::new(d.domain(), "test-watch").unwrap();
         let reader = bus.command_reader().unwrap();
         wait_driving(&reader);

@@ -34,6 +34,12 @@ pub struct ContourMpc {
     y: [f64; MAX_AXES],
     last: PlanOutput,
     last_report: SolveReport,
+    /// After a fault: the contour is abandoned and the reference holds the
+    /// position measured at the re-arm (a stage that stopped off the contour
+    /// cannot rejoin it inside the contour bound without a step; the job is
+    /// restarted on purpose, as a machine tool's program after an amplifier
+    /// fault).
+    held: Option<[f64; MAX_AXES]>,
 }
 
 impl ContourMpc {
@@ -56,6 +62,7 @@ impl ContourMpc {
             y: [0.0; MAX_AXES],
             last: PlanOutput::default(),
             last_report: SolveReport::default(),
+            held: None,
         }
     }
 
@@ -89,15 +96,25 @@ impl Governor for ContourMpc {
         self.planner.reset();
         self.backend.reset();
         self.last = PlanOutput::default();
+        self.held = None;
     }
 
-    fn resume(&mut self, _t_ns: u64, _estimate: &Estimate) {
+    fn resume(&mut self, _t_ns: u64, estimate: &Estimate) {
         self.planner.resume();
         self.backend.reset();
         self.last = PlanOutput::default();
+        self.held = Some(estimate.position);
     }
 
     fn step(&mut self, _tick: u64, _t_ns: u64, estimate: &Estimate, out: &mut Setpoint) {
+        if let Some(held) = self.held {
+            *out = Setpoint {
+                position: held,
+                done: true,
+                ..Setpoint::default()
+            };
+            return;
+        }
         let p = self.p;
         self.y[..p].copy_from_slice(&estimate.position[..p]);
         let d = self.backend.data();

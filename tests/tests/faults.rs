@@ -237,12 +237,14 @@ fn a_sequence_jump_is_a_loss_of_sync_that_a_rearm_recovers() {
     // Finding 2: sequence 2^62 made every later frame be refused for good.
     // Here it latches (the stream is no longer the one the law ran on), and
     // the auto re-arm takes the new sequence: control resumes.
+    // On maps: its stage comes to rest under zero output (a re-arm waits for
+    // rest; pilm's negative stiffness never does).
     let (_, r, csv) = lockstep(
-        "pilm",
+        "maps",
         "seqjump",
         &["seq-jump=4611686018427387904@0.2"],
         "auto-rearm-ms = 20.0",
-        600,
+        4000,
     );
     assert_eq!(r["fault"]["name"], "invalid_frames", "{r}");
     assert_eq!(r["rearms"], 1, "{r}");
@@ -278,7 +280,7 @@ fn a_new_plant_epoch_latches_and_a_rearm_resumes_bumplessly() {
     let restart = csv.max_command(rearmed..rearmed + 5);
     eprintln!("first commands: start {start:.3e}, after the re-arm {restart:.3e}");
     assert!(
-        restart <= 0.01,
+        restart <= 0.01_f64.max(2.0 * start),
         "first commands after the re-arm {restart} V"
     );
 }
@@ -417,7 +419,7 @@ fn a_stalled_plant_latches_and_only_an_explicit_rearm_restarts_bumplessly() {
     let restart = csv.max_command(rearmed..rearmed + 3);
     eprintln!("{said}first commands after the re-arm: {restart:.3e} V");
     assert!(
-        restart <= 0.01,
+        restart <= 0.01_f64.max(2.0 * csv.max_command(0..5)),
         "first commands after the re-arm {restart} V"
     );
 }

@@ -85,7 +85,14 @@ fn a_recording_has_units_and_a_sidecar_and_plots_and_the_summary_says_what_ran()
         (Some("lockstep"), Some("m"))
     );
     let bits = m["status_bits"].as_array().unwrap();
-    assert_eq!(bits.len(), 10);
+    assert_eq!(bits.len(), shared_msgs::status_bits::ALL.len());
+    assert!(bits.iter().any(|b| b["name"] == "FAULT"));
+    let faults = m["fault_codes"].as_array().unwrap();
+    assert!(
+        faults
+            .iter()
+            .any(|f| f["name"] == "frame_timeout" && f["code"] == 1)
+    );
     assert!(
         bits.iter()
             .any(|b| b["name"] == "SAFE_STOP" && b["value"] == 2 && b["bit"] == 1)

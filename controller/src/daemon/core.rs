@@ -260,9 +260,7 @@ pub struct ControlCore {
     frame_ok: bool,
     /// Tick time at which `frame_ok` was last set, ns.
     ok_seen_t_ns: u64,
-    /// Frames that passed the structural checks since the last tick, and
-    /// the `frame_ok` ones among them.
-    seen_frames: u32,
+    /// Frames since the last tick that were `frame_ok`.
     ok_frames: u32,
     /// Frames received since the last tick, valid or not.
     arrived_frames: u32,
@@ -356,7 +354,6 @@ impl ControlCore {
             fault: None,
             frame_ok: false,
             ok_seen_t_ns: 0,
-            seen_frames: 0,
             ok_frames: 0,
             arrived_frames: 0,
             invalid_run: 0,
@@ -463,12 +460,6 @@ impl ControlCore {
     /// its cause is gone, refused (counted) otherwise.
     pub fn request_rearm(&mut self) {
         self.rearm_requested = true;
-    }
-
-    /// Frames that passed the structural checks since the last tick
-    /// (accepted or not): in lockstep, the plant has answered.
-    pub fn seen_frames(&self) -> u32 {
-        self.seen_frames
     }
 
     /// Frames received since the last tick, valid or not (lockstep: the
@@ -587,7 +578,6 @@ impl ControlCore {
         }
         self.watch_rest(f);
         self.seen.record(f);
-        self.seen_frames += 1;
         self.frame_ok = consistent && f.flags & frame_flags::FAULT == 0;
         if self.frame_ok {
             self.ok_frames += 1;
@@ -725,18 +715,8 @@ impl ControlCore {
             self.latch(fault_codes::FRAME_TIMEOUT, t_ns);
         }
         if self.phase == Phase::Fault {
-            if self.rearm_requested && self.fault.is_none() {
-                self.rearm_requested = false;
-            }
             if !self.try_rearm(t_ns, stale) {
-                self.idle(
-                    tick,
-                    t_ns,
-                    command_flags::SAFE_STOP,
-                    status_bits::SAFE_STOP,
-                    cmd,
-                    tel,
-                );
+                self.safe_stop_tick(tick, t_ns, cmd, tel);
                 return;
             }
         } else if core::mem::take(&mut self.rearm_requested) {
@@ -824,19 +804,30 @@ impl ControlCore {
         }
         if self.phase == Phase::Fault {
             // Latched this tick: nothing of this law goes out.
-            self.idle(
-                tick,
-                t_ns,
-                command_flags::SAFE_STOP,
-                status_bits::SAFE_STOP,
-                cmd,
-                tel,
-            );
+            self.safe_stop_tick(tick, t_ns, cmd, tel);
             return;
         }
         self.u = u;
         self.fill_command(tick, t_ns, 0, cmd);
         self.fill_telemetry(tick, t_ns, tel);
+    }
+
+    /// A tick in the fault state: zero output with `SAFE_STOP`.
+    fn safe_stop_tick(
+        &mut self,
+        tick: u64,
+        t_ns: u64,
+        cmd: &mut ActuatorCommand,
+        tel: &mut Telemetry,
+    ) {
+        self.idle(
+            tick,
+            t_ns,
+            command_flags::SAFE_STOP,
+            status_bits::SAFE_STOP,
+            cmd,
+            tel,
+        );
     }
 
     /// A tick without control: zero output with `flags` (STARTING before the
@@ -920,7 +911,6 @@ impl ControlCore {
         }
         self.batch.clear();
         self.fresh_frames = 0;
-        self.seen_frames = 0;
         self.ok_frames = 0;
         self.arrived_frames = 0;
         self.newest_edge_ns = 0;

@@ -105,12 +105,22 @@ fn processes_joining_and_leaving_the_services_do_not_make_the_loop_allocate() {
     let phase = AtomicU32::new(0);
     std::thread::scope(|s| {
         // The plant: frames every 100 us.
+        // In phase 6 it restarts: its publisher leaves and a new one joins.
         s.spawn(|| {
             let bus = Bus::new(&d, "plant").unwrap();
-            let publ = bus.encoder_publisher().unwrap();
+            let mut publ = bus.encoder_publisher().unwrap();
             let _reader = bus.command_reader().unwrap();
             let mut k = 0u64;
+            let mut restarted = false;
             while phase.load(Ordering::Relaxed) != 99 {
+                if phase.load(Ordering::Relaxed) == 6 && !restarted {
+                    drop(publ);
+                    std::thread::sleep(Duration::from_millis(30));
+                    publ = bus.encoder_publisher().unwrap();
+                    restarted = true;
+                    std::thread::sleep(Duration::from_millis(30));
+                    phase.store(7, Ordering::Relaxed);
+                }
                 let mut f = EncoderFrame::default();
                 f.header.seq = k;
                 let _ = publ.send_copy(f);
@@ -131,11 +141,15 @@ fn processes_joining_and_leaving_the_services_do_not_make_the_loop_allocate() {
                 phase.store(2, Ordering::Relaxed);
                 std::thread::sleep(Duration::from_millis(30));
             }
-            // (A second publisher of frames joining makes the loop's
-            // subscriber connect to it inside `receive`: 67 allocations,
-            // measured; limiting the encoder service to one publisher is the
-            // fix, not landed yet. Phase 3 is left empty.)
-            phase.store(3, Ordering::Relaxed);
+            // A second publisher of frames is refused at its creation (the
+            // encoder service admits one): a publisher that joined would
+            // make the loop's subscriber connect to it inside `receive`.
+            {
+                let second = bus.encoder_publisher();
+                assert!(second.is_err(), "a second frame publisher was admitted");
+                phase.store(3, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(30));
+            }
             {
                 let n = bus.notifier(ServiceKind::Arm).unwrap();
                 let _ = n.notify();
@@ -161,30 +175,38 @@ fn processes_joining_and_leaving_the_services_do_not_make_the_loop_allocate() {
         while side.tick(0) == 0 && t0.elapsed() < Duration::from_secs(5) {
             std::thread::sleep(Duration::from_millis(1));
         }
-        let mut by_phase = [0u64; 7];
+        let mut by_phase = [0u64; 8];
         let mut frames = 0;
         phase.store(1, Ordering::Relaxed);
         let mut k = 1;
         loop {
             let p = phase.load(Ordering::Relaxed) as usize;
             let (n, seen) = count_allocations(|| side.tick(k));
-            by_phase[p.min(6)] += n;
+            by_phase[p.min(7)] += n;
             frames += seen;
             k += 1;
-            if p == 6 {
+            if p == 7 {
                 break;
             }
             std::thread::sleep(Duration::from_micros(500));
         }
         phase.store(99, Ordering::Relaxed);
         eprintln!(
-            "allocations by phase (running, subscriber, publisher, arm notifier, reader): {by_phase:?}"
+            "allocations by phase (running, subscriber, refused second publisher, arm \
+             notifier, reader, -, plant restart): {by_phase:?}"
         );
         assert!(frames > 0);
         assert_eq!(
-            by_phase, [0; 7],
+            by_phase[..6],
+            [0; 6],
             "the loop thread allocated while others joined"
         );
+        // A restarted plant is a new publisher: the subscriber connects to it
+        // inside `receive` and allocates. The daemon is latched in a fault
+        // by then (its frames stopped for longer than the frame timeout, and
+        // the new plant's frames carry a new epoch), so this happens with
+        // the output at zero; the figure is printed, not asserted.
+        eprintln!("plant restart: {} allocations on the loop thread", by_phase[6] + by_phase[7]);
     });
     ipc::remove_domain_files(&d).unwrap();
 }

@@ -152,3 +152,37 @@ fn an_mpc_problem_made_infeasible_is_certified() {
         assert_primal_certificate(pr, &s);
     }
 }
+
+#[test]
+fn an_indefinite_Q_is_non_convex_by_both_kkt_methods_never_solved() {
+    // Finding 13 of the fault issue: P = diag(1, -1) inside a box was called
+    // "solved" at the saddle x = 0.
+    let box2 = [1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0];
+    let saddle = qp(&[1.0, 0.0, 0.0, -1.0], &[0.0, 0.0], &box2, &[1.0; 4], &[], &[]);
+    // A zero diagonal with coupling, with an equality.
+    let coupled = qp(
+        &[0.0, 1.0, 1.0, 0.0],
+        &[0.1, 0.0],
+        &box2,
+        &[1.0; 4],
+        &[1.0, 1.0],
+        &[0.5],
+    );
+    // Semidefinite (an LP direction) stays convex and is solved.
+    let singular = qp(&[1.0, 0.0, 0.0, 0.0], &[0.0, 1.0], &box2, &[1.0; 4], &[], &[]);
+    for kkt in [Kkt::Full, Kkt::Reduced] {
+        for (name, p) in [("saddle", &saddle), ("coupled", &coupled)] {
+            let (status, iterations, s) = solve(p, kkt);
+            assert_eq!(status, Status::NonConvex, "{name}, {kkt:?}");
+            assert_eq!(iterations, 0);
+            assert!(s.info().objective.is_nan());
+            // A warm start after the refusal has nothing to start from and
+            // checks again.
+            let mut s = s;
+            assert_eq!(s.solve(p, Start::Warm).status, Status::NonConvex);
+        }
+        let (status, _, s) = solve(&singular, kkt);
+        assert_eq!(status, Status::Solved, "{kkt:?}");
+        assert!((s.x()[1] + 1.0).abs() < 1e-6, "x = {}", s.x());
+    }
+}

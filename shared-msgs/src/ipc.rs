@@ -75,7 +75,7 @@ use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder, NodeState};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::reader::{EntryHandle, Reader};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::writer::{EntryHandleMut, Writer};
@@ -119,6 +119,13 @@ pub const MAX_SUBSCRIBERS: usize = 4;
 
 /// Publishers (or notifiers) one service admits.
 pub const MAX_PUBLISHERS: usize = 2;
+
+/// Publishers the encoder service admits: one plant or bridge. A second
+/// publisher joining would make the controller's subscriber connect to it
+/// inside `receive`, on the real-time thread (67 allocations, measured), and
+/// two sources of frames in one domain are a mistake anyway: the second is
+/// refused at its creation, with an error that says so.
+pub const MAX_FRAME_PUBLISHERS: usize = 1;
 
 /// Event ids the bus uses: only the default one.
 const EVENT_ID_MAX: usize = 16;
@@ -446,6 +453,14 @@ pub struct Bus {
     node: Node<Ipc>,
 }
 
+/// Publishers the publish-subscribe service `kind` admits.
+fn max_publishers(kind: ServiceKind) -> usize {
+    match kind {
+        ServiceKind::Encoder => MAX_FRAME_PUBLISHERS,
+        _ => MAX_PUBLISHERS,
+    }
+}
+
 fn service_err(service: &ServiceName, what: &'static str, e: impl core::fmt::Debug) -> IpcError {
     IpcError::Service {
         service: service.as_str().to_string(),
@@ -522,7 +537,7 @@ impl Bus {
             .node
             .service_builder(&name)
             .publish_subscribe::<T>()
-            .max_publishers(MAX_PUBLISHERS)
+            .max_publishers(max_publishers(kind))
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .subscriber_max_buffer_size(buffer)
@@ -549,11 +564,36 @@ impl Bus {
         buffer: usize,
     ) -> Result<Publisher<Ipc, T, ()>, IpcError> {
         let (name, factory) = self.pubsub::<T>(kind, buffer)?;
-        factory
-            .publisher_builder()
-            .max_loaned_samples(2)
-            .create()
-            .map_err(|e| service_err(&name, "create a publisher", e))
+        let create = || factory.publisher_builder().max_loaned_samples(2).create();
+        let full = |e: &PublisherCreateError| {
+            matches!(e, PublisherCreateError::ExceedsMaxSupportedPublishers)
+        };
+        match create() {
+            // The slot may still be held by a publisher whose process died:
+            // clean up after dead nodes once and try again.
+            Err(e) if full(&e) => {
+                let _ = cleanup_dead_nodes(&self.domain);
+                create()
+            }
+            r => r,
+        }
+        .map_err(|e| {
+            if full(&e) {
+                IpcError::Service {
+                    service: name.as_str().to_string(),
+                    what: "create a publisher",
+                    reason: format!(
+                        "the service admits {} publisher(s) and a live process holds it: \
+                         another plant or bridge runs in domain {:?} (stop it or use \
+                         another --domain)",
+                        max_publishers(kind),
+                        self.domain.to_string()
+                    ),
+                }
+            } else {
+                service_err(&name, "create a publisher", e)
+            }
+        })
     }
 
     fn subscriber<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
@@ -966,6 +1006,12 @@ mod tests {
                 header: Header::new(Source::SimPlant, 1, 7, 2000),
                 ..Default::default()
             };
+            // One source of frames per domain: a second plant is refused.
+            let second = plant.encoder_publisher().map(|_| ()).unwrap_err();
+            assert!(
+                second.to_string().contains("another plant or bridge"),
+                "{second}"
+            );
             publ.send_copy(f).unwrap();
             let got = sub.receive().unwrap().expect("frame arrives");
             assert_eq!(got.header.seq, 7);

@@ -97,6 +97,9 @@ impl StateSpace {
     }
 }
 
+/// Highest `sim.frame-rate-hz`: a 10 us frame period.
+pub const MAX_FRAME_RATE_HZ: f64 = 1.0e5;
+
 /// One actuator channel (a column of `B`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct InputSpec {
@@ -304,8 +307,18 @@ impl PlantDescription {
             }
         }
         let s = &self.sim;
-        if !(s.frame_rate_hz.is_finite() && (10.0..=1.0e6).contains(&s.frame_rate_hz)) {
-            return Err(invalid("sim.frame-rate-hz", s.frame_rate_hz, "10 to 1e6"));
+        // Each frame is one wake-up of the plant's real-time thread: Linux
+        // keeps a period of 10 us at best (wake latencies of 20-100 us are
+        // common on a VM), and a 1 kHz loop then reads 100 frames a tick, well
+        // inside the encoder service's buffer. At 1e6 Hz every frame overran.
+        if !(s.frame_rate_hz.is_finite() && (10.0..=MAX_FRAME_RATE_HZ).contains(&s.frame_rate_hz))
+        {
+            return Err(invalid(
+                "sim.frame-rate-hz",
+                s.frame_rate_hz,
+                "10 to 1e5 (one frame is one wake-up of the plant's real-time thread; \
+                 10 us is the shortest period Linux keeps)",
+            ));
         }
         if !(s.position_noise.is_finite() && s.position_noise >= 0.0) {
             return Err(invalid(
@@ -615,5 +628,11 @@ mod tests {
             PlantDescription::from_toml_str(&std::format!("{MASS}\n[sim]\nframe-rate-hz = 1.0\n"))
                 .unwrap_err();
         assert!(std::format!("{e}").contains("sim.frame-rate-hz"), "{e}");
+        // Finding 13 of the fault issue: 1e6 Hz frames all overran.
+        let e =
+            PlantDescription::from_toml_str(&std::format!("{MASS}\n[sim]\nframe-rate-hz = 1e6\n"))
+                .unwrap_err();
+        let msg = std::format!("{e}");
+        assert!(msg.contains("sim.frame-rate-hz") && msg.contains("1e5"), "{msg}");
     }
 }

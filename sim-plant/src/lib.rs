@@ -92,6 +92,37 @@ pub enum PlantSimError {
     },
 }
 
+/// What emulating `desc` in real time costs on this machine: wall seconds
+/// per simulated second, at rest (the preset's noise and jitter on, no
+/// drive), the least of five short batches of frames (a host pre-emption
+/// only makes a batch slower, so the least is the machine's own figure).
+/// Above 1 the emulation cannot keep real time even before the stage moves:
+/// the binary refuses such a plant in real-time mode (a mode of 1e8 rad/s
+/// took about 1 s of wall time per 1 ms tick). A batch stops after 20 ms of
+/// wall time, so a model far too fast is found in about 0.1 s.
+pub fn realtime_cost(desc: &PlantDescription) -> Result<f64, PlantSimError> {
+    let mut plant = Plant::new(desc)?;
+    let period = ((1e9 / desc.sim.frame_rate_hz) as u64).max(1);
+    let mut frame = EncoderFrame::default();
+    let mut t = 0u64;
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let start = std::time::Instant::now();
+        let mut frames = 0u32;
+        while frames < 20 && start.elapsed() < std::time::Duration::from_millis(20) {
+            t += period;
+            for a in &mut frame.axes {
+                a.clear_edges();
+            }
+            plant.advance_to(t, &mut frame);
+            frames += 1;
+        }
+        let sim = f64::from(frames) * period as f64 * 1e-9;
+        best = best.min(start.elapsed().as_secs_f64() / sim);
+    }
+    Ok(best)
+}
+
 /// One emulated stage, all axes: the true continuous state under a held
 /// input, and one quadrature encoder per output.
 ///

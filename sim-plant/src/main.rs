@@ -119,6 +119,33 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if cli.mode == ClockMode::Realtime {
+        match sim_plant::realtime_cost(&desc) {
+            Ok(cost) if cost > 1.0 => {
+                eprintln!(
+                    "sim-plant: {}: emulating this plant in real time needs {cost:.1} s of CPU \
+                     per second even at rest (its fastest dynamics need steps of a few ns, \
+                     or its frames come faster than they can be computed): it cannot keep \
+                     real time on this machine. Allowed are plants whose emulation costs at \
+                     most 1 s per s; slow the model (model.a) or sim.frame-rate-hz down, or \
+                     run --mode lockstep, which keeps no clock",
+                    cli.plant.display()
+                );
+                return ExitCode::from(2);
+            }
+            Ok(cost) if cost > 0.5 => eprintln!(
+                "sim-plant: {}: emulating this plant takes {:.0} % of real time at rest; \
+                 motion adds edges: expect overruns",
+                cli.plant.display(),
+                cost * 100.0
+            ),
+            Ok(_) => {}
+            Err(e) => {
+                eprintln!("sim-plant: {}: {e}", cli.plant.display());
+                return ExitCode::from(1);
+            }
+        }
+    }
     let stop = shared_msgs::rt::signals::install_stop_handlers();
     let mut p = match Process::new(&desc, &cli.domain, faults) {
         Ok(p) => p,

@@ -26,9 +26,39 @@ fn bad_files_and_flags_are_named() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2));
     assert!(
-        err.contains("sim.frame-rate-hz") && err.contains("10 to 1e6"),
+        err.contains("sim.frame-rate-hz") && err.contains("10 to 1e5"),
         "{err}"
     );
+    // A 1e8 rad/s mode: steps of 4 ns, about 1 s of CPU per simulated
+    // millisecond. Refused in real time (lockstep keeps no clock).
+    std::fs::write(
+        &p,
+        r#"
+        name = "too-fast"
+        [model]
+        a = [[0.0, 1.0], [-1.0e16, -2.0e7]]
+        b = [[0.0], [1.0e16]]
+        c = [[1.0, 0.0]]
+        [[input]]
+        name = "u"
+        limit = 1.0
+        [[output]]
+        name = "x"
+        resolution = 1e-6
+        "#,
+    )
+    .unwrap();
+    let out = plant()
+        .args(["--plant", p.to_str().unwrap(), "--mode", "realtime", "--no-rt"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("cannot keep real time") && err.contains("--mode lockstep"),
+        "{err}"
+    );
+    let _ = std::fs::remove_file(&p);
     let out = plant()
         .args(["--plant", "config/maps.toml", "--cpu", "first"])
         .output()

@@ -440,11 +440,24 @@ fn p50_max(mut v: Vec<f64>) -> (f64, f64) {
 
 #[test]
 fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
+    // What is measured here is the plant's watchdog, so the controller must
+    // still be driving when it is killed: on a loaded machine (CI measured
+    // 718 missed frames in 3 s) its own supervision may latch first and
+    // leave a zero command behind, which would make the plant's input zero
+    // without any watchdog. The controller's budgets are widened for this
+    // test, and a trial whose controller stopped driving before the kill is
+    // run again (at most three times).
+    let cfg = controller_config(
+        "controller-pilm.toml",
+        "ckill",
+        "frame-timeout-ms = 500.0\nmax-missed-share = 1.0\nmax-missed-consecutive = 1000000",
+    );
     let mut times = Vec::new();
-    for trial in 0..trials() {
+    let mut retries = 0;
+    let mut trial = 0;
+    while trial < trials() {
         let d = TestDomain::new("ckill");
         let csv = csv_path(&d);
-        let cfg = plant_file("controller-pilm.toml");
         let c = controller(&d, "realtime", &cfg, &plant_file("pilm.toml"), None, &csv);
         let p = plant(&d, "realtime", &plant_file("pilm.toml"), &[]);
         let bus = Bus::new(d.domain(), "test-watch").unwrap();
@@ -453,6 +466,19 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
         wait_driving(&reader);
         std::thread::sleep(Duration::from_millis(300));
         while let Ok(Some(_)) = truth.receive() {}
+        let before = reader.read();
+        if before.safe_stop() || before.voltage().iter().all(|v| *v == 0.0) {
+            kill(&c);
+            let _ = finish(c);
+            stop(&p);
+            let _ = finish(p);
+            let _ = std::fs::remove_file(&csv);
+            let _ = std::fs::remove_file(csv.with_extension("csv.meta.json"));
+            retries += 1;
+            assert!(retries <= 3, "the controller stopped driving before every kill");
+            eprintln!("trial {trial}: the controller stopped driving before the kill; again");
+            continue;
+        }
         kill(&c);
         let t0 = Instant::now();
         let mut zero = None;
@@ -466,6 +492,9 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
             std::thread::sleep(Duration::from_micros(200));
         }
         let _ = finish(c);
+        // The plant's statistics are read once its watchdog (50 ms) has
+        // certainly had the time to trip.
+        std::thread::sleep(Duration::from_millis(200));
         stop(&p);
         let (_, out, _) = finish(p);
         let stats: serde_json::Value =
@@ -473,6 +502,7 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
         let zero = zero.unwrap_or_else(|| {
             panic!("trial {trial}: the plant still drives 2 s after the controller died")
         });
+        trial += 1;
         assert!(
             stats["watchdog_trips"].as_u64().unwrap_or(0) >= 1,
             "{stats}"
@@ -486,6 +516,7 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
         "controller kill -> plant input zero (watchdog): p50 {p50:.1} ms, max {max:.1} ms over {} trials",
         times.len()
     );
+    let _ = std::fs::remove_file(&cfg);
 }
 
 #[test]
@@ -494,15 +525,17 @@ fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
     // kept driving (tool-tip tracking RMS 1.16 mm on a +-10 um servo). Its
     // FF-MPC QP takes longer than the 100 us period: more than half of the
     // deadlines are missed, which latches `deadlines`. (The frame timeout is
-    // raised to 50 ms and the following-error limit to 1 m here so that only
-    // the deadline budget can trip.)
+    // raised to 2 s and the following-error limit to 1 m here so that only
+    // the deadline budget can trip: with 50 ms, a plant starved by a busy
+    // machine latched `frame_timeout` first. The consecutive budget stays
+    // at 50 ms of ticks.)
     let d = TestDomain::new("slow");
     let csv = csv_path(&d);
     let text = std::fs::read_to_string(plant_file("controller-fts.toml")).unwrap();
     assert!(text.contains("frame-timeout-ms = 5.0"));
     let text = text.replacen(
         "frame-timeout-ms = 5.0",
-        "frame-timeout-ms = 50.0\nfollowing-error = 1.0",
+        "frame-timeout-ms = 2000.0\nmax-missed-consecutive = 500\nfollowing-error = 1.0",
         1,
     );
     let cfg = std::env::temp_dir().join(format!("motion-faults-slow-{}.toml", std::process::id()));

@@ -76,6 +76,9 @@ struct Series {
 struct Limit {
     name: String,
     value: f64,
+    /// Drawn in the colour of this series (a limit that belongs to one of
+    /// several curves), else in the limit red.
+    series: Option<usize>,
 }
 
 /// One panel: axes, series, limit lines.
@@ -89,6 +92,9 @@ pub struct Figure {
     log_x: bool,
     log_y: bool,
     equal_aspect: bool,
+    /// A y span the axis always covers (a 0/1 flag that is never 1 still
+    /// shows both levels).
+    y_span: Option<(f64, f64)>,
 }
 
 const PALETTE: [RGBColor; 8] = [
@@ -128,7 +134,14 @@ impl Figure {
             log_x: false,
             log_y: false,
             equal_aspect: false,
+            y_span: None,
         }
+    }
+
+    /// The y axis covers at least `lo..hi` whatever the data.
+    pub fn y_span(mut self, lo: f64, hi: f64) -> Self {
+        self.y_span = Some((lo, hi));
+        self
     }
 
     /// Equal scales on both axes (one unit is as long on x as on y), as an
@@ -207,9 +220,27 @@ impl Figure {
             self.limits.push(Limit {
                 name: name.into(),
                 value,
+                series: None,
             });
         }
         self
+    }
+
+    /// A limit line of the series added last, dashed in that series'
+    /// colour: where a panel holds several curves, each with its own limit
+    /// (figure 4.12's feeds and their `f_max`), the colour tells which is
+    /// whose.
+    pub fn limit_of_last(mut self, name: impl Into<String>, value: f64) -> Self {
+        let series = self.series.len().checked_sub(1);
+        self = self.limit(name, value);
+        if let Some(l) = self.limits.last_mut().filter(|_| value.is_finite()) {
+            l.series = series;
+        }
+        self
+    }
+
+    fn limit_color(&self, l: &Limit) -> RGBColor {
+        l.series.map_or(LIMIT_COLOR, |i| PALETTE[i % PALETTE.len()])
     }
 
     /// A symmetric pair of limit lines at `+value` and `-value`.
@@ -263,6 +294,11 @@ impl Figure {
                 y = (y.0.min(v), y.1.max(v));
             }
         }
+        if let Some((lo, hi)) = self.y_span {
+            for v in [lo, hi].into_iter().filter_map(|v| self.y_map(v)) {
+                y = (y.0.min(v), y.1.max(v));
+            }
+        }
         (padded(x, 0.0), padded(y, 0.05))
     }
 
@@ -278,7 +314,7 @@ impl Figure {
             .limits
             .iter()
             .filter(|l| !l.name.is_empty())
-            .map(|l| (l.name.as_str(), LIMIT_COLOR, true));
+            .map(|l| (l.name.as_str(), self.limit_color(l), true));
         series.chain(limits).collect()
     }
 
@@ -385,7 +421,7 @@ impl Figure {
                     [(xr.start, v), (xr.end, v)],
                     10,
                     6,
-                    LIMIT_COLOR.stroke_width(2),
+                    self.limit_color(l).stroke_width(2),
                 ))
                 .map_err(|x| x.to_string())?;
         }
@@ -819,6 +855,28 @@ mod tests {
             .line("c", &[0.0, 1.0], &[5.0, 5.0])
             .ranges();
         assert!(y.start < 5.0 && y.end > 5.0);
+        // A flag that never rose still shows both of its levels.
+        let (_, y) = Figure::new("never active")
+            .step("f", &[0.0, 1.0], &[0.0, 0.0])
+            .y_span(0.0, 1.0)
+            .ranges();
+        assert!(y.start < 0.0 && y.end > 1.0 && y.end < 1.2, "{y:?}");
+    }
+
+    #[test]
+    fn a_limit_of_one_curve_takes_its_colour_in_the_legend() {
+        let f = Figure::new("feeds")
+            .line("a", &[0.0, 1.0], &[1.0, 1.0])
+            .limit_of_last("limit a", 2.0)
+            .line("b", &[0.0, 1.0], &[3.0, 3.0])
+            .limit_of_last("limit b", 4.0)
+            .limit("bound", 5.0);
+        let legend = f.legend_entries();
+        let colour = |n: &str| legend.iter().find(|e| e.0 == n).unwrap().1;
+        assert_eq!(colour("limit a"), colour("a"));
+        assert_eq!(colour("limit b"), colour("b"));
+        assert_ne!(colour("limit a"), colour("limit b"));
+        assert_eq!(colour("bound"), LIMIT_COLOR);
     }
 
     #[test]

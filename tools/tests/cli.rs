@@ -131,3 +131,26 @@ fn experiments_run_from_another_directory() {
     assert!(bench["problems"].as_array().unwrap().len() >= 20, "{bench}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn qp_solve_reports_a_non_convex_p_in_every_kkt_mode() {
+    // P = diag(1, -1) in a box: the origin is a saddle, not a minimum.
+    let file = std::env::temp_dir().join(format!("tools-saddle-{}.json", std::process::id()));
+    std::fs::write(
+        &file,
+        r#"{"name": "saddle", "n": 2, "m": 4, "p": 0,
+            "P": [[1.0, 0.0], [0.0, -1.0]], "q": [0.0, 0.0], "r": 0.0,
+            "G": [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]],
+            "h": [1.0, 1.0, 1.0, 1.0], "A": [], "b": [], "objective": null}"#,
+    )
+    .unwrap();
+    for kkt in ["full", "reduced"] {
+        let (code, out, err) =
+            tools_at_root(&["qp", "solve", file.to_str().unwrap(), "--kkt", kkt, "--json"]);
+        assert_eq!(code, Some(0), "{err}");
+        let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+        assert_eq!(v["status"], "non_convex", "{kkt}: {v}");
+        assert!(v["objective"].is_null(), "{v}");
+    }
+    let _ = std::fs::remove_file(&file);
+}

@@ -1267,4 +1267,63 @@ mod tests {
         }
         assert_eq!(c.fault().map(|f| f.code), Some(fault_codes::DEADLINES));
     }
+
+    /// A governor that breaks on purpose from tick `at`: a non-finite
+    /// feedforward (`nan`), or no plan left (`exhausted`, as the contour MPC
+    /// reports when its QP failed for longer than its last plan reaches).
+    struct Breaks {
+        at: u64,
+        nan: bool,
+    }
+
+    impl Governor for Breaks {
+        fn name(&self) -> &'static str {
+            "breaks"
+        }
+
+        fn reset(&mut self, _t_ns: u64, _estimate: &Estimate) {}
+
+        fn step(&mut self, tick: u64, _t_ns: u64, estimate: &Estimate, out: &mut Setpoint) {
+            *out = Setpoint {
+                position: estimate.position,
+                ..Setpoint::default()
+            };
+            if tick >= self.at {
+                if self.nan {
+                    out.feedforward[0] = f64::NAN;
+                } else {
+                    out.exhausted = true;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_non_finite_command_or_an_exhausted_plan_latches_with_zero_output() {
+        for (nan, code) in [
+            (true, fault_codes::NON_FINITE),
+            (false, fault_codes::QP_EXHAUSTED),
+        ] {
+            let mut c = ControlCore::new(
+                1,
+                1_000_000,
+                &[1e-6],
+                &[0.5],
+                Box::new(Quantized::new(&[1e-6])),
+                Box::new(Breaks { at: 3, nan }),
+                Pid::new(&[PidGains::default()], 1e-3),
+            );
+            c.supervise(supervised().sup);
+            for k in 0..3 {
+                let (cmd, tel) = tick(&mut c, k, &lock_frame(k, k * 1_000_000, 0, 0));
+                assert!(!cmd.safe_stop() && tel.fault == 0, "tick {k}");
+            }
+            let (cmd, tel) = tick(&mut c, 3, &lock_frame(3, 3_000_000, 0, 0));
+            assert!(faulted(&cmd, &tel, code), "{:?}", c.fault());
+            assert!(cmd.voltage.iter().all(|v| *v == 0.0));
+            // Latched: the next ticks stay at zero with the same reason.
+            let (cmd, tel) = tick(&mut c, 4, &lock_frame(4, 4_000_000, 0, 0));
+            assert!(faulted(&cmd, &tel, code));
+        }
+    }
 }

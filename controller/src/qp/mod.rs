@@ -82,6 +82,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod active_set;
+mod convexity;
 mod kkt;
 mod linalg;
 mod problem;

@@ -7,13 +7,14 @@
 
 #![allow(non_snake_case)]
 
+use super::convexity::{PSD_TOL, is_semidefinite};
 use super::kkt::{KktSystem, Newton, Refine, Scaling, StepError};
 use super::linalg::{all_finite, amax, dot, gemv_n, gemv_t, nrm2};
 use super::problem::{dim, size};
 use super::start::WarmMemory;
 use super::structure::Rows;
 use super::{Info, Problem, QpAllocator, Settings, SettingsError, Start, Status};
-use nalgebra::{DefaultAllocator, Dim, OVector, U1};
+use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
 use std::time::Instant;
 
 /// Relative residual of a regulated warm point above which `Warm` starts
@@ -58,6 +59,8 @@ where
     tn: OVector<f64, N>,
     tm: OVector<f64, M>,
     tp: OVector<f64, P>,
+    /// Scratch of the convexity test at cold starts.
+    psd: OMatrix<f64, N, N>,
     refine: Refine<N, M, P>,
     kkt: KktSystem<N, M, P>,
     rows: Rows<N, M>,
@@ -131,6 +134,7 @@ where
             tn: OVector::zeros_generic(nd, U1),
             tm: OVector::zeros_generic(md, U1),
             tp: OVector::zeros_generic(pd, U1),
+            psd: OMatrix::zeros_generic(nd, nd),
             refine: Refine::new(nd, md, pd),
             kkt: KktSystem::new(settings.kkt, nd, md, pd),
             rows: Rows::new(nd, md),
@@ -251,7 +255,7 @@ where
     #[inline(always)]
     fn solve_body(&mut self, prob: &Problem<N, M, P>, start: Start, t0: &Instant) -> Info {
         let mut status = self.run_body(prob, start, t0);
-        if status == Status::NumericalError && !prob.is_finite() {
+        if matches!(status, Status::NumericalError | Status::NonConvex) && !prob.is_finite() {
             status = Status::InvalidInput;
         }
         self.finish(prob, status, t0)
@@ -294,6 +298,10 @@ where
             Start::NaiveWarm if self.warm.valid => true,
             _ => false,
         };
+        if !started && !self.convex(prob) {
+            self.warm.valid = false;
+            return Status::NonConvex;
+        }
         if !started && self.cold_start(prob).is_err() {
             self.warm.valid = false;
             return Status::NumericalError;
@@ -342,6 +350,20 @@ where
             have_dir = true;
             k += 1;
         }
+    }
+
+    /// Is `Q` positive semidefinite? Asked at every cold start, before
+    /// either KKT form is factored: at a saddle of an indefinite `Q` the
+    /// iteration would otherwise stop with small residuals and call it
+    /// solved. One pivoted Cholesky of `n x n`, about the cost of one
+    /// factorization; warm starts skip it (their `Q` was checked when the
+    /// sequence started cold).
+    #[inline(always)]
+    fn convex(&mut self, prob: &Problem<N, M, P>) -> bool {
+        let q = prob.Q.as_slice();
+        let a = self.psd.as_mut_slice();
+        a.copy_from_slice(q);
+        is_semidefinite(a, self.n, PSD_TOL * amax(q).max(f64::MIN_POSITIVE))
     }
 
     /// CVXOPT's initial point: solve `[Q A' G'; A 0 0; G 0 -I] [x; y; z] =
@@ -573,7 +595,7 @@ where
             iterations: self.info.iterations,
             ..Info::default()
         };
-        if status == Status::InvalidInput {
+        if matches!(status, Status::InvalidInput | Status::NonConvex) {
             info.iterations = 0;
             info.primal_residual = f64::NAN;
             info.dual_residual = f64::NAN;

@@ -20,7 +20,7 @@
 #![allow(non_snake_case)]
 
 use super::Settings;
-use super::convexity::is_semidefinite;
+use crate::qp::convexity::{PSD_TOL, is_semidefinite};
 use crate::qp::linalg::{
     all_finite, amax, axpy, cholesky_scaled, dot, nrm2, trsv_lower, trsv_lower_t,
 };
@@ -32,9 +32,6 @@ use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
 /// diagonal (or zero) means `Q` is singular to working precision
 /// (condition beyond ~1e12): the proximal loop takes over.
 const SINGULAR_PIVOT: f64 = 1e-12;
-
-/// Semidefiniteness tolerance of [`is_semidefinite`], relative to `max |Q_ij|`.
-const PSD_TOL: f64 = 1e-9;
 
 /// Why the factors could not be built.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -55,7 +55,7 @@
 //! # Semidefinite and non-convex `Q`
 //!
 //! A plain Cholesky of `Q` with a pivot not clearly positive triggers a
-//! pivoted-Cholesky test of semidefiniteness (`convexity.rs`). An
+//! pivoted-Cholesky test of semidefiniteness (`qp::convexity`). An
 //! indefinite `Q` returns `Status::NonConvex` (a dual method would
 //! otherwise return a stationary point, maybe a saddle, as "solved"). A
 //! semidefinite singular `Q` is solved by proximal-point outer iterations
@@ -97,7 +97,6 @@
 //! assert_eq!(solver.solve(&qp, Start::Warm).iterations, 0);
 //! ```
 
-mod convexity;
 mod factors;
 mod ldl;
 mod settings;

@@ -193,6 +193,7 @@ fn active(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), ExperimentErro
                 Figure::new(format!("Fig. 4.10: {family} active, {plant}"))
                     .x_label("time [s]")
                     .y_label("active (1) / inactive (0)")
+                    .y_span(0.0, 1.0)
                     .step(family, &ts, &v),
             );
         }
@@ -241,7 +242,7 @@ fn fmax(dir: &Path, setup: &Setup, traces: &Traces<'_>) -> Result<(), Experiment
         );
         f12 = f12
             .line(format!("f_max = {:.3} um/s", f * UM), &ts, &fd)
-            .limit(format!("limit f_max = {:.3} um/s", f * UM), f * UM);
+            .limit_of_last(format!("limit f_max = {:.3} um/s", f * UM), f * UM);
     }
     if !traces.fmax.is_empty() {
         save_grid(&f11, 2, dir, "fig4_11_fmax")?;

@@ -1,9 +1,11 @@
-//! Is a symmetric `Q` positive semidefinite? Asked only when the plain
-//! Cholesky of `Q` has met a pivot that is not clearly positive, to tell a
-//! singular convex `Q` (solved by the proximal outer loop) from an
-//! indefinite one (reported as [`crate::qp::Status::NonConvex`], never
-//! "solved": the dual active-set method would otherwise return a
-//! stationary point, which for an indefinite `Q` may be a saddle).
+//! Is a symmetric `Q` positive semidefinite? An indefinite `Q` is reported
+//! as [`crate::qp::Status::NonConvex`], never "solved": both solvers would
+//! otherwise return a stationary point, which for an indefinite `Q` may be
+//! a saddle (`P = diag(1, -1)` was called "solved" by the interior point).
+//! The active set asks only when the plain Cholesky of `Q` has met a pivot
+//! that is not clearly positive (to tell a singular convex `Q`, solved by
+//! its proximal outer loop, from an indefinite one); the interior point asks
+//! at every cold start, whichever KKT form it factors.
 //!
 //! Cholesky with diagonal pivoting (Higham, *Accuracy and Stability of
 //! Numerical Algorithms*, 2nd ed., section 10.3, the LAPACK `dpstrf`
@@ -13,8 +15,12 @@
 //! above `tol` in magnitude. A negative diagonal or an off-diagonal entry
 //! larger than both of its diagonals is an indefinite 2 x 2 minor.
 
+/// Semidefiniteness tolerance of [`is_semidefinite`], relative to
+/// `max |Q_ij|`.
+pub(crate) const PSD_TOL: f64 = 1e-9;
+
 /// `a` (`n x n`, column-major, both triangles) is overwritten. `tol` is
-/// absolute; the caller scales it with `Q`.
+/// absolute; the caller scales it with `Q` (by [`PSD_TOL`]).
 #[inline(always)]
 pub(crate) fn is_semidefinite(a: &mut [f64], n: usize, tol: f64) -> bool {
     for k in 0..n {

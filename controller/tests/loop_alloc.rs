@@ -206,7 +206,10 @@ fn processes_joining_and_leaving_the_services_do_not_make_the_loop_allocate() {
         // by then (its frames stopped for longer than the frame timeout, and
         // the new plant's frames carry a new epoch), so this happens with
         // the output at zero; the figure is printed, not asserted.
-        eprintln!("plant restart: {} allocations on the loop thread", by_phase[6] + by_phase[7]);
+        eprintln!(
+            "plant restart: {} allocations on the loop thread",
+            by_phase[6] + by_phase[7]
+        );
     });
     ipc::remove_domain_files(&d).unwrap();
 }

@@ -158,7 +158,14 @@ fn an_indefinite_Q_is_non_convex_by_both_kkt_methods_never_solved() {
     // Finding 13 of the fault issue: P = diag(1, -1) inside a box was called
     // "solved" at the saddle x = 0.
     let box2 = [1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0];
-    let saddle = qp(&[1.0, 0.0, 0.0, -1.0], &[0.0, 0.0], &box2, &[1.0; 4], &[], &[]);
+    let saddle = qp(
+        &[1.0, 0.0, 0.0, -1.0],
+        &[0.0, 0.0],
+        &box2,
+        &[1.0; 4],
+        &[],
+        &[],
+    );
     // A zero diagonal with coupling, with an equality.
     let coupled = qp(
         &[0.0, 1.0, 1.0, 0.0],
@@ -169,7 +176,14 @@ fn an_indefinite_Q_is_non_convex_by_both_kkt_methods_never_solved() {
         &[0.5],
     );
     // Semidefinite (an LP direction) stays convex and is solved.
-    let singular = qp(&[1.0, 0.0, 0.0, 0.0], &[0.0, 1.0], &box2, &[1.0; 4], &[], &[]);
+    let singular = qp(
+        &[1.0, 0.0, 0.0, 0.0],
+        &[0.0, 1.0],
+        &box2,
+        &[1.0; 4],
+        &[],
+        &[],
+    );
     for kkt in [Kkt::Full, Kkt::Reduced] {
         for (name, p) in [("saddle", &saddle), ("coupled", &coupled)] {
             let (status, iterations, s) = solve(p, kkt);

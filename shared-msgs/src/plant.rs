@@ -18,6 +18,7 @@
 //! [[output]]                 # one table per row of C, in order: one encoder each
 //! name = "x"
 //! resolution = 5.0e-9        # length of one count
+//! # max-velocity = 0.05      # optional: fastest move, length unit per s (frames moving faster are refused)
 //!
 //! [sim]                      # only the sim-plant reads this table
 //! frame-rate-hz = 10000.0
@@ -116,6 +117,12 @@ pub struct OutputSpec {
     pub name: String,
     /// Length of one encoder count, in the length unit.
     pub resolution: f64,
+    /// Fastest the stage can move this output, length unit per second
+    /// (`max-velocity`, optional): the controller refuses a frame whose count
+    /// moved further than this allows since the last one (reason `motion`),
+    /// on top of the edge-count bound every frame must meet. Absent: only
+    /// the edges bound the move.
+    pub max_velocity: Option<f64>,
 }
 
 /// Settings only the sim-plant uses; a hardware bridge ignores them.
@@ -305,14 +312,22 @@ impl PlantDescription {
                      metre of travel cannot be represented exactly)",
                 ));
             }
+            if let Some(v) = out.max_velocity
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(invalid(
+                    alloc::format!("output[{i}].max-velocity"),
+                    v,
+                    "a finite number > 0 (length unit per second), or absent",
+                ));
+            }
         }
         let s = &self.sim;
         // Each frame is one wake-up of the plant's real-time thread: Linux
         // keeps a period of 10 us at best (wake latencies of 20-100 us are
         // common on a VM), and a 1 kHz loop then reads 100 frames a tick, well
         // inside the encoder service's buffer. At 1e6 Hz every frame overran.
-        if !(s.frame_rate_hz.is_finite() && (10.0..=MAX_FRAME_RATE_HZ).contains(&s.frame_rate_hz))
-        {
+        if !(s.frame_rate_hz.is_finite() && (10.0..=MAX_FRAME_RATE_HZ).contains(&s.frame_rate_hz)) {
             return Err(invalid(
                 "sim.frame-rate-hz",
                 s.frame_rate_hz,
@@ -438,6 +453,8 @@ mod file {
     struct OutputFile {
         name: String,
         resolution: f64,
+        #[serde(default)]
+        max_velocity: Option<f64>,
     }
 
     #[derive(Deserialize)]
@@ -520,6 +537,7 @@ mod file {
                     .map(|o| OutputSpec {
                         name: o.name,
                         resolution: o.resolution,
+                        max_velocity: o.max_velocity,
                     })
                     .collect(),
                 sim: SimSettings {
@@ -633,6 +651,21 @@ mod tests {
             PlantDescription::from_toml_str(&std::format!("{MASS}\n[sim]\nframe-rate-hz = 1e6\n"))
                 .unwrap_err();
         let msg = std::format!("{e}");
-        assert!(msg.contains("sim.frame-rate-hz") && msg.contains("1e5"), "{msg}");
+        assert!(
+            msg.contains("sim.frame-rate-hz") && msg.contains("1e5"),
+            "{msg}"
+        );
+        let with = |v: &str| {
+            PlantDescription::from_toml_str(&MASS.replace(
+                "resolution = 1e-6",
+                &std::format!("resolution = 1e-6\nmax-velocity = {v}"),
+            ))
+        };
+        assert_eq!(with("0.05").unwrap().outputs[0].max_velocity, Some(0.05));
+        let msg = std::format!("{}", with("-1.0").unwrap_err());
+        assert!(
+            msg.contains("output[0].max-velocity") && msg.contains("> 0"),
+            "{msg}"
+        );
     }
 }

@@ -49,7 +49,13 @@ fn bad_files_and_flags_are_named() {
     )
     .unwrap();
     let out = plant()
-        .args(["--plant", p.to_str().unwrap(), "--mode", "realtime", "--no-rt"])
+        .args([
+            "--plant",
+            p.to_str().unwrap(),
+            "--mode",
+            "realtime",
+            "--no-rt",
+        ])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);

@@ -148,7 +148,7 @@ impl Drop for TestDomain {
 pub struct Launch {
     /// Exit status.
     pub code: Option<i32>,
-    /// The report (`--report FILE` parsed), `Null` if none was written.
+    /// The report (`--json FILE` parsed), `Null` if none was written.
     pub report: serde_json::Value,
     /// The summary on stdout.
     pub stdout: String,
@@ -172,7 +172,7 @@ pub fn tools(args: &[&str]) -> Output {
     tools_command(args).output().expect("run tools")
 }
 
-/// `tools launch --domain D --mode M --duration S --report R extra...`;
+/// `tools launch --domain D --mode M --duration S --json R extra...`;
 /// the report is read from R (stdout has the summary).
 pub fn launch(domain: &TestDomain, mode: &str, duration: f64, extra: &[&str]) -> Launch {
     // `--duration=X`, so a negative value reaches the launcher's own check.
@@ -187,7 +187,7 @@ pub fn launch(domain: &TestDomain, mode: &str, duration: f64, extra: &[&str]) ->
         "--mode",
         mode,
         &d,
-        "--report",
+        "--json",
         &r,
     ];
     args.extend_from_slice(extra);

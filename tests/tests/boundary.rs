@@ -138,7 +138,7 @@ fn launch_args(d: &TestDomain, mode: &str, duration: f64, report: &Path) -> Vec<
         "--mode".into(),
         mode.into(),
         format!("--duration={duration}"),
-        "--report".into(),
+        "--json".into(),
         report.display().to_string(),
     ]
 }
@@ -662,12 +662,13 @@ fn bad_flags_and_outputs_are_refused_before_anything_starts() {
             vec!["--duration", "one control period", "0.001 s"],
         ),
         (
-            vec!["--duration", "1", "--report", missing.as_str()],
-            vec!["--report", "does not exist"],
+            vec!["--duration", "1", "--json", missing.as_str()],
+            vec!["--json", "does not exist"],
         ),
         (
+            // The old spelling is a hidden alias of `--json`.
             vec!["--duration", "1", "--report", dirs.as_str()],
-            vec!["--report", "is a directory"],
+            vec!["--json", "is a directory"],
         ),
         (
             vec!["--duration", "1", "--record", "/proc/motion-boundary.csv"],

@@ -475,7 +475,10 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
             let _ = std::fs::remove_file(&csv);
             let _ = std::fs::remove_file(csv.with_extension("csv.meta.json"));
             retries += 1;
-            assert!(retries <= 3, "the controller stopped driving before every kill");
+            assert!(
+                retries <= 3,
+                "the controller stopped driving before every kill"
+            );
             eprintln!("trial {trial}: the controller stopped driving before the kill; again");
             continue;
         }

@@ -50,7 +50,7 @@ pub struct IpcBenchArgs {
     #[arg(long, default_value = "bench-ipc")]
     pub domain: String,
     /// Also write the figures as JSON to this file.
-    #[arg(long, value_name = "FILE.json")]
+    #[arg(long = "json", value_name = "FILE.json", alias = "report")]
     pub report: Option<std::path::PathBuf>,
     /// Internal: run as the plant-side echo process.
     #[arg(long, value_enum, hide = true)]

@@ -55,7 +55,7 @@ pub struct JitterArgs {
     #[arg(long, default_value = "jitter")]
     pub domain: String,
     /// Also write the figures as JSON to this file.
-    #[arg(long, value_name = "FILE.json")]
+    #[arg(long = "json", value_name = "FILE.json", alias = "report")]
     pub report: Option<PathBuf>,
     /// Alternate the two phases (--duration each) until Ctrl-C.
     #[arg(long)]

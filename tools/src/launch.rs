@@ -20,7 +20,7 @@
 //! processes (a controller or plant started by hand).
 //!
 //! `tools launch` prints a short summary for people on stdout; the JSON
-//! report goes to `--report FILE.json` only. The children run in their own
+//! report goes to `--json FILE.json` only. The children run in their own
 //! process group, so a Ctrl-C in the terminal (SIGINT) reaches the launcher
 //! alone; it, or SIGTERM, ends the run early and cleanly: both children are
 //! stopped in order, the summary is printed and the report written, with
@@ -97,7 +97,7 @@ pub struct LaunchArgs {
     #[arg(long, default_value = Domain::DEFAULT)]
     pub domain: String,
     /// Write the JSON report to this file (stdout has the summary only).
-    #[arg(long, value_name = "FILE.json")]
+    #[arg(long = "json", value_name = "FILE.json", alias = "report")]
     pub report: Option<PathBuf>,
     /// Record every telemetry sample as CSV (written by the controller, with
     /// units in the header and FILE.csv.meta.json beside it).
@@ -538,7 +538,7 @@ pub fn launch(
             ),
         }));
     }
-    for (flag, path) in [("report", &args.report), ("record", &args.record)] {
+    for (flag, path) in [("json", &args.report), ("record", &args.record)] {
         if let Some(p) = path {
             check_output(flag, p).map_err(e)?;
         }
@@ -952,7 +952,7 @@ fn say(text: &str) {
     let _ = out.flush();
 }
 
-/// The subcommand: the summary on stdout, the report to `--report`.
+/// The subcommand: the summary on stdout, the report to `--json`.
 /// SIGINT/SIGTERM end the run early and cleanly. Exits with the codes of
 /// [`exit_code`]: errors other than [`exit_code::RUN_FAILED`] print their
 /// line on stderr and exit here.
@@ -963,7 +963,7 @@ pub fn run(args: &LaunchArgs) -> Result<(), LaunchError> {
             say(&summary(r));
             match &args.report {
                 Some(p) => say(&format!("  report: {}", p.display())),
-                None => say("  (--report FILE.json writes the full report)"),
+                None => say("  (--json FILE.json writes the full report)"),
             }
         }
     };

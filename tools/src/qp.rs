@@ -60,9 +60,10 @@ pub struct SolveArgs {
     /// from its solution with residual regulation.
     #[arg(long)]
     pub warm: Option<PathBuf>,
-    /// Print one JSON object instead of text.
-    #[arg(long)]
-    pub json: bool,
+    /// Write one JSON object (stable keys) to FILE instead of the text;
+    /// `-` or no FILE: to stdout.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "-")]
+    pub json: Option<PathBuf>,
     /// Iteration cap.
     #[arg(long, default_value_t = Settings::default().max_iter)]
     pub max_iter: u32,
@@ -159,7 +160,7 @@ fn solve_cmd(a: &SolveArgs) -> Result<(), QpToolError> {
     }
     let info = solver.solve(&f.problem, start);
     let x: Vec<f64> = solver.x().iter().copied().collect();
-    if a.json {
+    if let Some(out) = &a.json {
         let mut o = json!({
             "name": f.name,
             "kkt": Kkt::from(a.kkt).name(),
@@ -178,7 +179,7 @@ fn solve_cmd(a: &SolveArgs) -> Result<(), QpToolError> {
         if let Some(w) = warm_info {
             o["warm_source_iterations"] = json!(w.iterations);
         }
-        println!("{o}");
+        write_json(out, &o.to_string())?;
     } else {
         println!("problem          {} (n={n}, m={m}, p={p})", f.name);
         println!(
@@ -202,6 +203,19 @@ fn solve_cmd(a: &SolveArgs) -> Result<(), QpToolError> {
         println!("x                {x:?}");
     }
     Ok(())
+}
+
+/// `text` to `out`, or to stdout when `out` is `-`.
+fn write_json(out: &std::path::Path, text: &str) -> Result<(), QpToolError> {
+    if out.as_os_str() == "-" {
+        println!("{text}");
+        Ok(())
+    } else {
+        std::fs::write(out, format!("{text}\n")).map_err(|e| QpToolError::Write {
+            path: out.display().to_string(),
+            reason: e.to_string(),
+        })
+    }
 }
 
 fn finite_or_null(v: f64) -> Value {
@@ -479,14 +493,7 @@ fn bench_cmd(a: &BenchArgs) -> Result<(), QpToolError> {
             })
             .collect();
         let text = json!({ "repeat": a.repeat, "problems": problems }).to_string();
-        if out.as_os_str() == "-" {
-            println!("{text}");
-        } else {
-            std::fs::write(out, text + "\n").map_err(|e| QpToolError::Write {
-                path: out.display().to_string(),
-                reason: e.to_string(),
-            })?;
-        }
+        write_json(out, &text)?;
     } else {
         print_table(&rows, a.repeat, &dir);
     }

@@ -145,8 +145,14 @@ fn qp_solve_reports_a_non_convex_p_in_every_kkt_mode() {
     )
     .unwrap();
     for kkt in ["full", "reduced"] {
-        let (code, out, err) =
-            tools_at_root(&["qp", "solve", file.to_str().unwrap(), "--kkt", kkt, "--json"]);
+        let (code, out, err) = tools_at_root(&[
+            "qp",
+            "solve",
+            file.to_str().unwrap(),
+            "--kkt",
+            kkt,
+            "--json",
+        ]);
         assert_eq!(code, Some(0), "{err}");
         let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
         assert_eq!(v["status"], "non_convex", "{kkt}: {v}");

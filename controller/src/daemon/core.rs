@@ -1326,4 +1326,21 @@ mod tests {
             assert!(faulted(&cmd, &tel, code));
         }
     }
+
+    #[test]
+    fn a_move_faster_than_the_plant_files_max_velocity_is_refused() {
+        let mut c = supervised();
+        // 1 mm/s: 1 um (one count) per ms, plus two counts of slack.
+        c.sup.max_velocity[0] = 1e-3;
+        tick(&mut c, 0, &lock_frame(0, 0, 0, 0));
+        let edges = |n: i64| (1..=n).map(|k| (k as u64 * 10_000, k)).collect::<Vec<_>>();
+        // 10 counts in 1 ms, every edge present: the edges allow it, the
+        // stage cannot do it.
+        let mut f = frame(1, 1_000_000, 10, &edges(10), 10);
+        f.flags = frame_flags::LOCKSTEP;
+        assert_eq!(c.ingest(&f), Err(MsgError::Motion));
+        let mut f = frame(1, 1_000_000, 2, &edges(2), 2);
+        f.flags = frame_flags::LOCKSTEP;
+        assert!(c.ingest(&f).is_ok());
+    }
 }

@@ -176,8 +176,10 @@ pub fn supervision(
 ) -> self::core::Supervision {
     let l = &cfg.loop_;
     let mut following_error = [f64::INFINITY; shared_msgs::MAX_AXES];
+    let mut max_velocity = [f64::INFINITY; shared_msgs::MAX_AXES];
     for (i, o) in plant.outputs.iter().enumerate().take(shared_msgs::MAX_AXES) {
         following_error[i] = l.following_error(i, o.resolution);
+        max_velocity[i] = o.max_velocity.unwrap_or(f64::INFINITY);
     }
     let realtime = mode == Mode::Realtime;
     let per_ms = l.rate_hz * 1e-3;
@@ -186,7 +188,7 @@ pub fn supervision(
         lockstep: Some(!realtime),
         max_invalid_frames: l.max_invalid_frames,
         following_error,
-        max_velocity: [f64::INFINITY; shared_msgs::MAX_AXES],
+        max_velocity,
         // Lockstep has no deadlines to miss.
         max_missed_consecutive: if realtime {
             l.max_missed_consecutive()

@@ -328,6 +328,7 @@ mod tests {
             outputs: vec![OutputSpec {
                 name: "x".into(),
                 resolution: 1e-6,
+                max_velocity: None,
             }],
             sim: SimSettings::default(),
         }

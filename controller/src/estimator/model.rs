@@ -638,6 +638,7 @@ mod tests {
             outputs: vec![OutputSpec {
                 name: "x".into(),
                 resolution: 1e-6,
+                max_velocity: None,
             }],
             sim: SimSettings::default(),
         }

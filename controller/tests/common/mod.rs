@@ -31,6 +31,7 @@ pub fn double_integrator(res: f64) -> PlantDescription {
         outputs: vec![OutputSpec {
             name: "x".into(),
             resolution: res,
+            max_velocity: None,
         }],
         sim: SimSettings::default(),
     }
@@ -73,10 +74,12 @@ pub fn coupled_pair(res: f64) -> PlantDescription {
             OutputSpec {
                 name: "x1".into(),
                 resolution: res,
+                max_velocity: None,
             },
             OutputSpec {
                 name: "x2".into(),
                 resolution: res,
+                max_velocity: None,
             },
         ],
         sim: SimSettings::default(),

@@ -42,6 +42,7 @@ pub fn desc(
             .map(|(i, &r)| OutputSpec {
                 name: format!("y{i}"),
                 resolution: r,
+                max_velocity: None,
             })
             .collect(),
         sim,

@@ -72,7 +72,7 @@ use std::time::{Duration, Instant};
 use std::vec::Vec;
 
 use iceoryx2::config::Config;
-use iceoryx2::node::{Node, NodeBuilder, NodeState};
+use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
@@ -909,6 +909,23 @@ pub fn live_nodes(domain: &Domain) -> Result<usize, IpcError> {
         }
     })?;
     Ok(n)
+}
+
+/// Names of the processes (nodes) of `domain` alive now (`sim-plant`,
+/// `controller`, a bridge's own name, ...): `tools launch --no-plant` joins
+/// a running bridge but refuses a domain that already has a controller.
+pub fn live_node_names(domain: &Domain) -> Result<Vec<String>, IpcError> {
+    let mut names = Vec::new();
+    for_each_node(domain, |state| {
+        if let NodeState::Alive(view) = state {
+            names.push(
+                view.details()
+                    .as_ref()
+                    .map_or_else(String::new, |d| d.name().as_str().to_string()),
+            );
+        }
+    })?;
+    Ok(names)
 }
 
 /// Files of `domain` of this user that exist now: every file whose name

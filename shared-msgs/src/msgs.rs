@@ -13,7 +13,7 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// Version of this protocol. A receiver refuses messages of another version.
 /// Bump it on any change of layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Largest number of encoder axes (plant outputs) and actuator channels
 /// (plant inputs) a message can carry.
@@ -164,7 +164,7 @@ pub mod frame_flags {
 
 /// Plant -> controller, once per sensor frame (`<domain>/plant/encoder`).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[type_name("motion::EncoderFrame")]
 pub struct EncoderFrame {
     /// `t_ns` is the frame (latch) time.
@@ -176,6 +176,13 @@ pub struct EncoderFrame {
     /// Sequence number of the newest command the plant had applied when the
     /// frame was latched (`u64::MAX` before the first one).
     pub command_seq: u64,
+    /// Per input, in the order of the plant description's inputs: the drive
+    /// the plant or bridge held over the interval that ends at this frame,
+    /// after its own limits, watchdog and `SAFE_STOP` (what it wrote to the
+    /// DAC or drive, in the input unit). The read-back that lets the
+    /// controller and `tools check-bridge` see that limits, the watchdog and
+    /// `SAFE_STOP` act on the stage. Finite; entries past the inputs are 0.
+    pub drive: [f64; MAX_AXES],
     /// Per axis, in the order of the plant description's outputs.
     pub axes: [AxisFrame; MAX_AXES],
 }
@@ -187,6 +194,7 @@ impl Default for EncoderFrame {
             n_axes: 0,
             flags: 0,
             command_seq: u64::MAX,
+            drive: [0.0; MAX_AXES],
             axes: [AxisFrame::default(); MAX_AXES],
         }
     }
@@ -280,9 +288,9 @@ impl EncoderFrame {
         &self.axes[..(self.n_axes as usize).min(MAX_AXES)]
     }
 
-    /// Structural checks that need no history: version, axis count, edge
-    /// lists ordered in time and not after the frame, counts moving by one
-    /// per edge and ending at the axis count.
+    /// Structural checks that need no history: version, axis count, a
+    /// finite drive read-back, edge lists ordered in time and not after the
+    /// frame, counts moving by one per edge and ending at the axis count.
     pub fn validate(&self, expected_axes: usize) -> Result<(), MsgError> {
         if self.header.version != PROTOCOL_VERSION {
             return Err(MsgError::Version);
@@ -295,6 +303,9 @@ impl EncoderFrame {
         }
         if self.flags & !frame_flags::ALL != 0 || self.axes().iter().any(|a| a.overflow > 1) {
             return Err(MsgError::Range);
+        }
+        if self.drive.iter().any(|v| !v.is_finite()) {
+            return Err(MsgError::NonFinite);
         }
         for axis in self.axes() {
             if axis.n_edges as usize > MAX_EDGES {

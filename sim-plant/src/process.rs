@@ -114,6 +114,9 @@ pub struct Process {
     frame: EncoderFrame,
     truth: PlantTruth,
     last_seq: Option<u64>,
+    /// Sequence of the newest command applied (echoed in the frames; a
+    /// refused command is seen, never applied, never echoed).
+    applied_seq: Option<u64>,
     last_cmd: ActuatorCommand,
     safe_stop: bool,
     frame_seq: u64,
@@ -181,6 +184,7 @@ impl Process {
             frame: EncoderFrame::default(),
             truth: PlantTruth::default(),
             last_seq: None,
+            applied_seq: None,
             last_cmd: ActuatorCommand::default(),
             safe_stop: false,
             frame_seq: 0,
@@ -226,6 +230,7 @@ impl Process {
             self.stats.commands_clamped += 1;
         }
         self.last_cmd = *c;
+        self.applied_seq = Some(c.header.seq);
         self.stats.commands += 1;
     }
 
@@ -279,7 +284,7 @@ impl Process {
         }
         self.frame_seq = self.frame_seq.wrapping_add(self.faults.take_seq_jump());
         let fx = *self.faults.persistent();
-        let applied = self.last_seq.unwrap_or(u64::MAX);
+        let applied = self.applied_seq.unwrap_or(u64::MAX);
         self.frame.header = Header::new(Source::SimPlant, self.epoch, self.frame_seq, t);
         self.frame.flags = flags
             | if self.safe_stop {
@@ -288,6 +293,10 @@ impl Process {
                 0
             };
         self.frame.command_seq = applied;
+        // The drive held over the interval that ends here (a new command is
+        // held only after this frame is out).
+        self.frame.drive = [0.0; MAX_AXES];
+        self.frame.drive[..self.n_inputs].copy_from_slice(&self.plant.input()[..self.n_inputs]);
         for (a, base) in self.frame.axes.iter_mut().zip(self.edge_base) {
             a.edge_total = a.edge_total.wrapping_sub(base);
         }

@@ -106,6 +106,15 @@ pub struct LaunchArgs {
     /// Do not print the human summary.
     #[arg(long)]
     pub quiet: bool,
+    /// Start this bridge instead of sim-plant: a program and its own
+    /// arguments, split at spaces (no shell), run with the arguments
+    /// sim-plant takes appended (`--plant FILE --mode M --domain D`).
+    #[arg(long, value_name = "CMD", conflicts_with = "no_plant")]
+    pub bridge: Option<String>,
+    /// Start no plant: run the controller against the bridge (or sim-plant)
+    /// already running in the domain.
+    #[arg(long)]
+    pub no_plant: bool,
 }
 
 impl Default for LaunchArgs {
@@ -119,6 +128,8 @@ impl Default for LaunchArgs {
             report: None,
             record: None,
             quiet: false,
+            bridge: None,
+            no_plant: false,
         }
     }
 }
@@ -197,6 +208,9 @@ pub enum LaunchError {
         /// Live nodes.
         nodes: usize,
     },
+    /// `--no-plant` found no bridge, or a controller already, in the domain.
+    #[error("--no-plant: {0}")]
+    NoPlant(String),
     /// A child failed; the report (if any) was still printed.
     #[error("{0}")]
     Child(String),
@@ -221,9 +235,10 @@ impl LaunchError {
     pub fn exit_code(&self) -> i32 {
         match self {
             LaunchError::Flag { .. } | LaunchError::File(_) => exit_code::USAGE,
-            LaunchError::Proc(_) | LaunchError::Ipc(_) | LaunchError::DomainInUse { .. } => {
-                exit_code::CANNOT_START
-            }
+            LaunchError::Proc(_)
+            | LaunchError::Ipc(_)
+            | LaunchError::DomainInUse { .. }
+            | LaunchError::NoPlant(_) => exit_code::CANNOT_START,
             LaunchError::Interrupted => exit_code::INTERRUPTED,
             LaunchError::Child(_) | LaunchError::Failed(_) | LaunchError::Report { .. } => {
                 exit_code::RUN_FAILED
@@ -544,7 +559,27 @@ pub fn launch(
         }
     }
     let controller_bin = procs::binary("controller").map_err(|x| e(x.into()))?;
-    let plant_bin = procs::binary("sim-plant").map_err(|x| e(x.into()))?;
+    // The plant process: sim-plant, a user's bridge, or none.
+    let plant_proc: Option<(&'static str, PathBuf, Vec<String>)> =
+        match (&args.bridge, args.no_plant) {
+            (_, true) => None,
+            (Some(cmd), false) => {
+                let mut words = cmd.split_whitespace().map(str::to_string);
+                let Some(program) = words.next() else {
+                    return Err(e(LaunchError::Flag {
+                        flag: "bridge",
+                        value: format!("{cmd:?}"),
+                        allowed: "a program and its arguments, split at spaces".into(),
+                    }));
+                };
+                Some(("bridge", PathBuf::from(program), words.collect()))
+            }
+            (None, false) => Some((
+                "sim-plant",
+                procs::binary("sim-plant").map_err(|x| e(x.into()))?,
+                Vec::new(),
+            )),
+        };
 
     // Held to the end of the run, files removed: of two launches at once in
     // one domain exactly one gets past here.
@@ -552,15 +587,31 @@ pub fn launch(
         ipc::DomainLock::acquire(&domain, &format!("tools launch pid {}", std::process::id()))
             .map_err(|x| e(x.into()))?;
     ipc::cleanup_dead_nodes(&domain).map_err(|x| e(x.into()))?;
-    let live = ipc::live_nodes(&domain).map_err(|x| e(x.into()))?;
-    if live > 0 {
-        return Err(e(LaunchError::DomainInUse {
-            domain: domain.to_string(),
-            nodes: live,
-        }));
+    let live = ipc::live_node_names(&domain).map_err(|x| e(x.into()))?;
+    if plant_proc.is_none() {
+        // `--no-plant`: the bridge is expected, a controller is not.
+        if live.is_empty() {
+            return Err(e(LaunchError::NoPlant(format!(
+                "no process runs in domain {:?}; start the bridge first (or drop --no-plant)",
+                domain.to_string()
+            ))));
+        }
+        if live.iter().any(|n| n.starts_with("controller")) {
+            return Err(e(LaunchError::DomainInUse {
+                domain: domain.to_string(),
+                nodes: live.len(),
+            }));
+        }
+    } else {
+        if !live.is_empty() {
+            return Err(e(LaunchError::DomainInUse {
+                domain: domain.to_string(),
+                nodes: live.len(),
+            }));
+        }
+        // Nobody lives in the domain: whatever files remain are stale.
+        let _ = ipc::remove_domain_files(&domain);
     }
-    // Nobody lives in the domain: whatever files remain are stale.
-    let _ = ipc::remove_domain_files(&domain);
 
     let (_, _, p) = plant.dims();
     let stop = Arc::new(AtomicBool::new(false));
@@ -593,22 +644,28 @@ pub fn launch(
     if let Some(r) = &args.record {
         c_args.extend(["--telemetry-out".into(), r.display().to_string()]);
     }
-    let p_args = vec![
-        "--plant".to_string(),
-        plant_path.display().to_string(),
-        "--mode".into(),
-        args.mode.as_str().into(),
-        "--domain".into(),
-        domain.to_string(),
-    ];
     let started = Instant::now();
     let mut ctrl_child =
         procs::spawn("controller", &controller_bin, &c_args).map_err(|x| e(x.into()))?;
-    let mut plant_child = match procs::spawn("sim-plant", &plant_bin, &p_args) {
-        Ok(c) => c,
-        Err(x) => {
-            ctrl_child.stop(Duration::from_secs(5));
-            return Err(e(x.into()));
+    let mut plant_child = match &plant_proc {
+        None => None,
+        Some((name, bin, own)) => {
+            let mut p_args = own.clone();
+            p_args.extend([
+                "--plant".to_string(),
+                plant_path.display().to_string(),
+                "--mode".into(),
+                args.mode.as_str().into(),
+                "--domain".into(),
+                domain.to_string(),
+            ]);
+            match procs::spawn(name, bin, &p_args) {
+                Ok(c) => Some(c),
+                Err(x) => {
+                    ctrl_child.stop(Duration::from_secs(5));
+                    return Err(e(x.into()));
+                }
+            }
         }
     };
 
@@ -654,8 +711,10 @@ pub fn launch(
             }
             break;
         }
-        if plant_child.try_finished().is_some() {
-            early = Some("sim-plant");
+        if let Some(pc) = &mut plant_child
+            && pc.try_finished().is_some()
+        {
+            early = Some(pc.name);
             break;
         }
         std::thread::sleep(Duration::from_millis(5));
@@ -664,7 +723,7 @@ pub fn launch(
     // Ctrl-C in the terminal reaches only us, and we stop them in order,
     // the controller first (safe stop, report), then the plant.
     let c_done = ctrl_child.stop(Duration::from_secs(10));
-    let p_done = plant_child.stop(Duration::from_secs(10));
+    let p_done = plant_child.map(|p| p.stop(Duration::from_secs(10)));
     interrupted |= interrupt.load(Ordering::Relaxed);
     if interrupted {
         early = None;
@@ -673,7 +732,11 @@ pub fn launch(
     let wall_s = started.elapsed().as_secs_f64();
     stop.store(true, Ordering::Release);
     let tracking = mon.join().unwrap_or_default();
-    let _ = ipc::remove_domain_files(&domain);
+    if p_done.is_some() {
+        // The run's own files; a bridge that was already running (and
+        // goes on) keeps its own.
+        let _ = ipc::remove_domain_files(&domain);
+    }
 
     let mut report = build_report(
         args,
@@ -681,13 +744,13 @@ pub fn launch(
         &plant,
         (&plant_path, &ctrl_path, &ctrl),
         &c_done,
-        &p_done,
+        p_done.as_ref(),
         &tracking,
         wall_s,
     );
     report["interrupted"] = interrupted.into();
     let mut problems = Vec::new();
-    for f in [&c_done, &p_done] {
+    for f in std::iter::once(&c_done).chain(&p_done) {
         if f.killed {
             problems.push(format!("{} did not stop on SIGTERM and was killed", f.name));
         } else if f.code() != 0 {
@@ -806,12 +869,14 @@ fn build_report(
     plant: &PlantDescription,
     (plant_path, ctrl_path, ctrl): (&Path, &Path, &ControllerConfig),
     c: &Finished,
-    p: &Finished,
+    p: Option<&Finished>,
     tr: &Tracking,
     wall_s: f64,
 ) -> serde_json::Value {
     let cj = c.json().unwrap_or(serde_json::Value::Null);
-    let pj = p.json().unwrap_or(serde_json::Value::Null);
+    let pj = p
+        .and_then(Finished::json)
+        .unwrap_or(serde_json::Value::Null);
     let stat = |k: &str| pick(&cj[k], &["p50", "p99", "p999", "max"]);
     let g = &tr.governor;
     let contour_bound = (ctrl.governor.kind == GovernorKind::ContourMpc)
@@ -833,7 +898,12 @@ fn build_report(
         "tracking_max": tr.max(),
         "tracking_samples": tr.samples,
         "length_unit": plant.length_unit,
-        "exit_codes": {"controller": c.code(), "sim_plant": p.code()},
+        "exit_codes": {"controller": c.code(), "sim_plant": p.map(Finished::code)},
+        "plant_process": match (&args.bridge, p) {
+            (_, None) => "none (--no-plant)".to_string(),
+            (Some(cmd), Some(_)) => format!("bridge: {cmd}"),
+            (None, Some(_)) => "sim-plant".to_string(),
+        },
         "telemetry_digest": cj["telemetry"]["digest"],
         "domain": domain.as_str(),
         "plant": plant.name,
@@ -936,10 +1006,20 @@ pub fn summary(r: &serde_json::Value) -> String {
             r["saturated_ticks"],
         );
     }
-    s += &format!(
-        "  exit codes controller {} sim-plant {}",
-        r["exit_codes"]["controller"], r["exit_codes"]["sim_plant"],
-    );
+    s += &match r["plant_process"].as_str() {
+        Some("sim-plant") | None => format!(
+            "  exit codes controller {} sim-plant {}",
+            r["exit_codes"]["controller"], r["exit_codes"]["sim_plant"],
+        ),
+        Some(other) if r["exit_codes"]["sim_plant"].is_null() => format!(
+            "  exit code controller {}; plant: {other}",
+            r["exit_codes"]["controller"]
+        ),
+        Some(other) => format!(
+            "  exit codes controller {}, {other} {}",
+            r["exit_codes"]["controller"], r["exit_codes"]["sim_plant"],
+        ),
+    };
     s
 }
 

@@ -5,6 +5,7 @@
 pub mod arm;
 pub mod bench_estimator;
 pub mod bench_ipc;
+pub mod check_bridge;
 pub mod experiment;
 pub mod figures;
 pub mod jitter;

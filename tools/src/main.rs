@@ -23,6 +23,9 @@ enum Command {
     Launch(tools::launch::LaunchArgs),
     /// Re-arm a controller whose loop latched a fault (once the cause is gone).
     Arm(tools::arm::ArmArgs),
+    /// Act as the controller against a running bridge (or sim-plant) and
+    /// check each clause of the contract: a table, exit 1 on any failure.
+    CheckBridge(tools::check_bridge::CheckBridgeArgs),
     /// Live terminal scope on the telemetry of a running loop.
     Scope(tools::scope::ScopeArgs),
     /// The standard figures (PNG and SVG) of a telemetry recording.
@@ -75,6 +78,14 @@ fn main() -> ExitCode {
                     ArmError::Flag { .. } | ArmError::Domain(_) => 2,
                     ArmError::Ipc(_) => 1,
                 });
+            }
+        },
+        Command::CheckBridge(a) => match tools::check_bridge::run(&a) {
+            Ok(true) => Ok(()),
+            Ok(false) => return ExitCode::FAILURE,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(e.exit_code());
             }
         },
         Command::Scope(a) => tools::scope::run(&a).map_err(Into::into),

@@ -25,6 +25,8 @@ extern crate alloc;
 extern crate std;
 
 #[cfg(feature = "ipc")]
+pub mod bridge;
+#[cfg(feature = "ipc")]
 pub mod ipc;
 pub mod msgs;
 pub mod names;

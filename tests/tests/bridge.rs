@@ -36,6 +36,38 @@ fn stop(mut c: Child) {
     let _ = c.wait();
 }
 
+/// The template bridge (`shared-msgs/examples/bridge_template.rs`), which
+/// `cargo test` builds with the other targets.
+fn template() -> std::path::PathBuf {
+    let t = bins()
+        .controller
+        .parent()
+        .unwrap()
+        .join("examples")
+        .join("bridge_template");
+    assert!(
+        t.is_file(),
+        "the template bridge is not built: {}",
+        t.display()
+    );
+    t
+}
+
+fn template_bridge(d: &TestDomain) -> Child {
+    Command::new(template())
+        .current_dir(&bins().root)
+        .args([
+            "--plant",
+            "config/template-stage.toml",
+            "--domain",
+            d.name(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the template bridge")
+}
+
 /// Clauses whose limits are times: on a shared, pre-empted machine they can
 /// fail for the machine's sake, so a run that fails only those (besides
 /// the expected clause) is repeated.
@@ -52,6 +84,14 @@ const TIMING: [&str; 6] = [
 /// (it waits for the first frame), so plant time 0 is about the start of
 /// its observation. Returns the failed clauses, the exit code and the table.
 fn check(tag: &str, faults: &[&str]) -> (Vec<String>, Option<i32>, String) {
+    check_on(tag, "config/maps.toml", |d| plant(d, faults))
+}
+
+fn check_on(
+    tag: &str,
+    plant_file: &str,
+    start: impl FnOnce(&TestDomain) -> Child,
+) -> (Vec<String>, Option<i32>, String) {
     let d = TestDomain::new(tag);
     let json = std::env::temp_dir().join(format!("motion-bridge-{}.json", d.name()));
     let checker = tools_command(&[
@@ -59,7 +99,7 @@ fn check(tag: &str, faults: &[&str]) -> (Vec<String>, Option<i32>, String) {
         "--domain",
         d.name(),
         "--plant",
-        "config/maps.toml",
+        plant_file,
         "--duration",
         "1.2",
         "--over-limit",
@@ -73,7 +113,7 @@ fn check(tag: &str, faults: &[&str]) -> (Vec<String>, Option<i32>, String) {
     .spawn()
     .unwrap();
     std::thread::sleep(Duration::from_millis(100));
-    let p = plant(&d, faults);
+    let p = start(&d);
     let out = checker.wait_with_output().unwrap();
     stop(p);
     let table =
@@ -96,8 +136,16 @@ fn check(tag: &str, faults: &[&str]) -> (Vec<String>, Option<i32>, String) {
 /// `faults` must fail `want` (empty: nothing) and nothing else, up to three
 /// tries when only timing clauses are extra.
 fn expect(tag: &str, faults: &[&str], want: &[&str]) -> String {
+    expect_on(faults, want, || check(tag, faults))
+}
+
+fn expect_on(
+    faults: &[&str],
+    want: &[&str],
+    run: impl Fn() -> (Vec<String>, Option<i32>, String),
+) -> String {
     for attempt in 0..3 {
-        let (failed, code, table) = check(tag, faults);
+        let (failed, code, table) = run();
         for w in want {
             assert!(
                 failed.iter().any(|f| f == w),
@@ -194,4 +242,32 @@ fn launch_runs_the_controller_against_a_started_or_a_running_bridge() {
     assert!(l.report["ticks"].as_u64().unwrap() > 1000, "{}", l.report);
     assert!(p.try_wait().unwrap().is_none(), "the bridge was stopped");
     stop(p);
+}
+
+#[test]
+fn the_template_bridge_keeps_the_contract_and_runs_the_controller() {
+    // The runner library with the template's fake device: the checker
+    // passes, and `tools launch --bridge` runs the controller against it.
+    let table = expect_on(&[], &[], || {
+        check_on("cb-template", "config/template-stage.toml", template_bridge)
+    });
+    eprintln!("template bridge:\n{table}");
+    let d = TestDomain::new("lb-template");
+    let t = template().display().to_string();
+    let l = launch(
+        &d,
+        "realtime",
+        2.0,
+        &["--plant", "config/template-stage.toml", "--bridge", &t],
+    );
+    assert_eq!(l.code, Some(0), "{}", l.stderr);
+    assert_eq!(l.report["loop_allocations"], 0, "{}", l.report);
+    assert!(l.report["ticks"].as_u64().unwrap() > 1000, "{}", l.report);
+    assert!(
+        l.report["sim_plant"]["frames"]
+            .as_u64()
+            .is_some_and(|f| f > 10_000),
+        "the bridge's own report: {}",
+        l.report
+    );
 }

@@ -239,8 +239,14 @@ impl Figure {
         self
     }
 
+    /// Red, or the colour of the limit's curve darkened by a third (so it
+    /// stands out of that curve's own noise).
     fn limit_color(&self, l: &Limit) -> RGBColor {
-        l.series.map_or(LIMIT_COLOR, |i| PALETTE[i % PALETTE.len()])
+        l.series.map_or(LIMIT_COLOR, |i| {
+            let RGBColor(r, g, b) = PALETTE[i % PALETTE.len()];
+            let dark = |c: u8| (f64::from(c) * 0.65) as u8;
+            RGBColor(dark(r), dark(g), dark(b))
+        })
     }
 
     /// A symmetric pair of limit lines at `+value` and `-value`.
@@ -416,14 +422,18 @@ impl Figure {
             let Some(v) = self.y_map(l.value) else {
                 continue;
             };
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(xr.start, v), (xr.end, v)],
-                    10,
-                    6,
-                    self.limit_color(l).stroke_width(2),
-                ))
-                .map_err(|x| x.to_string())?;
+            // A white halo under the dash keeps a limit visible where it
+            // runs through data of its own colour (figure 4.12).
+            for style in [WHITE.stroke_width(5), self.limit_color(l).stroke_width(2)] {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(xr.start, v), (xr.end, v)],
+                        10,
+                        6,
+                        style,
+                    ))
+                    .map_err(|x| x.to_string())?;
+            }
         }
         // Legend: one row per named series and limit, top-aligned with the
         // plotting area.
@@ -873,8 +883,13 @@ mod tests {
             .limit("bound", 5.0);
         let legend = f.legend_entries();
         let colour = |n: &str| legend.iter().find(|e| e.0 == n).unwrap().1;
-        assert_eq!(colour("limit a"), colour("a"));
-        assert_eq!(colour("limit b"), colour("b"));
+        // The curve's colour, darkened by a third.
+        let dark = |c: RGBColor| {
+            let d = |v: u8| (f64::from(v) * 0.65) as u8;
+            RGBColor(d(c.0), d(c.1), d(c.2))
+        };
+        assert_eq!(colour("limit a"), dark(colour("a")));
+        assert_eq!(colour("limit b"), dark(colour("b")));
         assert_ne!(colour("limit a"), colour("limit b"));
         assert_eq!(colour("bound"), LIMIT_COLOR);
     }

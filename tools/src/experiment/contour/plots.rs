@@ -174,8 +174,10 @@ fn error_velocity(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), Experi
 /// Whether a tick has a constraint active.
 type Flag<'a> = dyn Fn(&TickRecord) -> f64 + 'a;
 
-/// Figure 4.10: the ticks where a constraint is active (within 2 % of its
-/// bound): one row per constraint family and plant, each 1 (active) or 0.
+/// Figure 4.10: how often a constraint is active (within 2 % of its
+/// bound): one row per constraint family and plant, the share of active
+/// ticks in a sliding window of 50 ticks, 0 to 1. (The raw 0/1 flag of a
+/// constraint that toggles every few ticks drew a solid block.)
 fn active(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), ExperimentError> {
     let (eps, vb) = bounds(setup);
     let contour = |r: &TickRecord| f64::from(u8::from(r.contour_error.abs() > 0.98 * eps));
@@ -192,14 +194,28 @@ fn active(dir: &Path, setup: &Setup, r: &RunTraces) -> Result<(), ExperimentErro
             rows.push(
                 Figure::new(format!("Fig. 4.10: {family} active, {plant}"))
                     .x_label("time [s]")
-                    .y_label("active (1) / inactive (0)")
+                    .y_label("share of ticks active (50-tick window)")
                     .y_span(0.0, 1.0)
-                    .step(family, &ts, &v),
+                    .line(family, &ts, &sliding_mean(&v, 50)),
             );
         }
     }
     save_grid(&rows, 1, dir, "fig4_10_active")?;
     Ok(())
+}
+
+/// The mean of each trailing window of `n` values (shorter at the start).
+fn sliding_mean(v: &[f64], n: usize) -> Vec<f64> {
+    let mut sum = 0.0;
+    (0..v.len())
+        .map(|i| {
+            sum += v[i];
+            if i >= n {
+                sum -= v[i - n];
+            }
+            sum / (i + 1).min(n) as f64
+        })
+        .collect()
 }
 
 /// The contour's name for titles: the file's stem, else the preset's name.
@@ -291,4 +307,19 @@ fn horizon(dir: &Path, setup: &Setup, sweep: &[HorizonPoint]) -> Result<(), Expe
         "fig4_13_horizon",
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sliding_mean;
+
+    #[test]
+    fn the_sliding_share_of_a_flag_is_its_density() {
+        // Active every other tick: a share of 0.5 once the window is full.
+        let v: Vec<f64> = (0..200).map(|i| f64::from(i % 2 == 0)).collect();
+        let m = sliding_mean(&v, 50);
+        assert_eq!(m[0], 1.0);
+        assert!(m[50..].iter().all(|x| (x - 0.5).abs() < 1e-12), "{m:?}");
+        assert!(sliding_mean(&[0.0; 10], 4).iter().all(|x| *x == 0.0));
+    }
 }

@@ -985,12 +985,15 @@ pub fn summary(r: &serde_json::Value) -> String {
         us(&r["compute_ns"]["p50"]),
         us(&r["compute_ns"]["max"]),
     );
+    // A bridge has no truth service: no true error to show.
+    let truth = if r["monitor"]["truth_received"].as_u64().unwrap_or(0) == 0 {
+        "no true tracking error (the plant publishes no truth)".to_string()
+    } else {
+        format!("true tracking error rms [{}]", rms.join(", "))
+    };
     s += &format!(
-        "  {} loop allocations; frames lost {}, invalid {}; true tracking error rms [{}]\n",
-        r["loop_allocations"],
-        r["messages"]["lost"],
-        r["messages"]["invalid"],
-        rms.join(", "),
+        "  {} loop allocations; frames lost {}, invalid {}; {truth}\n",
+        r["loop_allocations"], r["messages"]["lost"], r["messages"]["invalid"],
     );
     if !r["contour_bound"].is_null() {
         let cycle = r["cycle_time_s"]

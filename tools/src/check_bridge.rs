@@ -35,7 +35,8 @@
 //! whose net velocity and displacement are zero on an integrating stage,
 //! except for the 10 ms of the `limits` clause, which needs `--over-limit`
 //! (use a plant file whose limits are safe for the stage). It ends with
-//! `SAFE_STOP`. Run it with no controller in the domain.
+//! `SAFE_STOP`; Ctrl-C (or SIGTERM) writes `SAFE_STOP` and ends with exit
+//! code 130, without a verdict. Run it with no controller in the domain.
 
 use std::collections::VecDeque;
 use std::io::Write;
@@ -314,8 +315,20 @@ impl Checker {
         self.seq
     }
 
+    /// Ctrl-C (or SIGTERM) during a check: leave the stage with `SAFE_STOP`
+    /// and end (exit code 130), without a table.
+    fn interrupted(&mut self) {
+        if shared_msgs::rt::signals::stop_flag().load(std::sync::atomic::Ordering::Relaxed) {
+            self.command(&[0.0; MAX_AXES], command_flags::SAFE_STOP);
+            std::thread::sleep(Duration::from_millis(5));
+            eprintln!("check-bridge: interrupted; SAFE_STOP written, no verdict");
+            std::process::exit(130);
+        }
+    }
+
     /// Take every frame that arrived.
     fn drain(&mut self) {
+        self.interrupted();
         while let Ok(Some(s)) = self.sub.receive() {
             let f = *s;
             drop(s);
@@ -447,6 +460,7 @@ impl Checker {
                     return Some(now_ns() - t0);
                 }
             }
+            self.interrupted();
             let now = now_ns();
             if now - t0 >= timeout_ns {
                 return None;
@@ -501,6 +515,7 @@ pub fn check(args: &CheckBridgeArgs) -> Result<Vec<Clause>, CheckError> {
     )?;
     let desc = PlantDescription::from_file(&crate::experiment::common::preset_path(&args.plant))?;
     let domain = Domain::new(&args.domain)?;
+    shared_msgs::rt::signals::install_stop_handlers();
     let mut c = Checker::new(&domain, &desc)?;
     let watchdog_ns = (desc.sim.watchdog_ms * 1e6) as u64;
 

@@ -54,15 +54,8 @@ pub enum ArmOutcome {
 #[derive(Debug, thiserror::Error)]
 pub enum ArmError {
     /// A flag is out of range.
-    #[error("--{flag} {value}: allowed: {allowed}")]
-    Flag {
-        /// Flag.
-        flag: &'static str,
-        /// Value given.
-        value: String,
-        /// What is allowed.
-        allowed: &'static str,
-    },
+    #[error(transparent)]
+    Flag(#[from] crate::FlagError),
     /// The bus could not be opened.
     #[error(transparent)]
     Ipc(#[from] shared_msgs::ipc::IpcError),
@@ -145,11 +138,12 @@ pub fn arm(domain: &Domain, timeout: Duration) -> Result<ArmOutcome, ArmError> {
 /// `tools arm`: print the answer; `Ok(false)` if not re-armed.
 pub fn run(args: &ArmArgs) -> Result<bool, ArmError> {
     if !(args.timeout.is_finite() && args.timeout > 0.0 && args.timeout <= 3600.0) {
-        return Err(ArmError::Flag {
+        return Err(crate::FlagError {
             flag: "timeout",
             value: args.timeout.to_string(),
             allowed: "seconds, more than 0, at most 3600",
-        });
+        }
+        .into());
     }
     let domain = Domain::new(&args.domain)?;
     match arm(&domain, Duration::from_secs_f64(args.timeout))? {

@@ -108,15 +108,8 @@ pub struct CheckBridgeArgs {
 #[derive(Debug, thiserror::Error)]
 pub enum CheckError {
     /// A flag is out of range.
-    #[error("--{flag} {value}: allowed: {allowed}")]
-    Flag {
-        /// The flag.
-        flag: &'static str,
-        /// Its value.
-        value: String,
-        /// What is allowed.
-        allowed: &'static str,
-    },
+    #[error(transparent)]
+    Flag(#[from] crate::FlagError),
     /// The plant file.
     #[error(transparent)]
     Plant(#[from] shared_msgs::plant::PlantFileError),
@@ -482,11 +475,11 @@ pub fn check(args: &CheckBridgeArgs) -> Result<Vec<Clause>, CheckError> {
         if ok {
             Ok(())
         } else {
-            Err(CheckError::Flag {
+            Err(CheckError::Flag(crate::FlagError {
                 flag,
                 value: value.to_string(),
                 allowed,
-            })
+            }))
         }
     };
     flag(

@@ -2,6 +2,19 @@
 //! tests and benches. Each subcommand lives in its own module.
 #![deny(missing_docs)]
 
+/// A flag's value is out of its range: names the flag, the value and what
+/// is allowed (the subcommands' own range checks, beyond clap's).
+#[derive(Debug, thiserror::Error)]
+#[error("--{flag} {value}: allowed: {allowed}")]
+pub struct FlagError {
+    /// The flag, without the dashes.
+    pub flag: &'static str,
+    /// The value given.
+    pub value: String,
+    /// What is allowed.
+    pub allowed: &'static str,
+}
+
 pub mod arm;
 pub mod bench_estimator;
 pub mod bench_ipc;

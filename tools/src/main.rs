@@ -75,7 +75,7 @@ fn main() -> ExitCode {
                 eprintln!("error: {e}");
                 return ExitCode::from(match e {
                     ArmError::NoController { .. } => 3,
-                    ArmError::Flag { .. } | ArmError::Domain(_) => 2,
+                    ArmError::Flag(_) | ArmError::Domain(_) => 2,
                     ArmError::Ipc(_) => 1,
                 });
             }

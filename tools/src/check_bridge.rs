@@ -180,6 +180,10 @@ const POLL: Duration = Duration::from_micros(200);
 const COMMAND_PERIOD_NS: u64 = 1_000_000;
 /// Latency limit of echoes, recoveries and `SAFE_STOP`, ns.
 const REACT_NS: u64 = 10_000_000;
+/// How long past `watchdog-ms` the watchdog phase looks, ns.
+const WATCHDOG_WAIT_NS: u64 = 100_000_000;
+/// How long a recovery or `SAFE_STOP` phase looks, ns.
+const PHASE_WAIT_NS: u64 = 50_000_000;
 /// Echo latency limit (p99), ns.
 const ECHO_NS: u64 = 5_000_000;
 
@@ -603,21 +607,21 @@ pub fn check(args: &CheckBridgeArgs) -> Result<Vec<Clause>, CheckError> {
     // Watchdog: a non-zero drive, then silence.
     c.pump(now_ns() + 5_000_000, Some(&|_| a));
     let n_in = c.n_in;
-    let tripped = c.until(watchdog_ns + 100_000_000, None, |f| {
+    let tripped = c.until(watchdog_ns + WATCHDOG_WAIT_NS, None, |f| {
         f.flags & frame_flags::WATCHDOG != 0 && f.drive[..n_in].iter().all(|v| *v == 0.0)
     });
     // Recovery: commands again.
-    let recovered = c.until(50_000_000, Some((a, 0)), |f| {
+    let recovered = c.until(PHASE_WAIT_NS, Some((a, 0)), |f| {
         f.flags & frame_flags::WATCHDOG == 0
             && (0..n_in).all(|j| (f.drive[j] - a[j]).abs() <= 1e-9 * a[j].abs().max(1e-300))
     });
     // SAFE_STOP with a non-zero voltage, then a normal command.
     c.pump(now_ns() + 5_000_000, Some(&|_| a));
-    let stopped = c.until(50_000_000, Some((a, command_flags::SAFE_STOP)), |f| {
+    let stopped = c.until(PHASE_WAIT_NS, Some((a, command_flags::SAFE_STOP)), |f| {
         f.flags & frame_flags::SAFE_STOP != 0 && f.drive[..n_in].iter().all(|v| *v == 0.0)
     });
     c.pump(now_ns() + 5_000_000, None);
-    let resumed = c.until(50_000_000, Some((a, 0)), |f| {
+    let resumed = c.until(PHASE_WAIT_NS, Some((a, 0)), |f| {
         f.flags & frame_flags::SAFE_STOP == 0
             && (0..n_in).all(|j| (f.drive[j] - a[j]).abs() <= 1e-9 * a[j].abs().max(1e-300))
     });
@@ -640,13 +644,13 @@ pub fn check(args: &CheckBridgeArgs) -> Result<Vec<Clause>, CheckError> {
     let echo99 = percentile(&mut echo, 0.99);
     let unechoed = c.unechoed + c.written.iter().filter(|w| !w.echoed).count() as u64;
     let epochs = &log.epochs;
-    let react = |name, t: Option<u64>, limit_ns: u64, what: &str| {
+    // `waited_ns`: how long the phase looked before giving up.
+    let react = |name, t: Option<u64>, limit_ns: u64, waited_ns: u64, what: &str| {
         Clause::new(
             name,
-            t.map_or(
-                format!("not within {}", fmt_ms(limit_ns as f64 * 10.0)),
-                |t| fmt_ms(t as f64),
-            ),
+            t.map_or(format!("not within {}", fmt_ms(waited_ns as f64)), |t| {
+                fmt_ms(t as f64)
+            }),
             format!("<= {} {what}", fmt_ms(limit_ns as f64)),
             t.is_some_and(|t| t <= limit_ns),
         )
@@ -773,9 +777,10 @@ pub fn check(args: &CheckBridgeArgs) -> Result<Vec<Clause>, CheckError> {
             "watchdog",
             tripped,
             watchdog_ns + REACT_NS,
+            watchdog_ns + WATCHDOG_WAIT_NS,
             "(sim.watchdog-ms + 10 ms)",
         ),
-        react("watchdog.recovery", recovered, REACT_NS, ""),
+        react("watchdog.recovery", recovered, REACT_NS, PHASE_WAIT_NS, ""),
         Clause::new(
             "safe_stop",
             match (stopped, resumed) {

@@ -141,6 +141,9 @@ pub fn run<D: Device>(
         }
         if device.read(deadline, &mut frame.axes[..p]).is_err() {
             s.device_errors += 1;
+            if !failed {
+                device.safe();
+            }
             failed = true;
         }
         if failed || tripped || safe_stop {

@@ -124,10 +124,6 @@ pub struct Process {
     epoch: u64,
     /// The `--fault` schedule.
     faults: Faults,
-    /// `ignore-commands`: the `command_seq` frames keep echoing.
-    frozen_echo: Option<Option<u64>>,
-    /// `last_seq` before the newest look at the command register.
-    prev_seq: Option<u64>,
     /// Plant edge totals at the last `new-epoch` (reported totals start
     /// from them).
     edge_base: [u64; MAX_AXES],
@@ -190,8 +186,6 @@ impl Process {
             frame_seq: 0,
             epoch: shared_msgs::rt::new_epoch(),
             faults,
-            frozen_echo: None,
-            prev_seq: None,
             edge_base: [0; MAX_AXES],
             out: EncoderFrame::default(),
             held: None,
@@ -205,7 +199,6 @@ impl Process {
             // Never written, or already seen.
             return Latest::Same;
         }
-        self.prev_seq = self.last_seq;
         if let Some(prev) = self.last_seq
             && c.header.seq > prev + 1
         {
@@ -303,9 +296,6 @@ impl Process {
         // The frame on the wire: the latched one with the frame faults.
         self.out = self.frame;
         let out = &mut self.out;
-        if let Some(echo) = self.frozen_echo {
-            out.command_seq = echo.unwrap_or(u64::MAX);
-        }
         if fx.no_echo || restarted {
             out.command_seq = u64::MAX;
         }
@@ -379,8 +369,7 @@ impl Process {
                     self.process_faults(target);
                     if self.faults.persistent().ignore_commands {
                         // It only clocks the plant; frames keep echoing the
-                        // last applied command.
-                        self.frozen_echo.get_or_insert(self.prev_seq);
+                        // last applied command (`applied_seq` stays).
                         self.stats.commands_ignored += 1;
                     } else {
                         self.hold(&c);
@@ -429,18 +418,14 @@ impl Process {
             let flags = if tripped { frame_flags::WATCHDOG } else { 0 };
             self.publish(flags);
             let fx = *self.faults.persistent();
-            // The command for the next interval.
-            if fx.ignore_commands {
-                self.frozen_echo.get_or_insert(self.last_seq);
-            } else {
-                match self.look() {
-                    Latest::New(c) => {
-                        self.hold(&c);
-                        last_cmd_ns = now;
-                        tripped = false;
-                    }
-                    Latest::Same | Latest::Refused => {}
-                }
+            // The command for the next interval (`ignore-commands`: none;
+            // the echo stays at the last applied one).
+            if !fx.ignore_commands
+                && let Latest::New(c) = self.look()
+            {
+                self.hold(&c);
+                last_cmd_ns = now;
+                tripped = false;
             }
             if !tripped && !fx.no_watchdog && now - last_cmd_ns > self.watchdog_ns {
                 tripped = true;

@@ -323,16 +323,6 @@ impl Checker {
         }
     }
 
-    /// Take every frame that arrived.
-    fn drain(&mut self) {
-        self.interrupted();
-        while let Ok(Some(s)) = self.sub.receive() {
-            let f = *s;
-            drop(s);
-            self.frame(&f, now_ns());
-        }
-    }
-
     fn frame(&mut self, f: &EncoderFrame, now: u64) {
         let log = &mut self.log;
         log.frames += 1;
@@ -419,22 +409,11 @@ impl Checker {
     /// Drain the bus until `until_ns`, writing `voltage` every command
     /// period when it is given.
     fn pump(&mut self, until_ns: u64, voltage: Option<&dyn Fn(u64) -> [f64; MAX_AXES]>) {
-        let mut next = now_ns();
-        loop {
-            self.drain();
-            let now = now_ns();
-            if now >= until_ns {
-                break;
-            }
-            if let Some(v) = voltage
-                && now >= next
-            {
-                let u = v(now);
-                self.command(&u, 0);
-                next = now + COMMAND_PERIOD_NS;
-            }
-            std::thread::sleep(POLL);
-        }
+        let left = until_ns.saturating_sub(now_ns());
+        match voltage {
+            Some(v) => self.phase(left, Some(&|t| (v(t), 0)), |_| false),
+            None => self.phase(left, None, |_| false),
+        };
     }
 
     /// Drain until `done(frame)` holds for an arriving frame or `timeout_ns`
@@ -444,6 +423,21 @@ impl Checker {
         &mut self,
         timeout_ns: u64,
         voltage: Option<([f64; MAX_AXES], u32)>,
+        done: impl Fn(&EncoderFrame) -> bool,
+    ) -> Option<u64> {
+        match voltage {
+            Some(v) => self.phase(timeout_ns, Some(&move |_| v), done),
+            None => self.phase(timeout_ns, None, done),
+        }
+    }
+
+    /// The one loop of every phase: take the frames as they arrive until
+    /// `done(frame)` or `timeout_ns`, writing `command(now)` (voltages and
+    /// flags) every command period when given; the time it took.
+    fn phase(
+        &mut self,
+        timeout_ns: u64,
+        command: Option<&dyn Fn(u64) -> ([f64; MAX_AXES], u32)>,
         done: impl Fn(&EncoderFrame) -> bool,
     ) -> Option<u64> {
         let t0 = now_ns();
@@ -462,9 +456,10 @@ impl Checker {
             if now - t0 >= timeout_ns {
                 return None;
             }
-            if let Some((v, flags)) = voltage
+            if let Some(cmd) = command
                 && now >= next
             {
+                let (v, flags) = cmd(now);
                 self.command(&v, flags);
                 next = now + COMMAND_PERIOD_NS;
             }

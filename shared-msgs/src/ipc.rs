@@ -902,13 +902,7 @@ pub fn cleanup_dead_nodes(domain: &Domain) -> Result<usize, IpcError> {
 /// use, since two runs in one domain would drive one plant from two
 /// controllers.
 pub fn live_nodes(domain: &Domain) -> Result<usize, IpcError> {
-    let mut n = 0;
-    for_each_node(domain, |state| {
-        if let NodeState::Alive(_) = state {
-            n += 1;
-        }
-    })?;
-    Ok(n)
+    Ok(live_node_names(domain)?.len())
 }
 
 /// Names of the processes (nodes) of `domain` alive now (`sim-plant`,

@@ -48,14 +48,17 @@ impl FakeStage {
 }
 
 impl Device for FakeStage {
+    fn start(&mut self, t0_ns: u64) {
+        // DRIVER: arm the counter's latch on the frame clock; the first read
+        // covers the time from `t0_ns`.
+        self.t_ns = t0_ns;
+    }
+
     fn read(&mut self, t_ns: u64, axes: &mut [AxisFrame]) -> Result<(), DeviceError> {
         // DRIVER: latch the counters at `t_ns` and read each axis's count
         // and its FIFO of edge times; convert the card's timer to
         // CLOCK_MONOTONIC (`shared_msgs::rt::clock::now_ns`) with an offset
         // measured at start-up.
-        if self.t_ns == 0 {
-            self.t_ns = t_ns;
-        }
         let dt = t_ns.saturating_sub(self.t_ns) as f64 * 1e-9;
         for (i, ax) in axes.iter_mut().enumerate() {
             let v = self.gain[i % self.gain.len()] * self.drive[i % self.drive.len()];

@@ -398,8 +398,18 @@ impl DomainLock {
                 if e.raw_os_error() != Some(libc::EWOULDBLOCK) {
                     return Err(io("lock", e));
                 }
+                // The holder writes its name just after it locks: give it
+                // a moment to, so the refusal can name it.
                 let mut who = String::new();
-                let _ = file.read_to_string(&mut who);
+                for _ in 0..20 {
+                    who.clear();
+                    let _ = file.rewind();
+                    let _ = file.read_to_string(&mut who);
+                    if !who.trim().is_empty() {
+                        break;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(5));
+                }
                 let who = who.trim();
                 return Err(IpcError::InUse {
                     domain: domain.to_string(),

@@ -330,8 +330,15 @@ impl Plant {
     /// times lie in `[time_ns(), t_ns]` and never decrease on an axis, with or
     /// without jitter. `t_ns < time_ns()` leaves the state unchanged.
     pub fn advance_to(&mut self, t_ns: u64, frame: &mut EncoderFrame) {
-        let t_begin = self.t_ns;
         frame.n_axes = self.p as u32;
+        self.advance_axes(t_ns, &mut frame.axes[..self.p]);
+    }
+
+    /// [`Plant::advance_to`] into the plant's outputs' axes alone (`axes`
+    /// holds at least one entry per output): what a bridge device's read
+    /// does.
+    pub fn advance_axes(&mut self, t_ns: u64, axes: &mut [shared_msgs::AxisFrame]) {
+        let t_begin = self.t_ns;
         for i in 0..self.p {
             self.enc[i].begin(t_begin, t_ns);
             // A changed input moves `D u` at once.
@@ -357,7 +364,7 @@ impl Plant {
             }
         }
         for i in 0..self.p {
-            let a = &mut frame.axes[i];
+            let a = &mut axes[i];
             if self.enc[i].finish(a) {
                 a.overflow = 1;
             }

@@ -147,7 +147,7 @@ fn main() -> ExitCode {
         }
     }
     let stop = shared_msgs::rt::signals::install_stop_handlers();
-    let mut p = match Process::new(&desc, &cli.domain, faults) {
+    let mut p = match Process::new(&desc, &cli.domain, cli.mode, faults) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("sim-plant: {}: {e}", cli.plant.display());
@@ -155,25 +155,20 @@ fn main() -> ExitCode {
         }
     };
     let mode = cli.mode;
-    match mode {
-        ClockMode::Lockstep => p.run_lockstep(stop),
-        ClockMode::Realtime => {
-            if !cli.no_rt {
-                let req = RtRequest {
-                    lock_memory: true,
-                    fifo_priority: Some(cli.priority),
-                    cpu,
-                    prefault_stack_bytes: 128 * 1024,
-                    fatal: cli.rt_fatal,
-                };
-                if let Err(e) = p.apply_rt(&req) {
-                    eprintln!("sim-plant: {e}");
-                    return ExitCode::from(1);
-                }
-            }
-            p.run_realtime(stop)
+    if mode == ClockMode::Realtime && !cli.no_rt {
+        let req = RtRequest {
+            lock_memory: true,
+            fifo_priority: Some(cli.priority),
+            cpu,
+            prefault_stack_bytes: 128 * 1024,
+            fatal: cli.rt_fatal,
+        };
+        if let Err(e) = p.apply_rt(&req) {
+            eprintln!("sim-plant: {e}");
+            return ExitCode::from(1);
         }
     }
+    p.run(stop);
     let _ = p.report_faults(&mut std::io::stderr().lock());
     // A closed stdout (EPIPE) must not turn a clean stop into a panic: say
     // so on stderr, with the report, and still exit 0.

@@ -393,7 +393,15 @@ fn two_launches_at_once_in_one_domain_exactly_one_runs() {
         (Some(0), _) => (&la, &lb),
         _ => (&lb, &la),
     };
-    assert_eq!(won.code, Some(0), "{}", won.stderr);
+    assert_eq!(
+        won.code,
+        Some(0),
+        "neither launch ran; a ({:?}):\n{}\nb ({:?}):\n{}",
+        la.code,
+        la.stderr,
+        lb.code,
+        lb.stderr
+    );
     assert_eq!(won.report["ticks"], 3000);
     assert_eq!(won.report["sim_plant"]["commands"], 3002);
     assert_eq!(won.report["monitor"]["telemetry_lost"], 0);

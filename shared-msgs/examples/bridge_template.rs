@@ -20,6 +20,7 @@ use std::process::ExitCode;
 
 use shared_msgs::bridge::{self, Device, DeviceError};
 use shared_msgs::plant::PlantDescription;
+use shared_msgs::rt::setup::{self, RtRequest};
 use shared_msgs::{AxisFrame, Domain, Edge};
 
 /// DRIVER: your hardware handle (the counter card, the DAC or the drive's
@@ -98,15 +99,20 @@ impl Device for FakeStage {
 
 fn usage(msg: &str) -> ExitCode {
     eprintln!(
-        "bridge_template: {msg}\nusage: bridge_template --plant FILE [--domain D] [--mode realtime]"
+        "bridge_template: {msg}\nusage: bridge_template --plant FILE [--domain D] [--mode realtime] [--no-rt]"
     );
     ExitCode::from(2)
 }
 
 fn main() -> ExitCode {
     let (mut plant, mut domain) = (None, Domain::DEFAULT.to_string());
+    let mut rt = true;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
+        if a == "--no-rt" {
+            rt = false;
+            continue;
+        }
         match (a.as_str(), args.next()) {
             ("--plant", Some(v)) => plant = Some(v),
             ("--domain", Some(v)) => domain = v,
@@ -132,8 +138,25 @@ fn main() -> ExitCode {
     };
     shared_msgs::ipc::quiet_logs();
     let stop = shared_msgs::rt::signals::install_stop_handlers();
-    // DRIVER: real-time set-up of this thread (`shared_msgs::rt::setup`:
-    // SCHED_FIFO, mlockall, a CPU of its own) belongs here on a machine.
+    // Real-time set-up of the frame loop's thread, as sim-plant does it
+    // (DRIVER: pick the CPU and priority of your machine; `fatal: true`
+    // refuses to run without them).
+    if rt {
+        let req = RtRequest {
+            lock_memory: true,
+            fifo_priority: Some(70),
+            cpu: Some(0),
+            prefault_stack_bytes: 128 * 1024,
+            fatal: false,
+        };
+        match setup::apply(&req) {
+            Ok(r) => eprintln!("bridge_template: real-time set-up: {r}"),
+            Err(e) => {
+                eprintln!("bridge_template: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
     let mut stage = match FakeStage::open(&desc) {
         Ok(s) => s,
         Err(e) => {

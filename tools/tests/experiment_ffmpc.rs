@@ -114,7 +114,14 @@ fn short_experiment_writes_its_json_with_the_stable_keys() {
     assert_eq!(sweep.len(), 5);
     assert_eq!(sweep[1]["converged"], false);
     assert_eq!(sweep[2]["converged"], true);
-    for solver in ["ours", "clarabel"] {
+    for solver in [
+        "ours",
+        "ours_unshifted",
+        "ours_cold",
+        "active_set",
+        "active_set_cold",
+        "clarabel",
+    ] {
         let s = &v["solve_ns"][solver];
         assert!(
             s["median"].as_u64().unwrap() > 0 && s["max"].is_u64(),
@@ -122,6 +129,15 @@ fn short_experiment_writes_its_json_with_the_stable_keys() {
         );
         assert_eq!(s["failed"], 0, "{solver}");
     }
+    // The receding horizon: the shifted working set needs at most a third
+    // of the cold solves' working-set changes.
+    let changes = |k: &str| v["solve_ns"][k]["iterations_mean"].as_f64().unwrap();
+    assert!(
+        3.0 * changes("active_set") <= changes("active_set_cold"),
+        "warm {} vs cold {}",
+        changes("active_set"),
+        changes("active_set_cold")
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 

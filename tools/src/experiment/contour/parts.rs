@@ -372,6 +372,32 @@ fn offline_rows(cx: &Context<'_>, rec: &Recorded) -> Vec<OfflineRow> {
             time(p5, st, Kkt::Reduced, Start::Warm, Method::ActiveSet),
             alpha5,
         ),
+        // The receding-horizon benchmark's cold rows: what the warm starts
+        // above save, per backend, on the same sequences.
+        (
+            "interior point, reduced, cold, 50-step horizon",
+            1.0,
+            time(p1, st, Kkt::Reduced, Start::Cold, ipm),
+            1,
+        ),
+        (
+            "interior point, reduced, cold, down-sampling (5 points)",
+            1000.0,
+            time(p5, st, Kkt::Reduced, Start::Cold, ipm),
+            alpha5,
+        ),
+        (
+            "dual active set, cold, 50-step horizon",
+            1.0,
+            time(p1, st, Kkt::Reduced, Start::Cold, Method::ActiveSet),
+            1,
+        ),
+        (
+            "dual active set, cold, down-sampling (5 points)",
+            1000.0,
+            time(p5, st, Kkt::Reduced, Start::Cold, Method::ActiveSet),
+            alpha5,
+        ),
     ];
     timings
         .into_iter()

@@ -90,8 +90,14 @@ pub struct Timing {
     pub median_ns: f64,
     /// Mean solve time, ns.
     pub mean_ns: f64,
-    /// Median iterations.
+    /// Median iterations (working-set changes for the active set).
     pub iterations_median: f64,
+    /// Mean iterations.
+    pub iterations_mean: f64,
+    /// 99 % and longest solve time, ns.
+    pub p99_ns: f64,
+    /// See `p99_ns`.
+    pub max_ns: f64,
     /// Problems timed.
     pub problems: usize,
     /// Of which solved to tolerance.
@@ -152,8 +158,11 @@ pub fn time_sequence(
         quantile(v, 0.5).unwrap_or(f64::NAN)
     };
     let mean = ns.iter().sum::<f64>() / ns.len().max(1) as f64;
+    let iterations_mean = it.iter().sum::<f64>() / it.len().max(1) as f64;
     let count = ns.len();
     let median_ns = med(&mut ns);
+    let p99_ns = quantile(&ns, 0.99).unwrap_or(f64::NAN);
+    let max_ns = quantile(&ns, 1.0).unwrap_or(f64::NAN);
     let median_cpu_ns = med(&mut cpu);
     Timing {
         hz: 1e9 / median_ns,
@@ -162,6 +171,9 @@ pub fn time_sequence(
         median_ns,
         mean_ns: mean,
         iterations_median: med(&mut it),
+        iterations_mean,
+        p99_ns,
+        max_ns,
         problems: count,
         solved,
     }

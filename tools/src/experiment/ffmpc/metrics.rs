@@ -113,5 +113,6 @@ pub fn stats(solves: &[SolveReport]) -> Option<SolveStats> {
         failed: solves.iter().filter(|s| !s.solved).count(),
         iterations_median: quantile(&it, 0.5)?,
         iterations_max: quantile(&it, 1.0)?,
+        iterations_mean: it.iter().map(|&i| f64::from(i)).sum::<f64>() / it.len() as f64,
     })
 }

@@ -119,6 +119,9 @@ fn solver_times(study: &SolverStudy, tolerance: f64) -> SolverTimes {
     SolverTimes {
         ours,
         ours_unshifted: metrics::stats(&study.ours_unshifted),
+        ours_cold: metrics::stats(&study.ours_cold),
+        active_set: metrics::stats(&study.active_set),
+        active_set_cold: metrics::stats(&study.active_set_cold),
         clarabel,
         speedup_median: median(&clarabel) / median(&ours),
         agreement: study.agreement,

@@ -107,22 +107,34 @@ pub fn solvers(s: &SolverTimes) {
         s.qp_size[0], s.qp_size[1], s.tolerance
     );
     println!(
-        "  {:<22} {:>12} {:>12} {:>12} {:>8} {:>8}",
-        "solver", "median ns", "p99 ns", "max ns", "it med", "failed"
+        "  {:<27} {:>10} {:>10} {:>10} {:>7} {:>7} {:>7}",
+        "solver", "median ns", "p99 ns", "max ns", "it mean", "it max", "failed"
     );
     for (name, v) in [
-        ("ours (shifted warm)", &s.ours),
-        ("ours (unshifted warm)", &s.ours_unshifted),
+        ("ipm (shifted warm, daemon)", &s.ours),
+        ("ipm (unshifted warm)", &s.ours_unshifted),
+        ("ipm (cold)", &s.ours_cold),
+        ("active set (shifted warm)", &s.active_set),
+        ("active set (cold)", &s.active_set_cold),
         ("clarabel", &s.clarabel),
     ] {
         match v {
             Some(v) => println!(
-                "  {:<22} {:>12} {:>12} {:>12} {:>8} {:>8}",
-                name, v.median, v.p99, v.max, v.iterations_median, v.failed
+                "  {:<27} {:>10} {:>10} {:>10} {:>7.2} {:>7} {:>7}",
+                name, v.median, v.p99, v.max, v.iterations_mean, v.iterations_max, v.failed
             ),
-            None => println!("  {name:<22} no solves"),
+            None => println!("  {name:<27} no solves"),
         }
     }
+    let mean = |v: &Option<SolveStats>| v.map_or(f64::NAN, |v| v.iterations_mean);
+    let median = |v: &Option<SolveStats>| v.map_or(f64::NAN, |v| v.median as f64);
+    println!(
+        "  warm / cold iterations: ipm {:.2}, active set {:.2} (working-set changes); \
+         active set (warm) median {:.2}x the daemon's interior point",
+        mean(&s.ours) / mean(&s.ours_cold),
+        mean(&s.active_set) / mean(&s.active_set_cold),
+        median(&s.active_set) / median(&s.ours)
+    );
     let max = |v: &Option<SolveStats>| v.map_or(f64::NAN, |v| v.max as f64);
     println!(
         "  median speed-up {:.1}x (max {:.1}x); largest |z_ours - z_clarabel| {:.2e}, of the applied u3(t), u4(t) {:.2e} V",

@@ -111,6 +111,8 @@ pub struct SolveStats {
     pub iterations_median: u32,
     /// Most iterations.
     pub iterations_max: u32,
+    /// Mean iterations (working-set changes for the active set).
+    pub iterations_mean: f64,
 }
 
 /// How far Clarabel's solutions were from ours over the QP sequence.
@@ -130,6 +132,12 @@ pub struct SolverTimes {
     pub ours: Option<SolveStats>,
     /// Ours, unshifted warm start.
     pub ours_unshifted: Option<SolveStats>,
+    /// Ours, cold.
+    pub ours_cold: Option<SolveStats>,
+    /// The dual active set, the last tick's working set shifted.
+    pub active_set: Option<SolveStats>,
+    /// The dual active set, cold.
+    pub active_set_cold: Option<SolveStats>,
     /// Clarabel.
     pub clarabel: Option<SolveStats>,
     /// Clarabel's median over ours.

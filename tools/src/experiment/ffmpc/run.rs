@@ -5,8 +5,9 @@
 
 use controller::config::ControllerConfig;
 use controller::factory::fts_config;
-use controller::mpc::backend::SolveReport;
+use controller::mpc::backend::{Method, SolveReport, SolverConfig, StartConfig};
 use controller::mpc::fts::profile::PistonProfile;
+use controller::mpc::fts::settings::FfMpcSolver;
 use controller::mpc::fts::{FfMpc, FtsConfig, FtsGovernor, RepetitiveConfig, UnconstrainedBackend};
 use controller::reference::{ClarabelBackend, tolerance_settings};
 use shared_msgs::plant::PlantDescription;
@@ -66,16 +67,25 @@ pub fn case(
 }
 
 /// The FF-MPC's QP sequence (the daemon's: our plan applied) solved on the
-/// same data by our solver as the daemon runs it (warm start from the
-/// shifted previous plan), by our solver warm-started from the unshifted
-/// previous solution, and by Clarabel, interleaved so that all see the same
-/// machine load. All at tolerance `governor.fts.ffmpc.solver.tolerance`.
+/// same data by our interior point as the daemon runs it (warm start from
+/// the shifted previous plan), warm-started from the unshifted previous
+/// solution and cold, by the dual active set warm-started from the last
+/// tick's shifted working set (`method = "active-set"`, factors of the
+/// constant `Q`, `G` once) and cold, and by Clarabel, interleaved so that
+/// all see the same machine load: the receding-horizon benchmark of the
+/// FF-MPC. All at tolerance `governor.fts.ffmpc.solver.tolerance`.
 #[derive(Debug)]
 pub struct SolverStudy {
     /// Ours, shifted warm start (applied).
     pub ours: Vec<SolveReport>,
     /// Ours, unshifted warm start.
     pub ours_unshifted: Vec<SolveReport>,
+    /// Ours, cold.
+    pub ours_cold: Vec<SolveReport>,
+    /// The active set, shifted working set.
+    pub active_set: Vec<SolveReport>,
+    /// The active set, cold.
+    pub active_set_cold: Vec<SolveReport>,
     /// Clarabel.
     pub clarabel: Vec<SolveReport>,
     /// How far Clarabel's solutions were from ours.
@@ -89,23 +99,37 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
     let active: Vec<usize> = (0..cfg.stages.len()).collect();
     let mut mpc = FfMpc::new(cfg, &active, cfg.ffmpc.look_ahead);
     let solver = &cfg.ffmpc.solver;
-    let backend = |horizon| {
+    let backend = |solver: &SolverConfig<FfMpcSolver>, horizon| {
         mpc.qp
             .backend(solver, false, horizon)
             .expect("valid solver settings")
     };
-    let mut ours = backend(Some(mpc.horizon_layout()));
-    let mut plain = backend(None);
+    let mut ours = backend(solver, Some(mpc.horizon_layout()));
+    let mut plain = backend(solver, None);
+    let cold_of = |mut c: SolverConfig<FfMpcSolver>| {
+        c.start = StartConfig::Cold;
+        c
+    };
+    let active_of = |mut c: SolverConfig<FfMpcSolver>| {
+        c.method = Method::ActiveSet;
+        c
+    };
+    let mut ours_cold = backend(&cold_of(*solver), None);
+    let mut warm_set = backend(&active_of(*solver), Some(mpc.horizon_layout()));
+    let mut active_cold = backend(&cold_of(active_of(*solver)), None);
     let (nz, m, _) = mpc.sizes();
     let mut clarabel = ClarabelBackend::new(nz, m, tolerance_settings(solver.tolerance));
     mpc.qp.load(&mut clarabel);
     clarabel.prebuild();
     let mut z = nalgebra::DVector::zeros(nz);
-    let (mut zp, mut zc) = (z.clone(), z.clone());
+    let (mut zp, mut zc, mut zs) = (z.clone(), z.clone(), z.clone());
     let mut ff = vec![0.0; active.len()];
     let mut st = SolverStudy {
         ours: Vec::with_capacity(profile.len()),
         ours_unshifted: Vec::with_capacity(profile.len()),
+        ours_cold: Vec::with_capacity(profile.len()),
+        active_set: Vec::with_capacity(profile.len()),
+        active_set_cold: Vec::with_capacity(profile.len()),
         clarabel: Vec::with_capacity(profile.len()),
         agreement: Agreement::default(),
         size: (nz, m),
@@ -116,6 +140,12 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
         st.ours.push(mpc.qp.solve_on(ours.as_mut(), &mut z));
         st.ours_unshifted
             .push(mpc.qp.solve_on(plain.as_mut(), &mut zp));
+        st.ours_cold
+            .push(mpc.qp.solve_on(ours_cold.as_mut(), &mut zs));
+        st.active_set
+            .push(mpc.qp.solve_on(warm_set.as_mut(), &mut zs));
+        st.active_set_cold
+            .push(mpc.qp.solve_on(active_cold.as_mut(), &mut zs));
         st.clarabel.push(mpc.qp.solve_on(&mut clarabel, &mut zc));
         let a = &mut st.agreement;
         a.max_disagreement = a.max_disagreement.max((&z - &zc).amax());

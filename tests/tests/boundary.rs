@@ -11,10 +11,10 @@
 //! 4. a run that went wrong exits 1 with the reason;
 //! 5. bad flags and unwritable outputs are refused before anything starts.
 //!
-//! These tests build only what they run (`cargo build -p tools -p
-//! controller -p sim-plant --bins`, in the profile and target directory of
-//! this test executable), not the whole workspace as
-//! [`motion_tests::bins`] does. The multi-user parts need root (to act as
+//! The binaries come from [`motion_tests::bins`] like every other test's
+//! (a narrower `cargo build -p ... --bins` of their own resolved other
+//! features and rebuilt the libraries, and every test executable after this
+//! one rebuilt them back). The multi-user parts need root (to act as
 //! another user with `setpriv`); without it they say so and skip.
 
 use std::io::Read;
@@ -22,7 +22,6 @@ use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use motion_tests::TestDomain;
@@ -31,61 +30,7 @@ use shared_msgs::ipc;
 /// `nobody`.
 const OTHER_UID: u32 = 65534;
 
-struct Bins {
-    tools: PathBuf,
-    controller: PathBuf,
-    sim_plant: PathBuf,
-    root: PathBuf,
-}
-
-/// Bring the three binaries up to date (a no-op of a second when fresh)
-/// and return their paths.
-fn bins() -> &'static Bins {
-    static B: OnceLock<Bins> = OnceLock::new();
-    B.get_or_init(|| {
-        let exe = std::env::current_exe().unwrap();
-        let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
-        let target = profile_dir.parent().unwrap();
-        let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
-            Some("debug") | None => "dev".to_string(),
-            Some(p) => p.to_string(),
-        };
-        let root = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .parent()
-            .unwrap()
-            .to_path_buf();
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let t0 = Instant::now();
-        let out = Command::new(cargo)
-            .current_dir(&root)
-            .args(["build", "--profile", &profile])
-            .args([
-                "-p",
-                "tools",
-                "-p",
-                "controller",
-                "-p",
-                "sim-plant",
-                "--bins",
-            ])
-            .arg("--target-dir")
-            .arg(target)
-            .output()
-            .expect("run cargo build");
-        assert!(
-            out.status.success(),
-            "building the binaries failed:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        eprintln!("binaries up to date in {:.1} s", t0.elapsed().as_secs_f64());
-        Bins {
-            tools: profile_dir.join("tools"),
-            controller: profile_dir.join("controller"),
-            sim_plant: profile_dir.join("sim-plant"),
-            root,
-        }
-    })
-}
+use motion_tests::bins;
 
 fn is_root() -> bool {
     ipc::uid() == 0

@@ -28,7 +28,7 @@
 //! # Configuration (`[solver]` of a governor)
 //!
 //! ```toml
-//! method = "ipm"            # "ipm", "active-set", or "auto" (see Method::resolve)
+//! method = "auto"           # "ipm", "active-set", or "auto" (the default; see Method::resolve)
 //! max-iterations = 30       # iteration cap per tick (interior point)
 //! max-changes = 200         # working-set changes per tick (active set), then the interior point
 //! deadline-us = 500         # time budget per solve, us; 0 = none (lockstep always none)
@@ -666,11 +666,12 @@ impl<D: SolverDefaults> SolverConfig<D> {
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// The interior point of section 4.7 ([`Fixed`]).
-    #[default]
     Ipm,
     /// The dual active set ([`ActiveSet`]), the interior point as fallback.
     ActiveSet,
-    /// Chosen per problem by [`Method::resolve`].
+    /// Chosen per problem by [`Method::resolve`]: the default of both
+    /// governors (`docs/solver.md` has the figures behind the rule).
+    #[default]
     Auto,
 }
 

@@ -143,7 +143,7 @@ pub struct ContourSolver;
 
 impl SolverDefaults for ContourSolver {
     const DEFAULT: SolverValues = SolverValues {
-        method: Method::Ipm,
+        method: Method::Auto,
         max_changes: 200,
         max_iterations: 30,
         deadline_us: 500,

@@ -75,7 +75,7 @@ pub struct FfMpcSolver;
 
 impl SolverDefaults for FfMpcSolver {
     const DEFAULT: SolverValues = SolverValues {
-        method: Method::Ipm,
+        method: Method::Auto,
         max_changes: 200,
         max_iterations: 50,
         deadline_us: 0,

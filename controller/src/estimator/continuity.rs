@@ -32,10 +32,11 @@
 //! uncertain: `tools experiment subcount` shows orders 2 and 3 diverge with
 //! `R = 0` (table 2.3) and none does with the covariance `R`.
 
-//! The constraint rows need the trajectory *before* the correction at past
-//! times. Instead of storing histories, each anchor and each past edge keeps a
+//! The multi-trigger rows need the trajectory *before* the correction at past
+//! times. Instead of storing histories, each past edge keeps a
 //! "shadow": the state it had then, propagated forward with the same inputs
-//! but never corrected. The current trajectory differs from a shadow by
+//! but never corrected. (A continuity row needs no shadow: what the
+//! estimate had at the anchor is the current trajectory there.) The current trajectory differs from a shadow by
 //! `e^(A tau)` times their difference at the earlier time, so one
 //! back-propagation matrix per row gives the residual exactly.
 //!
@@ -48,16 +49,20 @@
 //! section 2.2; [`ContinuitySettings::event_based`] builds that configuration.
 //!
 //! A state that becomes non-finite or leaves the measured band by more than
-//! `divergence_counts` is *divergence*: the estimator restarts from the
-//! measurement and reports [`super::status::DIVERGED`] (table 2.3's order 3
-//! shows why this guard exists).
+//! `divergence_counts` is *divergence* (table 2.3's order 3 shows why this
+//! guard exists). It is contained, not just restarted: the estimate falls
+//! back onto the band and to the event-based form for [`FALLBACK_EDGES`]
+//! edges, then the continuity rows resume; only a non-finite state (or a
+//! second divergence inside the fallback) restarts at rest. Each is counted
+//! ([`EstimatorStats`]) and flagged ([`super::status::DIVERGED`],
+//! [`super::status::FALLBACK`]).
 
 use nalgebra::{SMatrix, SVector};
 use shared_msgs::plant::PlantDescription;
 
 use super::coarse::{CoarseGain, coarse_observe, coarse_project, coarse_truncate};
 use super::model::{FilterState, MAX_TAYLOR_ORDER, Model, edge_position, for_each_edge};
-use super::{EdgeBatch, Estimate, Estimator, EstimatorError, status};
+use super::{EdgeBatch, Estimate, Estimator, EstimatorError, EstimatorStats, status};
 use crate::validate::Invalid;
 
 /// Largest number of triggers `r` in one correction (eq. 2.6).
@@ -318,6 +323,13 @@ impl ContinuitySettings {
     }
 }
 
+/// An anchor of the continuity rows: the time of an earlier correction or
+/// tick. Its state is the current trajectory there (see `correct`).
+#[derive(Clone, Copy, Debug)]
+struct Anchor {
+    t_ns: u64,
+}
+
 /// A state at an earlier time propagated with the inputs but never corrected.
 #[derive(Clone, Copy, Debug)]
 struct Shadow<const N: usize> {
@@ -347,13 +359,38 @@ pub struct Continuity<const N: usize, const M: usize, const P: usize> {
     s: ContinuitySettings,
     last_count: [i64; P],
     /// Newest anchor first.
-    anchors: [Shadow<N>; 2],
+    anchors: [Anchor; 2],
     /// The covariance each anchor had at its time.
     anchor_p: [SMatrix<f64, N, N>; 2],
     past: [heapless::Deque<PastEdge<N>, { MAX_TRIGGERS - 1 }>; P],
+    /// Per encoder, the count the current batch ends at: until its edges
+    /// are processed an encoder's true band lies anywhere between
+    /// `last_count` and this (see [`Continuity::check_divergence`]).
+    frame_count: [i64; P],
+    /// Edges still to be corrected in the fallback form (order 0, one
+    /// trigger) after a divergence.
+    fallback_left: u32,
+    /// The last edge's prior was more than [`INNOVATION_COUNTS`] from its
+    /// boundary.
+    off_count: bool,
     status: u32,
-    divergences: u64,
+    stats: EstimatorStats,
 }
+
+/// Edges a divergence is answered with in the fallback form (the
+/// event-based correction, eq. 2.4 alone, and a fresh covariance) before the
+/// continuity rows come back. The event-based form re-converges in a few
+/// edges on every stage of `tools experiment subcount --family`; 16 leaves a
+/// margin and is still under a tick at the edge rates where it matters.
+pub const FALLBACK_EDGES: u32 = 16;
+
+/// An edge whose prior output lies further than this many counts from the
+/// edge's boundary is a divergence too: at that instant the estimate was
+/// worse than the count (whose error is below one count). A healthy
+/// estimate, kept inside the band by the coarse observer between edges,
+/// is within a count of the next boundary.
+pub const INNOVATION_COUNTS: f64 = 1.0;
+
 
 impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
     /// Build for a plant description. `disturbance` adds one disturbance
@@ -379,17 +416,20 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
             settings.max_step_s,
         );
         f.set_gain_uncertainty(settings.gain_uncertainty);
-        let (x, p0) = (f.x, f.p);
+        let p0 = f.p;
         Ok(Self {
             name,
             f,
             s: settings,
             last_count: [0; P],
-            anchors: [Shadow { t_ns: 0, x }; 2],
+            anchors: [Anchor { t_ns: 0 }; 2],
             anchor_p: [p0; 2],
             past: core::array::from_fn(|_| heapless::Deque::new()),
+            frame_count: [0; P],
+            fallback_left: 0,
+            off_count: false,
             status: 0,
-            divergences: 0,
+            stats: EstimatorStats::default(),
         })
     }
 
@@ -404,14 +444,30 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
         &self.f.x
     }
 
-    /// Divergences detected (and recovered from by a restart) since `new`.
+    /// Divergences detected (and contained by a fallback or a restart)
+    /// since `new`.
     pub fn divergences(&self) -> u64 {
-        self.divergences
+        self.stats.divergences
+    }
+
+    /// Divergences, fallbacks and restarts since `new`.
+    pub fn stats(&self) -> EstimatorStats {
+        self.stats
+    }
+
+    /// True while the fallback form is in use after a divergence.
+    pub fn in_fallback(&self) -> bool {
+        self.fallback_left > 0
     }
 
     fn restart(&mut self, t_ns: u64) {
         self.f.restart(t_ns, &self.last_count);
-        self.anchors = [Shadow { t_ns, x: self.f.x }; 2];
+        self.forget_history(t_ns);
+    }
+
+    /// Anchors at `t_ns` with the current covariance, no past edges.
+    fn forget_history(&mut self, t_ns: u64) {
+        self.anchors = [Anchor { t_ns }; 2];
         self.anchor_p = [self.f.p; 2];
         for q in &mut self.past {
             q.clear();
@@ -420,11 +476,8 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
 
     /// Advance estimate and shadows to `t_ns`; restart on a gap.
     fn advance(&mut self, t_ns: u64) {
-        let (anchors, past) = (&mut self.anchors, &mut self.past);
+        let past = &mut self.past;
         let ok = self.f.advance(t_ns, |model, u, h, l| {
-            for a in anchors.iter_mut() {
-                model.taylor_step(&mut a.x, u, h, l);
-            }
             for q in past.iter_mut() {
                 for e in q.iter_mut() {
                     model.taylor_step(&mut e.shadow.x, u, h, l);
@@ -452,25 +505,36 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
         // Row 0, eq. 2.4: C x^ = y at the edge.
         ae.set_row(0, &cj);
         resid[0] = y_e - (cj * x)[0];
+        // The boundary is where the stage is now; a prior further from it
+        // than a count was worse than the count itself.
+        self.off_count |= resid[0].abs() > INNOVATION_COUNTS * res;
         r[0] = (self.s.edge_sigma * res).powi(2) + self.s.edge_noise.powi(2);
         let mut k = 1;
+        let (order, triggers) = if self.fallback_left > 0 {
+            (0, 1)
+        } else {
+            (self.s.order, self.s.triggers)
+        };
         // Continuity rows at the newest anchor far enough back.
         let min_ns = (self.s.min_anchor_s * 1e9) as u64;
         let anchor = (0..2).find(|&i| t_ns >= self.anchors[i].t_ns + min_ns);
-        if let (true, Some(ai)) = (self.s.order > 0, anchor) {
+        if let (true, Some(ai)) = (order > 0, anchor) {
             let a = &self.anchors[ai];
             let pa = &self.anchor_p[ai];
             let tau = (t_ns - a.t_ns) as f64 * 1e-9;
             // sum_j A^j (-tau)^j / j!
             let back = model.transition(-tau, l);
-            let diff = x - a.x;
             let mut ca = cj;
-            for ord in 0..self.s.order {
-                // Row C A^ord e^(-A tau). The anchor's own trajectory is its
-                // shadow, so b_e - A_e x- = row (shadow - x-).
+            for ord in 0..order {
+                // Row C A^ord e^(-A tau). "What the estimate had at the
+                // anchor" is the current trajectory there: every correction
+                // since (another encoder's edge inside `min-anchor-s`, the
+                // coarse observer) moved it, and asking the trajectory back
+                // to an uncorrected shadow would undo them. So
+                // b_e - A_e x- = 0 and the row only keeps this correction
+                // from moving the anchor.
                 let row = ca * back;
                 ae.set_row(k, &row);
-                resid[k] = -(row * diff)[0];
                 r[k] = (self.s.continuity_sigma[ord] * res).powi(2);
                 if self.s.continuity_r == ContinuityR::Covariance {
                     // The uncertainty the estimate itself had at the anchor.
@@ -480,8 +544,9 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
                 ca *= model.a;
             }
         }
+        let continuity_end = k;
         // Eq. 2.6: the previous r - 1 edges of this encoder.
-        for e in self.past[j].iter().rev().take(self.s.triggers - 1) {
+        for e in self.past[j].iter().rev().take(triggers - 1) {
             let tau = (t_ns - e.shadow.t_ns) as f64 * 1e-9;
             let row = cj * model.transition(-tau, l);
             ae.set_row(k, &row);
@@ -492,17 +557,58 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
             }
             k += 1;
         }
-        if !self.f.correct(&ae, &resid, &r) {
+        // With the covariance R the continuity rows are constraints on the
+        // gain (their residual is zero, their R the anchor's own
+        // uncertainty); with a fixed R they are eq. 2.7's measurements.
+        let constraints = match self.s.continuity_r {
+            ContinuityR::Covariance => 1..continuity_end,
+            ContinuityR::Fixed => 0..0,
+        };
+        if !self.f.correct_constrained(&ae, &resid, &r, constraints) {
             self.status |= status::SINGULAR;
         }
     }
 
-    fn check_divergence(&mut self) {
-        if self.f.diverged(&self.last_count, self.s.divergence_counts) {
-            self.divergences += 1;
-            self.status |= status::DIVERGED;
-            self.restart(self.f.t_ns);
+    /// Detect a divergence and contain it; true if the state was replaced.
+    ///
+    /// The band an encoder may be in spans `last_count` to the batch's
+    /// count: another encoder's edge is processed while this one's later
+    /// edges of the same batch are not yet (at high edge rates, or when the
+    /// oldest edges of a batch were lost, that is many counts).
+    ///
+    /// A finite divergence falls back: the outputs move to the nearest
+    /// point of that band (the least-norm state change, velocity and
+    /// disturbance kept), the covariance restarts, and the next
+    /// [`FALLBACK_EDGES`] edges use the event-based form. The estimate never
+    /// lies further from the band than the count itself and does not jump
+    /// past it. A non-finite state, or a divergence inside a fallback,
+    /// restarts at rest from the count.
+    fn check_divergence(&mut self) -> bool {
+        let mut lo = [0i64; P];
+        let mut hi = [0i64; P];
+        for i in 0..P {
+            lo[i] = self.last_count[i].min(self.frame_count[i]);
+            hi[i] = self.last_count[i].max(self.frame_count[i]);
         }
+        let off_count = core::mem::take(&mut self.off_count);
+        if !off_count && !self.f.diverged_span(&lo, &hi, self.s.divergence_counts) {
+            return false;
+        }
+        self.stats.divergences += 1;
+        self.status |= status::DIVERGED;
+        let t_ns = self.f.t_ns;
+        if (self.fallback_left == 0 || off_count) && self.f.is_finite() {
+            self.stats.fallbacks += 1;
+            self.status |= status::FALLBACK;
+            self.f.clamp_to_span(&lo, &hi);
+            self.f.p = self.f.p0;
+            self.forget_history(t_ns);
+        } else {
+            self.stats.restarts += 1;
+            self.restart(t_ns);
+        }
+        self.fallback_left = FALLBACK_EDGES;
+        true
     }
 
     /// The newest anchor becomes the current time and state.
@@ -510,10 +616,7 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
         self.anchors[1] = self.anchors[0];
         self.anchor_p[1] = self.anchor_p[0];
         self.anchor_p[0] = self.f.p;
-        self.anchors[0] = Shadow {
-            t_ns: self.f.t_ns,
-            x: self.f.x,
-        };
+        self.anchors[0] = Anchor { t_ns: self.f.t_ns };
     }
 
     fn on_edge(&mut self, j: usize, t_ns: u64, count: i64) {
@@ -523,11 +626,12 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
             return;
         }
         let y_e = edge_position(prev, count, self.f.model.resolution[j]);
-        let before = (self.divergences, self.status & status::GAP);
+        let gap_before = self.status & status::GAP;
         self.advance(t_ns);
+        let gap = self.status & status::GAP != gap_before;
         self.correct(j, y_e);
-        self.check_divergence();
-        if (self.divergences, self.status & status::GAP) != before {
+        self.fallback_left = self.fallback_left.saturating_sub(1);
+        if self.check_divergence() || gap {
             // Restarted: no history to keep.
             return;
         }
@@ -557,8 +661,10 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Continuity<N,
         for i in 0..P {
             self.last_count[i] = counts.get(i).copied().unwrap_or(0);
         }
+        self.frame_count = self.last_count;
         self.f.inputs.clear();
         self.restart(t_ns);
+        self.fallback_left = 0;
         self.status = 0;
     }
 
@@ -568,6 +674,7 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Continuity<N,
             if batch.overflow[j] {
                 self.status |= status::LOST_EDGES;
             }
+            self.frame_count[j] = batch.counts[j];
         }
         for_each_edge(batch, P, |j, e| self.on_edge(j, e.t_ns, e.count));
         // The frame's count is authoritative (edges may have been lost).
@@ -595,5 +702,184 @@ impl<const N: usize, const M: usize, const P: usize> Estimator for Continuity<N,
 
     fn apply_input(&mut self, t_ns: u64, u: &[f64]) {
         self.f.push_input(t_ns, u);
+    }
+
+    fn stats(&self) -> EstimatorStats {
+        self.stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+    use shared_msgs::Edge;
+    use shared_msgs::plant::{InputSpec, OutputSpec, SimSettings, StateSpace};
+
+    const RES: f64 = 1e-6;
+    const TICK: u64 = 1_000_000;
+
+    /// Two free unit masses, one encoder each (1 um).
+    fn two_masses() -> PlantDescription {
+        let mut a = DMatrix::zeros(4, 4);
+        a[(0, 2)] = 1.0;
+        a[(1, 3)] = 1.0;
+        let mut b = DMatrix::zeros(4, 2);
+        b[(2, 0)] = 1.0;
+        b[(3, 1)] = 1.0;
+        let mut c = DMatrix::zeros(2, 4);
+        c[(0, 0)] = 1.0;
+        c[(1, 1)] = 1.0;
+        PlantDescription {
+            name: "two masses".into(),
+            length_unit: "m".into(),
+            input_unit: "N".into(),
+            model: StateSpace {
+                a,
+                b,
+                c,
+                d: DMatrix::zeros(2, 2),
+            },
+            inputs: (0..2)
+                .map(|i| InputSpec {
+                    name: format!("u{i}"),
+                    limit: 1.0,
+                })
+                .collect(),
+            outputs: (0..2)
+                .map(|i| OutputSpec {
+                    name: format!("y{i}"),
+                    resolution: RES,
+                    max_velocity: None,
+                })
+                .collect(),
+            sim: SimSettings::default(),
+        }
+    }
+
+    fn pos_vel() -> Continuity<6, 2, 2> {
+        let mut e =
+            Continuity::<6, 2, 2>::new("continuity_pos_vel", &two_masses(), true, ContinuitySettings::pos_vel())
+                .unwrap();
+        e.reset(0, &[0, 0]);
+        e.apply_input(0, &[0.0, 0.0]);
+        e
+    }
+
+    /// Both masses at `v` m/s from 0 at t = 0: the edges of tick `k`
+    /// (axis 1 lags axis 0 by `lag_ns`), all of them or only the newest
+    /// `keep` per axis (the older ones lost, as a full frame drops them).
+    fn batch(k: u64, v: f64, lag_ns: u64, keep: Option<usize>) -> EdgeBatch {
+        let mut b = EdgeBatch {
+            n_axes: 2,
+            ..Default::default()
+        };
+        let t_edge = |c: i64, lag: u64| (c as f64 * RES / v * 1e9).round() as u64 + lag;
+        for (axis, lag) in [(0, 0), (1, lag_ns)] {
+            let mut edges = Vec::new();
+            let mut c = 1i64;
+            loop {
+                let t = t_edge(c, lag);
+                if t > k * TICK {
+                    break;
+                }
+                if t > (k - 1) * TICK {
+                    edges.push(Edge { t_ns: t, count: c });
+                }
+                c += 1;
+            }
+            let n = edges.len();
+            let from = keep.map_or(0, |kp| n.saturating_sub(kp));
+            for e in &edges[from..] {
+                b.push(axis, *e);
+            }
+            b.overflow[axis] = from > 0;
+            b.counts[axis] = c - 1;
+        }
+        b.frame_t_ns = k * TICK;
+        b
+    }
+
+    #[test]
+    fn lost_edges_on_one_encoder_are_not_a_divergence_of_the_other() {
+        // 20 um/ms, axis 1's edges 300 us behind axis 0's: in the tick with
+        // lost edges axis 0's first kept edge comes while axis 1's count is
+        // still the one of the previous tick, 10 counts behind its estimate.
+        let mut e = pos_vel();
+        let mut out = Estimate::default();
+        for k in 1..=20 {
+            let keep = if k == 15 { Some(5) } else { None };
+            e.update(k * TICK, &batch(k, 0.02, 300_000, keep), &mut out);
+            e.apply_input(k * TICK, &[0.0, 0.0]);
+            if k == 15 {
+                assert_ne!(out.status & status::LOST_EDGES, 0);
+            }
+        }
+        assert_eq!(e.stats(), EstimatorStats::default());
+        let truth = 20.0 * TICK as f64 * 1e-9 * 0.02;
+        assert!((out.position[0] - truth).abs() < 0.05 * RES, "{out:?}");
+        assert!((out.velocity[0] - 0.02).abs() < 1e-4, "{out:?}");
+    }
+
+    #[test]
+    fn an_unexplained_count_jump_falls_back_onto_the_band_and_recovers() {
+        let mut e = pos_vel();
+        let mut out = Estimate::default();
+        let v = 0.005;
+        for k in 1..=10 {
+            e.update(k * TICK, &batch(k, v, 100_000, None), &mut out);
+            e.apply_input(k * TICK, &[0.0, 0.0]);
+        }
+        // Axis 1 jumps 40 counts with no edge and no overflow flag (a
+        // glitch the model cannot explain).
+        let mut b = batch(11, v, 100_000, None);
+        b.counts[1] += 40;
+        e.update(11 * TICK, &b, &mut out);
+        assert_ne!(out.status & status::DIVERGED, 0);
+        assert_ne!(out.status & status::FALLBACK, 0);
+        let s = e.stats();
+        assert_eq!((s.divergences, s.fallbacks, s.restarts), (1, 1, 0));
+        assert!(e.in_fallback());
+        // Contained: each output inside its count's band, no worse than the
+        // count, and the other axis not restarted (it keeps its velocity).
+        for i in 0..2 {
+            let (lo, hi) = super::super::model::band(b.counts[i], RES);
+            assert!(out.position[i] >= lo && out.position[i] <= hi, "{i}: {out:?}");
+        }
+        assert!((out.velocity[0] - v).abs() < 0.2 * v, "{out:?}");
+        // The stage carries on from the jumped count: the continuity form is
+        // back after FALLBACK_EDGES edges (5 per tick per axis here) and no
+        // further divergence.
+        let offset = 40;
+        for k in 12..=20 {
+            let mut b = batch(k, v, 100_000, None);
+            b.counts[1] += offset;
+            for ed in b.edges[1].iter_mut() {
+                ed.count += offset;
+            }
+            e.update(k * TICK, &b, &mut out);
+            e.apply_input(k * TICK, &[0.0, 0.0]);
+        }
+        assert!(!e.in_fallback());
+        assert_eq!(e.stats().divergences, 1);
+        assert!((out.velocity[0] - v).abs() < 0.01 * v, "{out:?}");
+        assert!((out.velocity[1] - v).abs() < 0.05 * v, "{out:?}");
+    }
+
+    #[test]
+    fn a_non_finite_state_restarts_at_the_count() {
+        let mut e = pos_vel();
+        let mut out = Estimate::default();
+        e.update(TICK, &batch(1, 0.005, 0, None), &mut out);
+        e.apply_input(TICK, &[f64::NAN, 0.0]);
+        let b = batch(2, 0.005, 0, None);
+        e.update(2 * TICK, &b, &mut out);
+        assert_ne!(out.status & status::DIVERGED, 0);
+        assert!(e.stats().restarts >= 1, "{:?}", e.stats());
+        for i in 0..2 {
+            let (lo, hi) = super::super::model::band(b.counts[i], RES);
+            assert!(out.position[i].is_finite() && out.velocity[i].is_finite());
+            assert!(out.position[i] >= lo && out.position[i] <= hi, "{out:?}");
+        }
     }
 }

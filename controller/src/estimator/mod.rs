@@ -49,6 +49,29 @@ pub mod status {
     pub const LOST_EDGES: u32 = 1 << 3;
     /// The time since the last update was too long to propagate; restarted.
     pub const GAP: u32 = 1 << 4;
+    /// A divergence this tick was contained by the fallback (the estimate
+    /// moved onto the measured band, the event-based form for the next
+    /// edges) rather than a restart at rest.
+    pub const FALLBACK: u32 = 1 << 5;
+}
+
+/// What an estimator did since it was built, for telemetry and reports
+/// (all zero for estimators without a divergence guard).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EstimatorStats {
+    /// Divergences detected: the estimate left the measured band by more
+    /// than `divergence-counts`, an edge found the prior further than
+    /// [`continuity::INNOVATION_COUNTS`] from its boundary, or the state
+    /// became non-finite.
+    pub divergences: u64,
+    /// Divergences answered by the fallback: the outputs moved to the
+    /// nearest point of the measured band (no jump past it), the covariance
+    /// reset, the next [`continuity::FALLBACK_EDGES`] edges corrected in the
+    /// event-based form.
+    pub fallbacks: u64,
+    /// Divergences answered by a restart at rest from the count (a
+    /// non-finite state, or a divergence inside a fallback).
+    pub restarts: u64,
 }
 
 /// Why an estimator cannot be built (set-up time only).
@@ -161,6 +184,11 @@ pub trait Estimator: Send {
 
     /// The input `u` (one per plant input) is held from `t_ns` on.
     fn apply_input(&mut self, t_ns: u64, u: &[f64]);
+
+    /// Divergences, fallbacks and restarts since construction.
+    fn stats(&self) -> EstimatorStats {
+        EstimatorStats::default()
+    }
 }
 
 /// Count times resolution; velocity by backward difference over the tick.

@@ -454,6 +454,26 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
     where
         nalgebra::Const<K>: nalgebra::DimMin<nalgebra::Const<K>, Output = nalgebra::Const<K>>,
     {
+        self.correct_constrained(ae, resid, r, 0..0)
+    }
+
+    /// [`FilterState::correct`] where rows `constraints` are constraints on
+    /// the gain, not measurements: they shape `K` (eq. 2.7) but, having no
+    /// information of their own (what they fix is already in `M`), they do
+    /// not shrink the covariance. `P` is the Joseph form of the update
+    /// actually made through the measured rows, so it stays the covariance
+    /// of the estimate's error instead of collapsing by a re-use of the
+    /// prior at every edge.
+    pub fn correct_constrained<const K: usize>(
+        &mut self,
+        ae: &SMatrix<f64, K, N>,
+        resid: &SVector<f64, K>,
+        r: &SVector<f64, K>,
+        constraints: core::ops::Range<usize>,
+    ) -> bool
+    where
+        nalgebra::Const<K>: nalgebra::DimMin<nalgebra::Const<K>, Output = nalgebra::Const<K>>,
+    {
         let pa = self.p * ae.transpose();
         let mut s = ae * pa;
         for i in 0..K {
@@ -471,8 +491,13 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
         if !solved || kt.iter().any(|v| !v.is_finite()) {
             return false;
         }
-        let gain = kt.transpose();
+        let mut gain = kt.transpose();
         self.x += gain * resid;
+        for i in constraints {
+            if i < K {
+                gain.column_mut(i).fill(0.0);
+            }
+        }
         let ika = SMatrix::<f64, N, N>::identity() - gain * ae;
         let mut kr = gain;
         for i in 0..K {
@@ -506,6 +531,39 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
             let lim = limit_counts * res;
             y[i] < lo - lim || y[i] > hi + lim
         })
+    }
+
+    /// Estimate and covariance are finite.
+    pub fn is_finite(&self) -> bool {
+        self.x.iter().all(|v| v.is_finite()) && self.p.iter().all(|v| v.is_finite())
+    }
+
+    /// Non-finite, or an output further than `limit_counts` outside the
+    /// union of the bands of counts `lo[i]..=hi[i]`.
+    pub fn diverged_span(&self, lo: &[i64; P], hi: &[i64; P], limit_counts: f64) -> bool {
+        if !self.is_finite() {
+            return true;
+        }
+        let y = self.outputs();
+        (0..P).any(|i| {
+            let res = self.model.resolution[i];
+            let lim = limit_counts * res;
+            y[i] < band(lo[i], res).0 - lim || y[i] > band(hi[i], res).1 + lim
+        })
+    }
+
+    /// Move the outputs to the nearest point of the union of the bands of
+    /// `lo[i]..=hi[i]` by the least-norm state change `C'(C C')^-1 dy`;
+    /// the other directions (velocity, disturbance) are kept.
+    pub fn clamp_to_span(&mut self, lo: &[i64; P], hi: &[i64; P]) {
+        let y = self.outputs();
+        let mut dy = SVector::<f64, P>::zeros();
+        for i in 0..P {
+            let res = self.model.resolution[i];
+            let (a, b) = (band(lo[i], res).0, band(hi[i], res).1);
+            dy[i] = y[i].clamp(a, b) - y[i];
+        }
+        self.x += self.model.c_pinv * dy;
     }
 
     /// Write outputs and output velocities into an estimate.

@@ -80,6 +80,7 @@ pub fn push_speed(m: &mut Metrics, tr: &Trace, j: usize, p: usize) {
     m.vel_rms.push(rms_diff(&v, &vh));
     m.vel_corr.push(corr(&v, &vh));
     m.divergences.push(tr.divergences[j]);
+    m.fallbacks.push(tr.fallbacks[j]);
 }
 
 /// The targets on the speed sweep at `speeds` and the closed loop.

@@ -16,8 +16,12 @@ pub struct Metrics {
     pub vel_rms: Vec<f64>,
     /// Velocity correlation per speed (eq. 2.13).
     pub vel_corr: Vec<f64>,
-    /// Ticks on which the estimator restarted after divergence, per speed.
+    /// Ticks on which the estimator diverged (and contained it), per speed.
     pub divergences: Vec<u64>,
+    /// Of those, ticks contained by the fallback (estimate moved onto the
+    /// measured band, event-based form for a few edges) rather than a
+    /// restart at rest, per speed.
+    pub fallbacks: Vec<u64>,
 }
 
 /// One row of table 2.3.

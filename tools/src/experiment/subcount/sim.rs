@@ -58,6 +58,9 @@ pub struct Trace {
     pub est: Vec<Vec<Estimate>>,
     /// Per estimator, ticks flagged diverged.
     pub divergences: Vec<u64>,
+    /// Per estimator, ticks on which a divergence was contained by the
+    /// fallback (not a restart).
+    pub fallbacks: Vec<u64>,
     /// Per estimator, ticks with a correction skipped as singular.
     pub singular: Vec<u64>,
     /// Per estimator, wall time of each `update` + `apply_input`, ns.
@@ -69,6 +72,7 @@ impl Trace {
         Self {
             est: vec![Vec::with_capacity(ticks as usize); estimators],
             divergences: vec![0; estimators],
+            fallbacks: vec![0; estimators],
             singular: vec![0; estimators],
             compute_ns: vec![Vec::with_capacity(ticks as usize); estimators],
             ..Default::default()
@@ -129,6 +133,7 @@ pub fn simulate(
         e.reset(0, &counts[..p]);
         e.apply_input(0, &vec![0.0; desc.inputs.len()]);
     }
+    let frame_ns = (1e9 / setup.stage.sim.frame_rate_hz).round().max(1.0) as u64;
     let mut pid = setup.pid()?;
     let mut u = [0.0; MAX_AXES];
     let mut tr = Trace::new(ests.len(), ticks);
@@ -137,7 +142,7 @@ pub fn simulate(
     for k in 1..=ticks {
         let t_ns = k * TICK_NS;
         let t = t_ns as f64 * 1e-9;
-        read_frame(&mut plant, &mut frame, &mut batch, t_ns);
+        read_frames(&mut plant, &mut frame, &mut batch, t_ns, frame_ns);
         plant.truth(&mut truth);
         update(ests, t_ns, &batch, &mut out, &mut tr);
         let r = tri.at(t);
@@ -154,20 +159,33 @@ pub fn simulate(
     Ok(tr)
 }
 
-/// Advance the plant to `t_ns` and gather its frame into `batch`.
-fn read_frame(plant: &mut Plant, frame: &mut EncoderFrame, batch: &mut EdgeBatch, t_ns: u64) {
-    for a in frame.axes.iter_mut() {
-        a.clear_edges();
-    }
-    plant.advance_to(t_ns, frame);
+/// Advance the plant to `t_ns` one encoder frame (`frame_ns`, the stage's
+/// `sim.frame-rate-hz`) at a time and gather every frame's edges into
+/// `batch`, as the daemon does: one frame per tick would hold only
+/// [`shared_msgs::MAX_EDGES`] edges, which a fine encoder at speed exceeds.
+fn read_frames(
+    plant: &mut Plant,
+    frame: &mut EncoderFrame,
+    batch: &mut EdgeBatch,
+    t_ns: u64,
+    frame_ns: u64,
+) {
     batch.clear();
-    for i in 0..batch.n_axes {
-        let a = &frame.axes[i];
-        for e in a.edges() {
-            batch.push(i, *e);
+    let mut t = plant.time_ns();
+    while t < t_ns {
+        t = (t + frame_ns).min(t_ns);
+        for a in frame.axes.iter_mut() {
+            a.clear_edges();
         }
-        batch.counts[i] = a.count;
-        batch.overflow[i] |= a.overflow != 0;
+        plant.advance_to(t, frame);
+        for i in 0..batch.n_axes {
+            let a = &frame.axes[i];
+            for e in a.edges() {
+                batch.push(i, *e);
+            }
+            batch.counts[i] = a.count;
+            batch.overflow[i] |= a.overflow != 0;
+        }
     }
     batch.frame_t_ns = t_ns;
 }
@@ -186,6 +204,9 @@ fn update(
         tr.compute_ns[j].push(t0.elapsed().as_nanos() as u64);
         if out.status & status::DIVERGED != 0 {
             tr.divergences[j] += 1;
+        }
+        if out.status & status::FALLBACK != 0 {
+            tr.fallbacks[j] += 1;
         }
         if out.status & status::SINGULAR != 0 {
             tr.singular[j] += 1;

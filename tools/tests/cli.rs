@@ -30,6 +30,17 @@ fn bad_values_are_named() {
     let (code, err) = tools(&["launch", "--mode", "fast"]);
     assert_ne!(code, Some(0));
     assert!(err.contains("fast") && err.contains("realtime"), "{err}");
+    let (code, err) = tools(&["experiment", "subcount", "--family", "0"]);
+    assert_ne!(code, Some(0));
+    assert!(
+        err.contains("--family") && err.contains("1..=1000"),
+        "{err}"
+    );
+    let (code, err) = tools(&[
+        "experiment", "subcount", "--family", "3", "--plant", "p.toml",
+    ]);
+    assert_ne!(code, Some(0));
+    assert!(err.contains("--family") && err.contains("--plant"), "{err}");
 }
 
 /// `tools <args>` run from the repository root (where the experiments'

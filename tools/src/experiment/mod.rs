@@ -39,6 +39,11 @@ pub enum ExperimentCommand {
 pub fn run(cmd: ExperimentCommand) -> Result<(), Box<dyn std::error::Error>> {
     match cmd {
         ExperimentCommand::Ffmpc(a) => ffmpc::run(&a),
+        ExperimentCommand::Subcount(a) if a.family.is_some() => {
+            let report = subcount::run_family(&a)?;
+            subcount::robustness::print_family(&report);
+            Ok(())
+        }
         ExperimentCommand::Subcount(a) => {
             let report = subcount::run(&a)?;
             subcount::print_summary(&report);

@@ -64,6 +64,9 @@ pub enum SubcountError {
         /// Time, s.
         t_s: f64,
     },
+    /// A generated stage of `--family` could not be built.
+    #[error("--family: {0}")]
+    Family(String),
     /// A plot could not be written.
     #[error(transparent)]
     Plot(#[from] PlotError),

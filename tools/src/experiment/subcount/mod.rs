@@ -18,15 +18,22 @@
 //! Results, the evidence for these choices and the commands for each
 //! figure: `docs/experiments/subcount.md`.
 //!
+//! With `--family N` it runs only the speed sweep, on `N` generated stages
+//! ([`family`]: 1-3 axes, unstable to stiff, 0.1-10 um, 1-20 kHz, model
+//! errors, each with a PID tuned by a stated rule) and prints the
+//! robustness table ([`robustness`]).
+//!
 //! Files: [`setup`] (model, stage, controller configuration), [`sim`] (one
 //! lockstep run), `run` (the four parts), `metrics`, [`report`] (the
-//! JSON), `print` (stdout), `plots`.
+//! JSON), `print` (stdout), `plots`, [`family`] and [`robustness`].
 
 mod error;
+pub mod family;
 mod metrics;
 mod plots;
 mod print;
 pub mod report;
+pub mod robustness;
 mod run;
 pub mod setup;
 pub mod sim;
@@ -127,6 +134,30 @@ pub struct SubcountArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Run the speed sweep on this many generated stages (1 to 1000, see
+    /// `family`) instead of the chapter 2 parts, and print the robustness
+    /// table; `--seed` (default 1) selects the family. Not with `--plant`,
+    /// `--controller`, `--stage`, `--ideal` or `--plots`.
+    #[arg(
+        long,
+        value_name = "N",
+        value_parser = clap::value_parser!(u64).range(1..=family::MAX_FAMILY as u64),
+        conflicts_with_all = ["plant", "controller", "stage", "ideal", "plots"],
+    )]
+    pub family: Option<u64>,
+}
+
+/// `--family`: the robustness sweep on generated stages; writes the JSON if
+/// asked.
+pub fn run_family(args: &SubcountArgs) -> Result<robustness::FamilyReport, SubcountError> {
+    let n = args.family.unwrap_or(1) as usize;
+    let pb = progress(n as u64, args.quiet);
+    let rep = robustness::run_family(args.seed.unwrap_or(1), n, args.output.quick, &pb)?;
+    pb.finish_and_clear();
+    if let Some(path) = &args.output.json {
+        write_json(path, &rep)?;
+    }
+    Ok(rep)
 }
 
 fn progress(total: u64, quiet: bool) -> ProgressBar {

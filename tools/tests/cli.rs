@@ -37,7 +37,12 @@ fn bad_values_are_named() {
         "{err}"
     );
     let (code, err) = tools(&[
-        "experiment", "subcount", "--family", "3", "--plant", "p.toml",
+        "experiment",
+        "subcount",
+        "--family",
+        "3",
+        "--plant",
+        "p.toml",
     ]);
     assert_ne!(code, Some(0));
     assert!(err.contains("--family") && err.contains("--plant"), "{err}");

@@ -44,7 +44,6 @@ fn generated_stages_contain_every_estimator() {
         assert!(r.pos_ratio_median.is_finite() && r.vel_ratio_median.is_finite());
         if name != "quantized" && name != "kalman" && !name.starts_with("curve_fit") {
             assert!(r.vel_ratio_worst <= VEL_MARGIN, "{name}: {r:?}");
-            assert!(r.fallbacks <= r.divergences, "{name}: {r:?}");
         }
     }
     let v = serde_json::to_value(&rep).unwrap();

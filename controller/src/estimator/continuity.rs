@@ -385,12 +385,12 @@ pub struct Continuity<const N: usize, const M: usize, const P: usize> {
 pub const FALLBACK_EDGES: u32 = 16;
 
 /// An edge whose prior output lies further than this many counts from the
-/// edge's boundary is a divergence too: at that instant the estimate was
-/// worse than the count (whose error is below one count). A healthy
+/// edge's boundary triggers the fallback too (counted as a fallback, not
+/// flagged a divergence; with the covariance `R` only): at that instant the
+/// estimate was worse than the count (whose error is below one count). A healthy
 /// estimate, kept inside the band by the coarse observer between edges,
 /// is within a count of the next boundary.
 pub const INNOVATION_COUNTS: f64 = 1.0;
-
 
 impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
     /// Build for a plant description. `disturbance` adds one disturbance
@@ -507,7 +507,10 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
         resid[0] = y_e - (cj * x)[0];
         // The boundary is where the stage is now; a prior further from it
         // than a count was worse than the count itself.
-        self.off_count |= resid[0].abs() > INNOVATION_COUNTS * res;
+        // With R = 0 (eq. 2.7 as printed, table 2.3) the guard is the band
+        // alone, so the table shows what the printed form does.
+        self.off_count |= self.s.continuity_r == ContinuityR::Covariance
+            && resid[0].abs() > INNOVATION_COUNTS * res;
         r[0] = (self.s.edge_sigma * res).powi(2) + self.s.edge_noise.powi(2);
         let mut k = 1;
         let (order, triggers) = if self.fallback_left > 0 {
@@ -591,13 +594,16 @@ impl<const N: usize, const M: usize, const P: usize> Continuity<N, M, P> {
             hi[i] = self.last_count[i].max(self.frame_count[i]);
         }
         let off_count = core::mem::take(&mut self.off_count);
-        if !off_count && !self.f.diverged_span(&lo, &hi, self.s.divergence_counts) {
+        let diverged = self.f.diverged_span(&lo, &hi, self.s.divergence_counts);
+        if !off_count && !diverged {
             return false;
         }
-        self.stats.divergences += 1;
-        self.status |= status::DIVERGED;
+        if diverged {
+            self.stats.divergences += 1;
+            self.status |= status::DIVERGED;
+        }
         let t_ns = self.f.t_ns;
-        if (self.fallback_left == 0 || off_count) && self.f.is_finite() {
+        if (self.fallback_left == 0 || !diverged) && self.f.is_finite() {
             self.stats.fallbacks += 1;
             self.status |= status::FALLBACK;
             self.f.clamp_to_span(&lo, &hi);
@@ -758,9 +764,13 @@ mod tests {
     }
 
     fn pos_vel() -> Continuity<6, 2, 2> {
-        let mut e =
-            Continuity::<6, 2, 2>::new("continuity_pos_vel", &two_masses(), true, ContinuitySettings::pos_vel())
-                .unwrap();
+        let mut e = Continuity::<6, 2, 2>::new(
+            "continuity_pos_vel",
+            &two_masses(),
+            true,
+            ContinuitySettings::pos_vel(),
+        )
+        .unwrap();
         e.reset(0, &[0, 0]);
         e.apply_input(0, &[0.0, 0.0]);
         e
@@ -844,7 +854,10 @@ mod tests {
         // count, and the other axis not restarted (it keeps its velocity).
         for i in 0..2 {
             let (lo, hi) = super::super::model::band(b.counts[i], RES);
-            assert!(out.position[i] >= lo && out.position[i] <= hi, "{i}: {out:?}");
+            assert!(
+                out.position[i] >= lo && out.position[i] <= hi,
+                "{i}: {out:?}"
+            );
         }
         assert!((out.velocity[0] - v).abs() < 0.2 * v, "{out:?}");
         // The stage carries on from the jumped count: the continuity form is

@@ -60,11 +60,10 @@ pub mod status {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct EstimatorStats {
     /// Divergences detected: the estimate left the measured band by more
-    /// than `divergence-counts`, an edge found the prior further than
-    /// [`continuity::INNOVATION_COUNTS`] from its boundary, or the state
-    /// became non-finite.
+    /// than `divergence-counts`, or the state became non-finite.
     pub divergences: u64,
-    /// Divergences answered by the fallback: the outputs moved to the
+    /// Fallbacks, after a divergence or an edge whose prior lay further than
+    /// [`continuity::INNOVATION_COUNTS`] from its boundary: the outputs moved to the
     /// nearest point of the measured band (no jump past it), the covariance
     /// reset, the next [`continuity::FALLBACK_EDGES`] edges corrected in the
     /// event-based form.

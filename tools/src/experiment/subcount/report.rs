@@ -18,9 +18,9 @@ pub struct Metrics {
     pub vel_corr: Vec<f64>,
     /// Ticks on which the estimator diverged (and contained it), per speed.
     pub divergences: Vec<u64>,
-    /// Of those, ticks contained by the fallback (estimate moved onto the
-    /// measured band, event-based form for a few edges) rather than a
-    /// restart at rest, per speed.
+    /// Ticks with a fallback (estimate moved onto the measured band,
+    /// event-based form for a few edges) after a divergence or an edge
+    /// more than a count from the prior, per speed.
     pub fallbacks: Vec<u64>,
 }
 

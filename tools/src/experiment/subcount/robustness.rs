@@ -36,7 +36,8 @@ pub struct Robustness {
     pub best_share: f64,
     /// Ticks flagged diverged, summed over the cases.
     pub divergences: u64,
-    /// Of those, ticks contained by the fallback.
+    /// Ticks with a fallback (after a divergence or an edge more than a
+    /// count from the prior), summed over the cases.
     pub fallbacks: u64,
 }
 
@@ -218,7 +219,14 @@ pub fn print_family(rep: &FamilyReport) {
     );
     println!(
         "\n{:>22} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6} {:>6}",
-        "ratio to quantized", "pos worst", "pos med", "vel worst", "vel med", "best", "div", "fallb"
+        "ratio to quantized",
+        "pos worst",
+        "pos med",
+        "vel worst",
+        "vel med",
+        "best",
+        "div",
+        "fallb"
     );
     for (name, r) in &f.estimators {
         println!(

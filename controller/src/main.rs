@@ -3,6 +3,7 @@
 //! ```text
 //! controller --config config/controller-maps.toml --plant config/maps.toml \
 //!            [--mode realtime|lockstep] [--domain NAME] [--ticks N] [--telemetry-out FILE.csv]
+//!            [--flight FILE.flight]
 //! ```
 //!
 //! Runs until SIGINT/SIGTERM (or `--ticks`), then latches a safe-stop
@@ -61,6 +62,10 @@ struct Cli {
     /// Record every telemetry sample as CSV.
     #[arg(long, value_name = "FILE")]
     telemetry_out: Option<PathBuf>,
+    /// Flight recording: every input of the loop (frames, ticks, clock
+    /// readings, commands), for `tools replay FILE`.
+    #[arg(long, value_name = "FILE.flight")]
+    flight: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -99,6 +104,11 @@ fn main() -> ExitCode {
         mode: cli.mode,
         max_ticks: cli.ticks,
         record,
+        flight: cli.flight.map(|path| daemon::FlightSettings {
+            path,
+            config_path: cli.config.clone(),
+            plant_path: cli.plant.clone(),
+        }),
     };
     match daemon::run(opts, stop) {
         Ok(report) => {
@@ -109,6 +119,17 @@ fn main() -> ExitCode {
                 err!("controller: the report could not be written to stdout: {e}");
             }
             let j = report.json();
+            if j["flight"]["lost"].as_u64().unwrap_or(0) > 0 {
+                err!(
+                    "controller: the flight recording {} lost {} records (ring full); a replay \
+                     is exact only up to the first gap",
+                    j["flight"]["path"].as_str().unwrap_or("?"),
+                    j["flight"]["lost"]
+                );
+            }
+            if let Some(e) = j["flight"]["error"].as_str() {
+                err!("controller: writing the flight recording failed: {e}");
+            }
             if j["fault"].is_null() {
                 ExitCode::SUCCESS
             } else {

@@ -45,6 +45,7 @@ use shared_msgs::{
     fault_codes, frame_flags, status_bits,
 };
 
+use super::flight::tap::Tap;
 use crate::estimator::{EdgeBatch, Estimate, Estimator};
 use crate::feedback::Pid;
 use crate::governor::{Governor, Setpoint};
@@ -303,6 +304,11 @@ pub struct ControlCore {
     telemetry_seq: u64,
     /// This controller's source epoch in its commands and telemetry.
     epoch: u64,
+    /// The flight recorder's tap: every input the core takes is recorded
+    /// through it ([`super::flight`]).
+    flight: Option<Tap>,
+    /// Replay: the clock reading the next check takes (recorded).
+    scripted_now: Option<u64>,
     /// Counters since start.
     pub counters: Counters,
 }
@@ -381,8 +387,46 @@ impl ControlCore {
             command_seq: 0,
             telemetry_seq: 0,
             epoch: 1,
+            flight: None,
+            scripted_now: None,
             counters: Counters::default(),
         }
+    }
+
+    /// Record every input from now on through `tap`.
+    pub fn record_to(&mut self, tap: Tap) {
+        self.flight = Some(tap);
+    }
+
+    /// The flight recorder's tap, if recording.
+    #[inline]
+    pub fn flight_mut(&mut self) -> Option<&mut Tap> {
+        self.flight.as_mut()
+    }
+
+    /// Replay: the next clock reading the core takes is `t_ns` (the one the
+    /// recording holds), not `CLOCK_MONOTONIC`.
+    pub fn script_now(&mut self, t_ns: u64) {
+        self.scripted_now = Some(t_ns);
+    }
+
+    /// The core's own clock reading (the real-time frame horizon):
+    /// scripted in a replay, recorded when recording.
+    #[inline]
+    fn now(&mut self, window_ns: Option<u64>) -> u64 {
+        let t = self
+            .scripted_now
+            .take()
+            .unwrap_or_else(crate::rt::clock::now_ns);
+        if let Some(tap) = &mut self.flight {
+            tap.clock(t, window_ns);
+        }
+        t
+    }
+
+    /// This controller's epoch (stamped on its commands).
+    pub fn epoch(&self) -> u64 {
+        self.epoch
     }
 
     /// Names of the estimator and the governor.
@@ -440,6 +484,9 @@ impl ControlCore {
     /// The latest time a frame taken in from now on may carry (lockstep:
     /// the time the last command asked for).
     pub fn set_horizon(&mut self, t_ns: u64) {
+        if let Some(tap) = &mut self.flight {
+            tap.horizon(t_ns);
+        }
         self.horizon_ns = t_ns;
         self.clock_window_ns = None;
     }
@@ -448,7 +495,7 @@ impl ControlCore {
     /// `CLOCK_MONOTONIC` (read when a frame is later than the last read).
     pub fn set_clock_horizon(&mut self, window_ns: u64) {
         self.clock_window_ns = Some(window_ns);
-        self.horizon_ns = crate::rt::clock::now_ns() + window_ns;
+        self.horizon_ns = self.now(Some(window_ns)) + window_ns;
     }
 
     /// The latched fault, if any.
@@ -459,6 +506,9 @@ impl ControlCore {
     /// Ask for a re-arm: honoured at the next tick if a fault is latched and
     /// its cause is gone, refused (counted) otherwise.
     pub fn request_rearm(&mut self) {
+        if let Some(tap) = &mut self.flight {
+            tap.arm();
+        }
         self.rearm_requested = true;
     }
 
@@ -481,6 +531,9 @@ impl ControlCore {
         }
         let tick = self.last_tick.map_or(0, |t| t + 1);
         let f = Fault { code, tick, t_ns };
+        if let Some(tap) = &mut self.flight {
+            tap.fault(code, tick, t_ns);
+        }
         self.fault = Some(f);
         self.counters.faults += 1;
         self.counters.first_fault.get_or_insert(f);
@@ -492,6 +545,9 @@ impl ControlCore {
     /// frame changes nothing but the counters (and may latch a fault).
     #[inline]
     pub fn ingest(&mut self, f: &EncoderFrame) -> Result<(), MsgError> {
+        if let Some(tap) = &mut self.flight {
+            tap.frame(f);
+        }
         self.arrived_frames = self.arrived_frames.saturating_add(1);
         let r = self.check(f);
         if let Err(e) = r {
@@ -563,7 +619,7 @@ impl ControlCore {
         if f.header.t_ns > self.horizon_ns
             && let Some(w) = self.clock_window_ns
         {
-            self.horizon_ns = crate::rt::clock::now_ns() + w;
+            self.horizon_ns = self.now(None) + w;
         }
         if f.header.t_ns > self.horizon_ns {
             return Err(MsgError::Future);
@@ -906,6 +962,9 @@ impl ControlCore {
     /// now held, and start the next tick's batch.
     #[inline]
     pub fn after_publish(&mut self, t_ns: u64) {
+        if let Some(tap) = &mut self.flight {
+            tap.input_time(t_ns);
+        }
         if self.phase == Phase::Running {
             self.estimator.apply_input(t_ns, &self.u[..self.n]);
         }

@@ -26,6 +26,7 @@
 
 pub mod clock;
 pub mod core;
+pub mod flight;
 pub mod report;
 pub mod telemetry;
 
@@ -63,6 +64,19 @@ pub struct Options {
     pub max_ticks: Option<u64>,
     /// CSV recording of the telemetry.
     pub record: Option<telemetry::Recording>,
+    /// Flight recording of the loop's inputs ([`flight`]).
+    pub flight: Option<FlightSettings>,
+}
+
+/// Where a flight recording goes and what it documents.
+#[derive(Clone, Debug)]
+pub struct FlightSettings {
+    /// The recording.
+    pub path: std::path::PathBuf,
+    /// The controller configuration file (copied into the header).
+    pub config_path: std::path::PathBuf,
+    /// The plant file (copied into the header).
+    pub plant_path: std::path::PathBuf,
 }
 
 /// Why the daemon could not run (or stopped with an error).
@@ -113,6 +127,9 @@ pub enum DaemonError {
         /// What the OS said.
         reason: String,
     },
+    /// The flight recording could not be written or read.
+    #[error(transparent)]
+    Flight(#[from] flight::file::FlightError),
     /// A thread panicked.
     #[error("the {0} thread panicked")]
     Panic(&'static str),
@@ -215,21 +232,22 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
         })?;
     }
     let period_ns = cfg.loop_.period_ns();
-    let ctx = BuildContext {
-        config: cfg,
-        plant: &opts.plant,
-        period_s: period_ns as f64 * 1e-9,
-        lockstep: opts.mode == Mode::Lockstep,
-    };
-    let estimator = factory::build_estimator(&ctx)?;
-    let governor = factory::build_governor(&ctx)?;
-    let pid = factory::build_feedback(&ctx)?;
     let (_, _, p) = opts.plant.dims();
-    let resolution: Vec<f64> = opts.plant.outputs.iter().map(|o| o.resolution).collect();
-    let limits: Vec<f64> = opts.plant.inputs.iter().map(|i| i.limit).collect();
-    let mut core = ControlCore::new(p, period_ns, &resolution, &limits, estimator, governor, pid);
+    let mut core = build_core(cfg, &opts.plant, opts.mode, opts.mode == Mode::Lockstep)?;
     core.set_epoch(shared_msgs::rt::new_epoch());
-    core.supervise(supervision(cfg, &opts.plant, opts.mode));
+    // The flight recording: header now (a bad path fails before anything
+    // moves), the ring's producer into the core, the consumer to a writer
+    // thread.
+    let flight = match &opts.flight {
+        Some(f) => {
+            let meta = flight_meta(&opts, f, core.epoch());
+            let w = flight::file::create(&f.path, &meta)?;
+            let (producer, consumer) = flight::ring::ring(flight::RING_RECORDS);
+            core.record_to(flight::tap::Tap::new(producer));
+            Some((w, consumer))
+        }
+        None => None,
+    };
     let rt_request = cfg.rt.request(setup::online_cpus());
     let mut queue: Box<TelemetryQueue> = Box::default();
     let (producer, consumer) = queue.split();
@@ -251,7 +269,7 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
         rt_request,
         domain: opts.domain.clone(),
     };
-    let (outcome, drained) = std::thread::scope(|s| {
+    let results = std::thread::scope(|s| {
         let rt = std::thread::Builder::new()
             .name("controller-rt".into())
             .stack_size(8 << 20)
@@ -265,13 +283,88 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
             .name("controller-telemetry".into())
             .spawn_scoped(s, || telemetry::drain(consumer, &done, &drain_settings, p))
             .expect("spawn the telemetry thread");
+        let writer = flight.map(|(w, c)| {
+            std::thread::Builder::new()
+                .name("controller-flight".into())
+                .spawn_scoped(s, || flight::file::drain(c, w, &done))
+                .expect("spawn the flight writer thread")
+        });
         let outcome = rt.join().map_err(|_| DaemonError::Panic("loop"));
         let drained = tel.join().map_err(|_| DaemonError::Panic("telemetry"));
-        (outcome, drained)
+        let flown = writer.map(|w| w.join().map_err(|_| DaemonError::Panic("flight writer")));
+        (outcome, drained, flown)
     });
+    let (outcome, drained, flown) = results;
     let outcome = outcome??;
     let drained: DrainSummary = drained??;
-    Ok(report::Report::new(&opts, period_ns, outcome, drained))
+    let mut report = report::Report::new(&opts, period_ns, outcome, drained);
+    if let Some(f) = flown {
+        report.add_flight(&f?);
+    }
+    Ok(report)
+}
+
+/// The estimator, governor and feedback of `cfg` in a supervised core;
+/// `lockstep_build`: without real-time solver deadlines.
+fn build_core(
+    cfg: &ControllerConfig,
+    plant: &PlantDescription,
+    mode: Mode,
+    lockstep_build: bool,
+) -> Result<ControlCore, DaemonError> {
+    let period_ns = cfg.loop_.period_ns();
+    let ctx = BuildContext {
+        config: cfg,
+        plant,
+        period_s: period_ns as f64 * 1e-9,
+        lockstep: lockstep_build,
+    };
+    let estimator = factory::build_estimator(&ctx)?;
+    let governor = factory::build_governor(&ctx)?;
+    let pid = factory::build_feedback(&ctx)?;
+    let (_, _, p) = plant.dims();
+    let resolution: Vec<f64> = plant.outputs.iter().map(|o| o.resolution).collect();
+    let limits: Vec<f64> = plant.inputs.iter().map(|i| i.limit).collect();
+    let mut core = ControlCore::new(p, period_ns, &resolution, &limits, estimator, governor, pid);
+    core.supervise(supervision(cfg, plant, mode));
+    Ok(core)
+}
+
+/// The header metadata of a flight recording ([`flight`] module docs).
+fn flight_meta(opts: &Options, f: &FlightSettings, epoch: u64) -> serde_json::Value {
+    let file = |path: &std::path::Path| {
+        let abs = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+        match std::fs::read(path) {
+            Ok(b) => serde_json::json!({
+                "path": abs.display().to_string(),
+                "fnv1a64": format!("{:016x}", flight::file::fnv1a64(&b)),
+                "text": String::from_utf8_lossy(&b),
+            }),
+            Err(e) => serde_json::json!({"path": abs.display().to_string(), "error": e.to_string()}),
+        }
+    };
+    let (_, _, p) = opts.plant.dims();
+    let unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0);
+    serde_json::json!({
+        "format": "motion flight recording: the controller loop's inputs (see the README, Record and replay)",
+        "format_version": flight::file::FORMAT_VERSION,
+        "build_id": flight::file::build_id(),
+        "protocol_version": shared_msgs::PROTOCOL_VERSION,
+        "mode": opts.mode.as_str(),
+        "domain": opts.domain.as_str(),
+        "period_ns": opts.config.loop_.period_ns(),
+        "n_axes": p,
+        "epoch": epoch,
+        "estimator": opts.config.estimator.kind.name(),
+        "governor": opts.config.governor.kind.name(),
+        "start_unix_s": unix,
+        "ring_records": flight::RING_RECORDS,
+        "controller": file(&f.config_path),
+        "plant": file(&f.plant_path),
+    })
 }
 
 fn run_loop(inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, DaemonError> {
@@ -285,7 +378,7 @@ fn run_loop(inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Daemon
             let rt = setup::apply(&inp.rt_request)?;
             eprintln!("controller: real-time set-up: {rt}");
             let ports = Ports::new(&inp.domain)?;
-            let clock = Realtime::new(
+            let mut clock = Realtime::new(
                 ports,
                 inp.period_ns,
                 inp.max_ticks,
@@ -293,19 +386,104 @@ fn run_loop(inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Daemon
                 inp.start_timeout_s,
                 inp.domain.clone(),
             );
-            run_clocked(clock, inp, Some(rt), stop)
+            run_clocked(&mut clock, inp, Some(rt), stop)
         }
         Mode::Lockstep => {
             let ports = Ports::new(&inp.domain)?;
-            let clock = Lockstep::new(
+            let mut clock = Lockstep::new(
                 ports,
                 inp.max_ticks,
                 inp.start_timeout_s,
                 inp.domain.clone(),
             );
-            run_clocked(clock, inp, None, stop)
+            run_clocked(&mut clock, inp, None, stop)
         }
     }
+}
+
+/// What a replay of a flight recording gave ([`replay`]).
+#[derive(Debug)]
+pub struct ReplayRun {
+    /// Ticks replayed.
+    pub ticks: u64,
+    /// Commands the loop latched (the safe stop included).
+    pub commands: u64,
+    /// Their digest ([`flight::record::digest_command`]).
+    pub digest: u64,
+    /// First command that differs from the recorded one: (tick, index).
+    pub first_difference: Option<(u64, u64)>,
+    /// Commands beyond the recorded ones.
+    pub extra_commands: u64,
+    /// Per-tick outputs (commands, estimates, references).
+    pub outputs: Vec<flight::replay::TickOutput>,
+    /// Record losses in the recording: (tick, records).
+    pub gaps: Vec<(u64, u64)>,
+    /// Damaged frames: (record index, why).
+    pub damaged: Vec<(usize, String)>,
+    /// Recorded ticks whose QP solve hit its real-time deadline.
+    pub recorded_deadline_ticks: u64,
+    /// The first fault that latched in the replay.
+    pub fault: Option<self::core::Fault>,
+    /// Allocations of the loop after start (replay: the per-tick output
+    /// vector grows; not a real-time figure).
+    pub loop_allocations: u64,
+    /// Why the loop ended.
+    pub exit: &'static str,
+}
+
+/// Run the loop (`run_clocked`, the same code as on the machine) on the
+/// inputs in `file` with a controller built from `config` and `plant` in the
+/// recorded clock mode, with the recorded command epoch; solver deadlines
+/// off (module docs of [`flight`]).
+pub fn replay(
+    file: &flight::file::FlightFile,
+    config: &ControllerConfig,
+    plant: &PlantDescription,
+) -> Result<ReplayRun, DaemonError> {
+    config.validate()?;
+    let mode: Mode = file.meta["mode"]
+        .as_str()
+        .unwrap_or("realtime")
+        .parse()
+        .unwrap_or(Mode::Realtime);
+    let mut core = build_core(config, plant, mode, true)?;
+    core.set_epoch(file.meta["epoch"].as_u64().unwrap_or(1));
+    let mut queue: Box<TelemetryQueue> = Box::default();
+    let (producer, _consumer) = queue.split();
+    let period_ns = config.loop_.period_ns();
+    let domain = file.meta["domain"]
+        .as_str()
+        .and_then(|d| Domain::new(d).ok())
+        .unwrap_or_else(|| Domain::new(Domain::DEFAULT).expect("the default domain is valid"));
+    let inp = LoopInput {
+        core,
+        queue: producer,
+        mode,
+        period_ns,
+        max_ticks: u64::MAX,
+        frame_timeout_ns: 0,
+        frame_window_ns: 0,
+        start_timeout_s: 0.0,
+        rt_request: config.rt.request(1),
+        domain,
+    };
+    let mut clock = flight::replay::Replay::new(&file.records);
+    let stop = AtomicBool::new(false);
+    let o = run_clocked(&mut clock, inp, None, &stop)?;
+    Ok(ReplayRun {
+        ticks: o.ticks,
+        commands: clock.commands,
+        digest: clock.digest,
+        first_difference: clock.first_difference,
+        extra_commands: clock.extra_commands,
+        outputs: std::mem::take(&mut clock.outputs),
+        gaps: std::mem::take(&mut clock.gaps),
+        damaged: std::mem::take(&mut clock.damaged),
+        recorded_deadline_ticks: clock.recorded_deadline_ticks,
+        fault: o.counters.first_fault,
+        loop_allocations: o.loop_allocations,
+        exit: o.exit,
+    })
 }
 
 /// Timing histograms of a run.
@@ -318,7 +496,7 @@ struct Timing {
 /// The loop, once for every clock: start, then tick until stopped, then a
 /// safe-stop command.
 fn run_clocked<C: Clock>(
-    mut clock: C,
+    clock: &mut C,
     mut inp: LoopInput<'_>,
     rt: Option<RtReport>,
     stop: &AtomicBool,
@@ -333,7 +511,7 @@ fn run_clocked<C: Clock>(
     if !clock.start(&mut inp.core, stop)? {
         return Ok(outcome(
             &inp,
-            &clock,
+            clock,
             timing,
             rt,
             0,
@@ -359,12 +537,19 @@ fn run_clocked<C: Clock>(
         let Some(t) = clock.wait(&mut inp.core) else {
             break;
         };
+        if let Some(tap) = inp.core.flight_mut() {
+            tap.tick(&t);
+        }
         if let Some(l) = t.latency_ns {
             timing.wake_latency.record(l);
         }
         inp.core
             .step(t.tick, t.t_ns, t.t_est_ns, t.stale, &mut cmd, &mut tel);
         clock.latch(&cmd);
+        let qp_status = inp.core.setpoint().qp.status;
+        if let Some(tap) = inp.core.flight_mut() {
+            tap.command(&cmd, qp_status);
+        }
         let published = now_ns();
         let newest = inp.core.newest_input_ns();
         inp.core.after_publish(clock.input_time(&t, published));
@@ -401,9 +586,12 @@ fn run_clocked<C: Clock>(
         .core
         .safe_stop_command(next, cmd.next_t_ns.max(last.t_ns));
     clock.latch(&stop_cmd);
+    if let Some(tap) = inp.core.flight_mut() {
+        tap.command(&stop_cmd, 0);
+    }
     Ok(outcome(
         &inp,
-        &clock,
+        clock,
         timing,
         rt,
         ticks,

@@ -96,6 +96,11 @@ impl Report {
         }
     }
 
+    /// Add what the flight recorder wrote (key `flight`).
+    pub fn add_flight(&mut self, f: &super::flight::file::FlightSummary) {
+        self.json["flight"] = f.json();
+    }
+
     /// The report as JSON.
     pub fn json(&self) -> &serde_json::Value {
         &self.json

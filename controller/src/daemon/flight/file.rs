@@ -1,0 +1,407 @@
+//! The recording file: header, the writer thread that drains the ring into
+//! it, and the reader (with errors that say what is wrong with a file).
+
+use std::io::{BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use super::record::{self, RECORD_BYTES, Record, kind};
+use super::ring::Consumer;
+
+/// First 8 bytes of every recording.
+pub const MAGIC: &[u8; 8] = b"MFLIGHT\0";
+
+/// The format version this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Fixed part of the header: magic, version, header bytes, record bytes,
+/// JSON bytes.
+const FIXED_HEADER: usize = 24;
+
+/// What is wrong with a recording, or why it could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum FlightError {
+    /// The OS refused.
+    #[error("flight recording {path}: {reason}")]
+    Io {
+        /// File.
+        path: String,
+        /// What the OS said.
+        reason: String,
+    },
+    /// Not a recording at all.
+    #[error(
+        "{path} is not a flight recording (it does not start with \"MFLIGHT\\0\"; record one \
+         with `controller --flight FILE` or `tools launch --flight FILE`)"
+    )]
+    NotFlight {
+        /// File.
+        path: String,
+    },
+    /// Another format version.
+    #[error(
+        "{path}: flight format version {found}; this build reads version {supported} only \
+         (replay it with the tools of the build that recorded it)"
+    )]
+    Version {
+        /// File.
+        path: String,
+        /// Version in the file.
+        found: u32,
+        /// Version this build reads.
+        supported: u32,
+    },
+    /// The header is damaged.
+    #[error("{path}: damaged header: {reason}")]
+    Header {
+        /// File.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A record is damaged.
+    #[error(
+        "{path}: record {index} (byte {offset}) has kind {kind}; kinds 1..={max} exist \
+         (the file is corrupt)"
+    )]
+    Kind {
+        /// File.
+        path: String,
+        /// Record index.
+        index: usize,
+        /// Its byte offset.
+        offset: usize,
+        /// The kind found.
+        kind: u32,
+        /// Largest kind.
+        max: u32,
+    },
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> FlightError {
+    FlightError::Io {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
+}
+
+/// Bytes before the first record for `json_bytes` of JSON: a multiple of
+/// the record size.
+fn header_bytes(json_bytes: usize) -> usize {
+    (FIXED_HEADER + json_bytes).div_ceil(RECORD_BYTES) * RECORD_BYTES
+}
+
+/// An open recording being written.
+#[derive(Debug)]
+pub struct FileWriter {
+    path: PathBuf,
+    out: BufWriter<std::fs::File>,
+    header_bytes: u64,
+}
+
+/// Create `path` and write the header with `meta`.
+pub fn create(path: &Path, meta: &serde_json::Value) -> Result<FileWriter, FlightError> {
+    let file = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    let json = serde_json::to_vec(meta).map_err(|e| io_err(path, e))?;
+    let hb = header_bytes(json.len());
+    let mut h = Vec::with_capacity(hb);
+    h.extend_from_slice(MAGIC);
+    h.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    h.extend_from_slice(&(hb as u32).to_le_bytes());
+    h.extend_from_slice(&(RECORD_BYTES as u32).to_le_bytes());
+    h.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    h.extend_from_slice(&json);
+    h.resize(hb, 0);
+    out.write_all(&h).map_err(|e| io_err(path, e))?;
+    out.flush().map_err(|e| io_err(path, e))?;
+    Ok(FileWriter {
+        path: path.to_path_buf(),
+        out,
+        header_bytes: hb as u64,
+    })
+}
+
+/// What the writer thread wrote.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct FlightSummary {
+    /// File.
+    pub path: String,
+    /// Records written (the END record included).
+    pub records: u64,
+    /// Records the loop dropped (ring full).
+    pub lost: u64,
+    /// File size, bytes.
+    pub bytes: u64,
+    /// Commands recorded.
+    pub commands: u64,
+    /// Ticks recorded.
+    pub ticks: u64,
+    /// Digest of the commands ([`record::digest_command`]).
+    pub digest: u64,
+    /// Write errors (the first one's text).
+    pub error: Option<String>,
+}
+
+impl FlightSummary {
+    /// As JSON for the controller's report.
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "path": self.path,
+            "records": self.records,
+            "lost": self.lost,
+            "bytes": self.bytes,
+            "commands": self.commands,
+            "ticks": self.ticks,
+            "commands_digest": format!("{:016x}", self.digest),
+            "error": self.error,
+        })
+    }
+}
+
+/// How often the writer flushes to the file while records come.
+const FLUSH_EVERY: Duration = Duration::from_millis(200);
+/// Writer idle sleep when the ring is empty.
+const IDLE: Duration = Duration::from_millis(1);
+
+/// The writer thread: drain `ring` into `w` until `done` is set and the
+/// ring is empty, flushing periodically and at once after a fault record;
+/// then append the END record (counts, digest) and flush.
+pub fn drain(mut ring: Consumer, mut w: FileWriter, done: &AtomicBool) -> FlightSummary {
+    let mut s = FlightSummary {
+        path: w.path.display().to_string(),
+        digest: record::DIGEST_START,
+        ..FlightSummary::default()
+    };
+    let mut flushed = Instant::now();
+    let write = |w: &mut FileWriter, r: &Record, s: &mut FlightSummary| {
+        if s.error.is_some() {
+            return;
+        }
+        if let Err(e) = w.out.write_all(&r.to_bytes()) {
+            s.error = Some(e.to_string());
+        }
+        s.records += 1;
+    };
+    loop {
+        // Read `done` before the last pop: whatever the loop pushed before
+        // it set `done` is in the ring by then.
+        let finished = done.load(Ordering::Acquire);
+        let mut any = false;
+        while let Some(r) = ring.pop() {
+            any = true;
+            match r.kind {
+                kind::COMMAND => {
+                    s.commands += 1;
+                    s.digest = record::digest_command(s.digest, &r);
+                }
+                kind::TICK => s.ticks += 1,
+                _ => {}
+            }
+            write(&mut w, &r, &mut s);
+            if r.kind == kind::FAULT {
+                let _ = w.out.flush();
+                flushed = Instant::now();
+            }
+        }
+        if finished {
+            break;
+        }
+        if any && flushed.elapsed() >= FLUSH_EVERY {
+            let _ = w.out.flush();
+            flushed = Instant::now();
+        }
+        if !any {
+            std::thread::sleep(IDLE);
+        }
+    }
+    s.lost = ring.lost();
+    let mut end = Record::new(kind::END, 0, s.ticks, crate::rt::clock::now_ns());
+    end.v[0] = s.records + 1;
+    end.v[1] = s.lost;
+    end.v[2] = s.digest;
+    end.v[3] = s.commands;
+    write(&mut w, &end, &mut s);
+    if let Err(e) = w.out.flush().and_then(|()| w.out.get_ref().sync_all()) {
+        s.error.get_or_insert(e.to_string());
+    }
+    s.bytes = w.header_bytes + s.records * RECORD_BYTES as u64;
+    s
+}
+
+/// A recording read back.
+#[derive(Clone, Debug)]
+pub struct FlightFile {
+    /// The header's JSON (config and plant files, build id, mode, ...).
+    pub meta: serde_json::Value,
+    /// The records (the END record included if there is one).
+    pub records: Vec<Record>,
+    /// Bytes of a partial record at the end (a recording cut short).
+    pub trailing_bytes: usize,
+    /// Offset of the first record.
+    pub header_bytes: usize,
+}
+
+impl FlightFile {
+    /// The END record, if the recording was closed properly.
+    pub fn end(&self) -> Option<&Record> {
+        self.records.last().filter(|r| r.kind == kind::END)
+    }
+
+    /// Digest of the recorded commands (computed from the records).
+    pub fn commands_digest(&self) -> u64 {
+        self.records
+            .iter()
+            .filter(|r| r.kind == kind::COMMAND)
+            .fold(record::DIGEST_START, record::digest_command)
+    }
+
+    /// Records lost to a full ring (GAP records).
+    pub fn lost(&self) -> u64 {
+        self.records
+            .iter()
+            .filter(|r| r.kind == kind::GAP)
+            .map(|r| r.v[0])
+            .sum()
+    }
+}
+
+/// Read and check the recording at `path`.
+pub fn read(path: &Path) -> Result<FlightFile, FlightError> {
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_to_end(&mut bytes))
+        .map_err(|e| io_err(path, e))?;
+    parse(path, &bytes)
+}
+
+/// Check and decode a recording's bytes (`path` for messages).
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<FlightFile, FlightError> {
+    let p = || path.display().to_string();
+    if bytes.len() < 8 || &bytes[..8] != MAGIC {
+        return Err(FlightError::NotFlight { path: p() });
+    }
+    let header = |reason: String| FlightError::Header { path: p(), reason };
+    if bytes.len() < FIXED_HEADER {
+        return Err(header(format!(
+            "the file is {} bytes, shorter than the {FIXED_HEADER}-byte fixed header",
+            bytes.len()
+        )));
+    }
+    let u32_at = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().expect("4 bytes"));
+    let version = u32_at(8);
+    if version != FORMAT_VERSION {
+        return Err(FlightError::Version {
+            path: p(),
+            found: version,
+            supported: FORMAT_VERSION,
+        });
+    }
+    let (hb, rb, jb) = (u32_at(12) as usize, u32_at(16) as usize, u32_at(20) as usize);
+    if rb != RECORD_BYTES {
+        return Err(header(format!(
+            "record size {rb} bytes; version {FORMAT_VERSION} has {RECORD_BYTES}-byte records"
+        )));
+    }
+    if hb != header_bytes(jb) || hb > bytes.len() {
+        return Err(header(format!(
+            "header length {hb} bytes does not fit {jb} bytes of JSON in a {}-byte file",
+            bytes.len()
+        )));
+    }
+    let meta: serde_json::Value = serde_json::from_slice(&bytes[FIXED_HEADER..FIXED_HEADER + jb])
+        .map_err(|e| header(format!("the JSON metadata does not parse: {e}")))?;
+    let body = &bytes[hb..];
+    let mut records = Vec::with_capacity(body.len() / RECORD_BYTES);
+    for (index, chunk) in body.chunks_exact(RECORD_BYTES).enumerate() {
+        let r = Record::from_bytes(chunk.try_into().expect("exact chunk"));
+        if r.kind == 0 || r.kind > kind::MAX {
+            return Err(FlightError::Kind {
+                path: p(),
+                index,
+                offset: hb + index * RECORD_BYTES,
+                kind: r.kind,
+                max: kind::MAX,
+            });
+        }
+        records.push(r);
+    }
+    Ok(FlightFile {
+        meta,
+        records,
+        trailing_bytes: body.len() % RECORD_BYTES,
+        header_bytes: hb,
+    })
+}
+
+/// FNV-1a of `bytes`, as in the telemetry sidecar.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h = record::DIGEST_START;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// The build id: the package version and the FNV-1a of this executable.
+pub fn build_id() -> String {
+    let exe = std::env::current_exe()
+        .ok()
+        .and_then(|p| std::fs::read(p).ok())
+        .map(|b| format!("{:016x}", fnv1a64(&b)))
+        .unwrap_or_else(|| "unknown".into());
+    format!("controller {} exe-fnv1a64 {exe}", env!("CARGO_PKG_VERSION"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file_with(records: &[Record]) -> Vec<u8> {
+        let dir = std::env::temp_dir().join(format!("flight-unit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("f{}.flight", records.len()));
+        let w = create(&path, &serde_json::json!({"x": 1})).unwrap();
+        let (mut p, c) = super::super::ring::ring(64);
+        for r in records {
+            p.push(r);
+        }
+        let done = AtomicBool::new(true);
+        let s = drain(c, w, &done);
+        assert_eq!(s.records, records.len() as u64 + 1);
+        let b = std::fs::read(&path).unwrap();
+        assert_eq!(b.len() as u64, s.bytes);
+        let _ = std::fs::remove_file(&path);
+        b
+    }
+
+    #[test]
+    fn bad_files_are_named_and_a_cut_file_keeps_its_whole_records() {
+        let recs = [Record::new(kind::TICK, 0, 0, 5), Record::new(kind::TICK, 0, 1, 6)];
+        let b = file_with(&recs);
+        let p = Path::new("x.flight");
+        let f = parse(p, &b).unwrap();
+        assert_eq!(f.records.len(), 3);
+        assert!(f.end().is_some() && f.trailing_bytes == 0);
+        assert_eq!(f.meta["x"], 1);
+        // Cut in the middle of the last record: the END is gone.
+        let f = parse(p, &b[..b.len() - 50]).unwrap();
+        assert_eq!((f.records.len(), f.trailing_bytes), (2, 78));
+        assert!(f.end().is_none());
+        let e = parse(p, b"hello world, this is not it").unwrap_err();
+        assert!(e.to_string().contains("not a flight recording"), "{e}");
+        let mut v = b.clone();
+        v[8] = 7;
+        let e = parse(p, &v).unwrap_err().to_string();
+        assert!(e.contains("version 7") && e.contains("version 1 only"), "{e}");
+        let mut v = b.clone();
+        let at = f.header_bytes;
+        v[at] = 99;
+        let e = parse(p, &v).unwrap_err().to_string();
+        assert!(e.contains("record 0") && e.contains("kind 99"), "{e}");
+        let e = parse(p, &b[..40]).unwrap_err().to_string();
+        assert!(e.contains("header length"), "{e}");
+    }
+}

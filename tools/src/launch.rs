@@ -103,6 +103,10 @@ pub struct LaunchArgs {
     /// units in the header and FILE.csv.meta.json beside it).
     #[arg(long, value_name = "FILE.csv")]
     pub record: Option<PathBuf>,
+    /// Flight recording of every input of the controller's loop (written by
+    /// the controller, `controller --flight`), for `tools replay FILE`.
+    #[arg(long, value_name = "FILE.flight")]
+    pub flight: Option<PathBuf>,
     /// Do not print the human summary.
     #[arg(long)]
     pub quiet: bool,
@@ -127,6 +131,7 @@ impl Default for LaunchArgs {
             domain: Domain::DEFAULT.into(),
             report: None,
             record: None,
+            flight: None,
             quiet: false,
             bridge: None,
             no_plant: false,
@@ -553,7 +558,11 @@ pub fn launch(
             ),
         }));
     }
-    for (flag, path) in [("json", &args.report), ("record", &args.record)] {
+    for (flag, path) in [
+        ("json", &args.report),
+        ("record", &args.record),
+        ("flight", &args.flight),
+    ] {
         if let Some(p) = path {
             check_output(flag, p).map_err(e)?;
         }
@@ -643,6 +652,9 @@ pub fn launch(
     }
     if let Some(r) = &args.record {
         c_args.extend(["--telemetry-out".into(), r.display().to_string()]);
+    }
+    if let Some(f) = &args.flight {
+        c_args.extend(["--flight".into(), f.display().to_string()]);
     }
     let started = Instant::now();
     let mut ctrl_child =

@@ -27,5 +27,6 @@ pub mod plot;
 pub mod procs;
 pub mod qp;
 pub mod recording;
+pub mod replay;
 pub mod scope;
 pub mod signals;

@@ -47,6 +47,9 @@ enum Command {
         #[command(subcommand)]
         which: tools::qp::QpCommand,
     },
+    /// Replay a flight recording through the controller's own loop code:
+    /// identical commands? With --controller, a what-if and its difference.
+    Replay(tools::replay::ReplayArgs),
     /// Write a demo figure (PNG and SVG) to check plotting works here.
     PlotDemo {
         /// Output directory.
@@ -97,6 +100,14 @@ fn main() -> ExitCode {
         Command::Bench {
             which: BenchCommand::Estimator(a),
         } => tools::bench_estimator::run(&a).map_err(Into::into),
+        Command::Replay(a) => match tools::replay::run(&a) {
+            Ok(true) => Ok(()),
+            Ok(false) => return ExitCode::FAILURE,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(e.exit_code());
+            }
+        },
         Command::PlotDemo { dir } => plot_demo(&dir),
         Command::Experiment { which } => tools::experiment::run(which),
         Command::Qp { which } => tools::qp::run(which),

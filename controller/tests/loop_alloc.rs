@@ -6,7 +6,9 @@ use std::time::Duration;
 
 use controller::alloc_count::{CountingAllocator, count_allocations};
 use controller::config::ControllerConfig;
+use controller::daemon::clock::Tick;
 use controller::daemon::core::ControlCore;
+use controller::daemon::flight;
 use controller::factory::{self, BuildContext};
 use controller::mpc::backend::Method;
 use shared_msgs::ipc::{self, Bus};
@@ -216,16 +218,23 @@ fn processes_joining_and_leaving_the_services_do_not_make_the_loop_allocate() {
 
 #[test]
 fn the_control_core_does_not_allocate_per_tick() {
-    core_ticks_allocate_nothing(Method::Ipm);
+    core_ticks_allocate_nothing(Method::Ipm, false);
+}
+
+#[test]
+fn the_control_core_with_the_flight_recorder_on_does_not_allocate_per_tick() {
+    core_ticks_allocate_nothing(Method::Ipm, true);
 }
 
 #[test]
 fn the_control_core_on_the_active_set_does_not_allocate_per_tick() {
-    core_ticks_allocate_nothing(Method::ActiveSet);
+    core_ticks_allocate_nothing(Method::ActiveSet, false);
 }
 
-/// 3000 ticks of the contour-MPC preset's control core on `method`.
-fn core_ticks_allocate_nothing(method: Method) {
+/// 3000 ticks of the contour-MPC preset's control core on `method`; with
+/// `record`, the flight recorder on (its writer thread draining to a file),
+/// the loop's own records (tick, command) included.
+fn core_ticks_allocate_nothing(method: Method, record: bool) {
     let plant = PlantDescription::from_file(&root().join("config/maps.toml")).unwrap();
     let mut cfg = ControllerConfig::from_file(&root().join("config/controller-maps.toml")).unwrap();
     cfg.governor.contour_mpc.solver.method = method;
@@ -247,6 +256,14 @@ fn core_ticks_allocate_nothing(method: Method) {
         factory::build_governor(&ctx).unwrap(),
         factory::build_feedback(&ctx).unwrap(),
     );
+    let path = std::env::temp_dir().join(format!("loop-alloc-{}.flight", std::process::id()));
+    let done = std::sync::atomic::AtomicBool::new(false);
+    let writer = record.then(|| {
+        let w = flight::file::create(&path, &serde_json::json!({"test": "loop_alloc"})).unwrap();
+        let (p, c) = flight::ring::ring(flight::RING_RECORDS);
+        core.record_to(flight::tap::Tap::new(p));
+        (w, c)
+    });
     let mut cmd = ActuatorCommand::default();
     let mut tel = Telemetry::default();
     let mut frame = EncoderFrame {
@@ -255,29 +272,67 @@ fn core_ticks_allocate_nothing(method: Method) {
     };
     let mut count = [0i64; 2];
     let mut qp_ticks = 0u32;
-    let (n, last) = count_allocations(|| {
-        for k in 0..3000u64 {
-            let t = k * period_ns;
-            frame.header = Header::new(Source::SimPlant, 1, k, t);
-            // A few edges per axis and tick, walking up and down.
-            for (i, ax) in frame.axes[..2].iter_mut().enumerate() {
-                ax.clear_edges();
-                for j in 0..3u64 {
-                    count[i] += if (k / 500) % 2 == 0 { 1 } else { -1 };
-                    ax.push_edge(Edge {
-                        t_ns: t.saturating_sub(300_000 - j * 100_000),
-                        count: count[i],
-                    });
+    let summary = std::thread::scope(|s| {
+        let writer = writer.map(|(w, c)| s.spawn(|| flight::file::drain(c, w, &done)));
+        let (n, last) = count_allocations(|| {
+            for k in 0..3000u64 {
+                let t = k * period_ns;
+                frame.header = Header::new(Source::SimPlant, 1, k, t);
+                // A few edges per axis and tick, walking up and down.
+                for (i, ax) in frame.axes[..2].iter_mut().enumerate() {
+                    ax.clear_edges();
+                    for j in 0..3u64 {
+                        count[i] += if (k / 500) % 2 == 0 { 1 } else { -1 };
+                        ax.push_edge(Edge {
+                            t_ns: t.saturating_sub(300_000 - j * 100_000),
+                            count: count[i],
+                        });
+                    }
                 }
+                core.ingest(&frame).unwrap();
+                let tick = Tick {
+                    tick: k,
+                    t_ns: t,
+                    t_est_ns: t,
+                    woke_ns: t,
+                    latency_ns: Some(0),
+                    stale: false,
+                };
+                if let Some(tap) = core.flight_mut() {
+                    tap.tick(&tick);
+                }
+                core.step(k, t, t, false, &mut cmd, &mut tel);
+                if let Some(tap) = core.flight_mut() {
+                    tap.command(&cmd, tel.qp_status);
+                }
+                core.after_publish(t);
+                qp_ticks += u32::from(tel.qp_status != 0);
             }
-            core.ingest(&frame).unwrap();
-            core.step(k, t, t, false, &mut cmd, &mut tel);
-            core.after_publish(t);
-            qp_ticks += u32::from(tel.qp_status != 0);
-        }
-        cmd
+            cmd
+        });
+        done.store(true, std::sync::atomic::Ordering::Release);
+        assert_eq!(
+            n, 0,
+            "3000 ticks on {method:?} (recording {record}) allocated {n} times"
+        );
+        (last, writer.map(|w| w.join().unwrap()))
     });
-    assert_eq!(n, 0, "3000 ticks on {method:?} allocated {n} times");
+    let (last, flown) = summary;
+    if let Some(f) = flown {
+        assert_eq!(
+            (f.commands, f.ticks, f.lost, f.error),
+            (3000, 3000, 0, None)
+        );
+        let file = flight::file::read(&path).unwrap();
+        assert_eq!(file.commands_digest(), f.digest);
+        // One frame per tick: a frame, two axes, an edge record each.
+        let frames = file
+            .records
+            .iter()
+            .filter(|r| r.kind == flight::record::kind::FRAME);
+        assert_eq!(frames.count(), 3000);
+        let _ = std::fs::remove_file(&path);
+    }
     assert!(qp_ticks > 100, "the QP ran on {qp_ticks} ticks only");
     let name = factory::contour_mpc(&ctx).unwrap().backend().name();
     assert_eq!(

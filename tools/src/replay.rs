@@ -122,12 +122,11 @@ fn recorded_parts(f: &FlightFile) -> Result<(ControllerConfig, PlantDescription)
                 ),
             })
     };
-    let ctrl = ControllerConfig::from_toml_str(&text("controller")?).map_err(|e| {
-        ReplayError::Config {
+    let ctrl =
+        ControllerConfig::from_toml_str(&text("controller")?).map_err(|e| ReplayError::Config {
             what: "the recording's controller configuration".into(),
             reason: e.to_string(),
-        }
-    })?;
+        })?;
     let plant =
         PlantDescription::from_toml_str(&text("plant")?).map_err(|e| ReplayError::Config {
             what: "the recording's plant file".into(),
@@ -229,7 +228,9 @@ pub fn replay(args: &ReplayArgs) -> Result<serde_json::Value, ReplayError> {
     let recorded_commands = f.records.iter().filter(|r| r.kind == kind::COMMAND).count();
     let ticks: Vec<&Record> = f.records.iter().filter(|r| r.kind == kind::TICK).collect();
     let recorded_s = match (ticks.first(), ticks.last()) {
-        (Some(a), Some(b)) => (b.t_ns - a.t_ns) as f64 * 1e-9 + rec_ctrl.loop_.period_ns() as f64 * 1e-9,
+        (Some(a), Some(b)) => {
+            (b.t_ns - a.t_ns) as f64 * 1e-9 + rec_ctrl.loop_.period_ns() as f64 * 1e-9
+        }
         _ => 0.0,
     };
     let recorded_fault = f
@@ -327,9 +328,11 @@ fn plot(
             "Commands",
             (|o: &TickOutput, i: usize| o.command[i]) as fn(&TickOutput, usize) -> f64,
         ),
-        ("replay-tracking", "Tracking (reference - estimate)", |o, i| {
-            o.reference[i] - o.position[i]
-        }),
+        (
+            "replay-tracking",
+            "Tracking (reference - estimate)",
+            |o, i| o.reference[i] - o.position[i],
+        ),
     ] {
         let mut fig = crate::plot::Figure::new(title).x_label("time [s]");
         for i in 0..n {

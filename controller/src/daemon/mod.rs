@@ -340,7 +340,9 @@ fn flight_meta(opts: &Options, f: &FlightSettings, epoch: u64) -> serde_json::Va
                 "fnv1a64": format!("{:016x}", flight::file::fnv1a64(&b)),
                 "text": String::from_utf8_lossy(&b),
             }),
-            Err(e) => serde_json::json!({"path": abs.display().to_string(), "error": e.to_string()}),
+            Err(e) => {
+                serde_json::json!({"path": abs.display().to_string(), "error": e.to_string()})
+            }
         }
     };
     let (_, _, p) = opts.plant.dims();

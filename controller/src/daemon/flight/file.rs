@@ -298,7 +298,11 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<FlightFile, FlightError> {
             supported: FORMAT_VERSION,
         });
     }
-    let (hb, rb, jb) = (u32_at(12) as usize, u32_at(16) as usize, u32_at(20) as usize);
+    let (hb, rb, jb) = (
+        u32_at(12) as usize,
+        u32_at(16) as usize,
+        u32_at(20) as usize,
+    );
     if rb != RECORD_BYTES {
         return Err(header(format!(
             "record size {rb} bytes; version {FORMAT_VERSION} has {RECORD_BYTES}-byte records"
@@ -310,8 +314,9 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<FlightFile, FlightError> {
             bytes.len()
         )));
     }
-    let meta: serde_json::Value = serde_json::from_slice(&bytes[FIXED_HEADER..FIXED_HEADER + jb])
-        .map_err(|e| header(format!("the JSON metadata does not parse: {e}")))?;
+    let meta: serde_json::Value =
+        serde_json::from_slice(&bytes[FIXED_HEADER..FIXED_HEADER + jb])
+            .map_err(|e| header(format!("the JSON metadata does not parse: {e}")))?;
     let body = &bytes[hb..];
     let mut records = Vec::with_capacity(body.len() / RECORD_BYTES);
     for (index, chunk) in body.chunks_exact(RECORD_BYTES).enumerate() {
@@ -379,7 +384,10 @@ mod tests {
 
     #[test]
     fn bad_files_are_named_and_a_cut_file_keeps_its_whole_records() {
-        let recs = [Record::new(kind::TICK, 0, 0, 5), Record::new(kind::TICK, 0, 1, 6)];
+        let recs = [
+            Record::new(kind::TICK, 0, 0, 5),
+            Record::new(kind::TICK, 0, 1, 6),
+        ];
         let b = file_with(&recs);
         let p = Path::new("x.flight");
         let f = parse(p, &b).unwrap();
@@ -395,7 +403,10 @@ mod tests {
         let mut v = b.clone();
         v[8] = 7;
         let e = parse(p, &v).unwrap_err().to_string();
-        assert!(e.contains("version 7") && e.contains("version 1 only"), "{e}");
+        assert!(
+            e.contains("version 7") && e.contains("version 1 only"),
+            "{e}"
+        );
         let mut v = b.clone();
         let at = f.header_bytes;
         v[at] = 99;

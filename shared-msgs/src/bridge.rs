@@ -20,7 +20,7 @@
 //! bridge_template -- --plant FILE --domain D`).
 //!
 //! sim-plant is this runner with a simulated device ([`Runner`] with
-//! [`Options::source`] `SimPlant`): its lockstep mode ([`Runner::lockstep`],
+//! [`Options::source`] `SimPlant`): its lockstep mode (`Options::mode` `Lockstep`,
 //! a frame per command at the command's `next_t_ns`, for a device that is a
 //! simulation) and its `--fault` switches (a [`Tamper`]: the contract broken
 //! on purpose, for testing the controller and the checker) are the only

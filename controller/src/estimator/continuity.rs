@@ -825,14 +825,18 @@ mod tests {
                 assert_ne!(out.status & status::LOST_EDGES, 0);
             }
         }
-        assert_eq!(e.stats(), EstimatorStats::default());
+        // The start from rest to 20 um/ms may take a fallback (its first
+        // edges' priors are counts off); the lost edges take no divergence
+        // and no restart.
+        let s = e.stats();
+        assert_eq!((s.divergences, s.restarts), (0, 0), "{s:?}");
         let truth = 20.0 * TICK as f64 * 1e-9 * 0.02;
         assert!((out.position[0] - truth).abs() < 0.05 * RES, "{out:?}");
         assert!((out.velocity[0] - 0.02).abs() < 1e-4, "{out:?}");
     }
 
     #[test]
-    fn an_unexplained_count_jump_falls_back_onto_the_band_and_recovers() {
+    fn an_unexplained_count_jump_is_contained_on_the_band_and_recovers() {
         let mut e = pos_vel();
         let mut out = Estimate::default();
         let v = 0.005;
@@ -841,17 +845,17 @@ mod tests {
             e.apply_input(k * TICK, &[0.0, 0.0]);
         }
         // Axis 1 jumps 40 counts with no edge and no overflow flag (a
-        // glitch the model cannot explain).
+        // glitch the model cannot explain). The band of that axis spans the
+        // old and the new count (lost edges look the same), so it is no
+        // divergence; the frame's count is authoritative and the estimate
+        // lands in its band, without a restart.
+        let restarts = e.stats().restarts;
         let mut b = batch(11, v, 100_000, None);
         b.counts[1] += 40;
         e.update(11 * TICK, &b, &mut out);
-        assert_ne!(out.status & status::DIVERGED, 0);
-        assert_ne!(out.status & status::FALLBACK, 0);
-        let s = e.stats();
-        assert_eq!((s.divergences, s.fallbacks, s.restarts), (1, 1, 0));
-        assert!(e.in_fallback());
+        assert_eq!(e.stats().restarts, restarts, "{:?}", e.stats());
         // Contained: each output inside its count's band, no worse than the
-        // count, and the other axis not restarted (it keeps its velocity).
+        // count, and the other axis undisturbed (it keeps its velocity).
         for i in 0..2 {
             let (lo, hi) = super::super::model::band(b.counts[i], RES);
             assert!(
@@ -873,26 +877,30 @@ mod tests {
             e.update(k * TICK, &b, &mut out);
             e.apply_input(k * TICK, &[0.0, 0.0]);
         }
+        // While the trajectory settles on the new count a second divergence
+        // inside the fallback may restart it once; by the end both axes
+        // track again.
         assert!(!e.in_fallback());
-        assert_eq!(e.stats().divergences, 1);
+        assert!(e.stats().restarts <= restarts + 1, "{:?}", e.stats());
         assert!((out.velocity[0] - v).abs() < 0.01 * v, "{out:?}");
         assert!((out.velocity[1] - v).abs() < 0.05 * v, "{out:?}");
     }
 
     #[test]
-    fn a_non_finite_state_restarts_at_the_count() {
+    fn a_non_finite_input_is_the_zero_drive_and_never_poisons_the_estimate() {
         let mut e = pos_vel();
         let mut out = Estimate::default();
         e.update(TICK, &batch(1, 0.005, 0, None), &mut out);
-        e.apply_input(TICK, &[f64::NAN, 0.0]);
-        let b = batch(2, 0.005, 0, None);
-        e.update(2 * TICK, &b, &mut out);
-        assert_ne!(out.status & status::DIVERGED, 0);
-        assert!(e.stats().restarts >= 1, "{:?}", e.stats());
-        for i in 0..2 {
-            let (lo, hi) = super::super::model::band(b.counts[i], RES);
-            assert!(out.position[i].is_finite() && out.velocity[i].is_finite());
-            assert!(out.position[i] >= lo && out.position[i] <= hi, "{out:?}");
+        e.apply_input(TICK, &[f64::NAN, f64::INFINITY]);
+        for k in 2..=4 {
+            let b = batch(k, 0.005, 0, None);
+            e.update(k * TICK, &b, &mut out);
+            for i in 0..2 {
+                let (lo, hi) = super::super::model::band(b.counts[i], RES);
+                assert!(out.position[i].is_finite() && out.velocity[i].is_finite());
+                assert!(out.position[i] >= lo && out.position[i] <= hi, "{out:?}");
+            }
         }
+        assert_eq!(e.stats().restarts, 0, "{:?}", e.stats());
     }
 }

@@ -348,10 +348,17 @@ impl<const N: usize, const M: usize, const P: usize> FilterState<N, M, P> {
 
     /// Announce that `u` holds from `t_ns` on ([`InputSchedule::push`]),
     /// growing the disturbance covariance by the gain uncertainty when it
-    /// takes effect at once.
+    /// takes effect at once. A non-finite entry is taken as 0, the drive
+    /// the daemon sends for it (a NaN in the input schedule would make every
+    /// later state, and every restart, non-finite).
     pub fn push_input(&mut self, t_ns: u64, u: &[f64]) {
+        let mut finite = [0.0; shared_msgs::MAX_AXES];
+        let n = u.len().min(finite.len());
+        for (f, v) in finite[..n].iter_mut().zip(u) {
+            *f = if v.is_finite() { *v } else { 0.0 };
+        }
         let before = *self.inputs.now();
-        self.inputs.push(t_ns, u, self.t_ns);
+        self.inputs.push(t_ns, &finite[..n], self.t_ns);
         let after = *self.inputs.now();
         self.input_changed(&before, &after);
     }

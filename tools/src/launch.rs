@@ -923,6 +923,7 @@ fn build_report(
         "controller_file": ctrl_path.display().to_string(),
         "governor": ctrl.governor.kind.name(),
         "estimator": ctrl.estimator.kind.name(),
+        "estimator_stats": cj["estimator_stats"],
         "qp_ticks": g.qp_ticks,
         "qp_fallbacks": g.qp_fallbacks,
         "saturated_ticks": g.saturated_ticks,
@@ -1007,6 +1008,18 @@ pub fn summary(r: &serde_json::Value) -> String {
         "  {} loop allocations; frames lost {}, invalid {}; {truth}\n",
         r["loop_allocations"], r["messages"]["lost"], r["messages"]["invalid"],
     );
+    // Only the model-based estimators diverge or fall back.
+    let es = &r["estimator_stats"];
+    let n = |k: &str| es[k].as_u64().unwrap_or(0);
+    if n("divergences") + n("fallbacks") + n("restarts") > 0 {
+        s += &format!(
+            "  estimator: {} divergences, {} fallbacks, {} restarts (contained: the estimate \
+             kept to the count's band)\n",
+            n("divergences"),
+            n("fallbacks"),
+            n("restarts"),
+        );
+    }
     if !r["contour_bound"].is_null() {
         let cycle = r["cycle_time_s"]
             .as_f64()

@@ -434,6 +434,11 @@ impl ControlCore {
         (self.estimator.name(), self.governor.name())
     }
 
+    /// The estimator's divergences, fallbacks and restarts so far.
+    pub fn estimator_stats(&self) -> crate::estimator::EstimatorStats {
+        self.estimator.stats()
+    }
+
     /// Axes.
     pub fn n_axes(&self) -> usize {
         self.n

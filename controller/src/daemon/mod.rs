@@ -168,6 +168,8 @@ pub struct LoopOutcome {
     pub exit: &'static str,
     /// Estimator and governor names.
     pub parts: (&'static str, &'static str),
+    /// The estimator's divergences, fallbacks and restarts.
+    pub estimator_stats: crate::estimator::EstimatorStats,
     /// The fault latched when the loop ended.
     pub fault_at_exit: Option<self::core::Fault>,
 }
@@ -630,6 +632,7 @@ fn outcome<C: Clock>(
         sleep_errors: c.sleep_errors,
         exit,
         parts: inp.core.part_names(),
+        estimator_stats: inp.core.estimator_stats(),
         fault_at_exit: inp.core.fault(),
     }
 }

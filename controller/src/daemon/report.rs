@@ -76,6 +76,11 @@ impl Report {
             "notify_errors": o.notify_errors,
             "sleep_errors": o.sleep_errors,
             "estimator": o.parts.0,
+            "estimator_stats": {
+                "divergences": o.estimator_stats.divergences,
+                "fallbacks": o.estimator_stats.fallbacks,
+                "restarts": o.estimator_stats.restarts,
+            },
             "governor": o.parts.1,
             "plant": opts.plant.name,
             "domain": opts.domain.as_str(),

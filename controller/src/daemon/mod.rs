@@ -471,7 +471,7 @@ pub fn replay(
         rt_request: config.rt.request(1),
         domain,
     };
-    let mut clock = flight::replay::Replay::new(&file.records);
+    let mut clock = flight::replay::Replay::new(&file.records, mode == Mode::Lockstep);
     let stop = AtomicBool::new(false);
     let o = run_clocked(&mut clock, inp, None, &stop)?;
     Ok(ReplayRun {

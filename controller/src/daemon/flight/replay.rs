@@ -39,6 +39,8 @@ pub struct TickOutput {
 #[derive(Debug)]
 pub struct Replay<'r> {
     records: &'r [Record],
+    /// A lockstep recording: the start sends command 0 first.
+    lockstep: bool,
     pos: usize,
     /// Position of the next recorded command to compare with.
     cmd_pos: usize,
@@ -68,9 +70,10 @@ const QP_DEADLINE: u32 = 3;
 
 impl<'r> Replay<'r> {
     /// Replay `records` (a recording's, in file order).
-    pub fn new(records: &'r [Record]) -> Self {
+    pub fn new(records: &'r [Record], lockstep: bool) -> Self {
         Self {
             records,
+            lockstep,
             pos: 0,
             cmd_pos: 0,
             input_pos: 0,
@@ -136,6 +139,12 @@ impl<'r> Replay<'r> {
 
 impl Clock for Replay<'_> {
     fn start(&mut self, core: &mut ControlCore, _stop: &AtomicBool) -> Result<bool, DaemonError> {
+        if self.lockstep {
+            // The lockstep clock's command 0 (`STARTING`, sent to the plant
+            // before the first tick, so never recorded as a tick's command)
+            // takes the first command sequence number.
+            let _ = core.starting_command();
+        }
         while !core.have_frame() && core.fault().is_none() {
             if self.pos >= self.records.len() || self.records[self.pos].kind == kind::TICK {
                 return Ok(core.have_frame());

@@ -240,14 +240,19 @@ fn one_edge_tick_with(
     let mut e = Estimate::default();
     est.reset(0, enc.counts());
     est.apply_input(0, &[0.0]);
-    for k in 1..400u64 {
+    for k in 1..2000u64 {
         let before = *est.state();
+        // A tick in the continuity form: not inside the event-based
+        // fallback that follows a divergence (R = 0 diverges now and then,
+        // table 2.3), and none in it.
+        let (stats_before, fallback_before) = (est.stats(), est.in_fallback());
         let t_ns = k * TICK_NS;
         enc.advance(t_ns, &mut batch);
         est.update(t_ns, &batch, &mut e);
         est.apply_input(t_ns, &[0.0]);
         let edges = &batch.edges[0];
-        if k > 100 && edges.len() == 1 {
+        let continuity_form = !fallback_before && !est.in_fallback() && est.stats() == stats_before;
+        if k > 100 && edges.len() == 1 && continuity_form {
             let te = edges[0].t_ns;
             if te > t_ns - TICK_NS + 200_000 && te < t_ns - 200_000 {
                 let y = edges[0].count as f64 * RES;

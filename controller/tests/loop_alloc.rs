@@ -299,7 +299,14 @@ fn core_ticks_allocate_nothing(method: Method, record: bool) {
                     stale: false,
                 };
                 if let Some(tap) = core.flight_mut() {
-                    tap.tick(&tick);
+                    tap.tick(
+                        tick.tick,
+                        tick.t_ns,
+                        tick.t_est_ns,
+                        tick.woke_ns,
+                        tick.latency_ns,
+                        tick.stale,
+                    );
                 }
                 core.step(k, t, t, false, &mut cmd, &mut tel);
                 if let Some(tap) = core.flight_mut() {

@@ -34,7 +34,7 @@ use std::time::Instant;
 use controller::config::ControllerConfig;
 use controller::daemon::flight::file::{self, FlightFile};
 use controller::daemon::flight::record::{Record, kind};
-use controller::daemon::flight::replay::TickOutput;
+use controller::daemon::replay::TickOutput;
 use controller::daemon::{self, ReplayRun};
 use shared_msgs::plant::PlantDescription;
 use shared_msgs::{MAX_AXES, fault_codes};

@@ -27,6 +27,7 @@
 pub mod clock;
 pub mod core;
 pub mod flight;
+pub mod replay;
 pub mod report;
 pub mod telemetry;
 
@@ -405,7 +406,7 @@ fn run_loop(inp: LoopInput<'_>, stop: &AtomicBool) -> Result<LoopOutcome, Daemon
     }
 }
 
-/// What a replay of a flight recording gave ([`replay`]).
+/// What a replay of a flight recording gave ([`replay()`]).
 #[derive(Debug)]
 pub struct ReplayRun {
     /// Ticks replayed.
@@ -419,7 +420,7 @@ pub struct ReplayRun {
     /// Commands beyond the recorded ones.
     pub extra_commands: u64,
     /// Per-tick outputs (commands, estimates, references).
-    pub outputs: Vec<flight::replay::TickOutput>,
+    pub outputs: Vec<replay::TickOutput>,
     /// Record losses in the recording: (tick, records).
     pub gaps: Vec<(u64, u64)>,
     /// Damaged frames: (record index, why).
@@ -471,7 +472,21 @@ pub fn replay(
         rt_request: config.rt.request(1),
         domain,
     };
-    let mut clock = flight::replay::Replay::new(&file.records, mode == Mode::Lockstep);
+    // A cut recording (no END record: a run killed hard) ends inside a
+    // tick whose command was never written: replay up to the last recorded
+    // command, not into what was not recorded.
+    let records = match file.end() {
+        Some(_) => &file.records[..],
+        None => {
+            let n = file
+                .records
+                .iter()
+                .rposition(|r| r.kind == flight::record::kind::COMMAND)
+                .map_or(0, |i| i + 1);
+            &file.records[..n]
+        }
+    };
+    let mut clock = replay::Replay::new(records, mode == Mode::Lockstep);
     let stop = AtomicBool::new(false);
     let o = run_clocked(&mut clock, inp, None, &stop)?;
     Ok(ReplayRun {
@@ -542,7 +557,7 @@ fn run_clocked<C: Clock>(
             break;
         };
         if let Some(tap) = inp.core.flight_mut() {
-            tap.tick(&t);
+            tap.tick(t.tick, t.t_ns, t.t_est_ns, t.woke_ns, t.latency_ns, t.stale);
         }
         if let Some(l) = t.latency_ns {
             timing.wake_latency.record(l);

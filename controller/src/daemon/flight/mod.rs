@@ -1,5 +1,5 @@
 //! The flight recorder: what the loop saw on a run, kept so the same loop
-//! code can replay it bit-exactly ([`replay::Replay`], a [`Clock`] next to
+//! code can replay it bit-exactly ([`crate::daemon::replay::Replay`], a [`Clock`] next to
 //! real time and lockstep).
 //!
 //! # What is recorded, and why that is enough
@@ -93,7 +93,6 @@
 
 pub mod file;
 pub mod record;
-pub mod replay;
 pub mod ring;
 pub mod tap;
 

@@ -7,7 +7,6 @@ use shared_msgs::{ActuatorCommand, EncoderFrame};
 
 use super::record::{self, Record, kind};
 use super::ring::Producer;
-use crate::daemon::clock::Tick;
 use crate::rt::clock::now_ns;
 
 /// What the loop records through.
@@ -102,20 +101,30 @@ impl Tap {
         self.push(&Record::new(kind::FAULT, code, tick, t_ns));
     }
 
-    /// A tick as the clock delivered it.
+    /// A tick as the clock delivered it (the fields of
+    /// `daemon::clock::Tick`, given one by one: the recorder sits below the
+    /// clocks, which use it).
     #[inline]
-    pub fn tick(&mut self, t: &Tick) {
+    pub fn tick(
+        &mut self,
+        tick: u64,
+        t_ns: u64,
+        t_est_ns: u64,
+        woke_ns: u64,
+        latency_ns: Option<u64>,
+        stale: bool,
+    ) {
         let mut aux = 0;
-        if t.stale {
+        if stale {
             aux |= record::tick_aux::STALE;
         }
-        if t.latency_ns.is_some() {
+        if latency_ns.is_some() {
             aux |= record::tick_aux::HAS_LATENCY;
         }
-        let mut r = Record::new(kind::TICK, aux, t.tick, t.t_ns);
-        r.v[0] = t.t_est_ns;
-        r.v[1] = t.woke_ns;
-        r.v[2] = t.latency_ns.unwrap_or(0);
+        let mut r = Record::new(kind::TICK, aux, tick, t_ns);
+        r.v[0] = t_est_ns;
+        r.v[1] = woke_ns;
+        r.v[2] = latency_ns.unwrap_or(0);
         self.push(&r);
         self.ticks += 1;
     }

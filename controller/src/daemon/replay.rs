@@ -11,7 +11,7 @@ use std::sync::atomic::AtomicBool;
 
 use shared_msgs::{ActuatorCommand, MAX_AXES, Telemetry};
 
-use super::record::{self, Record, clock_aux, kind, tick_aux};
+use super::flight::record::{self, Record, clock_aux, kind, tick_aux};
 use crate::daemon::DaemonError;
 use crate::daemon::clock::{Clock, ClockCounters, Tick};
 use crate::daemon::core::ControlCore;

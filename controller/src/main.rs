@@ -3,7 +3,7 @@
 //! ```text
 //! controller --config config/controller-maps.toml --plant config/maps.toml \
 //!            [--mode realtime|lockstep] [--domain NAME] [--ticks N] [--telemetry-out FILE.csv]
-//!            [--flight FILE.flight]
+//!            [--flight FILE.flight] [--trace-seconds S] [--trace-dir DIR]
 //! ```
 //!
 //! Runs until SIGINT/SIGTERM (or `--ticks`), then latches a safe-stop
@@ -66,6 +66,19 @@ struct Cli {
     /// readings, commands), for `tools replay FILE`.
     #[arg(long, value_name = "FILE.flight")]
     flight: Option<PathBuf>,
+    /// Trace buffer: keep the last S seconds of the loop's inputs in memory
+    /// and write them out when a fault latches or on `tools dump` (0: off).
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 5.0,
+        allow_negative_numbers = true
+    )]
+    trace_seconds: f64,
+    /// Where fault traces go (default: motion-traces-<uid> in the
+    /// temporary directory; it keeps the newest 16).
+    #[arg(long, value_name = "DIR")]
+    trace_dir: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -96,6 +109,20 @@ fn main() -> ExitCode {
             &cli.domain,
         ),
     });
+    if !(cli.trace_seconds.is_finite() && (0.0..=600.0).contains(&cli.trace_seconds)) {
+        err!(
+            "controller: --trace-seconds {}: allowed are seconds from 0 (off) to 600",
+            cli.trace_seconds
+        );
+        return ExitCode::from(2);
+    }
+    let trace = (cli.trace_seconds > 0.0).then(|| daemon::flight::trace::TraceSettings {
+        seconds: cli.trace_seconds,
+        dir: cli
+            .trace_dir
+            .clone()
+            .unwrap_or_else(daemon::flight::trace::TraceSettings::default_dir),
+    });
     let stop = shared_msgs::rt::signals::install_stop_handlers();
     let opts = Options {
         config,
@@ -104,11 +131,12 @@ fn main() -> ExitCode {
         mode: cli.mode,
         max_ticks: cli.ticks,
         record,
-        flight: cli.flight.map(|path| daemon::FlightSettings {
-            path,
+        flight: cli.flight,
+        trace,
+        sources: daemon::Sources {
             config_path: cli.config.clone(),
             plant_path: cli.plant.clone(),
-        }),
+        },
     };
     match daemon::run(opts, stop) {
         Ok(report) => {

@@ -273,7 +273,19 @@ fn core_ticks_allocate_nothing(method: Method, record: bool) {
     let mut count = [0i64; 2];
     let mut qp_ticks = 0u32;
     let summary = std::thread::scope(|s| {
-        let writer = writer.map(|(w, c)| s.spawn(|| flight::file::drain(c, w, &done)));
+        // The writer thread with the recording and the trace buffer, as
+        // the daemon runs it.
+        let writer = writer.map(|(w, c)| {
+            let trace = flight::trace::Trace::new(
+                flight::trace::TraceSettings {
+                    seconds: 1.0,
+                    dir: std::env::temp_dir(),
+                },
+                serde_json::json!({"domain": "loop-alloc"}),
+                period_ns,
+            );
+            s.spawn(|| flight::file::drain(c, Some(w), Some(trace), || None, &done))
+        });
         let (n, last) = count_allocations(|| {
             for k in 0..3000u64 {
                 let t = k * period_ns;
@@ -325,7 +337,12 @@ fn core_ticks_allocate_nothing(method: Method, record: bool) {
         (last, writer.map(|w| w.join().unwrap()))
     });
     let (last, flown) = summary;
-    if let Some(f) = flown {
+    if let Some((f, trace)) = flown {
+        let f = f.unwrap();
+        assert!(
+            trace.unwrap().written.is_empty(),
+            "no fault, no dump: no trace"
+        );
         assert_eq!(
             (f.commands, f.ticks, f.lost, f.error),
             (3000, 3000, 0, None)

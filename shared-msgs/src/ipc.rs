@@ -43,6 +43,8 @@
 //! | `plant/heartbeat` | event | plant -> controller | `timed_wait()` (lockstep: "frame ready") |
 //! | `controller/telemetry` | publish-subscribe | controller's non-real-time thread -> tools | (not on the RT thread) |
 //! | `plant/truth` | publish-subscribe | sim-plant -> tools, tests | (not on the RT thread) |
+//! | `controller/arm` | event | tools -> controller | `try_wait()` (`tools arm`) |
+//! | `controller/dump` | publish-subscribe, [`DumpRequest`] | tools -> controller's flight writer thread | (not on the RT thread; `tools dump`) |
 //!
 //! Frames are a stream (each carries the edges since the previous one), so
 //! they go over publish-subscribe with a deep buffer; a lost frame shows as a
@@ -86,7 +88,7 @@ use iceoryx2::prelude::{
 use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
 use iceoryx2::service::port_factory::blackboard::PortFactory as BlackboardFactory;
 
-use crate::msgs::{ActuatorCommand, EncoderFrame, PlantTruth, Telemetry};
+use crate::msgs::{ActuatorCommand, DumpRequest, EncoderFrame, PlantTruth, Telemetry};
 use crate::names::{Domain, ServiceKind};
 
 /// The iceoryx2 service flavour of the bus: inter-process, single-threaded
@@ -109,6 +111,9 @@ pub const ENCODER_BUFFER: usize = 256;
 /// few milliseconds keeps up with a lockstep run several times faster than
 /// real time.
 pub const RECORD_BUFFER: usize = 4096;
+
+/// Dump requests a subscriber buffers.
+pub const DUMP_BUFFER: usize = 4;
 
 /// Processes (nodes) one service admits: plant, controller (two nodes:
 /// real-time and telemetry thread), tools, spare for monitors and bridges.
@@ -647,6 +652,17 @@ impl Bus {
     /// Tools side of `plant/truth`.
     pub fn truth_subscriber(&self) -> Result<Subscriber<Ipc, PlantTruth, ()>, IpcError> {
         self.subscriber(ServiceKind::Truth, RECORD_BUFFER)
+    }
+
+    /// Tools side of `controller/dump` (`tools dump`).
+    pub fn dump_publisher(&self) -> Result<Publisher<Ipc, DumpRequest, ()>, IpcError> {
+        self.publisher(ServiceKind::Dump, DUMP_BUFFER)
+    }
+
+    /// Controller side of `controller/dump` (its flight writer thread, not
+    /// the real-time one).
+    pub fn dump_subscriber(&self) -> Result<Subscriber<Ipc, DumpRequest, ()>, IpcError> {
+        self.subscriber(ServiceKind::Dump, DUMP_BUFFER)
     }
 
     fn event(

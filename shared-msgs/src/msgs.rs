@@ -38,6 +38,8 @@ pub enum Source {
     Hardware = 2,
     /// The controller daemon.
     Controller = 3,
+    /// A tool (`tools dump`, ...).
+    Tool = 4,
 }
 
 /// Common first field of every message.
@@ -608,6 +610,59 @@ pub mod fault_codes {
             Some((_, n, _)) => n,
             None => "unknown",
         }
+    }
+}
+
+/// Longest path a [`DumpRequest`] carries, bytes (UTF-8).
+pub const MAX_DUMP_PATH: usize = 480;
+
+/// Tools -> controller (`<domain>/controller/dump`): write the trace buffer
+/// (the last seconds of the loop's inputs, a flight recording of its own)
+/// to `path`. The controller writes `path` + `.partial` and renames it to
+/// `path` when complete, so the asker waits for `path` to appear.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
+#[type_name("motion::DumpRequest")]
+pub struct DumpRequest {
+    /// Sender ([`Source::Tool`]), `t_ns` when asked.
+    pub header: Header,
+    /// Valid bytes of `path`.
+    pub len: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// The absolute path to write, UTF-8.
+    pub path: [u8; MAX_DUMP_PATH],
+}
+
+impl DumpRequest {
+    /// A request for `path`; `None` if it is longer than [`MAX_DUMP_PATH`]
+    /// bytes.
+    pub fn new(header: Header, path: &str) -> Option<Self> {
+        let b = path.as_bytes();
+        if b.len() > MAX_DUMP_PATH || b.is_empty() {
+            return None;
+        }
+        let mut buf = [0u8; MAX_DUMP_PATH];
+        buf[..b.len()].copy_from_slice(b);
+        Some(Self {
+            header,
+            len: b.len() as u32,
+            reserved: 0,
+            path: buf,
+        })
+    }
+
+    /// The path, if the request is of this protocol version and its path is
+    /// valid UTF-8 of a valid length.
+    pub fn path(&self) -> Result<&str, MsgError> {
+        if self.header.version != PROTOCOL_VERSION {
+            return Err(MsgError::Version);
+        }
+        let n = self.len as usize;
+        if n == 0 || n > MAX_DUMP_PATH {
+            return Err(MsgError::Range);
+        }
+        core::str::from_utf8(&self.path[..n]).map_err(|_| MsgError::Range)
     }
 }
 

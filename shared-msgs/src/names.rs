@@ -33,11 +33,15 @@ pub enum ServiceKind {
     /// `controller/arm`: event, tools -> controller: re-arm after a latched
     /// fault (`tools arm`); honoured only once the fault's cause is gone.
     Arm,
+    /// `controller/dump`: [`crate::DumpRequest`], tools -> controller: write
+    /// the trace buffer (the last seconds of the loop's inputs) to a file
+    /// (`tools dump`).
+    Dump,
 }
 
 impl ServiceKind {
     /// Every service, for set-up and clean-up loops.
-    pub const ALL: [ServiceKind; 7] = [
+    pub const ALL: [ServiceKind; 8] = [
         ServiceKind::Encoder,
         ServiceKind::Command,
         ServiceKind::Telemetry,
@@ -45,6 +49,7 @@ impl ServiceKind {
         ServiceKind::Heartbeat,
         ServiceKind::CommandReady,
         ServiceKind::Arm,
+        ServiceKind::Dump,
     ];
 
     /// The part after the domain.
@@ -57,6 +62,7 @@ impl ServiceKind {
             ServiceKind::Heartbeat => "plant/heartbeat",
             ServiceKind::CommandReady => "controller/wake",
             ServiceKind::Arm => "controller/arm",
+            ServiceKind::Dump => "controller/dump",
         }
     }
 }

@@ -3,11 +3,13 @@
 //! the controller's own loop code: the same commands bit for bit; a
 //! what-if with another estimator gives other commands and says by how
 //! much; a recording with an injected fault holds it and its replay latches
-//! it at the same tick; damaged recordings are refused with a reason.
+//! it at the same tick, and so does its fault trace (the trace buffer
+//! written when the fault latched); `tools dump` writes a running
+//! controller's trace; damaged recordings are refused with a reason.
 
 use std::path::{Path, PathBuf};
 
-use motion_tests::{TestDomain, bins, launch, tools};
+use motion_tests::{TestDomain, bins, launch, tools, tools_command};
 
 fn dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("motion-flight-{tag}-{}", std::process::id()));
@@ -149,6 +151,7 @@ fn a_recording_with_a_fault_holds_it_and_the_replay_latches_it_at_the_same_tick(
     let d = TestDomain::new("flightfault");
     let out = dir("fault");
     let flight = out.join("fault.flight");
+    let traces = out.join("traces");
     let bridge = format!(
         "{} --no-rt --fault count-jump=1000@1.5",
         bins().sim_plant.display()
@@ -164,6 +167,10 @@ fn a_recording_with_a_fault_holds_it_and_the_replay_latches_it_at_the_same_tick(
             &bridge,
             "--flight",
             flight.to_str().unwrap(),
+            "--trace-seconds",
+            "5",
+            "--trace-dir",
+            traces.to_str().unwrap(),
         ],
     );
     // The fault latches: the run is a failure, the recording is complete.
@@ -181,5 +188,121 @@ fn a_recording_with_a_fault_holds_it_and_the_replay_latches_it_at_the_same_tick(
         tick > 100 && r["ticks"].as_u64().unwrap() > tick + 500,
         "{r:#}"
     );
+    // The fault trace: written when the fault latched (with its tail), in
+    // the trace directory, named in the report and on the summary; the run
+    // is shorter than the window, so it holds the run from its start and
+    // its replay latches the fault at the same tick.
+    let written = l.report["controller"]["trace"]["written"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    assert_eq!(written.len(), 1, "{:#}", l.report["controller"]["trace"]);
+    let w = &written[0];
+    assert_eq!(
+        w["reason"],
+        format!("fault:{}", cf["name"].as_str().unwrap())
+    );
+    let tp = std::path::PathBuf::from(w["path"].as_str().unwrap());
+    assert!(tp.starts_with(&traces) && tp.exists(), "{w:#}");
+    assert!(l.stdout.contains("trace (fault:"), "{}", l.stdout);
+    assert!(
+        w["to_tick"].as_u64().unwrap() > tick,
+        "the tail after the fault: {w:#}"
+    );
+    let (code, r, err) = replay(&tp, &[]);
+    assert_eq!(code, Some(0), "{err}\n{r:#}");
+    assert_eq!(r["identical"], true, "{r:#}");
+    assert_eq!(r["fault"]["tick"].as_u64(), Some(tick), "{r:#}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn tools_dump_writes_the_running_controllers_trace_and_names_what_is_wrong() {
+    let d = TestDomain::new("flightdump");
+    let out = dir("dump");
+    let file = out.join("now.flight");
+    let f = file.to_str().unwrap();
+    // Nobody in the domain yet: exit 3, and it says so.
+    let o = tools(&["dump", "--domain", d.name(), "--out", f]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(err.contains("no controller with a trace buffer"), "{err}");
+    let o = tools(&["dump", "--domain", d.name(), "--timeout", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = tools(&[
+        "dump",
+        "--domain",
+        d.name(),
+        "--out",
+        "/no/such/dir/x.flight",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--out") && err.contains("/no/such/dir"),
+        "{err}"
+    );
+
+    let mut run = tools_command(&["launch", "--domain", d.name(), "--duration", "4", "--quiet"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start tools launch");
+    // Ask until the controller is up (it starts within a few seconds),
+    // then once more a second later.
+    let start = std::time::Instant::now();
+    let out1 = loop {
+        let o = tools(&["dump", "--domain", d.name(), "--out", f]);
+        match o.status.code() {
+            Some(0) => break o,
+            Some(3) if start.elapsed().as_secs_f64() < 30.0 => {
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+            c => panic!("tools dump: {c:?}: {}", String::from_utf8_lossy(&o.stderr)),
+        }
+    };
+    let said = String::from_utf8_lossy(&out1.stdout);
+    assert!(
+        said.contains("trace written to") && said.contains("now.flight"),
+        "{said}"
+    );
+    let first = controller::daemon::flight::file::read(&file).expect("the trace reads back");
+    assert_eq!(first.meta["trace"]["reason"], "dump");
+    assert_eq!(first.meta["domain"], d.name());
+    assert!(first.end().is_some(), "a complete file");
+    let o = tools(&["dump", "--domain", d.name(), "--out", f]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "an existing file is not overwritten"
+    );
+    std::thread::sleep(std::time::Duration::from_millis(1000));
+    let later = out.join("later.flight");
+    let o = tools(&[
+        "dump",
+        "--domain",
+        d.name(),
+        "--out",
+        later.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let second = controller::daemon::flight::file::read(&later).unwrap();
+    let ticks = |f: &controller::daemon::flight::file::FlightFile| {
+        use controller::daemon::flight::record::kind;
+        f.records.iter().filter(|r| r.kind == kind::TICK).count()
+    };
+    // The run keeps going while it is dumped: the later trace holds more.
+    assert!(
+        ticks(&second) > ticks(&first) + 500,
+        "{} then {}",
+        ticks(&first),
+        ticks(&second)
+    );
+    assert!(run.wait().unwrap().success(), "the run was not disturbed");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -107,6 +107,19 @@ pub struct LaunchArgs {
     /// the controller, `controller --flight`), for `tools replay FILE`.
     #[arg(long, value_name = "FILE.flight")]
     pub flight: Option<PathBuf>,
+    /// The controller's trace buffer: the last S seconds of its inputs,
+    /// written out when a fault latches and on `tools dump` (0: off).
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 5.0,
+        allow_negative_numbers = true
+    )]
+    pub trace_seconds: f64,
+    /// Where the controller writes fault traces (default: motion-traces-<uid>
+    /// in the temporary directory).
+    #[arg(long, value_name = "DIR")]
+    pub trace_dir: Option<PathBuf>,
     /// Do not print the human summary.
     #[arg(long)]
     pub quiet: bool,
@@ -132,6 +145,8 @@ impl Default for LaunchArgs {
             report: None,
             record: None,
             flight: None,
+            trace_seconds: 5.0,
+            trace_dir: None,
             quiet: false,
             bridge: None,
             no_plant: false,
@@ -526,6 +541,13 @@ pub fn launch(
             allowed: DURATION_RANGE.into(),
         }));
     }
+    if !(args.trace_seconds.is_finite() && (0.0..=600.0).contains(&args.trace_seconds)) {
+        return Err(e(LaunchError::Flag {
+            flag: "trace-seconds",
+            value: args.trace_seconds.to_string(),
+            allowed: "seconds from 0 (off) to 600".into(),
+        }));
+    }
     let domain = Domain::new(&args.domain).map_err(|x| {
         e(LaunchError::Flag {
             flag: "domain",
@@ -655,6 +677,10 @@ pub fn launch(
     }
     if let Some(f) = &args.flight {
         c_args.extend(["--flight".into(), f.display().to_string()]);
+    }
+    c_args.extend(["--trace-seconds".into(), args.trace_seconds.to_string()]);
+    if let Some(d) = &args.trace_dir {
+        c_args.extend(["--trace-dir".into(), d.display().to_string()]);
     }
     let started = Instant::now();
     let mut ctrl_child =
@@ -1019,6 +1045,20 @@ pub fn summary(r: &serde_json::Value) -> String {
             n("fallbacks"),
             n("restarts"),
         );
+    }
+    if let Some(w) = r["controller"]["trace"]["written"].as_array() {
+        for t in w {
+            s += &format!(
+                "  trace ({}): ticks {}..={} in {}{}\n",
+                t["reason"].as_str().unwrap_or("?"),
+                t["from_tick"],
+                t["to_tick"],
+                t["path"].as_str().unwrap_or("?"),
+                t["error"]
+                    .as_str()
+                    .map_or(String::new(), |e| format!(" (failed: {e})")),
+            );
+        }
     }
     if !r["contour_bound"].is_null() {
         let cycle = r["cycle_time_s"]

@@ -19,6 +19,7 @@ pub mod arm;
 pub mod bench_estimator;
 pub mod bench_ipc;
 pub mod check_bridge;
+pub mod dump;
 pub mod experiment;
 pub mod figures;
 pub mod jitter;

@@ -23,6 +23,9 @@ enum Command {
     Launch(tools::launch::LaunchArgs),
     /// Re-arm a controller whose loop latched a fault (once the cause is gone).
     Arm(tools::arm::ArmArgs),
+    /// Write the running controller's trace buffer (the last seconds of its
+    /// loop's inputs) to a file, now.
+    Dump(tools::dump::DumpArgs),
     /// Act as the controller against a running bridge (or sim-plant) and
     /// check each clause of the contract: a table, exit 1 on any failure.
     CheckBridge(tools::check_bridge::CheckBridgeArgs),
@@ -81,6 +84,13 @@ fn main() -> ExitCode {
                     ArmError::Flag(_) | ArmError::Domain(_) => 2,
                     ArmError::Ipc(_) => 1,
                 });
+            }
+        },
+        Command::Dump(a) => match tools::dump::run(&a) {
+            Ok(_) => Ok(()),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(e.exit_code());
             }
         },
         Command::CheckBridge(a) => match tools::check_bridge::run(&a) {

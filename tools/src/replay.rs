@@ -14,7 +14,9 @@
 //! `identical`, `commands_digest`, `recorded_commands_digest`,
 //! `first_difference_tick` (null if identical), `commands`,
 //! `recorded_commands`, `lost_records`, `gaps`, `damaged_frames`,
-//! `complete` (END record present), `trailing_bytes`,
+//! `complete` (END record present), `trailing_bytes`, `trace` (a trace
+//! file's header key: `reason`, `from_tick`, `to_tick`, `fault_tick`,
+//! `window_s`, `starts_at_run_start`; null for a recording),
 //! `recorded_deadline_ticks`, `fault` and `recorded_fault` (code name and
 //! tick, or null), `build_id`, `recorded_build_id`, `controller`
 //! (path or "recorded"), `estimator`, `governor`, and with `--controller`
@@ -260,6 +262,7 @@ pub fn replay(args: &ReplayArgs) -> Result<serde_json::Value, ReplayError> {
         "damaged_frames": base.damaged.iter().map(|(i, e)| format!("record {i}: {e}")).collect::<Vec<_>>(),
         "complete": f.end().is_some(),
         "trailing_bytes": f.trailing_bytes,
+        "trace": f.meta["trace"],
         "recorded_deadline_ticks": base.recorded_deadline_ticks,
         "fault": base.fault.map(|x| fault_json(x.code, x.tick)),
         "recorded_fault": recorded_fault,
@@ -369,6 +372,21 @@ pub fn summary(r: &serde_json::Value) -> String {
         r["recorded_commands_digest"].as_str().unwrap_or("?"),
         r["first_difference_tick"]
     );
+    let t = &r["trace"];
+    if !t.is_null() {
+        s += &format!(
+            "  trace ({}) of ticks {}..={}{}\n",
+            t["reason"].as_str().unwrap_or("?"),
+            t["from_tick"],
+            t["to_tick"],
+            if t["starts_at_run_start"] == true {
+                ", from the run's start"
+            } else {
+                ", from mid-run: replayed from a fresh controller, so the commands differ \
+                 until its state has caught up"
+            }
+        );
+    }
     if r["lost_records"].as_u64().unwrap_or(0) > 0 || r["complete"] == false {
         s += &format!(
             "  recording: {} records lost, complete {}, {} trailing bytes\n",

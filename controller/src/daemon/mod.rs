@@ -66,17 +66,20 @@ pub struct Options {
     /// CSV recording of the telemetry.
     pub record: Option<telemetry::Recording>,
     /// Flight recording of the loop's inputs ([`flight`]).
-    pub flight: Option<FlightSettings>,
+    pub flight: Option<std::path::PathBuf>,
+    /// The trace buffer ([`flight::trace`]; `None`: off).
+    pub trace: Option<flight::trace::TraceSettings>,
+    /// The files the configuration and plant came from (copied into the
+    /// header of recordings and traces).
+    pub sources: Sources,
 }
 
-/// Where a flight recording goes and what it documents.
-#[derive(Clone, Debug)]
-pub struct FlightSettings {
-    /// The recording.
-    pub path: std::path::PathBuf,
-    /// The controller configuration file (copied into the header).
+/// The files a run's configuration came from.
+#[derive(Clone, Debug, Default)]
+pub struct Sources {
+    /// The controller configuration file.
     pub config_path: std::path::PathBuf,
-    /// The plant file (copied into the header).
+    /// The plant file.
     pub plant_path: std::path::PathBuf,
 }
 
@@ -238,18 +241,24 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
     let (_, _, p) = opts.plant.dims();
     let mut core = build_core(cfg, &opts.plant, opts.mode, opts.mode == Mode::Lockstep)?;
     core.set_epoch(shared_msgs::rt::new_epoch());
-    // The flight recording: header now (a bad path fails before anything
-    // moves), the ring's producer into the core, the consumer to a writer
-    // thread.
-    let flight = match &opts.flight {
-        Some(f) => {
-            let meta = flight_meta(&opts, f, core.epoch());
-            let w = flight::file::create(&f.path, &meta)?;
-            let (producer, consumer) = flight::ring::ring(flight::RING_RECORDS);
-            core.record_to(flight::tap::Tap::new(producer));
-            Some((w, consumer))
-        }
-        None => None,
+    // The flight recording and the trace buffer: the recording's header now
+    // (a bad path fails before anything moves), the ring's producer into
+    // the core, the consumer to the writer thread.
+    let flight = if opts.flight.is_some() || opts.trace.is_some() {
+        let meta = flight_meta(&opts, core.epoch());
+        let w = match &opts.flight {
+            Some(path) => Some(flight::file::create(path, &meta)?),
+            None => None,
+        };
+        let trace = opts
+            .trace
+            .clone()
+            .map(|t| flight::trace::Trace::new(t, meta, period_ns));
+        let (producer, consumer) = flight::ring::ring(flight::RING_RECORDS);
+        core.record_to(flight::tap::Tap::new(producer));
+        Some((w, trace, consumer))
+    } else {
+        None
     };
     let rt_request = cfg.rt.request(setup::online_cpus());
     let mut queue: Box<TelemetryQueue> = Box::default();
@@ -286,10 +295,16 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
             .name("controller-telemetry".into())
             .spawn_scoped(s, || telemetry::drain(consumer, &done, &drain_settings, p))
             .expect("spawn the telemetry thread");
-        let writer = flight.map(|(w, c)| {
+        let writer = flight.map(|(w, trace, c)| {
+            let domain = &opts.domain;
+            let done = &done;
             std::thread::Builder::new()
                 .name("controller-flight".into())
-                .spawn_scoped(s, || flight::file::drain(c, w, &done))
+                .spawn_scoped(s, move || {
+                    let dumps = trace.as_ref().and_then(|_| dump_requests(domain));
+                    let next = || dumps.as_ref().and_then(next_dump);
+                    flight::file::drain(c, w, trace, next, done)
+                })
                 .expect("spawn the flight writer thread")
         });
         let outcome = rt.join().map_err(|_| DaemonError::Panic("loop"));
@@ -302,9 +317,48 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
     let drained: DrainSummary = drained??;
     let mut report = report::Report::new(&opts, period_ns, outcome, drained);
     if let Some(f) = flown {
-        report.add_flight(&f?);
+        let (recording, trace) = f?;
+        if let Some(r) = recording {
+            report.add_flight(&r);
+        }
+        if let Some(t) = trace {
+            report.add_trace(&t);
+        }
     }
     Ok(report)
+}
+
+/// The flight writer thread's subscriber to `tools dump` requests (its
+/// own node: ports are per thread); `None`, and said once, if the bus
+/// refuses (the trace is still written on faults).
+fn dump_requests(domain: &Domain) -> Option<(shared_msgs::ipc::Bus, DumpSubscriber)> {
+    let r = shared_msgs::ipc::Bus::new(domain, "controller-flight")
+        .and_then(|b| b.dump_subscriber().map(|s| (b, s)));
+    match r {
+        Ok(r) => Some(r),
+        Err(e) => {
+            eprintln!("controller: `tools dump` will not reach this controller: {e}");
+            None
+        }
+    }
+}
+
+type DumpSubscriber =
+    iceoryx2::port::subscriber::Subscriber<shared_msgs::ipc::Ipc, shared_msgs::DumpRequest, ()>;
+
+/// The next valid dump request's path (an invalid one is said and skipped).
+fn next_dump((_, sub): &(shared_msgs::ipc::Bus, DumpSubscriber)) -> Option<std::path::PathBuf> {
+    while let Ok(Some(s)) = sub.receive() {
+        match s.path() {
+            Ok(p) => return Some(p.into()),
+            Err(e) => eprintln!(
+                "controller: a dump request was refused ({e:?}): it needs this protocol \
+                 version and a UTF-8 path of 1..={} bytes",
+                shared_msgs::MAX_DUMP_PATH
+            ),
+        }
+    }
+    None
 }
 
 /// The estimator, governor and feedback of `cfg` in a supervised core;
@@ -334,7 +388,7 @@ fn build_core(
 }
 
 /// The header metadata of a flight recording ([`flight`] module docs).
-fn flight_meta(opts: &Options, f: &FlightSettings, epoch: u64) -> serde_json::Value {
+fn flight_meta(opts: &Options, epoch: u64) -> serde_json::Value {
     let file = |path: &std::path::Path| {
         let abs = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
         match std::fs::read(path) {
@@ -367,8 +421,8 @@ fn flight_meta(opts: &Options, f: &FlightSettings, epoch: u64) -> serde_json::Va
         "governor": opts.config.governor.kind.name(),
         "start_unix_s": unix,
         "ring_records": flight::RING_RECORDS,
-        "controller": file(&f.config_path),
-        "plant": file(&f.plant_path),
+        "controller": file(&opts.sources.config_path),
+        "plant": file(&opts.sources.plant_path),
     })
 }
 
@@ -473,20 +527,22 @@ pub fn replay(
         domain,
     };
     // A cut recording (no END record: a run killed hard) ends inside a
-    // tick whose command was never written: replay up to the last recorded
-    // command, not into what was not recorded.
-    let records = match file.end() {
-        Some(_) => &file.records[..],
-        None => {
-            let n = file
-                .records
-                .iter()
-                .rposition(|r| r.kind == flight::record::kind::COMMAND)
-                .map_or(0, |i| i + 1);
-            &file.records[..n]
-        }
+    // tick whose command was never written, and a trace ends where it was
+    // written, mid-run: replay up to the last recorded command, not into
+    // what was not recorded, and the replay's own safe stop after it is no
+    // difference.
+    let partial = file.end().is_none() || !file.meta["trace"].is_null();
+    let records = if partial {
+        let n = file
+            .records
+            .iter()
+            .rposition(|r| r.kind == flight::record::kind::COMMAND)
+            .map_or(0, |i| i + 1);
+        &file.records[..n]
+    } else {
+        &file.records[..]
     };
-    let mut clock = replay::Replay::new(records, mode == Mode::Lockstep);
+    let mut clock = replay::Replay::new(records, mode == Mode::Lockstep, partial);
     let stop = AtomicBool::new(false);
     let o = run_clocked(&mut clock, inp, None, &stop)?;
     Ok(ReplayRun {

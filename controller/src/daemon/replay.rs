@@ -41,6 +41,10 @@ pub struct Replay<'r> {
     records: &'r [Record],
     /// A lockstep recording: the start sends command 0 first.
     lockstep: bool,
+    /// The records end before the run did (a cut file, a trace): a command
+    /// latched after the last recorded one (the replay's own safe stop) is
+    /// not compared, digested or counted.
+    partial: bool,
     pos: usize,
     /// Position of the next recorded command to compare with.
     cmd_pos: usize,
@@ -69,11 +73,13 @@ pub struct Replay<'r> {
 const QP_DEADLINE: u32 = 3;
 
 impl<'r> Replay<'r> {
-    /// Replay `records` (a recording's, in file order).
-    pub fn new(records: &'r [Record], lockstep: bool) -> Self {
+    /// Replay `records` (a recording's, in file order; `partial`: they end
+    /// before the run did).
+    pub fn new(records: &'r [Record], lockstep: bool, partial: bool) -> Self {
         Self {
             records,
             lockstep,
+            partial,
             pos: 0,
             cmd_pos: 0,
             input_pos: 0,
@@ -164,11 +170,15 @@ impl Clock for Replay<'_> {
     }
 
     fn latch(&mut self, cmd: &ActuatorCommand) {
+        let recorded = self.next_of(self.cmd_pos, kind::COMMAND);
+        if self.partial && recorded.is_none() {
+            return;
+        }
         let mine = record::encode_command(cmd, 0);
         self.digest = record::digest_command(self.digest, &mine);
         self.commands += 1;
         let index = self.commands - 1;
-        match self.next_of(self.cmd_pos, kind::COMMAND) {
+        match recorded {
             Some(i) => {
                 let rec = self.records[i];
                 self.cmd_pos = i + 1;

@@ -101,6 +101,11 @@ impl Report {
         }
     }
 
+    /// Add what the trace buffer wrote (key `trace`).
+    pub fn add_trace(&mut self, t: &super::flight::trace::TraceSummary) {
+        self.json["trace"] = t.json();
+    }
+
     /// Add what the flight recorder wrote (key `flight`).
     pub fn add_flight(&mut self, f: &super::flight::file::FlightSummary) {
         self.json["flight"] = f.json();

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use super::record::{self, RECORD_BYTES, Record, kind};
 use super::ring::Consumer;
+use super::trace::{Trace, TraceSummary};
 
 /// First 8 bytes of every recording.
 pub const MAGIC: &[u8; 8] = b"MFLIGHT\0";
@@ -92,12 +93,12 @@ fn header_bytes(json_bytes: usize) -> usize {
     (FIXED_HEADER + json_bytes).div_ceil(RECORD_BYTES) * RECORD_BYTES
 }
 
-/// An open recording being written.
+/// An open recording being written, and the tally of what went in.
 #[derive(Debug)]
 pub struct FileWriter {
-    path: PathBuf,
     out: BufWriter<std::fs::File>,
     header_bytes: u64,
+    tally: FlightSummary,
 }
 
 /// Create `path` and write the header with `meta`.
@@ -117,10 +118,63 @@ pub fn create(path: &Path, meta: &serde_json::Value) -> Result<FileWriter, Fligh
     out.write_all(&h).map_err(|e| io_err(path, e))?;
     out.flush().map_err(|e| io_err(path, e))?;
     Ok(FileWriter {
-        path: path.to_path_buf(),
         out,
         header_bytes: hb as u64,
+        tally: FlightSummary {
+            path: path.display().to_string(),
+            digest: record::DIGEST_START,
+            ..FlightSummary::default()
+        },
     })
+}
+
+impl FileWriter {
+    /// Append `r` and count it (after a write error: count nothing more,
+    /// keep the first error).
+    pub fn write(&mut self, r: &Record) {
+        if self.tally.error.is_some() {
+            return;
+        }
+        match r.kind {
+            kind::COMMAND => {
+                self.tally.commands += 1;
+                self.tally.digest = record::digest_command(self.tally.digest, r);
+            }
+            kind::TICK => self.tally.ticks += 1,
+            _ => {}
+        }
+        if let Err(e) = self.out.write_all(&r.to_bytes()) {
+            self.tally.error = Some(e.to_string());
+        }
+        self.tally.records += 1;
+    }
+
+    /// Push what is buffered to the file.
+    pub fn flush(&mut self) {
+        let _ = self.out.flush();
+    }
+
+    /// Append the END record (with `lost` records lost before the writer
+    /// saw them), flush and sync; what was written.
+    pub fn close(mut self, lost: u64) -> FlightSummary {
+        self.tally.lost = lost;
+        let t = &self.tally;
+        let mut end = Record::new(kind::END, 0, t.ticks, crate::rt::clock::now_ns());
+        end.v[0] = t.records + 1;
+        end.v[1] = t.lost;
+        end.v[2] = t.digest;
+        end.v[3] = t.commands;
+        self.write(&end);
+        if let Err(e) = self
+            .out
+            .flush()
+            .and_then(|()| self.out.get_ref().sync_all())
+        {
+            self.tally.error.get_or_insert(e.to_string());
+        }
+        self.tally.bytes = self.header_bytes + self.tally.records * RECORD_BYTES as u64;
+        self.tally
+    }
 }
 
 /// What the writer thread wrote.
@@ -165,25 +219,20 @@ const FLUSH_EVERY: Duration = Duration::from_millis(200);
 /// Writer idle sleep when the ring is empty.
 const IDLE: Duration = Duration::from_millis(1);
 
-/// The writer thread: drain `ring` into `w` until `done` is set and the
-/// ring is empty, flushing periodically and at once after a fault record;
-/// then append the END record (counts, digest) and flush.
-pub fn drain(mut ring: Consumer, mut w: FileWriter, done: &AtomicBool) -> FlightSummary {
-    let mut s = FlightSummary {
-        path: w.path.display().to_string(),
-        digest: record::DIGEST_START,
-        ..FlightSummary::default()
-    };
+/// The writer thread: drain `ring` into the recording `w` (if any) and the
+/// trace buffer (if any) until `done` is set and the ring is empty. The
+/// recording is flushed periodically and at once after a fault record,
+/// then closed with its END record; the trace writes itself out after a
+/// fault ([`Trace::push`]), at each path `requests` returns (`tools dump`),
+/// and, for a fault whose tail had not come in yet, at the end.
+pub fn drain(
+    mut ring: Consumer,
+    mut w: Option<FileWriter>,
+    mut trace: Option<Trace>,
+    mut requests: impl FnMut() -> Option<PathBuf>,
+    done: &AtomicBool,
+) -> (Option<FlightSummary>, Option<TraceSummary>) {
     let mut flushed = Instant::now();
-    let write = |w: &mut FileWriter, r: &Record, s: &mut FlightSummary| {
-        if s.error.is_some() {
-            return;
-        }
-        if let Err(e) = w.out.write_all(&r.to_bytes()) {
-            s.error = Some(e.to_string());
-        }
-        s.records += 1;
-    };
     loop {
         // Read `done` before the last pop: whatever the loop pushed before
         // it set `done` is in the ring by then.
@@ -191,43 +240,37 @@ pub fn drain(mut ring: Consumer, mut w: FileWriter, done: &AtomicBool) -> Flight
         let mut any = false;
         while let Some(r) = ring.pop() {
             any = true;
-            match r.kind {
-                kind::COMMAND => {
-                    s.commands += 1;
-                    s.digest = record::digest_command(s.digest, &r);
+            if let Some(w) = &mut w {
+                w.write(&r);
+                if r.kind == kind::FAULT {
+                    w.flush();
+                    flushed = Instant::now();
                 }
-                kind::TICK => s.ticks += 1,
-                _ => {}
             }
-            write(&mut w, &r, &mut s);
-            if r.kind == kind::FAULT {
-                let _ = w.out.flush();
-                flushed = Instant::now();
+            if let Some(t) = &mut trace {
+                t.push(&r, ring.lost());
+            }
+        }
+        if let Some(t) = &mut trace {
+            while let Some(path) = requests() {
+                t.dump(&path, ring.lost());
             }
         }
         if finished {
             break;
         }
         if any && flushed.elapsed() >= FLUSH_EVERY {
-            let _ = w.out.flush();
+            if let Some(w) = &mut w {
+                w.flush();
+            }
             flushed = Instant::now();
         }
         if !any {
             std::thread::sleep(IDLE);
         }
     }
-    s.lost = ring.lost();
-    let mut end = Record::new(kind::END, 0, s.ticks, crate::rt::clock::now_ns());
-    end.v[0] = s.records + 1;
-    end.v[1] = s.lost;
-    end.v[2] = s.digest;
-    end.v[3] = s.commands;
-    write(&mut w, &end, &mut s);
-    if let Err(e) = w.out.flush().and_then(|()| w.out.get_ref().sync_all()) {
-        s.error.get_or_insert(e.to_string());
-    }
-    s.bytes = w.header_bytes + s.records * RECORD_BYTES as u64;
-    s
+    let lost = ring.lost();
+    (w.map(|w| w.close(lost)), trace.map(|t| t.finish(lost)))
 }
 
 /// A recording read back.
@@ -374,7 +417,7 @@ mod tests {
             p.push(r);
         }
         let done = AtomicBool::new(true);
-        let s = drain(c, w, &done);
+        let s = drain(c, Some(w), None, || None, &done).0.unwrap();
         assert_eq!(s.records, records.len() as u64 + 1);
         let b = std::fs::read(&path).unwrap();
         assert_eq!(b.len() as u64, s.bytes);

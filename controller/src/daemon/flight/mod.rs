@@ -30,6 +30,13 @@
 //! way out (the tick limit, SIGINT/SIGTERM, an error) appends the END record
 //! and syncs the file.
 //!
+//! # The trace buffer
+//!
+//! With or without a recording, the writer thread keeps the last seconds of
+//! the same records in memory ([`trace`], `controller --trace-seconds`,
+//! default 5) and writes them out as a recording of their own when a fault
+//! latches and on `tools dump`.
+//!
 //! # File format, version 1
 //!
 //! All integers little-endian.
@@ -95,6 +102,7 @@ pub mod file;
 pub mod record;
 pub mod ring;
 pub mod tap;
+pub mod trace;
 
 /// Ring capacity, records: at the presets' 10 kHz frames with full edge
 /// lists (the worst case, ~20 records per frame) about a quarter of a

@@ -75,7 +75,7 @@ struct Cli {
         allow_negative_numbers = true
     )]
     trace_seconds: f64,
-    /// Where fault traces go (default: motion-traces-<uid> in the
+    /// Where fault traces go (default: `motion-traces-UID` in the
     /// temporary directory; it keeps the newest 16).
     #[arg(long, value_name = "DIR")]
     trace_dir: Option<PathBuf>,

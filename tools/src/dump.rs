@@ -24,7 +24,7 @@ pub struct DumpArgs {
     /// Bus domain of the running controller.
     #[arg(long, default_value = Domain::DEFAULT)]
     pub domain: String,
-    /// The file to write (default: trace-<domain>-<unix ms>.flight here).
+    /// The file to write (default: `trace-DOMAIN-UNIXMS.flight` here).
     #[arg(long, value_name = "FILE.flight")]
     pub out: Option<PathBuf>,
     /// How long to wait for the file, s.

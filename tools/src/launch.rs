@@ -116,7 +116,7 @@ pub struct LaunchArgs {
         allow_negative_numbers = true
     )]
     pub trace_seconds: f64,
-    /// Where the controller writes fault traces (default: motion-traces-<uid>
+    /// Where the controller writes fault traces (default: `motion-traces-UID`
     /// in the temporary directory).
     #[arg(long, value_name = "DIR")]
     pub trace_dir: Option<PathBuf>,

@@ -284,7 +284,7 @@ fn core_ticks_allocate_nothing(method: Method, record: bool) {
                 serde_json::json!({"domain": "loop-alloc"}),
                 period_ns,
             );
-            s.spawn(|| flight::file::drain(c, Some(w), Some(trace), || None, &done))
+            s.spawn(|| flight::writer::drain(c, Some(w), Some(trace), || None, &done))
         });
         let (n, last) = count_allocations(|| {
             for k in 0..3000u64 {

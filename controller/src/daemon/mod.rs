@@ -303,7 +303,7 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
                 .spawn_scoped(s, move || {
                     let dumps = trace.as_ref().and_then(|_| dump_requests(domain));
                     let next = || dumps.as_ref().and_then(next_dump);
-                    flight::file::drain(c, w, trace, next, done)
+                    flight::writer::drain(c, w, trace, next, done)
                 })
                 .expect("spawn the flight writer thread")
         });

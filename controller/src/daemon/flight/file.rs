@@ -1,14 +1,10 @@
-//! The recording file: header, the writer thread that drains the ring into
-//! it, and the reader (with errors that say what is wrong with a file).
+//! The recording file: header, the writer of its records, and the reader
+//! (with errors that say what is wrong with a file).
 
 use std::io::{BufWriter, Read, Write};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::path::Path;
 
 use super::record::{self, RECORD_BYTES, Record, kind};
-use super::ring::Consumer;
-use super::trace::{Trace, TraceSummary};
 
 /// First 8 bytes of every recording.
 pub const MAGIC: &[u8; 8] = b"MFLIGHT\0";
@@ -214,65 +210,6 @@ impl FlightSummary {
     }
 }
 
-/// How often the writer flushes to the file while records come.
-const FLUSH_EVERY: Duration = Duration::from_millis(200);
-/// Writer idle sleep when the ring is empty.
-const IDLE: Duration = Duration::from_millis(1);
-
-/// The writer thread: drain `ring` into the recording `w` (if any) and the
-/// trace buffer (if any) until `done` is set and the ring is empty. The
-/// recording is flushed periodically and at once after a fault record,
-/// then closed with its END record; the trace writes itself out after a
-/// fault ([`Trace::push`]), at each path `requests` returns (`tools dump`),
-/// and, for a fault whose tail had not come in yet, at the end.
-pub fn drain(
-    mut ring: Consumer,
-    mut w: Option<FileWriter>,
-    mut trace: Option<Trace>,
-    mut requests: impl FnMut() -> Option<PathBuf>,
-    done: &AtomicBool,
-) -> (Option<FlightSummary>, Option<TraceSummary>) {
-    let mut flushed = Instant::now();
-    loop {
-        // Read `done` before the last pop: whatever the loop pushed before
-        // it set `done` is in the ring by then.
-        let finished = done.load(Ordering::Acquire);
-        let mut any = false;
-        while let Some(r) = ring.pop() {
-            any = true;
-            if let Some(w) = &mut w {
-                w.write(&r);
-                if r.kind == kind::FAULT {
-                    w.flush();
-                    flushed = Instant::now();
-                }
-            }
-            if let Some(t) = &mut trace {
-                t.push(&r, ring.lost());
-            }
-        }
-        if let Some(t) = &mut trace {
-            while let Some(path) = requests() {
-                t.dump(&path, ring.lost());
-            }
-        }
-        if finished {
-            break;
-        }
-        if any && flushed.elapsed() >= FLUSH_EVERY {
-            if let Some(w) = &mut w {
-                w.flush();
-            }
-            flushed = Instant::now();
-        }
-        if !any {
-            std::thread::sleep(IDLE);
-        }
-    }
-    let lost = ring.lost();
-    (w.map(|w| w.close(lost)), trace.map(|t| t.finish(lost)))
-}
-
 /// A recording read back.
 #[derive(Clone, Debug)]
 pub struct FlightFile {
@@ -411,13 +348,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("flight-unit-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join(format!("f{}.flight", records.len()));
-        let w = create(&path, &serde_json::json!({"x": 1})).unwrap();
-        let (mut p, c) = super::super::ring::ring(64);
+        let mut w = create(&path, &serde_json::json!({"x": 1})).unwrap();
         for r in records {
-            p.push(r);
+            w.write(r);
         }
-        let done = AtomicBool::new(true);
-        let s = drain(c, Some(w), None, || None, &done).0.unwrap();
+        let s = w.close(0);
         assert_eq!(s.records, records.len() as u64 + 1);
         let b = std::fs::read(&path).unwrap();
         assert_eq!(b.len() as u64, s.bytes);

@@ -25,7 +25,7 @@
 //! The loop pushes fixed-size records onto a lock-free SPSC ring allocated
 //! at start ([`ring`]); it never allocates, locks, or does I/O for it, and a
 //! full ring drops the records (whole frames), counts them and leaves a GAP
-//! record. The writer thread ([`file::drain`]) drains the ring into the
+//! record. The writer thread ([`writer::drain`]) drains the ring into the
 //! file, flushes every 200 ms and at once after a fault record, and on the
 //! way out (the tick limit, SIGINT/SIGTERM, an error) appends the END record
 //! and syncs the file.
@@ -103,6 +103,7 @@ pub mod record;
 pub mod ring;
 pub mod tap;
 pub mod trace;
+pub mod writer;
 
 /// Ring capacity, records: at the presets' 10 kHz frames with full edge
 /// lists (the worst case, ~20 records per frame) about a quarter of a

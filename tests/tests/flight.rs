@@ -243,11 +243,20 @@ fn tools_dump_writes_the_running_controllers_trace_and_names_what_is_wrong() {
         "{err}"
     );
 
-    let mut run = tools_command(&["launch", "--domain", d.name(), "--duration", "4", "--quiet"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("start tools launch");
+    let report = out.join("launch.json");
+    let run = tools_command(&[
+        "launch",
+        "--domain",
+        d.name(),
+        "--duration",
+        "4",
+        "--json",
+        report.to_str().unwrap(),
+    ])
+    .stdout(std::process::Stdio::piped())
+    .stderr(std::process::Stdio::piped())
+    .spawn()
+    .expect("start tools launch");
     // Ask until the controller is up (it starts within a few seconds),
     // then once more a second later.
     let start = std::time::Instant::now();
@@ -303,6 +312,18 @@ fn tools_dump_writes_the_running_controllers_trace_and_names_what_is_wrong() {
         ticks(&first),
         ticks(&second)
     );
-    assert!(run.wait().unwrap().success(), "the run was not disturbed");
+    // The run was not disturbed: no fault, no loop allocation, exit 0.
+    let done = run.wait_with_output().unwrap();
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap_or_default())
+            .unwrap_or_default();
+    let said = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&done.stdout),
+        String::from_utf8_lossy(&done.stderr)
+    );
+    assert_eq!(r["loop_allocations"], 0, "{said}");
+    assert!(r["controller"]["fault"].is_null(), "{said}");
+    assert!(done.status.success(), "{said}");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -11,6 +11,15 @@ use std::path::{Path, PathBuf};
 
 use motion_tests::{TestDomain, bins, launch, tools, tools_command};
 
+/// The tests of this file run one at a time: each starts real-time
+/// processes pinned to the same two CPUs (SCHED_FIFO), and two runs at
+/// once made each other miss deadlines (a 53 ms wake-up, seen in CI).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("motion-flight-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
@@ -40,6 +49,7 @@ fn replay(file: &Path, extra: &[&str]) -> (Option<i32>, serde_json::Value, Strin
 
 #[test]
 fn a_realtime_run_replays_bit_exactly_and_a_what_if_says_how_it_differs() {
+    let _serial = one_at_a_time();
     let d = TestDomain::new("flight");
     let out = dir("rt");
     let flight = out.join("run.flight");
@@ -148,6 +158,7 @@ fn damaged_recordings_are_refused_with_a_reason(flight: &Path, out: &Path) {
 
 #[test]
 fn a_recording_with_a_fault_holds_it_and_the_replay_latches_it_at_the_same_tick() {
+    let _serial = one_at_a_time();
     let d = TestDomain::new("flightfault");
     let out = dir("fault");
     let flight = out.join("fault.flight");
@@ -218,6 +229,7 @@ fn a_recording_with_a_fault_holds_it_and_the_replay_latches_it_at_the_same_tick(
 
 #[test]
 fn tools_dump_writes_the_running_controllers_trace_and_names_what_is_wrong() {
+    let _serial = one_at_a_time();
     let d = TestDomain::new("flightdump");
     let out = dir("dump");
     let file = out.join("now.flight");

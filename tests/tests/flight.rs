@@ -262,11 +262,8 @@ fn tools_dump_writes_the_running_controllers_trace_and_names_what_is_wrong() {
         d.name(),
         "--duration",
         "4",
-        // The demo path, not the default contour MPC: its QP deadline
-        // would latch `deadlines` when the other tests of this file load
-        // the two cores (seen in CI); a 1 s window keeps the files small.
-        "--plant",
-        "config/pilm.toml",
+        // The default stage and controller (the maps contour MPC), with a
+        // 1 s window: the files stay small.
         "--trace-seconds",
         "1",
         "--json",

@@ -109,10 +109,11 @@ fn main() -> ExitCode {
             &cli.domain,
         ),
     });
-    if !(cli.trace_seconds.is_finite() && (0.0..=600.0).contains(&cli.trace_seconds)) {
+    if !daemon::flight::trace::seconds_ok(cli.trace_seconds) {
         err!(
-            "controller: --trace-seconds {}: allowed are seconds from 0 (off) to 600",
-            cli.trace_seconds
+            "controller: --trace-seconds {}: allowed are {}",
+            cli.trace_seconds,
+            daemon::flight::trace::SECONDS_ALLOWED
         );
         return ExitCode::from(2);
     }

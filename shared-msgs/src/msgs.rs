@@ -635,8 +635,8 @@ pub struct DumpRequest {
 }
 
 impl DumpRequest {
-    /// A request for `path`; `None` if it is longer than [`MAX_DUMP_PATH`]
-    /// bytes.
+    /// A request for `path`; `None` if it is empty or longer than
+    /// [`MAX_DUMP_PATH`] bytes.
     pub fn new(header: Header, path: &str) -> Option<Self> {
         let b = path.as_bytes();
         if b.len() > MAX_DUMP_PATH || b.is_empty() {

@@ -541,11 +541,11 @@ pub fn launch(
             allowed: DURATION_RANGE.into(),
         }));
     }
-    if !(args.trace_seconds.is_finite() && (0.0..=600.0).contains(&args.trace_seconds)) {
+    if !controller::daemon::flight::trace::seconds_ok(args.trace_seconds) {
         return Err(e(LaunchError::Flag {
             flag: "trace-seconds",
             value: args.trace_seconds.to_string(),
-            allowed: "seconds from 0 (off) to 600".into(),
+            allowed: controller::daemon::flight::trace::SECONDS_ALLOWED.into(),
         }));
     }
     let domain = Domain::new(&args.domain).map_err(|x| {

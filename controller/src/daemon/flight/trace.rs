@@ -38,6 +38,14 @@ pub const FAULT_TAIL_S: f64 = 0.5;
 /// Fault traces a trace directory keeps (the oldest go first).
 pub const KEEP_TRACES: usize = 16;
 
+/// What `--trace-seconds` allows (the controller's and `tools launch`'s).
+pub const SECONDS_ALLOWED: &str = "seconds from 0 (off) to 600";
+
+/// `seconds` is a window `--trace-seconds` allows ([`SECONDS_ALLOWED`]).
+pub fn seconds_ok(seconds: f64) -> bool {
+    seconds.is_finite() && (0.0..=600.0).contains(&seconds)
+}
+
 /// What the trace keeps and where fault traces go.
 #[derive(Clone, Debug)]
 pub struct TraceSettings {

@@ -183,14 +183,16 @@ pub fn run(args: &DumpArgs) -> Result<PathBuf, DumpError> {
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    let f = flight::file::read(&path)?;
+    // Header and END record only: the records between are not read (see
+    // `flight::file::read_head`).
+    let f = flight::file::read_head(&path)?;
     let t = &f.meta["trace"];
     println!(
         "trace written to {}: ticks {}..={}, {} records, {:.1} MB{}",
         path.display(),
         t["from_tick"],
         t["to_tick"],
-        f.records.len(),
+        f.records,
         std::fs::metadata(&path).map_or(0, |m| m.len()) as f64 * 1e-6,
         if t["starts_at_run_start"].as_bool() == Some(true) {
             " (from the run's start: replays bit-exactly)"

@@ -250,10 +250,15 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
             Some(path) => Some(flight::file::create(path, &meta)?),
             None => None,
         };
-        let trace = opts
-            .trace
-            .clone()
-            .map(|t| flight::trace::Trace::new(t, meta, period_ns));
+        let trace = opts.trace.clone().map(|t| {
+            let capacity = flight::trace::capacity(
+                t.seconds,
+                opts.plant.sim.frame_rate_hz,
+                p,
+                period_ns,
+            );
+            flight::trace::Trace::new(t, meta, period_ns, capacity)
+        });
         let (producer, consumer) = flight::ring::ring(flight::RING_RECORDS);
         core.record_to(flight::tap::Tap::new(producer));
         Some((w, trace, consumer))

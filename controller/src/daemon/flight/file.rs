@@ -256,8 +256,14 @@ pub fn read(path: &Path) -> Result<FlightFile, FlightError> {
     parse(path, &bytes)
 }
 
-/// Check and decode a recording's bytes (`path` for messages).
-pub fn parse(path: &Path, bytes: &[u8]) -> Result<FlightFile, FlightError> {
+/// Check a recording's header: its JSON and the offset of its first record.
+/// `bytes` starts at the file's start and holds at least the header (or the
+/// whole file, if that is shorter); `file_len` is the file's length.
+fn parse_header(
+    path: &Path,
+    bytes: &[u8],
+    file_len: usize,
+) -> Result<(serde_json::Value, usize), FlightError> {
     let p = || path.display().to_string();
     if bytes.len() < 8 || &bytes[..8] != MAGIC {
         return Err(FlightError::NotFlight { path: p() });
@@ -288,15 +294,67 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<FlightFile, FlightError> {
             "record size {rb} bytes; version {FORMAT_VERSION} has {RECORD_BYTES}-byte records"
         )));
     }
-    if hb != header_bytes(jb) || hb > bytes.len() {
+    if hb != header_bytes(jb) || hb > file_len || hb > bytes.len() {
         return Err(header(format!(
-            "header length {hb} bytes does not fit {jb} bytes of JSON in a {}-byte file",
-            bytes.len()
+            "header length {hb} bytes does not fit {jb} bytes of JSON in a {file_len}-byte file"
         )));
     }
     let meta: serde_json::Value =
         serde_json::from_slice(&bytes[FIXED_HEADER..FIXED_HEADER + jb])
             .map_err(|e| header(format!("the JSON metadata does not parse: {e}")))?;
+    Ok((meta, hb))
+}
+
+/// A recording's header and last record, read without reading the records
+/// between (`tools dump` checks a trace it asked for this way: reading a
+/// 100 MB trace whole touches that much fresh memory, and on a virtual
+/// machine that stalls the processors the real-time loops run on).
+#[derive(Clone, Debug)]
+pub struct FlightHead {
+    /// The header's JSON.
+    pub meta: serde_json::Value,
+    /// Whole records in the file (the END record included).
+    pub records: u64,
+    /// The END record, if the recording was closed properly.
+    pub end: Option<Record>,
+}
+
+/// Read the header and the last record of the recording at `path`.
+pub fn read_head(path: &Path) -> Result<FlightHead, FlightError> {
+    use std::io::{Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| io_err(path, e))?;
+    let file_len = f.metadata().map_err(|e| io_err(path, e))?.len() as usize;
+    let mut fixed = vec![0u8; FIXED_HEADER.min(file_len)];
+    f.read_exact(&mut fixed).map_err(|e| io_err(path, e))?;
+    let want = if fixed.len() == FIXED_HEADER {
+        let jb = u32::from_le_bytes(fixed[20..24].try_into().expect("4 bytes")) as usize;
+        header_bytes(jb).min(file_len)
+    } else {
+        fixed.len()
+    };
+    let mut head = fixed;
+    head.resize(want.max(head.len()), 0);
+    let got = head.len();
+    f.read_exact(&mut head[FIXED_HEADER.min(got)..])
+        .map_err(|e| io_err(path, e))?;
+    let (meta, hb) = parse_header(path, &head, file_len)?;
+    let records = ((file_len - hb) / RECORD_BYTES) as u64;
+    let end = if records == 0 {
+        None
+    } else {
+        let mut last = [0u8; RECORD_BYTES];
+        f.seek(SeekFrom::Start((hb as u64) + (records - 1) * RECORD_BYTES as u64))
+            .and_then(|_| f.read_exact(&mut last))
+            .map_err(|e| io_err(path, e))?;
+        Some(Record::from_bytes(&last)).filter(|r| r.kind == kind::END)
+    };
+    Ok(FlightHead { meta, records, end })
+}
+
+/// Check and decode a recording's bytes (`path` for messages).
+pub fn parse(path: &Path, bytes: &[u8]) -> Result<FlightFile, FlightError> {
+    let p = || path.display().to_string();
+    let (meta, hb) = parse_header(path, bytes, bytes.len())?;
     let body = &bytes[hb..];
     let mut records = Vec::with_capacity(body.len() / RECORD_BYTES);
     for (index, chunk) in body.chunks_exact(RECORD_BYTES).enumerate() {
@@ -392,5 +450,25 @@ mod tests {
         assert!(e.contains("record 0") && e.contains("kind 99"), "{e}");
         let e = parse(p, &b[..40]).unwrap_err().to_string();
         assert!(e.contains("header length"), "{e}");
+        // The head alone: header, record count, END; the same errors.
+        let path = std::env::temp_dir().join(format!("head-{}.flight", std::process::id()));
+        std::fs::write(&path, &b).unwrap();
+        let h = read_head(&path).unwrap();
+        assert_eq!((h.records, h.meta["x"].as_i64()), (3, Some(1)));
+        assert_eq!(h.end.map(|r| r.v[0]), Some(3));
+        std::fs::write(&path, &b[..b.len() - 50]).unwrap();
+        let h = read_head(&path).unwrap();
+        assert!(h.records == 2 && h.end.is_none());
+        for bad in [&b[..40], &b"MFLIGHT\0"[..], &b"hello"[..]] {
+            std::fs::write(&path, bad).unwrap();
+            let e = read_head(&path).unwrap_err().to_string();
+            let want = parse(p, bad).unwrap_err().to_string();
+            assert_eq!(
+                e.replace(&path.display().to_string(), "x.flight"),
+                want,
+                "{bad:?}"
+            );
+        }
+        let _ = std::fs::remove_file(&path);
     }
 }

@@ -5,8 +5,12 @@
 //!
 //! It lives in the flight writer thread, not the loop: the loop pushes its
 //! records onto the ring as for a recording ([`super::ring`]), and the
-//! writer keeps the newest `seconds` of them (by tick, and at most
-//! [`TRACE_MAX_RECORDS`]). A fault schedules a write once the tail after it
+//! writer keeps the newest `seconds` of them (by tick) in a buffer
+//! allocated and written through at start, sized for the most records the
+//! window can hold ([`capacity`], at most [`TRACE_MAX_RECORDS`]): no thread
+//! of the controller touches fresh memory while the loop runs (on a virtual
+//! machine a burst of first touches stalls the processors for milliseconds,
+//! the real-time ones included). A fault schedules a write once the tail after it
 //! (a quarter of the window, at most [`FAULT_TAIL_S`]) is in, or at the end
 //! of the run if that comes first; one trace per latched fault. A trace is
 //! a file of the recording format (module docs of [`super`]) whose JSON
@@ -22,7 +26,6 @@
 //! as `trace-<domain>-<unix ms>-t<tick>-<fault>.flight`; the directory
 //! keeps the newest [`KEEP_TRACES`] of them.
 
-use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
 use super::file::{self, FlightSummary};
@@ -31,6 +34,84 @@ use super::record::{Record, kind};
 /// Most records a trace keeps (128 MiB), whatever its window: the pilm
 /// preset's 5 nm encoder makes about 25 MB/s of records.
 pub const TRACE_MAX_RECORDS: usize = 1 << 20;
+
+/// Most records one tick adds besides its frames (tick, command, input
+/// time, clock, horizon, arm, fault, gap).
+const TICK_RECORDS_MAX: f64 = 8.0;
+
+/// Most records a window of `seconds` can hold (capped at
+/// [`TRACE_MAX_RECORDS`]): every frame at `frame_rate_hz` with a full
+/// edge list on each of `n_axes` axes, and [`TICK_RECORDS_MAX`] per tick of
+/// `period_ns`.
+pub fn capacity(seconds: f64, frame_rate_hz: f64, n_axes: usize, period_ns: u64) -> usize {
+    let per_frame = 1 + n_axes * (1 + shared_msgs::MAX_EDGES.div_ceil(super::record::EDGES_PER_RECORD));
+    let per_s = frame_rate_hz * per_frame as f64 + TICK_RECORDS_MAX * 1e9 / period_ns.max(1) as f64;
+    let want = (seconds * per_s).ceil();
+    if want.is_finite() && want < TRACE_MAX_RECORDS as f64 {
+        (want as usize).max(16)
+    } else {
+        TRACE_MAX_RECORDS
+    }
+}
+
+/// A fixed-capacity ring of records, allocated and written through once.
+#[derive(Debug)]
+struct Window {
+    slots: Box<[Record]>,
+    /// Index of the oldest record.
+    head: usize,
+    len: usize,
+}
+
+impl Window {
+    fn new(capacity: usize) -> Self {
+        // Written element by element (not `vec![]` of zeros, which the
+        // allocator may hand out as untouched zero pages).
+        let slots: Box<[Record]> = (0..capacity.max(1)).map(|_| Record::new(0, 0, 0, 0)).collect();
+        Self {
+            slots,
+            head: 0,
+            len: 0,
+        }
+    }
+
+    fn front(&self) -> Option<&Record> {
+        (self.len > 0).then(|| &self.slots[self.head])
+    }
+
+    fn back(&self) -> Option<&Record> {
+        self.get(self.len.wrapping_sub(1))
+    }
+
+    fn get(&self, i: usize) -> Option<&Record> {
+        (i < self.len).then(|| &self.slots[(self.head + i) % self.slots.len()])
+    }
+
+    /// Append `r`; the oldest record goes when the ring is full (`true`).
+    fn push_back(&mut self, r: Record) -> bool {
+        let cap = self.slots.len();
+        let full = self.len == cap;
+        self.slots[(self.head + self.len) % cap] = r;
+        if full {
+            self.head = (self.head + 1) % cap;
+        } else {
+            self.len += 1;
+        }
+        full
+    }
+
+    fn pop_front(&mut self) {
+        if self.len > 0 {
+            self.head = (self.head + 1) % self.slots.len();
+            self.len -= 1;
+        }
+    }
+
+    /// The records from the `from`-th oldest on, oldest first.
+    fn iter_from(&self, from: usize) -> impl Iterator<Item = &Record> {
+        (from..self.len).map(|i| &self.slots[(self.head + i) % self.slots.len()])
+    }
+}
 
 /// Longest tail kept after a fault before its trace is written, s.
 pub const FAULT_TAIL_S: f64 = 0.5;
@@ -122,7 +203,7 @@ pub struct Trace {
     domain: String,
     keep_ticks: u64,
     tail_ticks: u64,
-    buf: VecDeque<Record>,
+    buf: Window,
     newest_tick: u64,
     /// Records have been dropped from the front: the window starts mid-run.
     trimmed: bool,
@@ -131,9 +212,16 @@ pub struct Trace {
 }
 
 impl Trace {
-    /// A trace of `settings.seconds` at `period_ns` per tick; `meta` is the
-    /// recording header's JSON (the trace adds its own key).
-    pub fn new(settings: TraceSettings, meta: serde_json::Value, period_ns: u64) -> Self {
+    /// A trace of `settings.seconds` at `period_ns` per tick, holding at
+    /// most `capacity` records ([`capacity`]); `meta` is the recording
+    /// header's JSON (the trace adds its own key). The buffer is allocated
+    /// and written through here.
+    pub fn new(
+        settings: TraceSettings,
+        meta: serde_json::Value,
+        period_ns: u64,
+        capacity: usize,
+    ) -> Self {
         let ticks = |s: f64| (s * 1e9 / period_ns.max(1) as f64).ceil() as u64;
         let domain = meta["domain"].as_str().unwrap_or("motion").to_string();
         Self {
@@ -147,7 +235,7 @@ impl Trace {
             settings,
             meta,
             domain,
-            buf: VecDeque::with_capacity(1 << 14),
+            buf: Window::new(capacity),
             newest_tick: 0,
             trimmed: false,
             pending: None,
@@ -160,12 +248,13 @@ impl Trace {
         if r.kind == kind::TICK {
             self.newest_tick = r.tick;
         }
-        self.buf.push_back(*r);
-        while self.buf.len() > TRACE_MAX_RECORDS
-            || self
-                .buf
-                .front()
-                .is_some_and(|f| f.tick + self.keep_ticks < self.newest_tick)
+        if self.buf.push_back(*r) {
+            self.trimmed = true;
+        }
+        while self
+            .buf
+            .front()
+            .is_some_and(|f| f.tick + self.keep_ticks < self.newest_tick)
         {
             self.buf.pop_front();
             self.trimmed = true;
@@ -228,13 +317,13 @@ impl Trace {
         // whole frames); one that holds the run's start keeps all of it.
         let skip = if self.trimmed {
             self.buf
-                .iter()
+                .iter_from(0)
                 .position(|r| r.kind == kind::FRAME)
-                .unwrap_or(self.buf.len())
+                .unwrap_or(self.buf.len)
         } else {
             0
         };
-        let recs = self.buf.range(skip..);
+        let recs = self.buf.iter_from(skip);
         let tick_of = |r: Option<&Record>| r.map_or(0, |r| r.tick);
         let ticks = (tick_of(self.buf.get(skip)), tick_of(self.buf.back()));
         let mut meta = self.meta.clone();
@@ -336,7 +425,7 @@ mod tests {
             seconds: 0.1,
             dir: d.clone(),
         };
-        let mut t = Trace::new(s, serde_json::json!({"domain": "unit"}), 1_000_000);
+        let mut t = Trace::new(s, serde_json::json!({"domain": "unit"}), 1_000_000, 1 << 12);
         run(&mut t, 0..500, Some(300));
         let sum = t.finish(0);
         assert_eq!(sum.written.len(), 1, "{:?}", sum.written);
@@ -365,13 +454,38 @@ mod tests {
     }
 
     #[test]
+    fn a_full_buffer_drops_its_oldest_and_the_window_still_starts_at_a_frame() {
+        let d = dir("full");
+        let s = TraceSettings {
+            seconds: 10.0,
+            dir: d.clone(),
+        };
+        // Room for 4.5 ticks of 4 records (+ the fault): the newest 18 kept.
+        let mut t = Trace::new(s, serde_json::json!({"domain": "unit"}), 1_000_000, 18);
+        run(&mut t, 0..100, None);
+        let out = d.join("full.flight");
+        t.dump(&out, 0);
+        let f = file::read(&out).unwrap();
+        let kinds: Vec<u32> = f.records.iter().map(|r| r.kind).collect();
+        assert_eq!(kinds.first(), Some(&kind::FRAME), "{kinds:?}");
+        assert_eq!(f.records.first().unwrap().tick, 96);
+        assert_eq!(f.records.len(), 16 + 1, "4 whole ticks and the END record");
+        assert_eq!(f.meta["trace"]["starts_at_run_start"], false);
+        // The bound: a 10 kHz frame with 64 edges on 2 axes is 1 + 2 x 12
+        // records, and a 1 kHz tick at most 8.
+        assert_eq!(capacity(1.0, 10_000.0, 2, 1_000_000), 250_000 + 8_000);
+        assert_eq!(capacity(600.0, 100_000.0, 4, 100_000), TRACE_MAX_RECORDS);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
     fn a_short_run_keeps_its_start_a_dump_writes_now_and_old_traces_are_pruned() {
         let d = dir("dump");
         let s = TraceSettings {
             seconds: 1.0,
             dir: d.clone(),
         };
-        let mut t = Trace::new(s, serde_json::json!({"domain": "unit"}), 1_000_000);
+        let mut t = Trace::new(s, serde_json::json!({"domain": "unit"}), 1_000_000, 1 << 12);
         run(&mut t, 0..50, Some(40));
         let out = d.join("asked.flight");
         t.dump(&out, 0);

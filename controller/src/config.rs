@@ -346,16 +346,20 @@ pub enum GovernorKind {
     Ffmpc,
     /// Chapter 4's time-optimal contour MPC (`[governor.contour-mpc]`).
     ContourMpc,
+    /// Hold the start position and excite every input, for `tools
+    /// identify` (`[governor.identify]`).
+    Identify,
 }
 
 impl GovernorKind {
     /// Every kind.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 6] = [
         Self::DemoPath,
         Self::Hold,
         Self::FtsFeedback,
         Self::Ffmpc,
         Self::ContourMpc,
+        Self::Identify,
     ];
 
     /// The stable name used in configs and reports.
@@ -366,6 +370,7 @@ impl GovernorKind {
             Self::FtsFeedback => "fts-feedback",
             Self::Ffmpc => "ffmpc",
             Self::ContourMpc => "contour-mpc",
+            Self::Identify => "identify",
         }
     }
 }
@@ -383,6 +388,8 @@ pub struct GovernorConfig {
     pub fts: FtsSettings,
     /// `[governor.contour-mpc]`: the chapter 4 contour MPC.
     pub contour_mpc: ContourMpcConfig,
+    /// `[governor.identify]`: the excitation of `tools identify`.
+    pub identify: crate::identify::IdentifyConfig,
 }
 
 /// `[feedback]`.
@@ -588,6 +595,9 @@ impl ControllerConfig {
             .validate()
             .map_err(|e| e.under("governor.demo-path"))?;
         g.fts.validate().map_err(|e| e.under("governor.fts"))?;
+        g.identify
+            .validate()
+            .map_err(|e| e.under("governor.identify"))?;
         g.contour_mpc
             .validate()
             .map_err(|e| e.under("governor.contour-mpc"))?;

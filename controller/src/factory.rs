@@ -77,6 +77,10 @@ pub fn build_governor(ctx: &BuildContext<'_>) -> Result<Box<dyn Governor>, Confi
             )
         }
         GovernorKind::ContourMpc => Box::new(contour_mpc(ctx)?),
+        GovernorKind::Identify => Box::new(
+            crate::identify::Identify::new(&g.identify, ctx.plant, 1.0 / ctx.period_s)
+                .map_err(|e| e.under("governor.identify"))?,
+        ),
     })
 }
 
@@ -205,6 +209,12 @@ mod tests {
         }
         c.governor.kind = GovernorKind::Hold;
         assert_eq!(build_governor(&ctx(&c, p)).unwrap().name(), "hold");
+        c.governor.kind = GovernorKind::Identify;
+        assert_eq!(build_governor(&ctx(&c, p)).unwrap().name(), "identify");
+        c.governor.identify.amplitude = vec![2.0];
+        let e = build_governor(&ctx(&c, p)).err().unwrap().to_string();
+        assert!(e.contains("governor.identify.amplitude[0]"), "{e}");
+        c.governor.identify.amplitude.clear();
         // The FTS needs its stages; the contour MPC two outputs.
         c.governor.kind = GovernorKind::Ffmpc;
         let e = build_governor(&ctx(&c, p)).err().unwrap().to_string();

@@ -27,6 +27,7 @@ pub mod estimator;
 pub mod factory;
 pub mod feedback;
 pub mod governor;
+pub mod identify;
 pub mod mpc;
 pub mod path;
 pub mod qp;

@@ -229,7 +229,6 @@ impl Excitation {
         );
         let n = MAX_LINES.min((hi - lo + 1) as usize).max(1);
         let mut last = 0;
-        let mut k = 0;
         for j in 0..n {
             let f = if n == 1 {
                 lo as f64
@@ -242,11 +241,10 @@ impl Excitation {
             }
             last = h;
             let _ = self.lines.push(Line {
-                input: k % self.m.max(1),
+                input: self.lines.len() % self.m.max(1),
                 omega: 2.0 * core::f64::consts::PI * h as f64 * df / rate_hz,
                 phase: 0.0,
             });
-            k += 1;
         }
         for i in 0..self.m {
             let count = self.lines.iter().filter(|l| l.input == i).count() as f64;
@@ -342,7 +340,11 @@ pub struct Identify {
 
 impl Identify {
     /// The governor of `cfg` for `plant` at `rate_hz`.
-    pub fn new(cfg: &IdentifyConfig, plant: &PlantDescription, rate_hz: f64) -> Result<Self, Invalid> {
+    pub fn new(
+        cfg: &IdentifyConfig,
+        plant: &PlantDescription,
+        rate_hz: f64,
+    ) -> Result<Self, Invalid> {
         let limits: Vec<f64> = plant.inputs.iter().map(|i| i.limit).collect();
         Ok(Self {
             excitation: Excitation::new(cfg, &limits, rate_hz)?,

@@ -283,6 +283,7 @@ fn core_ticks_allocate_nothing(method: Method, record: bool) {
                 },
                 serde_json::json!({"domain": "loop-alloc"}),
                 period_ns,
+                flight::trace::capacity(1.0, 10_000.0, 2, period_ns),
             );
             s.spawn(|| flight::writer::drain(c, Some(w), Some(trace), || None, &done))
         });

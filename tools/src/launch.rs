@@ -90,7 +90,8 @@ pub struct LaunchArgs {
     /// Plant description (default: config/maps.toml).
     #[arg(long, value_name = "FILE")]
     pub plant: Option<PathBuf>,
-    /// Controller configuration (default: `config/controller-<plant name>.toml`).
+    /// Controller configuration (default: `STAGE.controller.toml` beside a
+    /// plant file `STAGE.toml`, else `config/controller-<plant name>.toml`).
     #[arg(long, value_name = "FILE")]
     pub controller: Option<PathBuf>,
     /// Bus domain of this run.
@@ -515,6 +516,23 @@ fn pick(v: &serde_json::Value, keys: &[&str]) -> serde_json::Value {
     serde_json::Value::Object(m)
 }
 
+/// The controller configuration of a plant file when none is given:
+/// `STAGE.controller.toml` beside the plant file `STAGE.toml` (what `tools
+/// identify` writes), else [`default_controller_for`] of its name.
+pub fn default_controller_of(plant_path: &Path, name: &str) -> Result<PathBuf, ProcError> {
+    match controller_beside(plant_path) {
+        Some(c) => Ok(c),
+        None => default_controller_for(name),
+    }
+}
+
+/// `STAGE.controller.toml` beside the plant file `STAGE.toml` (the name
+/// `tools identify` gives it), if there is one.
+pub fn controller_beside(plant_path: &Path) -> Option<PathBuf> {
+    let beside = plant_path.with_extension("controller.toml");
+    beside.is_file().then_some(beside)
+}
+
 /// The default controller configuration for a plant named `name`:
 /// `controller-<name>.toml`, else `controller-<name up to the first '-'>.toml`.
 pub fn default_controller_for(name: &str) -> Result<PathBuf, ProcError> {
@@ -563,7 +581,7 @@ pub fn launch(
         .map_err(|x| e(LaunchError::File(x.to_string())))?;
     let ctrl_path = match &args.controller {
         Some(p) => p.clone(),
-        None => default_controller_for(&plant.name).map_err(|x| e(x.into()))?,
+        None => default_controller_of(&plant_path, &plant.name).map_err(|x| e(x.into()))?,
     };
     let ctrl =
         ControllerConfig::from_file(&ctrl_path).map_err(|x| e(LaunchError::File(x.to_string())))?;

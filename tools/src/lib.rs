@@ -22,6 +22,7 @@ pub mod check_bridge;
 pub mod dump;
 pub mod experiment;
 pub mod figures;
+pub mod identify;
 pub mod jitter;
 pub mod launch;
 pub mod plot;

@@ -50,6 +50,9 @@ enum Command {
         #[command(subcommand)]
         which: tools::qp::QpCommand,
     },
+    /// Identify the stage: an excitation run, a fitted and validated plant
+    /// file, and a proposed feedback beside it.
+    Identify(tools::identify::IdentifyArgs),
     /// Replay a flight recording through the controller's own loop code:
     /// identical commands? With --controller, a what-if and its difference.
     Replay(tools::replay::ReplayArgs),
@@ -113,6 +116,13 @@ fn main() -> ExitCode {
         Command::Replay(a) => match tools::replay::run(&a) {
             Ok(true) => Ok(()),
             Ok(false) => return ExitCode::FAILURE,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(e.exit_code());
+            }
+        },
+        Command::Identify(a) => match tools::identify::run(&a) {
+            Ok(_) => Ok(()),
             Err(e) => {
                 eprintln!("error: {e}");
                 return ExitCode::from(e.exit_code());

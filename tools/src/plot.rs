@@ -95,6 +95,8 @@ pub struct Figure {
     /// A y span the axis always covers (a 0/1 flag that is never 1 still
     /// shows both levels).
     y_span: Option<(f64, f64)>,
+    /// An x span shaded behind the data (a valid band).
+    x_band: Option<(f64, f64)>,
 }
 
 const PALETTE: [RGBColor; 8] = [
@@ -135,7 +137,15 @@ impl Figure {
             log_y: false,
             equal_aspect: false,
             y_span: None,
+            x_band: None,
         }
+    }
+
+    /// Shade the x span `lo..hi` behind the data (e.g. the band a model is
+    /// valid in).
+    pub fn band(mut self, lo: f64, hi: f64) -> Self {
+        self.x_band = Some((lo, hi));
+        self
     }
 
     /// The y axis covers at least `lo..hi` whatever the data.
@@ -381,6 +391,17 @@ impl Figure {
             .light_line_style(RGBColor(240, 240, 240))
             .draw()
             .map_err(|x| x.to_string())?;
+        if let Some((lo, hi)) = self.x_band
+            && let (Some(a), Some(b)) = (self.x_map(lo), self.x_map(hi))
+        {
+            let (a, b) = (a.max(xr.start), b.min(xr.end));
+            chart
+                .draw_series([Rectangle::new(
+                    [(a, yr.start), (b, yr.end)],
+                    RGBColor(255, 236, 179).mix(0.45).filled(),
+                )])
+                .map_err(|x| x.to_string())?;
+        }
         for (i, s) in self.series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             let pts: Vec<(f64, f64)> = s.points.iter().filter_map(|&p| self.map(p)).collect();

@@ -251,12 +251,8 @@ pub fn run(opts: Options, stop: &AtomicBool) -> Result<report::Report, DaemonErr
             None => None,
         };
         let trace = opts.trace.clone().map(|t| {
-            let capacity = flight::trace::capacity(
-                t.seconds,
-                opts.plant.sim.frame_rate_hz,
-                p,
-                period_ns,
-            );
+            let capacity =
+                flight::trace::capacity(t.seconds, opts.plant.sim.frame_rate_hz, p, period_ns);
             flight::trace::Trace::new(t, meta, period_ns, capacity)
         });
         let (producer, consumer) = flight::ring::ring(flight::RING_RECORDS);

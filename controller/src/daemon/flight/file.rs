@@ -343,9 +343,11 @@ pub fn read_head(path: &Path) -> Result<FlightHead, FlightError> {
         None
     } else {
         let mut last = [0u8; RECORD_BYTES];
-        f.seek(SeekFrom::Start((hb as u64) + (records - 1) * RECORD_BYTES as u64))
-            .and_then(|_| f.read_exact(&mut last))
-            .map_err(|e| io_err(path, e))?;
+        f.seek(SeekFrom::Start(
+            (hb as u64) + (records - 1) * RECORD_BYTES as u64,
+        ))
+        .and_then(|_| f.read_exact(&mut last))
+        .map_err(|e| io_err(path, e))?;
         Some(Record::from_bytes(&last)).filter(|r| r.kind == kind::END)
     };
     Ok(FlightHead { meta, records, end })

@@ -44,7 +44,8 @@ const TICK_RECORDS_MAX: f64 = 8.0;
 /// edge list on each of `n_axes` axes, and [`TICK_RECORDS_MAX`] per tick of
 /// `period_ns`.
 pub fn capacity(seconds: f64, frame_rate_hz: f64, n_axes: usize, period_ns: u64) -> usize {
-    let per_frame = 1 + n_axes * (1 + shared_msgs::MAX_EDGES.div_ceil(super::record::EDGES_PER_RECORD));
+    let per_frame =
+        1 + n_axes * (1 + shared_msgs::MAX_EDGES.div_ceil(super::record::EDGES_PER_RECORD));
     let per_s = frame_rate_hz * per_frame as f64 + TICK_RECORDS_MAX * 1e9 / period_ns.max(1) as f64;
     let want = (seconds * per_s).ceil();
     if want.is_finite() && want < TRACE_MAX_RECORDS as f64 {
@@ -67,7 +68,9 @@ impl Window {
     fn new(capacity: usize) -> Self {
         // Written element by element (not `vec![]` of zeros, which the
         // allocator may hand out as untouched zero pages).
-        let slots: Box<[Record]> = (0..capacity.max(1)).map(|_| Record::new(0, 0, 0, 0)).collect();
+        let slots: Box<[Record]> = (0..capacity.max(1))
+            .map(|_| Record::new(0, 0, 0, 0))
+            .collect();
         Self {
             slots,
             head: 0,

@@ -144,9 +144,16 @@ pub fn load_setup(args: &SubcountArgs) -> Result<Setup, SubcountError> {
         stage.sim.seed = seed;
     }
     check_fit(&model, &stage)?;
-    let controller_path = args
-        .inputs
-        .controller_or("config/controller-pilm-subcount.toml");
+    // A `--plant STAGE.toml` with `STAGE.controller.toml` beside it (what
+    // `tools identify` writes) gets that one.
+    let beside = match (&args.inputs.controller, &args.inputs.plant) {
+        (None, Some(p)) => crate::launch::controller_beside(p),
+        _ => None,
+    };
+    let controller_path = beside.unwrap_or_else(|| {
+        args.inputs
+            .controller_or("config/controller-pilm-subcount.toml")
+    });
     let controller = ControllerConfig::from_file(&controller_path)?;
     let setup = Setup {
         model,

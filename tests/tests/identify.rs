@@ -1,0 +1,238 @@
+//! `tools identify` on sim-plant stages, lockstep (deterministic, short):
+//! the identified model's frequency response against the true one over the
+//! excited band, the excitation and travel inside the limits and the window
+//! (from the recording), and the written files loadable by `tools launch`,
+//! whose run with the proposed gains on the true stage holds.
+
+use std::path::{Path, PathBuf};
+
+use motion_tests::{TestDomain, launch, tools};
+use nalgebra::{Complex, DMatrix};
+use shared_msgs::plant::PlantDescription;
+
+fn dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("motion-identify-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn response(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, f: f64) -> DMatrix<Complex<f64>> {
+    let n = a.nrows();
+    let s = Complex::new(0.0, 2.0 * std::f64::consts::PI * f);
+    let m: DMatrix<Complex<f64>> = DMatrix::identity(n, n) * s - a.map(|x| Complex::new(x, 0.0));
+    let x = m
+        .lu()
+        .solve(&b.map(|x| Complex::new(x, 0.0)))
+        .expect("s I - A is regular off its poles");
+    c.map(|x| Complex::new(x, 0.0)) * x
+}
+
+/// Largest error of the identified response over the band, per output
+/// relative to the largest true entry of that output's row (a weak coupling
+/// term is judged against the main channel it rides on).
+fn worst_error(truth: &PlantDescription, id: &PlantDescription, band: [f64; 2]) -> f64 {
+    let mut worst = 0.0f64;
+    for k in 0..=30 {
+        let f = band[0] * (band[1] / band[0]).powf(k as f64 / 30.0);
+        let g = response(&truth.model.a, &truth.model.b, &truth.model.c, f);
+        let h = response(&id.model.a, &id.model.b, &id.model.c, f);
+        for o in 0..g.nrows() {
+            let scale = (0..g.ncols()).map(|i| g[(o, i)].norm()).fold(0.0, f64::max);
+            for i in 0..g.ncols() {
+                worst = worst.max((h[(o, i)] - g[(o, i)]).norm() / scale);
+            }
+        }
+    }
+    worst
+}
+
+struct Identified {
+    report: serde_json::Value,
+    model: PlantDescription,
+    out: PathBuf,
+}
+
+fn identify(tag: &str, plant: &Path, extra: &[&str]) -> Identified {
+    let d = TestDomain::new(tag);
+    let work = dir(tag);
+    let out = work.join(format!("{tag}.toml"));
+    let json = work.join("report.json");
+    let plots = work.join("plots");
+    let mut args = vec![
+        "identify",
+        "--plant",
+        plant.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--domain",
+        d.name(),
+        "--json",
+        json.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = tools(&args);
+    assert!(
+        o.status.success(),
+        "tools identify {tag}: {:?}\n{}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(plots.join("bode.png").is_file() && plots.join("bode.svg").is_file());
+    let model = PlantDescription::from_file(&out).expect("the written plant file loads");
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.starts_with("# Written by `tools identify`"), "{text}");
+    Identified { report, model, out }
+}
+
+fn f64s(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// The recording's peaks against the limits, the amplitude and the window.
+fn check_bounds(r: &serde_json::Value) {
+    let (exc, amp) = (f64s(&r["excitation_peak"]), f64s(&r["amplitude"]));
+    let (cmd, lim) = (f64s(&r["command_peak"]), f64s(&r["limits"]));
+    let (travel, window) = (f64s(&r["travel_peak"]), f64s(&r["window"]));
+    for i in 0..exc.len() {
+        assert!(
+            exc[i] <= amp[i] * (1.0 + 1e-12) && exc[i] > 0.5 * amp[i],
+            "{r}"
+        );
+        assert!(
+            cmd[i] <= lim[i],
+            "command {} beyond limit {}",
+            cmd[i],
+            lim[i]
+        );
+    }
+    for i in 0..travel.len() {
+        assert!(
+            travel[i] < window[i],
+            "travel {} window {}",
+            travel[i],
+            window[i]
+        );
+    }
+    assert_eq!(r["missing_ticks"], 0, "lockstep misses no tick");
+}
+
+#[test]
+fn maps_open_loop_matches_the_true_stage_and_its_proposed_gains_hold_it() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let truth_path = root.join("config/maps.toml");
+    let truth = PlantDescription::from_file(&truth_path).unwrap();
+    let id = identify("idmaps", &truth_path, &[]);
+    check_bounds(&id.report);
+    let band = [
+        id.report["band_hz"][0].as_f64().unwrap(),
+        id.report["band_hz"][1].as_f64().unwrap(),
+    ];
+    let e = worst_error(&truth, &id.model, band);
+    // The 5 Hz yaw mode reaches the outputs at ~1 % of the translations:
+    // a 4th-order model without it is within 5 %.
+    assert!(e < 0.05, "maps: worst error {e} over {band:?} Hz");
+    let fits = f64s(&id.report["validation_fit_percent"]);
+    assert!(fits.iter().all(|f| *f > 95.0), "{fits:?}");
+    // The proposal: margins met, and the gains hold the true stage (the
+    // written controller file on sim-plant emulating config/maps.toml).
+    let p = &id.report["proposal"];
+    assert!(
+        p["closed_loop_spectral_radius"].as_f64().unwrap() < 1.0,
+        "{p}"
+    );
+    for a in p["axes"].as_array().unwrap() {
+        assert!(a["phase_margin_deg"].as_f64().unwrap() >= 44.0, "{a}");
+        assert!(a["gain_margin_db"].as_f64().is_none_or(|g| g >= 6.0), "{a}");
+    }
+    let ctrl = id.out.with_extension("controller.toml");
+    let d = TestDomain::new("idmapsrun");
+    let t = truth_path.to_str().unwrap();
+    let c = ctrl.to_str().unwrap();
+    let r = launch(&d, "lockstep", 3.0, &["--plant", t, "--controller", c]);
+    assert_eq!(r.code, Some(0), "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(r.report["controller"]["faults"], 0, "{}", r.report);
+    // And the identified file runs as the plant with the controller found
+    // beside it.
+    let d = TestDomain::new("idmapsown");
+    let o = id.out.to_str().unwrap();
+    let r = launch(&d, "lockstep", 1.0, &["--plant", o]);
+    assert_eq!(r.code, Some(0), "{}\n{}", r.stdout, r.stderr);
+}
+
+#[test]
+fn pilm_closed_loop_recovers_the_unstable_stage() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let truth_path = root.join("config/pilm.toml");
+    let truth = PlantDescription::from_file(&truth_path).unwrap();
+    let id = identify("idpilm", &truth_path, &["--closed-loop"]);
+    check_bounds(&id.report);
+    let band = [
+        id.report["band_hz"][0].as_f64().unwrap(),
+        id.report["band_hz"][1].as_f64().unwrap(),
+    ];
+    let e = worst_error(&truth, &id.model, band);
+    assert!(e < 0.02, "pilm: worst error {e} over {band:?} Hz");
+    // The unstable pole (the negative spring) is in the model.
+    let unstable = id.report["model"]["poles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["re"].as_f64().unwrap() > 0.0)
+        .count();
+    assert_eq!(unstable, 1, "{}", id.report["model"]);
+}
+
+#[test]
+fn bad_flags_are_named_and_a_stage_that_leaves_its_window_aborts() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let pilm = root.join("config/pilm.toml");
+    let work = dir("idbad");
+    let out = work.join("x.toml");
+    let p = pilm.to_str().unwrap();
+    let o = out.to_str().unwrap();
+    for (flags, says) in [
+        (vec!["--band", "5:1"], "LO:HI"),
+        (vec!["--amplitude", "9"], "amplitude[0]"),
+        (vec!["--order", "0"], "1 <= LO"),
+        (vec!["--excite", "sine"], "prbs, chirp, multisine"),
+    ] {
+        let mut args = vec!["identify", "--plant", p, "--out", o, "--mode", "lockstep"];
+        args.extend(flags.iter());
+        let r = tools(&args);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{flags:?}: {err}");
+        assert!(err.contains(says), "{flags:?}: {err}");
+    }
+    // PILM open loop: its negative spring runs away, the window stops it.
+    let d = TestDomain::new("idrun");
+    let r = tools(&[
+        "identify",
+        "--plant",
+        p,
+        "--out",
+        o,
+        "--mode",
+        "lockstep",
+        "--domain",
+        d.name(),
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("following_error") && err.contains("--closed-loop"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing written after an aborted run");
+}

@@ -949,7 +949,6 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
     };
     write_file(&args.out, &out_text)?;
     if let Some(pr) = &proposal {
-        let demo: Vec<f64> = window.iter().map(|w| w / 4.0).collect();
         let text = write::controller_toml(
             &write::ControllerFile {
                 header: &format!(
@@ -961,7 +960,6 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
                 ),
                 rate_hz,
                 following_error: &window,
-                demo_amplitude: &demo,
             },
             pr,
         );

@@ -127,13 +127,13 @@ pub struct ControllerFile<'a> {
     pub rate_hz: f64,
     /// The travel window kept as the following-error guard, per output.
     pub following_error: &'a [f64],
-    /// Amplitude of the demo path per output (a small move to try the loop).
-    pub demo_amplitude: &'a [f64],
 }
 
 /// The controller configuration with the proposed feedback: the `quantized`
 /// estimator (model-free), the demo path (a small circle, so `tools launch`
-/// shows the loop moving) and the proposal's PID per control axis.
+/// shows the loop moving: the largest whose steady-state input is a tenth of
+/// each limit on the identified model) and the proposal's PID per control
+/// axis.
 pub fn controller_toml(f: &ControllerFile<'_>, p: &Proposal) -> String {
     let list = |v: &[f64]| v.iter().map(|x| num(*x)).collect::<Vec<_>>().join(", ");
     let mut o = comment(f.header);
@@ -141,10 +141,10 @@ pub fn controller_toml(f: &ControllerFile<'_>, p: &Proposal) -> String {
         o,
         "\n[loop]\nrate-hz = {}\nfollowing-error = [{}]\n\n[estimator]\nkind = \"quantized\"\n\n\
          [governor]\nkind = \"demo-path\"\n\n[governor.demo-path]\nshape = \"circle\"\n\
-         amplitude = [{}]\nperiod-s = 2.0\nramp-s = 0.5\n\n[feedback]\ndecoupling = \"{}\"\n",
+         amplitude = []\nmax-input-fraction = 0.1\nperiod-s = 2.0\nramp-s = 0.5\n\n\
+         [feedback]\ndecoupling = \"{}\"\n",
         num(f.rate_hz),
         list(f.following_error),
-        list(f.demo_amplitude),
         match p.decoupling {
             Decoupling::None => "none",
             Decoupling::TranslationRotation => "translation-rotation",
@@ -217,7 +217,6 @@ mod tests {
                 header: "x",
                 rate_hz: 1000.0,
                 following_error: &[1e-4, 2e-4],
-                demo_amplitude: &[1e-6, 1e-6],
             },
             &p,
         );

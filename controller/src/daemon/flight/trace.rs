@@ -37,7 +37,7 @@ pub const TRACE_MAX_RECORDS: usize = 1 << 20;
 
 /// Most records one tick adds besides its frames (tick, command, input
 /// time, clock, horizon, arm, fault, gap).
-const TICK_RECORDS_MAX: f64 = 8.0;
+pub const TICK_RECORDS_MAX: f64 = 8.0;
 
 /// Most records a window of `seconds` can hold (capped at
 /// [`TRACE_MAX_RECORDS`]): every frame at `frame_rate_hz` with a full

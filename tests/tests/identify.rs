@@ -133,7 +133,9 @@ fn maps_open_loop_matches_the_true_stage_and_its_proposed_gains_hold_it() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let truth_path = root.join("config/maps.toml");
     let truth = PlantDescription::from_file(&truth_path).unwrap();
-    let id = identify("idmaps", &truth_path, &[]);
+    // 10 % of the 0.2 V limits: at the default 1 % the 100 Hz end of the
+    // band moves the stage by less than its 0.3 nm count.
+    let id = identify("idmaps", &truth_path, &["--amplitude", "0.02"]);
     check_bounds(&id.report);
     let band = [
         id.report["band_hz"][0].as_f64().unwrap(),
@@ -145,24 +147,8 @@ fn maps_open_loop_matches_the_true_stage_and_its_proposed_gains_hold_it() {
     assert!(e < 0.05, "maps: worst error {e} over {band:?} Hz");
     let fits = f64s(&id.report["validation_fit_percent"]);
     assert!(fits.iter().all(|f| *f > 95.0), "{fits:?}");
-    // The proposal: margins met, and the gains hold the true stage (the
-    // written controller file on sim-plant emulating config/maps.toml).
-    let p = &id.report["proposal"];
-    assert!(
-        p["closed_loop_spectral_radius"].as_f64().unwrap() < 1.0,
-        "{p}"
-    );
-    for a in p["axes"].as_array().unwrap() {
-        assert!(a["phase_margin_deg"].as_f64().unwrap() >= 44.0, "{a}");
-        assert!(a["gain_margin_db"].as_f64().is_none_or(|g| g >= 6.0), "{a}");
-    }
-    let ctrl = id.out.with_extension("controller.toml");
-    let d = TestDomain::new("idmapsrun");
-    let t = truth_path.to_str().unwrap();
-    let c = ctrl.to_str().unwrap();
-    let r = launch(&d, "lockstep", 3.0, &["--plant", t, "--controller", c]);
-    assert_eq!(r.code, Some(0), "{}\n{}", r.stdout, r.stderr);
-    assert_eq!(r.report["controller"]["faults"], 0, "{}", r.report);
+    // The proposal: margins met, and the gains hold the true stage.
+    proposal_holds(&id, &truth_path, "idmapsrun");
     // And the identified file runs as the plant with the controller found
     // beside it.
     let d = TestDomain::new("idmapsown");
@@ -192,6 +178,122 @@ fn pilm_closed_loop_recovers_the_unstable_stage() {
         .filter(|p| p["re"].as_f64().unwrap() > 0.0)
         .count();
     assert_eq!(unstable, 1, "{}", id.report["model"]);
+    proposal_holds(&id, &truth_path, "idpilmrun");
+}
+
+/// The proposal meets its margins on the identified model, and the written
+/// controller holds the true stage (sim-plant emulating `truth`).
+fn proposal_holds(id: &Identified, truth: &Path, tag: &str) {
+    let p = &id.report["proposal"];
+    assert!(
+        p["closed_loop_spectral_radius"].as_f64().unwrap() < 1.0,
+        "{p}"
+    );
+    for a in p["axes"].as_array().unwrap() {
+        assert!(a["phase_margin_deg"].as_f64().unwrap() >= 44.0, "{a}");
+        assert!(a["gain_margin_db"].as_f64().is_none_or(|g| g >= 6.0), "{a}");
+    }
+    let ctrl = id.out.with_extension("controller.toml");
+    let d = TestDomain::new(tag);
+    let t = truth.to_str().unwrap();
+    let c = ctrl.to_str().unwrap();
+    let r = launch(&d, "lockstep", 3.0, &["--plant", t, "--controller", c]);
+    assert_eq!(r.code, Some(0), "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(r.report["controller"]["faults"], 0, "{}", r.report);
+}
+
+/// A stage nobody wrote a model for: 1 or 2 axes, each a mass on a spring
+/// (3 to 15 Hz, damping ratio 0.05 to 0.5, 0.5 to 5 m/s^2 per V), coupled
+/// by springs (up to 10 %) and motors (up to 5 %), an encoder of 0.1 to
+/// 1 um, frames at 5 to 10 kHz, 0.2 counts of noise; seeded.
+fn generated_stage(seed: u64, dir: &Path) -> PathBuf {
+    let mut z = seed;
+    let mut unit = move || {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut x = z;
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((x ^ (x >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let n = 1 + (unit() * 2.0) as usize;
+    let lerp = |u: f64, a: f64, b: f64| a * (b / a).powf(u);
+    let w: Vec<f64> = (0..n)
+        .map(|_| 2.0 * std::f64::consts::PI * lerp(unit(), 3.0, 15.0))
+        .collect();
+    let zeta: Vec<f64> = (0..n).map(|_| lerp(unit(), 0.05, 0.5)).collect();
+    let gain: Vec<f64> = (0..n).map(|_| lerp(unit(), 0.5, 5.0)).collect();
+    let res = lerp(unit(), 1e-7, 1e-6);
+    let mut a = vec![vec![0.0; 2 * n]; 2 * n];
+    let mut b = vec![vec![0.0; n]; 2 * n];
+    for i in 0..n {
+        a[i][n + i] = 1.0;
+        a[n + i][i] = -w[i] * w[i];
+        a[n + i][n + i] = -2.0 * zeta[i] * w[i];
+        for j in 0..n {
+            if j != i {
+                a[n + i][j] = 0.1 * unit() * w[i] * w[j];
+                b[n + i][j] = 0.05 * unit() * gain[i];
+            }
+        }
+        b[n + i][i] = gain[i];
+    }
+    let c: Vec<Vec<f64>> = (0..n)
+        .map(|i| (0..2 * n).map(|j| if i == j { 1.0 } else { 0.0 }).collect())
+        .collect();
+    let rows = |m: &Vec<Vec<f64>>| {
+        let r: Vec<String> = m
+            .iter()
+            .map(|r| {
+                let v: Vec<String> = r.iter().map(|x| format!("{x:?}")).collect();
+                format!("[{}]", v.join(", "))
+            })
+            .collect();
+        format!("[{}]", r.join(", "))
+    };
+    let mut t = format!(
+        "name = \"gen{seed}\"\n[model]\na = {}\nb = {}\nc = {}\n",
+        rows(&a),
+        rows(&b),
+        rows(&c)
+    );
+    for i in 0..n {
+        t += &format!("[[input]]\nname = \"u{i}\"\nlimit = 5.0\n");
+    }
+    for i in 0..n {
+        t += &format!("[[output]]\nname = \"y{i}\"\nresolution = {res:?}\n");
+    }
+    t += &format!(
+        "[sim]\nframe-rate-hz = {:?}\nposition-noise = {:?}\nseed = {seed}\n",
+        lerp(unit(), 5000.0, 10000.0).round(),
+        0.2 * res
+    );
+    let p = dir.join(format!("gen{seed}.toml"));
+    std::fs::write(&p, t).unwrap();
+    p
+}
+
+#[test]
+fn generated_stages_are_identified_within_5_percent_and_their_gains_hold_them() {
+    let work = dir("idgen");
+    for seed in [11u64, 12] {
+        let truth_path = generated_stage(seed, &work);
+        let truth = PlantDescription::from_file(&truth_path).unwrap();
+        // A user's first try: 10 % of the limits, a 1 cm window.
+        let tag = format!("idgen{seed}");
+        let id = identify(
+            &tag,
+            &truth_path,
+            &["--amplitude", "0.5", "--window", "0.01"],
+        );
+        check_bounds(&id.report);
+        let band = [
+            id.report["band_hz"][0].as_f64().unwrap(),
+            id.report["band_hz"][1].as_f64().unwrap(),
+        ];
+        let e = worst_error(&truth, &id.model, band);
+        assert!(e < 0.05, "gen{seed}: worst error {e} over {band:?} Hz");
+        proposal_holds(&id, &truth_path, &format!("idgenrun{seed}"));
+    }
 }
 
 #[test]

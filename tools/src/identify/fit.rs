@@ -195,7 +195,49 @@ fn svd(m: DMatrix<f64>, vecs: bool) -> Res<SVD<f64, nalgebra::Dyn, nalgebra::Dyn
         .ok_or_else(|| FitError::Numerical("SVD did not converge".into()))
 }
 
-fn eigenvalues(a: &DMatrix<f64>) -> Res<Vec<Complex<f64>>> {
+/// Parlett-Reinsch diagonal balancing (radix 2), a similarity transform:
+/// the eigenvalues of a model in physical units (entries from 1 to 1e5)
+/// converge where the plain QR iteration loses digits.
+fn balance(mut a: DMatrix<f64>) -> DMatrix<f64> {
+    let n = a.nrows();
+    for _ in 0..100 {
+        let mut done = true;
+        for i in 0..n {
+            let (mut c, mut r) = (0.0, 0.0);
+            for j in (0..n).filter(|j| *j != i) {
+                c += a[(j, i)].abs();
+                r += a[(i, j)].abs();
+            }
+            if c == 0.0 || r == 0.0 {
+                continue;
+            }
+            let s = c + r;
+            let mut f = 1.0;
+            while c < r / 2.0 {
+                f *= 2.0;
+                c *= 4.0;
+            }
+            while c >= r * 2.0 {
+                f /= 2.0;
+                c /= 4.0;
+            }
+            if (c + r) / f < 0.95 * s {
+                done = false;
+                for j in 0..n {
+                    a[(i, j)] /= f;
+                    a[(j, i)] *= f;
+                }
+            }
+        }
+        if done {
+            break;
+        }
+    }
+    a
+}
+
+/// Eigenvalues of `a` (balanced, then the real Schur form).
+pub(crate) fn eigenvalues(a: &DMatrix<f64>) -> Res<Vec<Complex<f64>>> {
     if a.nrows() == 0 {
         return Ok(Vec::new());
     }
@@ -204,8 +246,8 @@ fn eigenvalues(a: &DMatrix<f64>) -> Res<Vec<Complex<f64>>> {
             "eigenvalues of a matrix with non-finite entries".into(),
         ));
     }
-    let schur = nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 10_000 + 100 * a.nrows())
-        .ok_or_else(|| FitError::Numerical("Schur decomposition did not converge".into()))?;
+    let schur = nalgebra::Schur::try_new(balance(a.clone()), f64::EPSILON, 100_000)
+        .ok_or_else(|| FitError::Numerical("the eigenvalue iteration did not converge".into()))?;
     Ok(schur.complex_eigenvalues().iter().copied().collect())
 }
 

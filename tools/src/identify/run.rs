@@ -538,17 +538,25 @@ fn bode(
             plant.outputs[pr.output].name, plant.inputs[pr.input].name
         );
         let f: Vec<f64> = pr.points.iter().map(|q| q.f_hz).collect();
-        let trusted = |q: &&Point| q.coherence >= COHERENCE_MIN;
-        let (ft, mt, pt): (Vec<f64>, Vec<f64>, Vec<f64>) = {
-            let t: Vec<&Point> = pr.points.iter().filter(trusted).collect();
-            (
-                t.iter().map(|q| q.f_hz).collect(),
-                t.iter().map(|q| q.data_mag).collect(),
-                t.iter().map(|q| q.data_phase_deg).collect(),
-            )
-        };
         let mm: Vec<f64> = pr.points.iter().map(|q| q.model_mag).collect();
-        let pm: Vec<f64> = pr.points.iter().map(|q| q.model_phase_deg).collect();
+        // Phases unwrapped: the model's along frequency, each data point to
+        // the turn nearest the model's at its frequency.
+        let mut pm: Vec<f64> = pr.points.iter().map(|q| q.model_phase_deg).collect();
+        for k in 1..pm.len() {
+            pm[k] -= 360.0 * ((pm[k] - pm[k - 1]) / 360.0).round();
+        }
+        let trusted: Vec<usize> = (0..pr.points.len())
+            .filter(|k| pr.points[*k].coherence >= COHERENCE_MIN)
+            .collect();
+        let ft: Vec<f64> = trusted.iter().map(|k| f[*k]).collect();
+        let mt: Vec<f64> = trusted.iter().map(|k| pr.points[*k].data_mag).collect();
+        let pt: Vec<f64> = trusted
+            .iter()
+            .map(|k| {
+                let d = pr.points[*k].data_phase_deg;
+                d - 360.0 * ((d - pm[*k]) / 360.0).round()
+            })
+            .collect();
         let unit = format!("{}/{}", plant.length_unit, plant.input_unit);
         figs.push(
             Figure::new(format!("{name}: magnitude"))
@@ -1199,6 +1207,30 @@ fn print_report(r: &serde_json::Value, plant: &PlantDescription) {
                 " (a weak coupling term)"
             }
         );
+    }
+    // A main channel whose data is not coherent over much of the band: the
+    // excitation is too weak there (below the encoder's count, or the noise).
+    for pr in r["frequency_response"].as_array().into_iter().flatten() {
+        if pr["output"] != pr["input"] {
+            continue;
+        }
+        let pts = pr["points"].as_array().cloned().unwrap_or_default();
+        let weak: Vec<f64> = pts
+            .iter()
+            .filter(|q| f(&q["coherence"]) < COHERENCE_MIN)
+            .map(|q| f(&q["f_hz"]))
+            .collect();
+        if weak.len() * 5 > pts.len() {
+            println!(
+                "warning: output {} has coherence below {COHERENCE_MIN} at {} of {} frequencies \
+                 ({:.3} to {:.1} Hz): raise --amplitude or narrow --band",
+                pr["output"],
+                weak.len(),
+                pts.len(),
+                weak.iter().copied().fold(f64::INFINITY, f64::min),
+                weak.iter().copied().fold(0.0, f64::max)
+            );
+        }
     }
     match r["proposal"].as_object() {
         Some(p) => {

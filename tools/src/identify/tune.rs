@@ -10,18 +10,23 @@
 //! `x_k = [i_{k-1}, d_{k-1}, e_{k-1}]` (see [`pid_state_space`]).
 //!
 //! # Loop model
-//! The plant is discretised by zero-order hold at `T` ([`c2d`]) and **one extra
-//! sample of computational delay** is added (the command computed at tick `k`
-//! is modelled as applied from tick `k+1`). On the target the command is applied
-//! during tick `k`, so the real delay is less than a full sample: the model is
-//! conservative (it under-estimates the phase margin by at most `w T` rad).
-//! Per axis the open loop is `L(z) = C(z) z^-1 G_ii(z)`, where `G_ii` is the
-//! diagonal channel of the (possibly decoupled) discrete plant.
+//! The daemon samples `y_k` at tick `k`, computes `u_k` and has it applied
+//! within the same tick, a latency `d` after the tick (wake-up, compute,
+//! bus); the plant holds `u_{k-1}` until then. The model takes the latency
+//! budget [`LATENCY_SHARE`] of the period (a quarter: 250 us at 1 kHz, above
+//! the p99 the daemon measures here) and discretises that exactly
+//! ([`c2d_latency`]): `x_{k+1} = Ad x_k + B0 u_k + B1 u_{k-1}` with
+//! `B0 = int_0^(T-d) e^(A s) ds B` and `B1 = e^(A (T-d)) int_0^d e^(A s) ds B`.
+//! (A full sample of delay would be too pessimistic: the PILM preset is stable
+//! with the daemon's latency and unstable with a whole tick of it.) Per axis the
+//! open loop is `L(z) = C(z) G_ii(z)`, `G_ii(z) = k_i (zI - Ad)^-1 (B0 + B1 z^-1)`
+//! the diagonal channel of the (possibly decoupled) discrete plant.
 //!
 //! # Decoupling
 //! [`Decoupling::TranslationRotation`] (2x2 only, two parallel motors):
 //! `e_T = (e_1 + e_2)/2`, `e_R = (e_1 - e_2)/2`, `u_1 = v_T + v_R`, `u_2 = v_T - v_R`.
-//! When the target leaves the choice open, it is chosen for a 2x2 plant iff its
+//! When the target leaves the choice open, it is chosen for a 2x2 plant iff the
+//! plant is coupled in motor coordinates (interaction index above 0.1) and its
 //! *interaction index* in translation/rotation coordinates is below half of that in
 //! motor coordinates; the index is
 //! the mean, over 60 log-spaced frequencies from Nyquist/1000 to Nyquist/10, of
@@ -298,43 +303,10 @@ fn check_dt(dt: f64) -> Result<(), TuneError> {
     }
 }
 
-/// Matrix exponential by scaling and squaring with a (6, 6) Pade approximant.
-fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, TuneError> {
-    let n = m.nrows();
-    let norm1 = (0..n)
-        .map(|j| m.column(j).iter().map(|v| v.abs()).sum::<f64>())
-        .fold(0.0, f64::max);
-    let s = if norm1 > 0.5 {
-        (norm1 / 0.5).log2().ceil() as i32
-    } else {
-        0
-    };
-    let x = m * 2f64.powi(-s);
-    let q = 6;
-    let mut c = 1.0;
-    let eye = DMatrix::<f64>::identity(n, n);
-    let mut num = eye.clone();
-    let mut den = eye.clone();
-    let mut xp = eye;
-    for k in 1..=q {
-        c *= (q - k + 1) as f64 / (k * (2 * q - k + 1)) as f64;
-        xp = &xp * &x;
-        num += &xp * c;
-        den += &xp * if k % 2 == 0 { c } else { -c };
-    }
-    let mut e = den.lu().solve(&num).ok_or_else(|| {
-        TuneError::Numerical("Pade denominator singular in matrix exponential".into())
-    })?;
-    for _ in 0..s {
-        e = &e * &e;
-    }
-    Ok(e)
-}
-
 /// Zero-order-hold discretisation of `x' = A x + B u` with period `dt`.
 ///
 /// Returns `(Ad, Bd)` from the exponential of the block matrix `[[A, B], [0, 0]] dt`
-/// (scaling and squaring, Pade (6,6)).
+/// ([`super::fit::c2d`], after the checks that name what is wrong here).
 pub fn c2d(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -353,15 +325,7 @@ pub fn c2d(
     }
     check_finite("A", a)?;
     check_finite("B", b)?;
-    let m = b.ncols();
-    let mut blk = DMatrix::<f64>::zeros(n + m, n + m);
-    blk.view_mut((0, 0), (n, n)).copy_from(&(a * dt));
-    blk.view_mut((0, n), (n, m)).copy_from(&(b * dt));
-    let e = expm(&blk)?;
-    Ok((
-        e.view((0, 0), (n, n)).into_owned(),
-        e.view((0, n), (n, m)).into_owned(),
-    ))
+    super::fit::c2d(a, b, dt).map_err(|e| TuneError::Numerical(e.to_string()))
 }
 
 /// Discrete state space `(Ac, Bc, Cc, Dc)` of the PID law in the module docs,
@@ -399,10 +363,34 @@ fn transforms(m: usize, d: Decoupling) -> (DMatrix<f64>, DMatrix<f64>) {
     }
 }
 
-/// Discrete plant in axis coordinates: `x+ = Ad x + Bv v`, `e_axis = -Ke x`.
+/// Interaction index in motor coordinates below which a 2x2 plant counts as
+/// decoupled already (an x-y stage): no translation/rotation axes then.
+const COUPLED: f64 = 0.1;
+
+/// Share of the period between a tick and its command taking effect that
+/// the loop model assumes (module docs).
+pub const LATENCY_SHARE: f64 = 0.25;
+
+/// `(Ad, B0, B1)` of a discretisation with latency ([`c2d_latency`]).
+pub type Latent = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>);
+
+/// Zero-order hold with a latency of [`LATENCY_SHARE`] of `dt`: `(Ad, B0,
+/// B1)` of `x_{k+1} = Ad x_k + B0 u_k + B1 u_{k-1}` (module docs).
+pub fn c2d_latency(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> Result<Latent, TuneError> {
+    let d = LATENCY_SHARE * dt;
+    let (ad, _) = c2d(a, b, dt)?;
+    let (a_rest, b0) = c2d(a, b, dt - d)?;
+    let (_, b_late) = c2d(a, b, d)?;
+    Ok((ad, b0, a_rest * b_late))
+}
+
+/// Discrete plant in axis coordinates: `x+ = Ad x + B0 v_k + B1 v_{k-1}`,
+/// `e_axis = -Ke x` (`bv = B0 + B1`, the plain zero-order hold).
 struct AxisPlant {
     ad: DMatrix<f64>,
     bv: DMatrix<f64>,
+    b0: DMatrix<f64>,
+    b1: DMatrix<f64>,
     ke: DMatrix<f64>,
 }
 
@@ -416,16 +404,17 @@ impl AxisPlant {
         let x = zi_a.lu().solve(&self.bv.map(|v| C64::new(v, 0.0)))?;
         Some(self.ke.map(|v| C64::new(v, 0.0)) * x)
     }
-    /// `z^-1 G_ii(z)`: plant channel including the one-sample computational delay.
+    /// `G_ii(z) = k_i (zI - Ad)^-1 (B0 + B1 z^-1)`: the plant channel with
+    /// the latency (module docs).
     fn channel_with_delay(&self, dt: f64, f_hz: f64, i: usize) -> Option<C64> {
         let n = self.ad.nrows();
         let w = 2.0 * PI * f_hz * dt;
         let z = C64::new(w.cos(), w.sin());
         let zi_a = DMatrix::<C64>::identity(n, n) * z - self.ad.map(|v| C64::new(v, 0.0));
-        let b = self.bv.column(i).map(|v| C64::new(v, 0.0));
+        let b = self.b0.column(i).map(|v| C64::new(v, 0.0))
+            + self.b1.column(i).map(|v| C64::new(v, 0.0)) / z;
         let x = zi_a.lu().solve(&b)?;
-        let g: C64 = (0..n).map(|k| x[k] * self.ke[(i, k)]).sum();
-        Some(g / z)
+        Some((0..n).map(|k| x[k] * self.ke[(i, k)]).sum())
     }
 }
 
@@ -495,7 +484,7 @@ fn margins(grid: &[f64], lvals: &[C64], eval: &dyn Fn(f64) -> C64, nyq: f64) -> 
 /// Closed-loop matrix of plant `(ad, bv, ke)` with one-sample delay and one PID per axis.
 fn loop_matrix(
     ad: &DMatrix<f64>,
-    bv: &DMatrix<f64>,
+    (b0, b1): (&DMatrix<f64>, &DMatrix<f64>),
     ke: &DMatrix<f64>,
     tu: &DMatrix<f64>,
     gains: &[Gains],
@@ -514,69 +503,26 @@ fn loop_matrix(
         ccb.view_mut((i, 3 * i), (1, 3)).copy_from(&cc.transpose());
         dcb[(i, i)] = dc;
     }
-    // bv is n x q in axis coordinates when tu = I, or n x q motor inputs with tu mapping v -> u.
+    // b0, b1 are n x q in axis coordinates when tu = I, or n x q motor inputs
+    // with tu mapping v -> u. u_k = tu (Ccb xc - Dcb ke x); the state w holds
+    // u_{k-1}: x+ = Ad x + B0 u_k + B1 w, w+ = u_k.
     let dim = n + q + 3 * q;
+    let u_x = -(tu * &dcb * ke);
+    let u_c = tu * &ccb;
     let mut m = DMatrix::zeros(dim, dim);
-    m.view_mut((0, 0), (n, n)).copy_from(ad);
-    m.view_mut((0, n), (n, q)).copy_from(bv);
-    m.view_mut((n, 0), (q, n)).copy_from(&(-(tu * &dcb * ke)));
-    m.view_mut((n, n + q), (q, 3 * q)).copy_from(&(tu * &ccb));
+    m.view_mut((0, 0), (n, n)).copy_from(&(ad + b0 * &u_x));
+    m.view_mut((0, n), (n, q)).copy_from(b1);
+    m.view_mut((0, n + q), (n, 3 * q)).copy_from(&(b0 * &u_c));
+    m.view_mut((n, 0), (q, n)).copy_from(&u_x);
+    m.view_mut((n, n + q), (q, 3 * q)).copy_from(&u_c);
     m.view_mut((n + q, 0), (3 * q, n))
         .copy_from(&(-(&bcb * ke)));
     m.view_mut((n + q, n + q), (3 * q, 3 * q)).copy_from(&acb);
     m
 }
 
-/// Parlett-Reinsch diagonal balancing (radix 2), a similarity transform.
-fn balance(mut a: DMatrix<f64>) -> DMatrix<f64> {
-    let n = a.nrows();
-    for _ in 0..100 {
-        let mut done = true;
-        for i in 0..n {
-            let mut c = 0.0;
-            let mut r = 0.0;
-            for j in 0..n {
-                if j != i {
-                    c += a[(j, i)].abs();
-                    r += a[(i, j)].abs();
-                }
-            }
-            if c == 0.0 || r == 0.0 {
-                continue;
-            }
-            let s = c + r;
-            let mut f = 1.0;
-            let mut g = r / 2.0;
-            while c < g {
-                f *= 2.0;
-                c *= 4.0;
-            }
-            g = r * 2.0;
-            while c >= g {
-                f /= 2.0;
-                c /= 4.0;
-            }
-            if (c + r) / f < 0.95 * s {
-                done = false;
-                for j in 0..n {
-                    a[(i, j)] /= f;
-                    a[(j, i)] *= f;
-                }
-            }
-        }
-        if done {
-            break;
-        }
-    }
-    a
-}
-
 fn eigenvalues(m: DMatrix<f64>) -> Result<Vec<C64>, TuneError> {
-    let schur =
-        nalgebra::linalg::Schur::try_new(balance(m), f64::EPSILON, 100_000).ok_or_else(|| {
-            TuneError::Numerical("closed-loop eigenvalue iteration did not converge".into())
-        })?;
-    Ok(schur.complex_eigenvalues().iter().cloned().collect())
+    super::fit::eigenvalues(&m).map_err(|e| TuneError::Numerical(e.to_string()))
 }
 
 fn radius(ev: &[C64]) -> f64 {
@@ -618,8 +564,9 @@ fn check_decoupling(m: usize, d: Decoupling) -> Result<(), TuneError> {
     Ok(())
 }
 
-/// Full MIMO discrete closed-loop matrix: ZOH plant, one-sample delay, decoupling
-/// and the per-axis PID state space. State `[x; u_{k-1}; pid states per axis]`.
+/// Full MIMO discrete closed-loop matrix: ZOH plant with the latency
+/// ([`c2d_latency`]), decoupling and the per-axis PID state space. State
+/// `[x; u_{k-1}; pid states per axis]`.
 pub fn closed_loop_matrix(plant: &Plant, dt: f64, p: &Proposal) -> Result<DMatrix<f64>, TuneError> {
     let m = check_plant(plant)?;
     check_decoupling(m, p.decoupling)?;
@@ -629,10 +576,17 @@ pub fn closed_loop_matrix(plant: &Plant, dt: f64, p: &Proposal) -> Result<DMatri
             p.axes.len()
         )));
     }
-    let (ad, bd) = c2d(&plant.a, &plant.b, dt)?;
+    let (ad, b0, b1) = c2d_latency(&plant.a, &plant.b, dt)?;
     let (te, tu) = transforms(m, p.decoupling);
     let gains: Vec<Gains> = p.axes.iter().map(|a| a.gains).collect();
-    Ok(loop_matrix(&ad, &bd, &(te * &plant.c), &tu, &gains, dt))
+    Ok(loop_matrix(
+        &ad,
+        (&b0, &b1),
+        &(te * &plant.c),
+        &tu,
+        &gains,
+        dt,
+    ))
 }
 
 /// Eigenvalues of the full MIMO discrete closed loop ([`closed_loop_matrix`]).
@@ -674,34 +628,85 @@ fn pole_visible(a: &DMatrix<f64>, lam: C64, b: &DVector<f64>, c: &DVector<f64>) 
     smallest_singular(obs) > 1e-7 && smallest_singular(ctr) > 1e-7
 }
 
+/// The residue of the mode `lam` of `a` in each channel `(c_i, b_i)`:
+/// `|c_i' v| |w^H b_i|` with `v`, `w` its right and left eigenvectors (the
+/// singular vectors of the smallest singular value of `a - lam I`).
+fn residues(a: &DMatrix<f64>, lam: C64, bs: &DMatrix<f64>, cs: &DMatrix<f64>) -> Vec<f64> {
+    let n = a.nrows();
+    let shifted = a.map(|v| C64::new(v, 0.0)) - DMatrix::<C64>::identity(n, n) * lam;
+    let svd = shifted.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return vec![0.0; bs.ncols()];
+    };
+    let k = svd
+        .singular_values
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |b, (i, s)| if *s < b.1 { (i, *s) } else { b },
+        )
+        .0;
+    // (A - lam I) v = 0 for v = the k-th row of V^H, conjugated; w^H (A - lam I)
+    // = 0 for w = the k-th column of U.
+    let v: Vec<C64> = (0..n).map(|j| vt[(k, j)].conj()).collect();
+    let w: Vec<C64> = (0..n).map(|j| u[(j, k)]).collect();
+    (0..bs.ncols())
+        .map(|i| {
+            let cv: C64 = (0..n).map(|j| v[j] * cs[(i, j)]).sum();
+            let wb: C64 = (0..n).map(|j| w[j].conj() * bs[(j, i)]).sum();
+            cv.norm() * wb.norm()
+        })
+        .collect()
+}
+
+/// Whether axis `axis` owns the mode `lam`: it is the channel with the
+/// largest residue. An unstable mode is stabilised by the loop of the axis
+/// that owns it; the other axes see it only through the coupling, and the
+/// MIMO eigenvalue check covers them.
+fn owns(a: &DMatrix<f64>, lam: C64, bs: &DMatrix<f64>, cs: &DMatrix<f64>, axis: usize) -> bool {
+    let r = residues(a, lam, bs, cs);
+    r.iter().all(|x| *x <= r[axis])
+}
+
 /// Fastest unstable continuous pole (Hz, `|s|/2pi`) that is controllable from
 /// `b` and observable from `c` (PBH test), or 0 if none.
 fn fastest_unstable_pole_hz(
     a: &DMatrix<f64>,
-    b: &DVector<f64>,
-    c: &DVector<f64>,
+    bs: &DMatrix<f64>,
+    cs: &DMatrix<f64>,
+    axis: usize,
 ) -> Result<f64, TuneError> {
     let anorm = a.norm();
+    let b = bs.column(axis).into_owned();
+    let c = cs.row(axis).transpose();
     let mut fastest: f64 = 0.0;
     for lam in eigenvalues(a.clone())? {
-        if lam.re > 1e-9 * anorm && pole_visible(a, lam, b, c) {
+        if lam.re > 1e-9 * anorm && pole_visible(a, lam, &b, &c) && owns(a, lam, bs, cs, axis) {
             fastest = fastest.max(lam.norm() / (2.0 * PI));
         }
     }
     Ok(fastest)
 }
 
-/// Discrete open-loop eigenvalues on or outside the unit circle that the channel
-/// cannot see (uncontrollable or unobservable): a single-axis loop cannot move them,
-/// so the single-axis stability test ignores them (the MIMO test does not).
+/// Discrete open-loop eigenvalues on or outside the unit circle that axis
+/// `axis`'s channel cannot see (uncontrollable or unobservable) or that another
+/// axis owns ([`owns`]): its single-axis loop need not move them, so the
+/// single-axis stability test ignores them (the MIMO test does not).
 fn hidden_unstable(
     ad: &DMatrix<f64>,
-    b: &DVector<f64>,
-    c: &DVector<f64>,
+    bs: &DMatrix<f64>,
+    cs: &DMatrix<f64>,
+    axis: usize,
 ) -> Result<Vec<C64>, TuneError> {
+    let b = bs.column(axis).into_owned();
+    let c = cs.row(axis).transpose();
     Ok(eigenvalues(ad.clone())?
         .into_iter()
-        .filter(|mu| mu.norm() >= 1.0 - 1e-12 && !pole_visible(ad, *mu, b, c))
+        .filter(|mu| {
+            mu.norm() >= 1.0 - 1e-12
+                && (!pole_visible(ad, *mu, &b, &c) || !owns(ad, *mu, bs, cs, axis))
+        })
         .collect())
 }
 
@@ -796,6 +801,24 @@ impl AxisCtx<'_> {
         None
     }
 
+    /// Integral-only: `|L| = 1` at wc from `ki` alone. The design of a stiff
+    /// axis (a spring below its resonance: the loop must stay well below 1
+    /// at the resonance, which a proportional part of the crossover gain
+    /// would not); `evaluate` checks the margins it gets.
+    fn integral_only(&self, fc: f64) -> Option<Gains> {
+        let dt = self.dt;
+        let w = 2.0 * PI * fc * dt;
+        let one = C64::new(1.0, 0.0);
+        let zi = C64::new(w.cos(), -w.sin());
+        let n = self.p_at(fc).norm() * ((one * dt) / (one - zi)).norm();
+        (n > 0.0 && n.is_finite()).then(|| Gains {
+            kp: 0.0,
+            ki: 1.0 / n,
+            kd: 0.0,
+            derivative_filter_s: 0.0,
+        })
+    }
+
     /// Magnitude-only PI (integral corner a decade below): |L| = 1 at wc
     /// with whatever phase the plant leaves. A stiff stable axis below its
     /// resonance has more phase than asked, which no exact-phase PID reaches
@@ -831,14 +854,15 @@ impl AxisCtx<'_> {
             .collect();
         let eval = |f: f64| pid_response(&g, dt, f) * self.p_at(f);
         let m = margins(&self.grid, &lvals, &eval, 0.5 / dt);
-        let bi = self.ap.bv.columns(self.axis, 1).into_owned();
+        let b0 = self.ap.b0.columns(self.axis, 1).into_owned();
+        let b1 = self.ap.b1.columns(self.axis, 1).into_owned();
         let ki = self.ap.ke.rows(self.axis, 1).into_owned();
         let one = DMatrix::identity(1, 1);
-        let ev = eigenvalues(loop_matrix(&self.ap.ad, &bi, &ki, &one, &[g], dt))?;
-        let stable = ev
-            .iter()
-            .filter(|l| l.norm() >= 1.0)
-            .all(|l| self.hidden.iter().any(|mu| (l - mu).norm() < 1e-6));
+        let ev = eigenvalues(loop_matrix(&self.ap.ad, (&b0, &b1), &ki, &one, &[g], dt))?;
+        // The unstable modes this loop need not move (unseen, or owned by
+        // another axis) may stay unstable here, moved a little by the
+        // coupling; any other is an unstable loop. The MIMO check decides.
+        let stable = ev.iter().filter(|l| l.norm() >= 1.0).count() <= self.hidden.len();
         Ok(Candidate {
             gains: g,
             m,
@@ -856,7 +880,8 @@ impl AxisCtx<'_> {
         let exact = FILTER_RATIOS
             .iter()
             .filter_map(|&nf| self.design_at(fc, t.phase_margin_deg, nf));
-        for g in exact.chain(self.magnitude_pi(fc)) {
+        let others = [self.magnitude_pi(fc), self.integral_only(fc)];
+        for g in exact.chain(others.into_iter().flatten()) {
             let c = self.evaluate(g)?;
             let ok_pm = c.m.pm_deg >= t.phase_margin_deg - PM_TOL;
             let ok_gm = c.m.gm_db >= t.gain_margin_db;
@@ -927,12 +952,14 @@ pub fn propose(plant: &Plant, dt: f64, target: Target) -> Result<Proposal, TuneE
             });
         }
     }
-    let (ad, bd) = c2d(&plant.a, &plant.b, dt)?;
+    let (ad, b0, b1) = c2d_latency(&plant.a, &plant.b, dt)?;
     let make = |d: Decoupling| {
         let (te, tu) = transforms(m, d);
         AxisPlant {
             ad: ad.clone(),
-            bv: &bd * &tu,
+            bv: (&b0 + &b1) * &tu,
+            b0: &b0 * &tu,
+            b1: &b1 * &tu,
             ke: te * &plant.c,
         }
     };
@@ -944,7 +971,7 @@ pub fn propose(plant: &Plant, dt: f64, target: Target) -> Result<Proposal, TuneE
         None if m == 2 => {
             let none = interaction_index(&make(Decoupling::None), dt);
             let tr = interaction_index(&make(Decoupling::TranslationRotation), dt);
-            if tr < 0.5 * none {
+            if none > COUPLED && tr < 0.5 * none {
                 Decoupling::TranslationRotation
             } else {
                 Decoupling::None
@@ -957,9 +984,7 @@ pub fn propose(plant: &Plant, dt: f64, target: Target) -> Result<Proposal, TuneE
     let grid = super::spectral::log_freqs(nyq * 1e-5, nyq, GRID_POINTS);
     let mut axes = Vec::with_capacity(m);
     for axis in 0..m {
-        let bi = (&plant.b * &tu).column(axis).into_owned();
-        let ci = (&te * &plant.c).row(axis).transpose();
-        let pole = fastest_unstable_pole_hz(&plant.a, &bi, &ci)?;
+        let pole = fastest_unstable_pole_hz(&plant.a, &(&plant.b * &tu), &(&te * &plant.c), axis)?;
         let required = UNSTABLE_FACTOR * pole;
         let mut pgrid = Vec::with_capacity(grid.len());
         for &f in &grid {
@@ -969,11 +994,7 @@ pub fn propose(plant: &Plant, dt: f64, target: Target) -> Result<Proposal, TuneE
                 ))
             })?);
         }
-        let hidden = hidden_unstable(
-            &ad,
-            &ap.bv.column(axis).into_owned(),
-            &ap.ke.row(axis).transpose(),
-        )?;
+        let hidden = hidden_unstable(&ad, &ap.bv, &ap.ke, axis)?;
         let ctx = AxisCtx {
             ap: &ap,
             axis,
@@ -1260,10 +1281,12 @@ mod tests {
         assert!(p.closed_loop_spectral_radius < 1.0);
         // Independent check of the loop at the reported crossover.
         let l = pid_response(&a.gains, DT, a.crossover_hz) * {
-            let (ad, bd) = c2d(&msd().a, &msd().b, DT).expect("c2d");
+            let (ad, b0, b1) = c2d_latency(&msd().a, &msd().b, DT).expect("c2d");
             let ap = AxisPlant {
                 ad,
-                bv: bd,
+                bv: &b0 + &b1,
+                b0,
+                b1,
                 ke: msd().c,
             };
             ap.channel_with_delay(DT, a.crossover_hz, 0).expect("resp")
@@ -1303,10 +1326,13 @@ mod tests {
         assert!(radius(&ev) < 1.0);
         // Explicit motor coordinates are strongly coupled: the rule prefers T/R.
         let (ad, bd) = c2d(&plant.a, &plant.b, DT).expect("c2d");
+        let zero = DMatrix::zeros(bd.nrows(), bd.ncols());
         let none = interaction_index(
             &AxisPlant {
                 ad: ad.clone(),
                 bv: bd.clone(),
+                b0: bd.clone(),
+                b1: zero.clone(),
                 ke: plant.c.clone(),
             },
             DT,
@@ -1315,7 +1341,9 @@ mod tests {
         let tr = interaction_index(
             &AxisPlant {
                 ad,
-                bv: bd * tu,
+                bv: &bd * &tu,
+                b0: bd * &tu,
+                b1: zero,
                 ke: te * &plant.c,
             },
             DT,
@@ -1333,14 +1361,18 @@ mod tests {
             }
             other => panic!("wrong error {other}"),
         }
-        // Motor coordinates with a slow crossover: both motor channels see the pole.
+        // Motor coordinates with a slow crossover: one motor channel owns the
+        // pole (the rule refuses it) or, designed anyway, misses the margins.
         let t = Target {
             crossover_hz: Some(6.0),
             decoupling: Some(Decoupling::None),
             ..Target::default()
         };
-        let e = propose(&plant, DT, t).unwrap_err();
-        assert!(e.to_string().contains("unstable open-loop pole"), "{e}");
+        let e = propose(&plant, DT, t).unwrap_err().to_string();
+        assert!(
+            e.contains("unstable open-loop pole") || e.contains("meets the margins"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -1375,6 +1407,42 @@ mod tests {
             .complex_eigenvalues();
         let rr = raw.iter().map(|z| z.norm()).fold(0.0, f64::max);
         assert!((rr - radius(&e1)).abs() < 1e-8, "{rr} vs {}", radius(&e1));
+    }
+
+    /// The `pilm` preset's model (config/pilm.toml): translation with a
+    /// negative spring, a stiff damped yaw mode at ~60 Hz.
+    #[test]
+    fn pilm_preset_gets_stable_gains_with_the_margins() {
+        let plant = Plant {
+            a: DMatrix::from_row_slice(
+                4,
+                4,
+                &[
+                    0.0,
+                    0.0,
+                    1.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    1.0,
+                    450.0,
+                    65.25,
+                    -2.5,
+                    0.0,
+                    3262.5,
+                    -141649.24087568672,
+                    0.0,
+                    -226.19467105846508,
+                ],
+            ),
+            b: DMatrix::from_row_slice(4, 2, &[0.0, 0.0, 0.0, 0.0, 20.0, 18.0, 145.0, -139.5]),
+            c: DMatrix::from_row_slice(2, 4, &[1.0, 0.145, 0.0, 0.0, 1.0, -0.155, 0.0, 0.0]),
+        };
+        let p = propose(&plant, DT, Target::default()).unwrap_or_else(|e| panic!("{e}"));
+        eprintln!("{p:?}");
+        assert_margins(&p);
+        assert!(p.closed_loop_spectral_radius < 1.0);
     }
 
     #[test]

@@ -31,6 +31,7 @@ const LAYERS: &[(&str, u32)] = &[
     ("governor", 3),
     ("mpc", 4),
     ("demo_path", 4),
+    ("identify", 4),
     ("reference", 5),
     ("config", 6),
     ("factory", 7),

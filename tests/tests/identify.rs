@@ -179,6 +179,22 @@ fn pilm_closed_loop_recovers_the_unstable_stage() {
         .count();
     assert_eq!(unstable, 1, "{}", id.report["model"]);
     proposal_holds(&id, &truth_path, "idpilmrun");
+    // The chapter 2 experiment runs on the written files as they are (the
+    // estimators on the identified model, the proposed PID beside it).
+    let o = tools(&[
+        "experiment",
+        "subcount",
+        "--plant",
+        id.out.to_str().unwrap(),
+        "--quick",
+        "--quiet",
+    ]);
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// The proposal meets its margins on the identified model, and the written

@@ -792,14 +792,8 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
         no_plant: args.no_plant,
         ..LaunchArgs::default()
     };
-    eprintln!(
-        "identify: {} {}, {} {:.3}-{:.1} Hz, amplitude {} {}, {} s at {rate_hz} Hz, window {} {}",
-        plant.name,
-        if args.closed_loop {
-            "closed loop"
-        } else {
-            "open loop"
-        },
+    let run_desc = format!(
+        "{} excitation {:.3}-{:.1} Hz, amplitude {} {}, {} s at {rate_hz} Hz, window {} {}",
         id.signal.name(),
         band[0],
         band[1],
@@ -808,6 +802,15 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
         args.duration,
         short(&window),
         plant.length_unit
+    );
+    eprintln!(
+        "identify: {} {}, {run_desc}",
+        plant.name,
+        if args.closed_loop {
+            "closed loop"
+        } else {
+            "open loop"
+        },
     );
     let launched = launch::launch(&la);
     let report = match launched {
@@ -907,10 +910,9 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
         .collect();
     let header = format!(
         "Written by `tools identify` ({when}) from {}.\n\
-         Run: {} on domain {:?}, {} excitation {:.3}-{:.1} Hz, amplitude {} {}, {} s at \
-         {rate_hz} Hz ({} ticks missing), window {:?} {}.\n\
+         Run: {} on domain {:?}, {run_desc} ({} ticks missing).\n\
          Fit: {}, order {} (chosen by validation fit), {} samples fitted, {} validated.\n\
-         Validation fit (normalised RMS, data not used for the fit): {}.\n\
+         Validation fit ({}, normalised RMS, on data not used for the fit): {}.\n\
          The model is continuous time, from the discrete fit by the inverse of the\n\
          zero-order hold; its states have no physical meaning.",
         args.plant.display(),
@@ -920,15 +922,7 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
             "open loop"
         },
         args.domain,
-        id.signal.name(),
-        band[0],
-        band[1],
-        short(&id.amplitude),
-        plant.input_unit,
-        args.duration,
         data.missing,
-        short(&window),
-        plant.length_unit,
         if args.closed_loop {
             "closed-loop MOESP"
         } else {
@@ -937,6 +931,11 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
         model.a.nrows(),
         fitted.fit_samples,
         fitted.validation_samples,
+        if args.closed_loop {
+            "k-step-ahead prediction"
+        } else {
+            "simulation"
+        },
         fit_text.join(", ")
     );
     let mut out_plant = plant.clone();

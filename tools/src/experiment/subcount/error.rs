@@ -49,10 +49,10 @@ pub enum SubcountError {
         /// What is wrong.
         what: String,
     },
-    /// The closed loop left the stroke: the table 2.2 PID does not
-    /// stabilise this plant with this feedback.
+    /// The closed loop left the stroke: the feedback does not hold this
+    /// plant at the experiment's speeds.
     #[error(
-        "plant {name}: closed loop on `{feedback}` unstable (tracking error {error_m:.3e} m at {t_s:.3} s); the experiment uses the [feedback] of the controller config (table 2.2 PID, config/controller-pilm-subcount.toml)"
+        "plant {name}: closed loop on `{feedback}` left the stroke (tracking error {error_m:.3e} m at {t_s:.3} s): the experiment tracks triangles of 0.5 to 64 um/ms (PILM's speeds) with the [feedback] of the controller configuration (--controller; default STAGE.controller.toml beside --plant STAGE.toml, else the table 2.2 PID of config/controller-pilm-subcount.toml), and this stage cannot follow them with it"
     )]
     Unstable {
         /// Plant name.

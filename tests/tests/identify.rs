@@ -197,9 +197,44 @@ fn pilm_closed_loop_recovers_the_unstable_stage() {
     );
 }
 
-/// The proposal meets its margins on the identified model, and the written
-/// controller holds the true stage (sim-plant emulating `truth`).
+/// Spectral radius of the discrete closed loop of the true plant (zero-order
+/// hold, the command applied at its tick) under the PID of the controller
+/// file `ctrl` (the controller's own exact state space of it): computed here,
+/// independently of the tool's own check.
+fn true_closed_loop_radius(truth: &PlantDescription, ctrl: &Path) -> f64 {
+    let c = controller::config::ControllerConfig::from_file(ctrl).unwrap();
+    let dt = 1.0 / c.loop_.rate_hz;
+    let pid =
+        controller::feedback::Pid::new(&c.feedback.axis, dt).with_decoupling(c.feedback.decoupling);
+    let (ac, bc, cc, dc) = pid.state_space();
+    let d = truth.model.zoh(dt);
+    let (n, q) = (d.ad.nrows(), ac.nrows());
+    let mut m = DMatrix::zeros(n + q, n + q);
+    // e = -C x (reference 0), u = Cc xc + Dc e.
+    m.view_mut((0, 0), (n, n))
+        .copy_from(&(&d.ad - &d.bd * &dc * &d.c));
+    m.view_mut((0, n), (n, q)).copy_from(&(&d.bd * &cc));
+    m.view_mut((n, 0), (q, n)).copy_from(&(-(&bc * &d.c)));
+    m.view_mut((n, n), (q, q)).copy_from(&ac);
+    m.complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max)
+}
+
+/// The proposal meets its margins on the identified model, the closed-loop
+/// eigenvalues of the true plant under it are inside the unit circle, and
+/// the written controller holds the true stage (sim-plant emulating
+/// `truth`).
 fn proposal_holds(id: &Identified, truth: &Path, tag: &str) {
+    let radius = true_closed_loop_radius(
+        &PlantDescription::from_file(truth).unwrap(),
+        &id.out.with_extension("controller.toml"),
+    );
+    assert!(
+        radius < 1.0,
+        "the true closed loop: spectral radius {radius}"
+    );
     let p = &id.report["proposal"];
     assert!(
         p["closed_loop_spectral_radius"].as_f64().unwrap() < 1.0,

@@ -1155,7 +1155,11 @@ fn print_report(r: &serde_json::Value, plant: &PlantDescription) {
             .as_array()
             .into_iter()
             .flatten()
-            .map(|x| format!("{:7.2}", f(x)))
+            .map(|x| match f(x) {
+                // An unstable candidate's simulation runs away.
+                v if v < -1e3 || !v.is_finite() => format!("{:>7}", "diverged"),
+                v => format!("{v:7.2}"),
+            })
             .collect();
         let mark = if s["order"] == r["order"] {
             "  <- chosen"

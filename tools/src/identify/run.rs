@@ -37,7 +37,8 @@ const COHERENCE_MIN: f64 = 0.8;
 #[command(
     after_help = "Exit codes: 0 written; 1 the run or the fit failed (the reason on \
                         stderr, nothing written); 2 usage (a bad flag or file); 3 cannot \
-                        start (the domain is in use, a binary is missing)."
+                        start (the domain is in use, a binary is missing); 130 interrupted \
+                        (SIGINT or SIGTERM: the run stopped cleanly, nothing written)."
 )]
 pub struct IdentifyArgs {
     /// Plant file of the stage: its inputs (limits), outputs (encoder
@@ -171,6 +172,9 @@ pub enum IdentifyError {
     /// The fit, its validation or the proposal failed.
     #[error("{0}")]
     Fit(String),
+    /// SIGINT or SIGTERM: the run was stopped cleanly, nothing written.
+    #[error("interrupted: the run stopped cleanly (zero drive), nothing was written")]
+    Interrupted,
     /// A file could not be written.
     #[error("{path}: {reason}")]
     Write {
@@ -187,6 +191,7 @@ impl IdentifyError {
         match self {
             Self::Usage(_) => 2,
             Self::Start(_) => 3,
+            Self::Interrupted => 130,
             Self::Run(_) | Self::Fit(_) | Self::Write { .. } => 1,
         }
     }
@@ -813,6 +818,13 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
         },
     );
     let launched = launch::launch(&la);
+    let interrupted = match &launched {
+        Ok(r) | Err((Some(r), _)) => r["interrupted"] == true,
+        Err((None, _)) => false,
+    };
+    if interrupted {
+        return Err(IdentifyError::Interrupted);
+    }
     let report = match launched {
         Ok(r) => r,
         Err((r, e)) => {

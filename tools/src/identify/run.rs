@@ -339,10 +339,11 @@ fn extract(
             travel_peak[i] = travel_peak[i].max((y[(k, i)] - origin[i]).abs());
         }
     }
-    let settle = settle.max(1) as f64;
-    if settle > 1.0 || rec.samples.first().is_some_and(|s| s.path_param < 0.0) {
-        u0.iter_mut().for_each(|v| *v /= settle);
-        y0.iter_mut().for_each(|v| *v /= settle);
+    // The offsets: the mean of the settling hold (the command that holds the
+    // stage there), else the first excitation tick.
+    if settle > 0 {
+        u0.iter_mut().for_each(|v| *v /= settle as f64);
+        y0.iter_mut().for_each(|v| *v /= settle as f64);
     } else {
         (0..m).for_each(|i| u0[i] = u[(0, i)]);
         (0..p).for_each(|i| y0[i] = y[(0, i)]);

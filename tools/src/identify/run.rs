@@ -55,7 +55,7 @@ pub struct IdentifyArgs {
     #[arg(long, default_value = "realtime")]
     pub mode: Mode,
     /// Excitation signal.
-    #[arg(long, default_value = "prbs", value_parser = parse_signal)]
+    #[arg(long, default_value = "prbs", value_name = "prbs|chirp|multisine", value_parser = parse_signal)]
     pub excite: Signal,
     /// Peak excitation per input, the input unit: one value, or one per
     /// input separated by commas (default: 1 % of each limit).
@@ -87,7 +87,7 @@ pub struct IdentifyArgs {
     pub order: Option<[usize; 2]>,
     /// Crossover of the proposed feedback, Hz (default: the highest with
     /// the margins, up to a tenth of the Nyquist rate).
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", value_parser = parse_positive)]
     pub crossover: Option<f64>,
     /// Seed of the excitation.
     #[arg(long, default_value_t = 1)]
@@ -131,6 +131,14 @@ fn parse_list(s: &str) -> Result<Values, String> {
         })
         .collect::<Result<Vec<f64>, String>>()
         .map(Values)
+}
+
+fn parse_positive(s: &str) -> Result<f64, String> {
+    s.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .ok_or_else(|| format!("{s:?}: allowed: a positive number"))
 }
 
 fn parse_band(s: &str) -> Result<[f64; 2], String> {

@@ -23,8 +23,11 @@
 //!   power is flat to about `hi` (a binary signal held for `Tc` has its
 //!   first spectral null at `1/Tc`); each input from its own seed;
 //! * `chirp`: a logarithmic sweep from `lo` to `hi`; the inputs take turns,
-//!   input `i` sweeping in the `i`-th of `m` equal slices of the duration
-//!   (the others are zero then), so they never overlap;
+//!   input `i` sweeping in the `i`-th of `m` equal slices (the others are
+//!   zero then), so they never overlap; in two rounds, over the first
+//!   [`CHIRP_FIRST_ROUND`] of the duration and over the rest, so that the
+//!   stretch `tools identify` fits on and the one it validates on each hold
+//!   a sweep of every input;
 //! * `multisine`: up to [`MAX_LINES`] sines on a logarithmic grid of `lo` to
 //!   `hi` (rounded to whole cycles of the duration), the lines dealt to the
 //!   inputs in turn so no two inputs share a frequency, Schroeder phases
@@ -44,6 +47,11 @@ use crate::validate::{Checked, Invalid, check, non_negative};
 
 /// Most sines of a multisine, over all inputs.
 pub const MAX_LINES: usize = 64;
+
+/// Share of the duration the chirp's first round takes (module docs): the
+/// share `tools identify` fits on, the rest validates, so each holds a sweep
+/// of every input.
+pub const CHIRP_FIRST_ROUND: f64 = 0.7;
 
 /// The excitation signal.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
@@ -275,6 +283,21 @@ impl Excitation {
         }
     }
 
+    /// The multisine's frequencies on input `i`, Hz, at `rate_hz` (empty
+    /// for the other signals).
+    pub fn lines_hz(&self, i: usize, rate_hz: f64) -> Vec<f64> {
+        self.lines
+            .iter()
+            .filter(|l| l.input == i)
+            .map(|l| l.omega * rate_hz / (2.0 * core::f64::consts::PI))
+            .collect()
+    }
+
+    /// The signal.
+    pub fn signal(&self) -> Signal {
+        self.signal
+    }
+
     /// Ticks of excitation.
     pub fn ticks(&self) -> u64 {
         self.ticks
@@ -305,9 +328,16 @@ impl Excitation {
                 }
             }
             Signal::Chirp => {
-                let slice = (self.ticks / self.m.max(1) as u64).max(1);
-                let i = ((t / slice) as usize).min(self.m.saturating_sub(1));
-                let tau = (t - i as u64 * slice) as f64;
+                // Two rounds (module docs), each input in turn in each.
+                let first = (self.ticks as f64 * CHIRP_FIRST_ROUND).round() as u64;
+                let (start, round) = if t < first {
+                    (0, first)
+                } else {
+                    (first, self.ticks - first)
+                };
+                let slice = (round / self.m.max(1) as u64).max(1);
+                let i = (((t - start) / slice) as usize).min(self.m.saturating_sub(1));
+                let tau = (t - start - i as u64 * slice) as f64;
                 let len = slice as f64;
                 let [w0, w1] = self.band;
                 // Phase of a log sweep: w(tau) = w0 (w1/w0)^(tau/len).
@@ -436,6 +466,26 @@ mod tests {
             e.value(e.ticks(), &mut v);
             assert_eq!(v, [0.0; 2], "nothing after the end");
         }
+        // The chirp sweeps every input in the fit share and again after it.
+        let e = Excitation::new(&cfg(Signal::Chirp), &[1.0, 1.0], 1000.0).unwrap();
+        let s = samples(&e);
+        let cut = (2000.0 * CHIRP_FIRST_ROUND) as usize;
+        for i in 0..2 {
+            for part in [&s[..cut], &s[cut..]] {
+                let active = part.iter().filter(|v| v[i] != 0.0).count();
+                assert!(
+                    active > part.len() / 3,
+                    "input {i}: {active} of {}",
+                    part.len()
+                );
+            }
+        }
+        // The multisine's lines per input are distinct and inside the band.
+        let e = Excitation::new(&cfg(Signal::Multisine), &[1.0, 1.0], 1000.0).unwrap();
+        let (a, b) = (e.lines_hz(0, 1000.0), e.lines_hz(1, 1000.0));
+        assert!(a.len() > 10 && b.len() > 10, "{a:?} {b:?}");
+        assert!(a.iter().all(|f| !b.iter().any(|g| (f - g).abs() < 1e-9)));
+        assert!(a.iter().chain(&b).all(|f| (2.0..=50.0).contains(f)));
         // The PRBS holds its value 4 ticks at 1 kHz up to 100 Hz.
         let mut c = cfg(Signal::Prbs);
         c.band[1] = 100.0;

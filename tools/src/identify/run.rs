@@ -19,8 +19,9 @@ use crate::plot::Figure;
 /// stage is unknown (PILM's soft loop leaves a 0.1 mm window at 10 %).
 const DEFAULT_AMPLITUDE: f64 = 0.01;
 
-/// Share of the excitation the fit uses; the rest validates.
-const FIT_SHARE: f64 = 0.7;
+/// Share of the excitation the fit uses; the rest validates (the chirp's
+/// two rounds split there too).
+const FIT_SHARE: f64 = controller::identify::CHIRP_FIRST_ROUND;
 
 /// Frequencies of the validation table and the Bode plots.
 const FREQS: usize = 40;
@@ -462,18 +463,21 @@ fn wrap_deg(d: f64) -> f64 {
     (d + 180.0).rem_euclid(360.0) - 180.0
 }
 
-fn validate_freq(
+/// The non-parametric estimate: per frequency the `p x m` response and the
+/// coherence per output. PRBS and chirp: the multi-input H1 estimate on the
+/// log grid (closed loop from the excitation, `G = S_yr S_ur^-1`). A
+/// multisine gives each input its own lines, where the other inputs have no
+/// power: column `i` is the single-input H1 estimate at input `i`'s lines
+/// (`NaN` elsewhere), so each pair has its own frequencies.
+type Estimate = (Vec<f64>, Vec<DMatrix<Complex<f64>>>, Vec<Vec<f64>>);
+
+fn estimate(
     data: &Data,
     closed_loop: bool,
-    model: &Discrete,
+    freqs: Vec<f64>,
     rate_hz: f64,
-    band: [f64; 2],
-) -> Result<Vec<Pair>, IdentifyError> {
-    let (m, p) = (data.u.ncols(), data.y.ncols());
-    let freqs = spectral::log_freqs(band[0], band[1].min(0.45 * rate_hz), FREQS);
-    let n = data.u.nrows();
-    // Segments of at least 4 cycles of the lowest frequency, 8 at most.
-    let segment = ((4.0 * rate_hz / band[0]).ceil() as usize).clamp(64, (n / 2).max(64));
+    segment: usize,
+) -> Result<Estimate, IdentifyError> {
     let err = |e: spectral::SpectralError| IdentifyError::Fit(format!("frequency response: {e}"));
     let (h, coh) = if closed_loop {
         let yr = spectral::welch(&data.r, &data.y, rate_hz, segment, &freqs).map_err(err)?;
@@ -492,22 +496,78 @@ fn validate_freq(
         let s = spectral::welch(&data.u, &data.y, rate_hz, segment, &freqs).map_err(err)?;
         (s.h, s.coherence)
     };
+    Ok((freqs, h, coh))
+}
+
+/// One input's columns of `data` (multisine: its lines only).
+fn input_only(data: &Data, i: usize) -> Data {
+    Data {
+        r: data.r.columns(i, 1).into_owned(),
+        u: data.u.columns(i, 1).into_owned(),
+        y: data.y.clone(),
+        missing: data.missing,
+        excitation_peak: Vec::new(),
+        command_peak: Vec::new(),
+        travel_peak: Vec::new(),
+    }
+}
+
+fn validate_freq(
+    data: &Data,
+    exc: &Excitation,
+    closed_loop: bool,
+    model: &Discrete,
+    rate_hz: f64,
+    band: [f64; 2],
+) -> Result<Vec<Pair>, IdentifyError> {
+    let (m, p) = (data.u.ncols(), data.y.ncols());
+    let n = data.u.nrows();
+    // Segments of at least 4 cycles of the lowest frequency.
+    let segment = ((4.0 * rate_hz / band[0]).ceil() as usize).clamp(64, (n / 2).max(64));
+    let grid = spectral::log_freqs(band[0], band[1].min(0.45 * rate_hz), FREQS);
+    // Per input: its frequencies, the response column and coherence there.
+    let mut cols: Vec<(Vec<f64>, Vec<Vec<Complex<f64>>>, Vec<Vec<f64>>)> = Vec::new();
+    if exc.signal() == Signal::Multisine {
+        for i in 0..m {
+            let lines: Vec<f64> = exc
+                .lines_hz(i, rate_hz)
+                .into_iter()
+                .filter(|f| *f < 0.45 * rate_hz)
+                .collect();
+            let (f, h, c) = estimate(&input_only(data, i), closed_loop, lines, rate_hz, segment)?;
+            let col = h
+                .iter()
+                .map(|hf| (0..p).map(|o| hf[(o, 0)]).collect())
+                .collect();
+            cols.push((f, col, c));
+        }
+    } else {
+        let (f, h, c) = estimate(data, closed_loop, grid, rate_hz, segment)?;
+        for i in 0..m {
+            let col = h
+                .iter()
+                .map(|hf| (0..p).map(|o| hf[(o, i)]).collect())
+                .collect();
+            cols.push((f.clone(), col, c.clone()));
+        }
+    }
     let mut pairs = Vec::new();
     let scale_out: Vec<f64> = (0..p)
         .map(|o| {
-            (0..m)
-                .flat_map(|i| h.iter().map(move |hf| hf[(o, i)].norm()))
+            cols.iter()
+                .flat_map(|(_, col, _)| col.iter().map(move |hf| hf[o].norm()))
+                .filter(|x| x.is_finite())
                 .fold(0.0, f64::max)
         })
         .collect();
     for o in 0..p {
-        for i in 0..m {
+        for (i, (freqs, col, coh)) in cols.iter().enumerate() {
             let mut points = Vec::new();
             let (mut me, mut pe) = (Vec::new(), Vec::new());
             let mut peak = 0.0f64;
             for (k, f) in freqs.iter().enumerate() {
                 let g = model.freq_response(2.0 * core::f64::consts::PI * f);
-                let (gd, gm) = (h[k][(o, i)], g[(o, i)]);
+                let (gd, gm) = (col[k][o], g[(o, i)]);
                 peak = peak.max(gd.norm());
                 let c = coh[k][o];
                 if c >= COHERENCE_MIN && gd.norm().is_finite() && gd.norm() > 0.0 {
@@ -767,6 +827,14 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
         settle_s: if args.closed_loop { 0.5 } else { 0.2 },
         seed: args.seed,
     };
+    if args.closed_loop && args.excite == Signal::Multisine && m > 1 {
+        return Err(usage(format!(
+            "--excite multisine with --closed-loop: plant {:?} has {m} inputs, and a multisine \
+             gives each input its own lines, where the closed loop's response cannot be \
+             separated from the feedback; use prbs or chirp",
+            plant.name
+        )));
+    }
     let limits: Vec<f64> = plant.inputs.iter().map(|i| i.limit).collect();
     let exc = Excitation::new(&id, &limits, rate_hz).map_err(|e| {
         usage(format!(
@@ -890,7 +958,7 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
         c: model.c.clone(),
         d: DMatrix::zeros(p, m),
     };
-    let pairs = validate_freq(&data, args.closed_loop, model, rate_hz, band)?;
+    let pairs = validate_freq(&data, &exc, args.closed_loop, model, rate_hz, band)?;
     let proposal = if m == p {
         let tp = tune::Plant {
             a: ss.a.clone(),

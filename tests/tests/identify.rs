@@ -10,11 +10,29 @@ use motion_tests::{TestDomain, launch, tools};
 use nalgebra::{Complex, DMatrix};
 use shared_msgs::plant::PlantDescription;
 
-fn dir(tag: &str) -> PathBuf {
+/// A fresh directory of this test, removed when the test passes (kept for
+/// a look when it fails).
+struct Work(PathBuf);
+
+impl Work {
+    fn join(&self, p: impl AsRef<Path>) -> PathBuf {
+        self.0.join(p)
+    }
+}
+
+impl Drop for Work {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn dir(tag: &str) -> Work {
     let d = std::env::temp_dir().join(format!("motion-identify-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Work(d)
 }
 
 fn response(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, f: f64) -> DMatrix<Complex<f64>> {
@@ -51,6 +69,7 @@ struct Identified {
     report: serde_json::Value,
     model: PlantDescription,
     out: PathBuf,
+    _work: Work,
 }
 
 fn identify(tag: &str, plant: &Path, extra: &[&str]) -> Identified {
@@ -89,7 +108,12 @@ fn identify(tag: &str, plant: &Path, extra: &[&str]) -> Identified {
     let model = PlantDescription::from_file(&out).expect("the written plant file loads");
     let text = std::fs::read_to_string(&out).unwrap();
     assert!(text.starts_with("# Written by `tools identify`"), "{text}");
-    Identified { report, model, out }
+    Identified {
+        report,
+        model,
+        out,
+        _work: work,
+    }
 }
 
 fn f64s(v: &serde_json::Value) -> Vec<f64> {
@@ -327,7 +351,7 @@ fn generated_stage(seed: u64, dir: &Path) -> PathBuf {
 fn generated_stages_are_identified_within_5_percent_and_their_gains_hold_them() {
     let work = dir("idgen");
     for seed in [11u64, 12] {
-        let truth_path = generated_stage(seed, &work);
+        let truth_path = generated_stage(seed, &work.0);
         let truth = PlantDescription::from_file(&truth_path).unwrap();
         // A user's first try: 10 % of the limits, a 1 cm window.
         let tag = format!("idgen{seed}");

@@ -512,6 +512,10 @@ fn input_only(data: &Data, i: usize) -> Data {
     }
 }
 
+/// One input's non-parametric estimate: frequencies, the response of every
+/// output per frequency, the coherence per frequency and output.
+type Column = (Vec<f64>, Vec<Vec<Complex<f64>>>, Vec<Vec<f64>>);
+
 fn validate_freq(
     data: &Data,
     exc: &Excitation,
@@ -526,7 +530,7 @@ fn validate_freq(
     let segment = ((4.0 * rate_hz / band[0]).ceil() as usize).clamp(64, (n / 2).max(64));
     let grid = spectral::log_freqs(band[0], band[1].min(0.45 * rate_hz), FREQS);
     // Per input: its frequencies, the response column and coherence there.
-    let mut cols: Vec<(Vec<f64>, Vec<Vec<Complex<f64>>>, Vec<Vec<f64>>)> = Vec::new();
+    let mut cols: Vec<Column> = Vec::new();
     if exc.signal() == Signal::Multisine {
         for i in 0..m {
             let lines: Vec<f64> = exc

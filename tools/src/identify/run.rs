@@ -947,15 +947,37 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
     let rec = crate::recording::Recording::read(&csv)
         .map_err(|e| IdentifyError::Run(format!("reading the recording: {e}")))?;
     let data = extract(&rec, &exc, rate_hz, m, p)?;
-    let fitted = fit_model(args, &data, dt, p, controller_states(&cfg))?;
+    let orders = args.order.unwrap_or([1, 12]);
+    let states = controller_states(&cfg);
+    let mut fitted = fit_model(args, &data, dt, p, states, orders, orders[1])?;
+    // An order whose model has no continuous equivalent gives way to the
+    // next best by validation fit (said, and kept in the report).
+    let mut refused = Vec::new();
+    let (ac, bc) = loop {
+        let model = &fitted.discrete;
+        let order = model.a.nrows();
+        match fit::d2c(&model.a, &model.b, dt) {
+            Ok(c) => break c,
+            Err(e) => {
+                eprintln!("identify: order {order} has no continuous equivalent: {e}");
+                refused.push(order);
+                let next = fitted.ranked.iter().copied().find(|o| !refused.contains(o));
+                let Some(next) = next else {
+                    return Err(IdentifyError::Fit(format!(
+                        "no identified order ({:?}) has a continuous equivalent ({e}); try \
+                         another --order or a --band further below the Nyquist rate",
+                        refused
+                    )));
+                };
+                let scores = fitted.scores.clone();
+                let ranked = fitted.ranked.clone();
+                fitted = fit_model(args, &data, dt, p, states, [next, next], orders[1])?;
+                fitted.scores = scores;
+                fitted.ranked = ranked;
+            }
+        }
+    };
     let model = &fitted.discrete;
-    let (ac, bc) = fit::d2c(&model.a, &model.b, dt).map_err(|e| {
-        IdentifyError::Fit(format!(
-            "the identified discrete model (order {}) has no continuous equivalent: {e}; try \
-             another --order or a --band further below the Nyquist rate",
-            model.a.nrows()
-        ))
-    })?;
     let ss = StateSpace {
         a: ac,
         b: bc,
@@ -1094,6 +1116,7 @@ pub fn run(args: &IdentifyArgs) -> Result<serde_json::Value, IdentifyError> {
         "limits": limits,
         "order": model.a.nrows(),
         "orders": fitted.scores,
+        "orders_without_continuous_equivalent": refused,
         "validation_fit_percent": fitted.validation_fit,
         "frequency_response": pairs,
         "model": {
@@ -1155,22 +1178,29 @@ fn controller_states(c: &ControllerConfig) -> usize {
 struct Fitted {
     discrete: Discrete,
     scores: serde_json::Value,
+    /// The orders tried, best validation fit first.
+    ranked: Vec<usize>,
     validation_fit: Vec<f64>,
     fit_samples: usize,
     validation_samples: usize,
 }
 
+/// Fit the orders `lo..=hi` (the best by validation), with the horizon of
+/// the largest order `top` the run considers (so a refit of one order is the
+/// same model).
+#[allow(clippy::too_many_arguments)]
 fn fit_model(
     args: &IdentifyArgs,
     data: &Data,
     dt: f64,
     p: usize,
     controller_states: usize,
+    [lo, hi]: [usize; 2],
+    top: usize,
 ) -> Result<Fitted, IdentifyError> {
     let n = data.u.nrows();
     let split = (n as f64 * FIT_SHARE) as usize;
-    let [lo, hi] = args.order.unwrap_or([1, 12]);
-    let horizon = (2 * hi).max(10).div_ceil(p.max(1)).max(hi + 1);
+    let horizon = (2 * top).max(10).div_ceil(p.max(1)).max(top + 1);
     let (su, sy) = (scales(&data.u), scales(&data.y));
     let sr = scales(&data.r);
     let (us, ys, rs) = (
@@ -1187,7 +1217,7 @@ fn fit_model(
             &part(&ys, 0, split),
             &part(&us, split, n),
             &part(&ys, split, n),
-            hi + controller_states,
+            top + controller_states,
             lo..=hi,
             horizon,
             dt,
@@ -1219,9 +1249,12 @@ fn fit_model(
             .collect::<Vec<_>>()
     );
     unscale(&mut d, &su, &sy);
+    let mut ranked: Vec<(usize, f64)> = scores.iter().map(|s| (s.order, s.mean_fit)).collect();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
     Ok(Fitted {
         discrete: d,
         scores: scores_json,
+        ranked: ranked.into_iter().map(|r| r.0).collect(),
         validation_fit,
         fit_samples: split,
         validation_samples: n - split,

@@ -279,6 +279,12 @@ fn ffmpc_governor_ticks_allocate_nothing() {
     assert_eq!(sp.qp.status, 1, "{:?}", sp.qp);
     assert!(sp.feedforward[0] != 0.0 && sp.feedforward[1].is_finite());
     assert!(!sp.done && !sp.fallback);
+    // A real-time tick skipped after an overrun (tick 300 never ran): the
+    // profile moves on by one sample per step, in step with the repetitive
+    // compensators and the FF-MPC's model, not by the tick count.
+    est.position[0] = sp.position[0];
+    gov.step(301, 301 * 100_000, &est, &mut sp);
+    assert!((sp.path_param - 300e-4).abs() < 1e-12, "{}", sp.path_param);
 }
 
 #[test]

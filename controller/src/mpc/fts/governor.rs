@@ -50,7 +50,15 @@ pub struct FtsGovernor {
     axes: Vec<usize>,
     reps: Vec<Option<Repetitive>>,
     ff: Option<Feedforward>,
-    tick0: Option<u64>,
+    /// Steps taken since the start (or the last reset): the profile's
+    /// sample index. Not the tick: in real time a tick skipped after an
+    /// overrun would move the profile on by a period while the repetitive
+    /// compensators' delay lines and the FF-MPC's nominal model, which
+    /// advance once per step, stayed where they were; every skip put them
+    /// a period further out of step with the reference, and the motor loop
+    /// ran away (the `fts` preset latched `following_error` in real time).
+    /// A skipped tick now delays the profile by a period instead.
+    steps: usize,
     dt: f64,
 }
 
@@ -78,7 +86,7 @@ impl FtsGovernor {
             axes: active.iter().map(|&s| cfg.stages[s].axis).collect(),
             reps: cfg.repetitive(active),
             ff: None,
-            tick0: None,
+            steps: 0,
             dt: cfg.dt,
         }
     }
@@ -151,7 +159,7 @@ impl Governor for FtsGovernor {
 
     fn reset(&mut self, _t_ns: u64, _estimate: &Estimate) {
         // Feedforward: the nominal model restarts at rest, like the profile.
-        self.tick0 = None;
+        self.steps = 0;
         for r in self.reps.iter_mut().flatten() {
             r.reset();
         }
@@ -161,9 +169,9 @@ impl Governor for FtsGovernor {
         }
     }
 
-    fn step(&mut self, tick: u64, _t_ns: u64, estimate: &Estimate, out: &mut Setpoint) {
-        let tick0 = *self.tick0.get_or_insert(tick);
-        let k = (tick.saturating_sub(tick0) as usize).min(self.profile.len() - 1);
+    fn step(&mut self, _tick: u64, _t_ns: u64, estimate: &Estimate, out: &mut Setpoint) {
+        let k = self.steps.min(self.profile.len() - 1);
+        self.steps = self.steps.saturating_add(1);
         *out = Setpoint::default();
         // Figure 3.1: each stage tracks the previous stage's error.
         let mut reference = self.profile[k];

@@ -1285,38 +1285,6 @@ fn block(a: &DMatrix<f64>, b: &DMatrix<f64>, lower_identity: bool) -> DMatrix<f6
     mm
 }
 
-/// Matrix exponential by scaling and squaring with a [6/6] Pade approximant.
-fn expm(x: &DMatrix<f64>) -> Res<DMatrix<f64>> {
-    let n = x.nrows();
-    let nrm = norm1(x);
-    let s = if nrm > 0.5 {
-        (nrm / 0.5).log2().ceil() as i32
-    } else {
-        0
-    };
-    let xs = x / 2f64.powi(s);
-    let q = 6;
-    let mut c = 1.0;
-    let eye = DMatrix::<f64>::identity(n, n);
-    let mut num = eye.clone();
-    let mut den = eye;
-    let mut pw = DMatrix::<f64>::identity(n, n);
-    for j in 1..=q {
-        c *= (q - j + 1) as f64 / (j * (2 * q - j + 1)) as f64;
-        pw = &pw * &xs;
-        num += &pw * c;
-        den += &pw * if j % 2 == 0 { c } else { -c };
-    }
-    let mut r = den
-        .lu()
-        .solve(&num)
-        .ok_or_else(|| FitError::Numerical("Pade denominator singular in expm".into()))?;
-    for _ in 0..s {
-        r = &r * &r;
-    }
-    Ok(r)
-}
-
 /// Square root by the Denman-Beavers iteration.
 fn sqrtm_db(x: &DMatrix<f64>) -> Res<DMatrix<f64>> {
     let n = x.nrows();
@@ -1387,7 +1355,7 @@ fn logm(m: &DMatrix<f64>) -> Res<DMatrix<f64>> {
 }
 
 /// Zero-order-hold discretisation: `[[Ad, Bd], [0, I]] = exp([[Ac, Bc], [0, 0]] dt)`
-/// (scaling and squaring with a [6/6] Pade approximant). Returns `(Ad, Bd)`.
+/// (nalgebra's matrix exponential). Returns `(Ad, Bd)`.
 pub fn c2d(
     ac: &DMatrix<f64>,
     bc: &DMatrix<f64>,
@@ -1395,7 +1363,13 @@ pub fn c2d(
 ) -> Result<(DMatrix<f64>, DMatrix<f64>), FitError> {
     check_ab(ac, bc, dt)?;
     let n = ac.nrows();
-    let e = expm(&(block(ac, bc, false) * dt))?;
+    // nalgebra's exponential, as `shared_msgs::plant::StateSpace::zoh` uses.
+    let e = (block(ac, bc, false) * dt).exp();
+    if !all_finite(&e) {
+        return Err(FitError::Numerical(
+            "the matrix exponential of the zero-order hold is not finite".into(),
+        ));
+    }
     Ok((
         e.view((0, 0), (n, n)).into_owned(),
         e.view((0, n), (n, bc.ncols())).into_owned(),

@@ -386,39 +386,6 @@ fn extract(
     })
 }
 
-/// Per-channel scale (standard deviation, 1 where flat) of the columns.
-fn scales(x: &DMatrix<f64>) -> Vec<f64> {
-    (0..x.ncols())
-        .map(|j| {
-            let c = x.column(j);
-            let mean = c.mean();
-            let s = (c.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / c.len() as f64).sqrt();
-            if s > 0.0 && s.is_finite() { s } else { 1.0 }
-        })
-        .collect()
-}
-
-fn scaled(x: &DMatrix<f64>, s: &[f64]) -> DMatrix<f64> {
-    let mut o = x.clone();
-    for (j, sj) in s.iter().enumerate() {
-        o.column_mut(j).unscale_mut(*sj);
-    }
-    o
-}
-
-/// A model fitted on scaled channels, in the physical units again:
-/// `B <- B / su`, `C <- sy C`, `D <- sy D / su`.
-fn unscale(d: &mut Discrete, su: &[f64], sy: &[f64]) {
-    for (j, s) in su.iter().enumerate() {
-        d.b.column_mut(j).unscale_mut(*s);
-        d.d.column_mut(j).unscale_mut(*s);
-    }
-    for (i, s) in sy.iter().enumerate() {
-        d.c.row_mut(i).scale_mut(*s);
-        d.d.row_mut(i).scale_mut(*s);
-    }
-}
-
 /// One row of the validation table.
 #[derive(Clone, Debug, serde::Serialize)]
 struct Point {
@@ -472,7 +439,7 @@ fn wrap_deg(d: f64) -> f64 {
 type Estimate = (Vec<f64>, Vec<DMatrix<Complex<f64>>>, Vec<Vec<f64>>);
 
 fn estimate(
-    data: &Data,
+    (r, u, y): (&DMatrix<f64>, &DMatrix<f64>, &DMatrix<f64>),
     closed_loop: bool,
     freqs: Vec<f64>,
     rate_hz: f64,
@@ -480,8 +447,8 @@ fn estimate(
 ) -> Result<Estimate, IdentifyError> {
     let err = |e: spectral::SpectralError| IdentifyError::Fit(format!("frequency response: {e}"));
     let (h, coh) = if closed_loop {
-        let yr = spectral::welch(&data.r, &data.y, rate_hz, segment, &freqs).map_err(err)?;
-        let ur = spectral::welch(&data.r, &data.u, rate_hz, segment, &freqs).map_err(err)?;
+        let yr = spectral::welch(r, y, rate_hz, segment, &freqs).map_err(err)?;
+        let ur = spectral::welch(r, u, rate_hz, segment, &freqs).map_err(err)?;
         let h: Vec<DMatrix<Complex<f64>>> =
             yr.h.iter()
                 .zip(&ur.h)
@@ -493,23 +460,10 @@ fn estimate(
                 .collect();
         (h, yr.coherence)
     } else {
-        let s = spectral::welch(&data.u, &data.y, rate_hz, segment, &freqs).map_err(err)?;
+        let s = spectral::welch(u, y, rate_hz, segment, &freqs).map_err(err)?;
         (s.h, s.coherence)
     };
     Ok((freqs, h, coh))
-}
-
-/// One input's columns of `data` (multisine: its lines only).
-fn input_only(data: &Data, i: usize) -> Data {
-    Data {
-        r: data.r.columns(i, 1).into_owned(),
-        u: data.u.columns(i, 1).into_owned(),
-        y: data.y.clone(),
-        missing: data.missing,
-        excitation_peak: Vec::new(),
-        command_peak: Vec::new(),
-        travel_peak: Vec::new(),
-    }
 }
 
 /// One input's non-parametric estimate: frequencies, the response of every
@@ -538,7 +492,9 @@ fn validate_freq(
                 .into_iter()
                 .filter(|f| *f < 0.45 * rate_hz)
                 .collect();
-            let (f, h, c) = estimate(&input_only(data, i), closed_loop, lines, rate_hz, segment)?;
+            let (ri, ui) = (data.r.columns(i, 1), data.u.columns(i, 1));
+            let one = (&ri.into_owned(), &ui.into_owned(), &data.y);
+            let (f, h, c) = estimate(one, closed_loop, lines, rate_hz, segment)?;
             let col = h
                 .iter()
                 .map(|hf| (0..p).map(|o| hf[(o, 0)]).collect())
@@ -546,7 +502,8 @@ fn validate_freq(
             cols.push((f, col, c));
         }
     } else {
-        let (f, h, c) = estimate(data, closed_loop, grid, rate_hz, segment)?;
+        let all = (&data.r, &data.u, &data.y);
+        let (f, h, c) = estimate(all, closed_loop, grid, rate_hz, segment)?;
         for i in 0..m {
             let col = h
                 .iter()
@@ -1201,22 +1158,17 @@ fn fit_model(
     let n = data.u.nrows();
     let split = (n as f64 * FIT_SHARE) as usize;
     let horizon = (2 * top).max(10).div_ceil(p.max(1)).max(top + 1);
-    let (su, sy) = (scales(&data.u), scales(&data.y));
-    let sr = scales(&data.r);
-    let (us, ys, rs) = (
-        scaled(&data.u, &su),
-        scaled(&data.y, &sy),
-        scaled(&data.r, &sr),
-    );
+    // The fit scales every channel itself (`fit` module docs).
+    let (us, ys, rs) = (&data.u, &data.y, &data.r);
     let part = |x: &DMatrix<f64>, a: usize, b: usize| x.rows(a, b - a).into_owned();
     let err = |e: fit::FitError| IdentifyError::Fit(format!("the fit: {e}"));
-    let (mut d, scores) = if args.closed_loop {
+    let (d, scores) = if args.closed_loop {
         fit::closed_loop_select(
-            &part(&rs, 0, split),
-            &part(&us, 0, split),
-            &part(&ys, 0, split),
-            &part(&us, split, n),
-            &part(&ys, split, n),
+            &part(rs, 0, split),
+            &part(us, 0, split),
+            &part(ys, 0, split),
+            &part(us, split, n),
+            &part(ys, split, n),
             top + controller_states,
             lo..=hi,
             horizon,
@@ -1225,10 +1177,10 @@ fn fit_model(
         .map_err(err)?
     } else {
         fit::select_order(
-            &part(&us, 0, split),
-            &part(&ys, 0, split),
-            &part(&us, split, n),
-            &part(&ys, split, n),
+            &part(us, 0, split),
+            &part(ys, 0, split),
+            &part(us, split, n),
+            &part(ys, split, n),
             lo..=hi,
             horizon,
             dt,
@@ -1248,7 +1200,6 @@ fn fit_model(
             .map(|s| serde_json::json!({"order": s.order, "fit_percent": s.fit_percent, "mean_fit": s.mean_fit}))
             .collect::<Vec<_>>()
     );
-    unscale(&mut d, &su, &sy);
     let mut ranked: Vec<(usize, f64)> = scores.iter().map(|s| (s.order, s.mean_fit)).collect();
     ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
     Ok(Fitted {

@@ -9,7 +9,7 @@ use controller::config::ControllerConfig;
 use controller::config::GovernorKind;
 use controller::factory::{self, BuildContext};
 use controller::governor::Setpoint;
-use controller::mpc::backend::{COMPILED, Fixed, Method, StartConfig};
+use controller::mpc::backend::{ActiveSet, COMPILED, Fixed, Method, StartConfig};
 use controller::mpc::fts::profile::PistonProfile;
 use controller::mpc::fts::{FfMpc, FtsConfig, QpData, UnconstrainedBackend};
 use controller::qp::{Kkt, Start};
@@ -81,8 +81,8 @@ fn lifted_whole_system_prediction_matches_direct_simulation() {
 /// their size (`|dz| <= 1e-6 (1 + |z|)`, volts) and the objectives to 1e-9.
 /// (At 1e-12 our solver's reduced system loses the last digits on one of
 /// these QPs and it stops with a numerical error.)
-/// The dual active set on the FF-MPC's QP sequence (factors once, the
-/// working set shifted along the horizon): every sample solved, the same
+/// The dual active set on the FF-MPC's QP sequence (factors once, warm
+/// from the last tick's working set): every sample solved, the same
 /// optimum as a tight interior point (objective to 1e-6 relative), and the
 /// warm starts need at most a third of the working-set changes of cold
 /// solves of the same QPs.
@@ -101,10 +101,12 @@ fn the_active_set_method_solves_the_sequence_as_the_interior_point() {
     method.start = StartConfig::Cold;
     let mut cold = mpc.qp.backend(&method, false, None).unwrap();
     let mut tight = cfg.ffmpc.solver;
+    tight.method = Method::Ipm;
     tight.tolerance = 1e-11;
     tight.refine_steps = 3;
     tight.start = StartConfig::Cold;
     let mut ipm = mpc.qp.backend(&tight, false, None).unwrap();
+    assert_eq!(ipm.name(), "qp");
     let nz = mpc.qp.q.len();
     let (mut z, mut zc, mut zi) = (DVector::zeros(nz), DVector::zeros(nz), DVector::zeros(nz));
     let mut ff = [0.0; 2];
@@ -147,12 +149,16 @@ fn our_solver_agrees_with_clarabel() {
     let cfg = preset();
     let profile = PistonProfile::short().sample(cfg.dt);
     let mut mpc = FfMpc::new(&cfg, &[0, 1], cfg.ffmpc.look_ahead);
-    // The daemon's solver: fixed sizes for the preset, shifted warm starts.
+    // The interior point as the daemon runs it with `method = "ipm"`:
+    // fixed sizes for the preset, shifted warm starts (the preset's
+    // `auto` runs the active set, checked against Clarabel above).
     let (n, m) = (mpc.qp.q.len(), mpc.qp.h.len());
     assert!(COMPILED.iter().any(|c| (c.n, c.m) == (n, m)));
+    let mut ipm = cfg.ffmpc.solver;
+    ipm.method = Method::Ipm;
     let mut online = mpc
         .qp
-        .backend(&cfg.ffmpc.solver, false, Some(mpc.horizon_layout()))
+        .backend(&ipm, false, Some(mpc.horizon_layout()))
         .unwrap();
     let mut tight = cfg.ffmpc.solver;
     tight.tolerance = 1e-11;
@@ -306,4 +312,50 @@ fn preset_builds_both_governor_kinds_and_refuses_bad_settings() {
         e.contains("governor.fts.ffmpc.horizon") && e.contains("2 to 200"),
         "{e}"
     );
+}
+
+/// The piston profile's hard stretch (samples 2400-3300 of the daemon's
+/// profile, where 20-31 rows are active and two rows nearly dependent on
+/// the working set swapped in and out on round-off until the 200-change cap
+/// sent sample 2495 to the interior point, 1 ms in a 100 us tick): every
+/// QP solved by the active set itself, warm and cold, on run-time sizes.
+#[test]
+fn the_active_set_solves_the_piston_profile_without_its_fallback() {
+    let cfg = preset();
+    let profile = cfg.profile().unwrap();
+    let mut mpc = FfMpc::new(&cfg, &[0, 1], cfg.ffmpc.look_ahead);
+    let (n, m) = (mpc.qp.q.len(), mpc.qp.h.len());
+    let mut solver = cfg.ffmpc.solver;
+    solver.method = Method::ActiveSet;
+    let build = |start| {
+        let mut b = ActiveSet::<Dyn, Dyn>::new(
+            n,
+            m,
+            solver.active_set_settings(false, true),
+            solver.settings(Kkt::Reduced, false),
+            start,
+            None,
+        )
+        .unwrap();
+        mpc.qp.load(&mut b);
+        b
+    };
+    let (mut warm, mut cold) = (build(Start::Warm), build(Start::Cold));
+    let mut z = DVector::zeros(n);
+    let mut zc = DVector::zeros(n);
+    let mut ff = [0.0; 2];
+    let (mut most, mut hard) = (0, 0);
+    for k in 0..3300.min(profile.len() - 21) {
+        mpc.prepare(&profile[k..k + 21]);
+        let w = mpc.qp.solve_on(&mut warm, &mut z);
+        if k >= 2400 {
+            let c = mpc.qp.solve_on(&mut cold, &mut zc);
+            assert!(c.solved && w.solved, "sample {k}: warm {w:?}, cold {c:?}");
+            most = most.max(w.active);
+            hard += usize::from(c.iterations > 20);
+        }
+        mpc.advance(&z, &mut ff);
+    }
+    assert_eq!((warm.fallbacks(), cold.fallbacks()), (0, 0));
+    assert!(most >= 20 && hard > 0, "not the hard stretch: {most} active at most, {hard} hard QPs");
 }

@@ -737,13 +737,21 @@ pub fn backend<D: SolverDefaults>(
     let ipm = cfg.settings(Kkt::Reduced, deadlines);
     let start = cfg.start.start();
     match cfg.method.resolve(shape) {
+        // The working set is shifted only where the factors change every
+        // tick anyway: with `Q` and `G` constant the unshifted set keeps
+        // its `L D L'` from the last tick (no refactor), and on the `fts`
+        // piston profile it also needed fewer changes (mean 0.29 against
+        // 0.63 shifted; p99.9 of the solve 67 against 168 us: a shift
+        // moves a working set of 20-30 rows on the profile's hard ticks,
+        // and unwinding it took 56-76 changes where the unshifted set took
+        // 13-19). `docs/solver.md` has the figures.
         Method::ActiveSet => active_set(
             n,
             m,
             cfg.active_set_settings(deadlines, shape.constant_matrices),
             ipm,
             start,
-            shape.horizon,
+            shape.horizon.filter(|_| !shape.constant_matrices),
         ),
         _ => fixed(n, m, ipm, start, shape.horizon),
     }

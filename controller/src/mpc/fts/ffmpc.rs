@@ -201,6 +201,11 @@ pub struct FfMpc {
     y: DVector<f64>,
     reps: Vec<Option<Repetitive>>,
     pos_hist: Vec<Box<[f64]>>,
+    /// Per stage, the sum of the positions at lags `1..mean_window`,
+    /// kept up to date in [`FfMpc::advance`] (summing the 1000-sample
+    /// window of the preset afresh every tick was a third of the `fts`
+    /// tick).
+    window_sum: Vec<RunningSum>,
     tick: usize,
     y_prev: Vec<f64>,
     u_prev: Vec<f64>,
@@ -425,6 +430,7 @@ impl FfMpc {
             pos_hist: (0..ns)
                 .map(|_| vec![0.0; mw_len].into_boxed_slice())
                 .collect(),
+            window_sum: vec![RunningSum::default(); ns],
             tick: 0,
             y_prev: vec![0.0; ns],
             u_prev: vec![0.0; ns],
@@ -482,6 +488,7 @@ impl FfMpc {
         for h in &mut self.pos_hist {
             h.fill(0.0);
         }
+        self.window_sum.fill(RunningSum::default());
         self.tick = 0;
         self.y_prev.fill(0.0);
         self.u_prev.fill(0.0);
@@ -513,7 +520,7 @@ impl FfMpc {
             // Mean rows k = 1..n: the window part before the horizon,
             // samples k - m + 1 ..= -1 relative to now.
             let m = self.mean_window;
-            let mut sum: f64 = (1..m).map(|lag| self.past_position(s, lag)).sum();
+            let mut sum = self.window_sum[s].value();
             for k in 1..=n {
                 // Window of row k starts at k - m + 1: lag m - k drops out.
                 if m > k {
@@ -550,6 +557,12 @@ impl FfMpc {
                 rc.push(self.w[ns + 1 + s], e);
             }
             let m = self.mean_window;
+            if m > 1 {
+                // Lags 1..m next tick: this position in, lag m - 1 out.
+                let out = self.past_position(s, m - 1);
+                self.window_sum[s].add(self.y[s]);
+                self.window_sum[s].add(-out);
+            }
             self.pos_hist[s][self.tick % m] = self.y[s];
             self.y_prev[s] = self.y[s];
             self.u_prev[s] = self.y[ns + s];
@@ -583,5 +596,60 @@ impl FfMpc {
     pub fn max_slack(&self, z: &DVector<f64>) -> f64 {
         let nu = self.ns * self.n;
         (nu..z.len()).map(|i| z[i]).fold(0.0, f64::max)
+    }
+}
+
+/// A sum kept up to date by additions, with Neumaier's compensation, so
+/// that a window sum updated every tick for hours stays within round-off
+/// of the sum taken afresh.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct RunningSum {
+    sum: f64,
+    compensation: f64,
+}
+
+impl RunningSum {
+    fn add(&mut self, x: f64) {
+        let t = self.sum + x;
+        self.compensation += if self.sum.abs() >= x.abs() {
+            (self.sum - t) + x
+        } else {
+            (x - t) + self.sum
+        };
+        self.sum = t;
+    }
+
+    fn value(&self) -> f64 {
+        self.sum + self.compensation
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RunningSum;
+
+    #[test]
+    fn a_window_sum_kept_by_additions_matches_the_sum_taken_afresh() {
+        // A 1000-sample window over 200k samples of a signal whose values
+        // span five decades: the running sum stays at round-off of the
+        // fresh one (an uncompensated one drifts by ~1e-12 here).
+        let x = |t: usize| 1e-6 * ((t as f64 * 0.37).sin() + 1e-5 * (t % 7) as f64) + 3e-6;
+        let w = 1000;
+        let mut s = RunningSum::default();
+        for t in 0..200_000 {
+            s.add(x(t));
+            if t >= w {
+                s.add(-x(t - w));
+            }
+            if t % 9973 == 0 || t == 199_999 {
+                let lo = t.saturating_sub(w - 1);
+                let fresh: f64 = (lo..=t).map(x).sum();
+                assert!(
+                    (s.value() - fresh).abs() <= 1e-15 * fresh.abs().max(1e-12) * 8.0,
+                    "t {t}: running {} fresh {fresh}",
+                    s.value()
+                );
+            }
+        }
     }
 }

@@ -43,6 +43,19 @@ pub struct Settings {
     /// Tolerance of the dual-infeasibility (unbounded ray) test of the
     /// proximal loop, as the interior-point solver's `infeasibility_tol`.
     pub infeasibility_tol: f64,
+    /// Once the worst violation of the inactive rows (as `primal_tol`
+    /// measures it) is at most `polish_tol`, at most `polish_changes`
+    /// more working-set changes are made to bring it below `primal_tol`;
+    /// then the point is returned as solved, its residual reported as it
+    /// is. Without this budget two rows that are nearly dependent on the
+    /// working set (pivots near `sing_tol`) can swap in and out on
+    /// round-off until `max_iter`: the `fts` FF-MPC did so at one tick of
+    /// its piston profile, 200 changes at violations of 1e-9 and 5e-7 (DAQP
+    /// stops such a cycle after 10 changes without progress and returns a
+    /// flag; its default primal tolerance is 1e-6).
+    pub polish_tol: f64,
+    /// See `polish_tol`.
+    pub polish_changes: u32,
     /// The caller promises that `Q`, `G` and `A` never change after the
     /// first solve (FF-MPC: only `q`, `h`, `b` move): the factors are then
     /// reused without comparing the matrices to the last solve's (an
@@ -62,6 +75,8 @@ impl Default for Settings {
             prox_eps: 1e-6,
             prox_tol: 1e-9,
             infeasibility_tol: 1e-8,
+            polish_tol: 1e-6,
+            polish_changes: 10,
             constant_matrices: false,
         }
     }
@@ -109,6 +124,12 @@ impl Settings {
             self.prox_tol,
             small(self.prox_tol),
             "0 < prox_tol < 1e-2",
+        )?;
+        check(
+            "polish_tol",
+            self.polish_tol,
+            small(self.polish_tol) && self.polish_tol >= self.primal_tol,
+            "primal_tol <= polish_tol < 1e-2",
         )?;
         check(
             "infeasibility_tol",

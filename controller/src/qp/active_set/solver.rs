@@ -582,6 +582,8 @@ where
     fn dual_loop(&mut self, iters: &mut u32, t0: &Instant) -> Status {
         let (_, m, _) = self.sizes();
         let s = self.settings;
+        // Changes made since the point first met `polish_tol`.
+        let mut polishing = 0;
         loop {
             if *iters >= s.max_iter {
                 return Status::MaxIterations;
@@ -631,6 +633,12 @@ where
             }
             if j == NONE {
                 return self.check_redundant();
+            }
+            if -worst <= s.polish_tol {
+                if polishing >= s.polish_changes {
+                    return self.check_redundant();
+                }
+                polishing += 1;
             }
             *iters += 1;
             let pivot = self.prepare(j);
@@ -770,13 +778,28 @@ where
             }
         }
         let x = self.x.as_slice();
-        // Residuals on the QP's own data: s = h - Gx, Ax - b, and
+        // Residuals on the QP's own data: Gx - h, Ax - b, and
         // Qx + q + G'z + A'y.
         let tm = self.tm.as_mut_slice();
-        for i in 0..m {
-            tm[i] = -prob.h[i];
+        if status == Status::Solved {
+            // The last pass of the dual loop left `mu = M_g u` for this
+            // very `u`, and `G_i x - h_i = (mu_i - d_i) / s_i` (the rows of
+            // `M` are `s_i G_i L'^-1`, `x = L'^-1 (u - v)`): no product
+            // with `G` again.
+            for i in 0..m {
+                let s = self.fac.scale(i);
+                tm[i] = if s > 0.0 {
+                    (self.mu[i] - self.dg[i]) / s
+                } else {
+                    -prob.h[i]
+                };
+            }
+        } else {
+            for i in 0..m {
+                tm[i] = -prob.h[i];
+            }
+            gemv_n(prob.G.as_slice(), m, m, n, x, tm);
         }
-        gemv_n(prob.G.as_slice(), m, m, n, x, tm);
         let tp = self.tp.as_mut_slice();
         for e in 0..p {
             tp[e] = -prob.b[e];
@@ -795,7 +818,20 @@ where
         for j in 0..n {
             t[j] += prob.q[j];
         }
-        gemv_t(prob.G.as_slice(), m, m, n, self.z.as_slice(), t);
+        if self.certificate {
+            gemv_t(prob.G.as_slice(), m, m, n, self.z.as_slice(), t);
+        } else {
+            // `z` is zero off the working set.
+            let g = prob.G.as_slice();
+            for &id in &self.ws.as_slice()[..self.ldl.len()] {
+                if id < m {
+                    let zi = self.z[id];
+                    for (j, tj) in t.iter_mut().enumerate().take(n) {
+                        *tj += zi * g[id + j * m];
+                    }
+                }
+            }
+        }
         gemv_t(prob.A.as_slice(), p, p, n, self.y.as_slice(), t);
         info.dual_residual = amax(t);
         info.objective = 0.5 * xqx + dot(prob.q.as_slice(), x) + prob.r;

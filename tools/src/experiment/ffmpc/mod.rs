@@ -24,7 +24,9 @@ use std::path::PathBuf;
 
 use controller::config::ControllerConfig;
 use controller::factory::fts_config;
+use controller::mpc::backend::{Method, Shape, SolverConfig};
 use controller::mpc::fts::ProfileSource;
+use controller::mpc::fts::settings::FfMpcSolver;
 use shared_msgs::plant::PlantDescription;
 
 pub use metrics::{Check, check_limits};
@@ -87,7 +89,7 @@ pub fn run(args: &Args) -> Result<(), Error> {
     print::convergence(&nd_sweep);
     let baseline_variants = run::baseline_study(&ctrl, &plant, ticks)?;
     print::baselines(&baseline_variants);
-    let solve_ns = solver_times(&solver_study(&cfg, &profile), cfg.ffmpc.solver.tolerance);
+    let solve_ns = solver_times(&solver_study(&cfg, &profile), &cfg.ffmpc.solver);
     print::solvers(&solve_ns);
     let report = FfmpcReport {
         samples: ticks,
@@ -113,19 +115,29 @@ pub fn run(args: &Args) -> Result<(), Error> {
 }
 
 /// The solver study's statistics.
-fn solver_times(study: &SolverStudy, tolerance: f64) -> SolverTimes {
-    let (ours, clarabel) = (metrics::stats(&study.ours), metrics::stats(&study.clarabel));
+fn solver_times(study: &SolverStudy, solver: &SolverConfig<FfMpcSolver>) -> SolverTimes {
     let median = |v: &Option<report::SolveStats>| v.map_or(f64::NAN, |v| v.median as f64);
-    SolverTimes {
-        ours,
+    let method = solver.method.resolve(Shape {
+        horizon: None,
+        constant_matrices: true,
+    });
+    let mut t = SolverTimes {
+        ours: metrics::stats(&study.ours),
         ours_unshifted: metrics::stats(&study.ours_unshifted),
         ours_cold: metrics::stats(&study.ours_cold),
         active_set: metrics::stats(&study.active_set),
         active_set_cold: metrics::stats(&study.active_set_cold),
-        clarabel,
-        speedup_median: median(&clarabel) / median(&ours),
+        clarabel: metrics::stats(&study.clarabel),
+        method: if method == Method::ActiveSet {
+            "active-set"
+        } else {
+            "ipm"
+        },
+        speedup_median: f64::NAN,
         agreement: study.agreement,
         qp_size: [study.size.0, study.size.1],
-        tolerance,
-    }
+        tolerance: solver.tolerance,
+    };
+    t.speedup_median = median(&t.clarabel) / median(t.configured());
+    t
 }

@@ -111,10 +111,10 @@ pub fn solvers(s: &SolverTimes) {
         "solver", "median ns", "p99 ns", "max ns", "it mean", "it max", "failed"
     );
     for (name, v) in [
-        ("ipm (shifted warm, daemon)", &s.ours),
+        ("ipm (shifted warm)", &s.ours),
         ("ipm (unshifted warm)", &s.ours_unshifted),
         ("ipm (cold)", &s.ours_cold),
-        ("active set (shifted warm)", &s.active_set),
+        ("active set (warm)", &s.active_set),
         ("active set (cold)", &s.active_set_cold),
         ("clarabel", &s.clarabel),
     ] {
@@ -130,16 +130,18 @@ pub fn solvers(s: &SolverTimes) {
     let median = |v: &Option<SolveStats>| v.map_or(f64::NAN, |v| v.median as f64);
     println!(
         "  warm / cold iterations: ipm {:.2}, active set {:.2} (working-set changes); \
-         active set (warm) median {:.2}x the daemon's interior point",
+         active set (warm) median {:.2}x the interior point's (shifted warm)",
         mean(&s.ours) / mean(&s.ours_cold),
         mean(&s.active_set) / mean(&s.active_set_cold),
         median(&s.active_set) / median(&s.ours)
     );
     let max = |v: &Option<SolveStats>| v.map_or(f64::NAN, |v| v.max as f64);
     println!(
-        "  median speed-up {:.1}x (max {:.1}x); largest |z_ours - z_clarabel| {:.2e}, of the applied u3(t), u4(t) {:.2e} V",
+        "  median speed-up of the configured method ({}) over Clarabel {:.1}x (max {:.1}x); \
+         largest |z_ipm - z_clarabel| {:.2e}, of the applied u3(t), u4(t) {:.2e} V",
+        s.method,
         s.speedup_median,
-        max(&s.clarabel) / max(&s.ours),
+        max(&s.clarabel) / max(s.configured()),
         s.agreement.max_disagreement,
         s.agreement.max_disagreement_applied
     );

@@ -128,19 +128,22 @@ pub struct Agreement {
 /// The solver study: the same QPs solved by each solver.
 #[derive(Clone, Debug, Serialize)]
 pub struct SolverTimes {
-    /// Ours, shifted warm start (the daemon's).
+    /// The interior point, shifted warm start.
     pub ours: Option<SolveStats>,
     /// Ours, unshifted warm start.
     pub ours_unshifted: Option<SolveStats>,
     /// Ours, cold.
     pub ours_cold: Option<SolveStats>,
-    /// The dual active set, the last tick's working set shifted.
+    /// The dual active set, warm from the last tick's working set (the
+    /// daemon's, see `controller::mpc::backend::backend`).
     pub active_set: Option<SolveStats>,
     /// The dual active set, cold.
     pub active_set_cold: Option<SolveStats>,
     /// Clarabel.
     pub clarabel: Option<SolveStats>,
-    /// Clarabel's median over ours.
+    /// The method the configuration runs (`ipm` or `active-set`).
+    pub method: &'static str,
+    /// Clarabel's median over the configured method's.
     pub speedup_median: f64,
     /// How far apart the solutions were.
     #[serde(flatten)]
@@ -149,6 +152,17 @@ pub struct SolverTimes {
     pub qp_size: [usize; 2],
     /// The solvers' tolerance.
     pub tolerance: f64,
+}
+
+impl SolverTimes {
+    /// The figures of the method the configuration runs.
+    pub fn configured(&self) -> &Option<SolveStats> {
+        if self.method == "active-set" {
+            &self.active_set
+        } else {
+            &self.ours
+        }
+    }
 }
 
 /// The JSON summary.

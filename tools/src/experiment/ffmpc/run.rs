@@ -66,23 +66,23 @@ pub fn case(
     })
 }
 
-/// The FF-MPC's QP sequence (the daemon's: our plan applied) solved on the
-/// same data by our interior point as the daemon runs it (warm start from
-/// the shifted previous plan), warm-started from the unshifted previous
-/// solution and cold, by the dual active set warm-started from the last
-/// tick's shifted working set (`method = "active-set"`, factors of the
+/// The FF-MPC's QP sequence (the interior point's plan applied) solved on
+/// the same data by our interior point warm-started from the shifted
+/// previous plan, from the unshifted previous solution and cold, by the
+/// dual active set as the daemon runs it (`method = "active-set"` or
+/// `"auto"`: warm from the last tick's working set, factors of the
 /// constant `Q`, `G` once) and cold, and by Clarabel, interleaved so that
 /// all see the same machine load: the receding-horizon benchmark of the
 /// FF-MPC. All at tolerance `governor.fts.ffmpc.solver.tolerance`.
 #[derive(Debug)]
 pub struct SolverStudy {
-    /// Ours, shifted warm start (applied).
+    /// The interior point, shifted warm start (applied).
     pub ours: Vec<SolveReport>,
     /// Ours, unshifted warm start.
     pub ours_unshifted: Vec<SolveReport>,
     /// Ours, cold.
     pub ours_cold: Vec<SolveReport>,
-    /// The active set, shifted working set.
+    /// The active set, warm from the last working set.
     pub active_set: Vec<SolveReport>,
     /// The active set, cold.
     pub active_set_cold: Vec<SolveReport>,
@@ -104,8 +104,13 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
             .backend(solver, false, horizon)
             .expect("valid solver settings")
     };
-    let mut ours = backend(solver, Some(mpc.horizon_layout()));
-    let mut plain = backend(solver, None);
+    let ipm = {
+        let mut c = *solver;
+        c.method = Method::Ipm;
+        c
+    };
+    let mut ours = backend(&ipm, Some(mpc.horizon_layout()));
+    let mut plain = backend(&ipm, None);
     let cold_of = |mut c: SolverConfig<FfMpcSolver>| {
         c.start = StartConfig::Cold;
         c
@@ -114,7 +119,7 @@ pub fn solver_study(cfg: &FtsConfig, profile: &[f64]) -> SolverStudy {
         c.method = Method::ActiveSet;
         c
     };
-    let mut ours_cold = backend(&cold_of(*solver), None);
+    let mut ours_cold = backend(&cold_of(ipm), None);
     let mut warm_set = backend(&active_of(*solver), Some(mpc.horizon_layout()));
     let mut active_cold = backend(&cold_of(active_of(*solver)), None);
     let (nz, m, _) = mpc.sizes();

@@ -357,5 +357,8 @@ fn the_active_set_solves_the_piston_profile_without_its_fallback() {
         mpc.advance(&z, &mut ff);
     }
     assert_eq!((warm.fallbacks(), cold.fallbacks()), (0, 0));
-    assert!(most >= 20 && hard > 0, "not the hard stretch: {most} active at most, {hard} hard QPs");
+    assert!(
+        most >= 20 && hard > 0,
+        "not the hard stretch: {most} active at most, {hard} hard QPs"
+    );
 }

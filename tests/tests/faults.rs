@@ -526,8 +526,10 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
 fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
     // Finding 12: the fts preset in realtime ran 1326 of 10000 ticks and
     // kept driving (tool-tip tracking RMS 1.16 mm on a +-10 um servo). Its
-    // FF-MPC QP takes longer than the 100 us period: more than half of the
-    // deadlines are missed, which latches `deadlines`. (The frame timeout is
+    // FF-MPC QP on the interior point (`method = "ipm"`; the preset's
+    // `auto` runs the active set, which keeps the period) takes longer
+    // than the 100 us period: more than half of the deadlines are
+    // missed, which latches `deadlines`. (The frame timeout is
     // raised to 2 s and the following-error limit to 1 m here so that only
     // the deadline budget can trip: with 50 ms, a plant starved by a busy
     // machine latched `frame_timeout` first. The consecutive budget stays
@@ -535,7 +537,8 @@ fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
     let d = TestDomain::new("slow");
     let csv = csv_path(&d);
     let text = std::fs::read_to_string(plant_file("controller-fts.toml")).unwrap();
-    assert!(text.contains("frame-timeout-ms = 5.0"));
+    assert!(text.contains("frame-timeout-ms = 5.0") && text.contains("\nmethod = \"auto\""));
+    let text = text.replacen("\nmethod = \"auto\"", "\nmethod = \"ipm\"", 1);
     let text = text.replacen(
         "frame-timeout-ms = 5.0",
         "frame-timeout-ms = 2000.0\nmax-missed-consecutive = 500\nfollowing-error = 1.0",

@@ -459,6 +459,37 @@ pub(crate) fn trsm_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64], ldb: us
     }
 }
 
+/// `B := B L'^-1` in place for the `m x n` matrix `B` (leading dim `ldb`,
+/// `L` from [`cholesky`]): column `j` of the result is column `j` of `B`
+/// less the earlier result columns weighted by row `j` of `L`, scaled by
+/// its inverted diagonal. Every step is an `axpy` down `m` contiguous
+/// rows, so the `m` right-hand sides of `L X' = B'` vectorize together
+/// (one [`trsv_lower`] per row of `B` walks strided short rows instead).
+#[inline(always)]
+pub(crate) fn trsm_right_lower_t(
+    l: &[f64],
+    lda: usize,
+    n: usize,
+    b: &mut [f64],
+    ldb: usize,
+    m: usize,
+) {
+    for j in 0..n {
+        let (done, rest) = b.split_at_mut(j * ldb);
+        let col = &mut rest[..m];
+        for i in 0..j {
+            let lji = l[j + i * lda];
+            if lji != 0.0 {
+                axpy(-lji, &done[i * ldb..i * ldb + m], col);
+            }
+        }
+        let d = l[j + j * lda];
+        for v in col.iter_mut() {
+            *v *= d;
+        }
+    }
+}
+
 /// In-place LU with partial pivoting of the `n x n` matrix `a`; `piv[k]`
 /// is the row swapped with row `k`. Returns the smallest pivot magnitude
 /// relative to the largest (0 when singular).
@@ -705,5 +736,22 @@ mod tests {
         }
         assert!(amax(&[1.0, f64::NAN, 3.0]).is_nan());
         assert_eq!(amax(&[]), 0.0);
+    }
+
+    #[test]
+    fn right_triangular_solve_matches_one_solve_per_row() {
+        let (n, m) = (11, 7);
+        let mut l = spd(n);
+        cholesky(l.as_mut_slice(), n, n, 0.0).unwrap();
+        let b = DMatrix::from_fn(m, n, |i, j| ((i * 5 + j * 3) % 7) as f64 - 2.5);
+        let mut got = b.clone();
+        trsm_right_lower_t(l.as_slice(), n, n, got.as_mut_slice(), m, m);
+        for i in 0..m {
+            let mut row: Vec<f64> = b.row(i).iter().copied().collect();
+            trsv_lower(l.as_slice(), n, n, &mut row);
+            for j in 0..n {
+                assert!((got[(i, j)] - row[j]).abs() < 1e-12, "({i}, {j})");
+            }
+        }
     }
 }

@@ -22,7 +22,8 @@
 use super::Settings;
 use crate::qp::convexity::{PSD_TOL, is_semidefinite};
 use crate::qp::linalg::{
-    all_finite, amax, axpy, cholesky_scaled, dot, gemv_n, nrm2, trsv_lower, trsv_lower_t,
+    all_finite, amax, axpy, cholesky_scaled, dot, gemv_n, nrm2, trsm_right_lower_t, trsv_lower,
+    trsv_lower_t,
 };
 use crate::qp::problem::size;
 use crate::qp::{Problem, QpAllocator};
@@ -197,21 +198,34 @@ where
                 return Err(FactorError::NotFinite);
             }
         }
-        // Rows of M: L^-1 G' column by column, then unit length.
+        // Rows of M for G: G L'^-1 in the column-major copy (all m rows at
+        // once), then unit length, then the row-major copy.
         let l = self.L.as_slice();
-        rows_of_M(
-            l,
-            prob.G.as_slice(),
-            n,
-            m,
-            self.Mg.as_mut_slice(),
-            self.fg.as_mut_slice(),
-            self.sg.as_mut_slice(),
-        )?;
-        let (mg, mgc) = (self.Mg.as_slice(), self.Mgc.as_mut_slice());
-        for i in 0..m {
-            for j in 0..n {
-                mgc[i + j * m] = mg[i * n + j];
+        let (g, mgc) = (prob.G.as_slice(), self.Mgc.as_mut_slice());
+        mgc[..m * n].copy_from_slice(&g[..m * n]);
+        trsm_right_lower_t(l, n, n, mgc, m, m);
+        let (sg, fg) = (self.sg.as_mut_slice(), self.fg.as_mut_slice());
+        sg[..m].fill(0.0);
+        fg[..m].fill(n);
+        for j in (0..n).rev() {
+            for i in 0..m {
+                let v = mgc[i + j * m];
+                sg[i] += v * v;
+                fg[i] = if g[i + j * m] != 0.0 { j } else { fg[i] };
+            }
+        }
+        for v in sg[..m].iter_mut() {
+            if !v.is_finite() {
+                return Err(FactorError::NotFinite);
+            }
+            *v = if *v > 0.0 { 1.0 / v.sqrt() } else { 0.0 };
+        }
+        let mg = self.Mg.as_mut_slice();
+        for j in 0..n {
+            for i in 0..m {
+                let v = mgc[i + j * m] * sg[i];
+                mgc[i + j * m] = v;
+                mg[i * n + j] = v;
             }
         }
         rows_of_M(
@@ -313,7 +327,9 @@ where
     }
 }
 
-/// The `k` rows of `M` for the `k x n` matrix `g` (column-major): column
+/// The `k` rows of `M` for the `k x n` matrix `g` (column-major; the
+/// equalities: the inequalities' rows are built all at once in
+/// [`Factors::build`]): column
 /// `i` of `c` (`n x k`) is `L^-1 g_i'` scaled to unit length, found from the
 /// row's first nonzero column `first[i]` on (`n` for a zero row); `s[i]` is
 /// `1 / norm` (0 for a zero row, whose column stays zero).

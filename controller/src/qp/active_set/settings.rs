@@ -56,6 +56,14 @@ pub struct Settings {
     pub polish_tol: f64,
     /// See `polish_tol`.
     pub polish_changes: u32,
+    /// A warm start whose working set, in its own subproblem, gives more
+    /// than this share of its inequality rows a negative multiplier (at
+    /// least 3 rows) is dropped for a cold start: the dual loop would
+    /// remove those rows one change at a time (WHLIPBAL1-4 warm from a
+    /// 1 % perturbation: 39-44 changes where a cold solve needs 0-2; the
+    /// FF-MPC's sequence is the same with and without it). In `(0, 1]`;
+    /// 1 never restarts.
+    pub restart_share: f64,
     /// The caller promises that `Q`, `G` and `A` never change after the
     /// first solve (FF-MPC: only `q`, `h`, `b` move): the factors are then
     /// reused without comparing the matrices to the last solve's (an
@@ -77,6 +85,7 @@ impl Default for Settings {
             infeasibility_tol: 1e-8,
             polish_tol: 1e-6,
             polish_changes: 10,
+            restart_share: 0.5,
             constant_matrices: false,
         }
     }
@@ -130,6 +139,12 @@ impl Settings {
             self.polish_tol,
             small(self.polish_tol) && self.polish_tol >= self.primal_tol,
             "primal_tol <= polish_tol < 1e-2",
+        )?;
+        check(
+            "restart_share",
+            self.restart_share,
+            self.restart_share > 0.0 && self.restart_share <= 1.0,
+            "0 < restart_share <= 1",
         )?;
         check(
             "infeasibility_tol",

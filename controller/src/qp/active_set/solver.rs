@@ -25,6 +25,10 @@ use thiserror::Error;
 /// No index (an empty ratio test).
 const NONE: usize = usize::MAX;
 
+/// A warm working set is dropped for a cold start only when at least this
+/// many of its rows would leave (see `Settings::restart_share`).
+const RESTART_MIN_ROWS: usize = 3;
+
 /// A working set given to [`ActiveSetSolver::set_working_set`] that cannot
 /// be one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
@@ -409,6 +413,7 @@ where
             self.xk.copy_from(&self.x);
         }
         // Proximal outer loop; a single pass when Q is positive definite.
+        let mut restartable = warm;
         loop {
             for j in 0..n {
                 self.f[j] = prob.q[j] - rho * self.xk[j];
@@ -421,7 +426,8 @@ where
                 self.dg.as_mut_slice(),
                 self.da.as_mut_slice(),
             );
-            let status = self.dual_loop(iters, t0);
+            let status = self.dual_loop(iters, t0, restartable);
+            restartable = false;
             if status != Status::Solved {
                 return status;
             }
@@ -579,7 +585,7 @@ where
     /// DAQP Algorithm 1 on the current `d`, from the current working set
     /// and dual-feasible multipliers. `Solved`: `u` (and `lam`) optimal.
     #[inline(always)]
-    fn dual_loop(&mut self, iters: &mut u32, t0: &Instant) -> Status {
+    fn dual_loop(&mut self, iters: &mut u32, t0: &Instant, mut restartable: bool) -> Status {
         let (_, m, _) = self.sizes();
         let s = self.settings;
         // Changes made since the point first met `polish_tol`.
@@ -597,6 +603,14 @@ where
                 self.lam_star[i] = -self.d_of(self.ws[i]);
             }
             self.ldl.solve(&mut self.lam_star.as_mut_slice()[..k]);
+            if restartable {
+                restartable = false;
+                if self.warm_set_is_poor() {
+                    self.nws = 0;
+                    self.refactor();
+                    continue;
+                }
+            }
             // A negative lam*: step from lam towards lam* until the first
             // multiplier reaches zero, and drop its constraint.
             let (lam, lam_star, tol) = (&self.lam, &self.lam_star, s.dual_tol);
@@ -663,6 +677,25 @@ where
             // says otherwise the next pass selects it again.
             self.try_add(j, t);
         }
+    }
+
+    /// Would most of a warm working set leave? More than
+    /// `restart_share` of its inequality rows (and at least
+    /// [`RESTART_MIN_ROWS`]) have a negative multiplier `lam*` in its own
+    /// subproblem: the dual loop would drop them one change at a time (on
+    /// WHLIPBAL1-4 from a 1 % perturbation, 39-44 changes where a cold
+    /// solve needs 0-2), so a cold start is cheaper.
+    #[inline(always)]
+    fn warm_set_is_poor(&self) -> bool {
+        let m = size::<M>(self.m);
+        let (mut rows, mut leaving) = (0usize, 0usize);
+        for i in 0..self.ldl.len() {
+            if self.ws[i] < m {
+                rows += 1;
+                leaving += usize::from(self.lam_star[i] < -self.settings.dual_tol);
+            }
+        }
+        leaving >= RESTART_MIN_ROWS && leaving as f64 > self.settings.restart_share * rows as f64
     }
 
     /// At an optimum of the working set: every redundant equality must

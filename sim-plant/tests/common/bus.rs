@@ -181,11 +181,21 @@ impl FakeController {
                 }
             }
             if let Some(truth) = done {
-                // The frame went out before the truth: take what is there.
-                while let Ok(Some(f)) = self.p().frames.receive() {
-                    frames.push(*f);
+                // The frame went out before the truth, but iceoryx2 does not
+                // order delivery across two services: wait a little for the
+                // frame latched at the truth's time (not for ever: a test
+                // may drop it on purpose).
+                let grace = Instant::now();
+                loop {
+                    while let Ok(Some(f)) = self.p().frames.receive() {
+                        frames.push(*f);
+                    }
+                    let latched = frames.iter().any(|f| f.header.t_ns >= truth.header.t_ns);
+                    if latched || grace.elapsed() > Duration::from_millis(20) {
+                        return Some(Step { frames, truth });
+                    }
+                    std::thread::sleep(Duration::from_micros(50));
                 }
-                return Some(Step { frames, truth });
             }
             if let Some(Ok(Some(_))) = self.child.as_mut().map(|c| c.try_wait()) {
                 return None;

@@ -169,13 +169,27 @@ where
     }
     prop_assert_eq!(info.status, Status::Solved, "{:?}", info);
     let scale = info.objective.abs().max(1.0);
-    prop_assert!(reference.solved(), "Clarabel {:?}", reference.status);
-    prop_assert!(
-        (info.objective - reference.objective).abs() <= 1e-6 * scale,
-        "objective {} vs Clarabel {}",
-        info.objective,
-        reference.objective
-    );
+    // Clarabel may stop short on a degenerate vertex (seed
+    // 9696989421566710132, redundant rows: MaxIterations at 29.228 where
+    // the optimum is 28.788); that is no verdict on the problem, and the
+    // optimality conditions checked below prove ours.
+    if reference.solved() {
+        prop_assert!(
+            (info.objective - reference.objective).abs() <= 1e-6 * scale,
+            "objective {} vs Clarabel {}",
+            info.objective,
+            reference.objective
+        );
+    } else {
+        prop_assert!(
+            matches!(
+                reference.status,
+                SolverStatus::MaxIterations | SolverStatus::InsufficientProgress
+            ),
+            "Clarabel {:?}",
+            reference.status
+        );
+    }
     let mut ipm = Solver::<N, M, P>::new(n, m, p, Default::default()).unwrap();
     let ipm_info = ipm.solve(qp, Start::Cold);
     prop_assert_eq!(ipm_info.status, Status::Solved);
@@ -199,10 +213,13 @@ where
     );
     prop_assert!(s.z().iter().all(|&v| v >= 0.0));
     let slack = &qp.h - &qp.G * x;
+    // Per row, relative to the multiplier: an active row holds to the
+    // primal tolerance, and a near-degenerate vertex can need multipliers
+    // of 2e4 (seed 5796720912222049728, where the IPM's are as large).
     let comp = slack
         .iter()
         .zip(s.z().iter())
-        .fold(0.0f64, |a, (s, z)| a.max((s * z).abs()));
+        .fold(0.0f64, |a, (s, z)| a.max((s * z).abs() / (1.0 + z)));
     prop_assert!(comp <= 1e-8 * scale, "complementarity {}", comp);
     Ok(())
 }

@@ -22,7 +22,7 @@
 use super::Settings;
 use crate::qp::convexity::{PSD_TOL, is_semidefinite};
 use crate::qp::linalg::{
-    all_finite, amax, axpy, cholesky_scaled, dot, gemv_n, nrm2, trsm_right_lower_t, trsv_lower,
+    all_finite, amax, axpy, cholesky_scaled, dot, gemv_n, trsm_right_lower_t, trsv_lower,
     trsv_lower_t,
 };
 use crate::qp::problem::size;
@@ -66,8 +66,10 @@ where
     /// faster on the FF-MPC's 287 x 47, and this product is most of a
     /// warm solve).
     Mgc: OMatrix<f64, M, N>,
-    /// Rows of `M` for `A`, likewise.
+    /// Rows of `M` for `A`, likewise (the column-major copy is the
+    /// build's workspace).
     Ma: OMatrix<f64, P, N>,
+    Mac: OMatrix<f64, P, N>,
     /// `1 / |row of G L'^-1|` (0 for a zero row of `G`).
     sg: OVector<f64, M>,
     /// First nonzero column of each row of `G`, `A` (`n`: a zero row).
@@ -108,6 +110,7 @@ where
             Mg: OMatrix::zeros_generic(md, nd),
             Mgc: OMatrix::zeros_generic(md, nd),
             Ma: OMatrix::zeros_generic(pd, nd),
+            Mac: OMatrix::zeros_generic(pd, nd),
             sg: OVector::zeros_generic(md, U1),
             sa: OVector::zeros_generic(pd, U1),
             fg: OVector::from_element_generic(md, U1, 0),
@@ -198,41 +201,23 @@ where
                 return Err(FactorError::NotFinite);
             }
         }
-        // Rows of M for G: G L'^-1 in the column-major copy (all m rows at
-        // once), then unit length, then the row-major copy.
         let l = self.L.as_slice();
-        let (g, mgc) = (prob.G.as_slice(), self.Mgc.as_mut_slice());
-        mgc[..m * n].copy_from_slice(&g[..m * n]);
-        trsm_right_lower_t(l, n, n, mgc, m, m);
-        let (sg, fg) = (self.sg.as_mut_slice(), self.fg.as_mut_slice());
-        sg[..m].fill(0.0);
-        fg[..m].fill(n);
-        for j in (0..n).rev() {
-            for i in 0..m {
-                let v = mgc[i + j * m];
-                sg[i] += v * v;
-                fg[i] = if g[i + j * m] != 0.0 { j } else { fg[i] };
-            }
-        }
-        for v in sg[..m].iter_mut() {
-            if !v.is_finite() {
-                return Err(FactorError::NotFinite);
-            }
-            *v = if *v > 0.0 { 1.0 / v.sqrt() } else { 0.0 };
-        }
-        let mg = self.Mg.as_mut_slice();
-        for j in 0..n {
-            for i in 0..m {
-                let v = mgc[i + j * m] * sg[i];
-                mgc[i + j * m] = v;
-                mg[i * n + j] = v;
-            }
-        }
+        rows_of_M(
+            l,
+            prob.G.as_slice(),
+            n,
+            m,
+            self.Mgc.as_mut_slice(),
+            self.Mg.as_mut_slice(),
+            self.fg.as_mut_slice(),
+            self.sg.as_mut_slice(),
+        )?;
         rows_of_M(
             l,
             prob.A.as_slice(),
             n,
             p,
+            self.Mac.as_mut_slice(),
             self.Ma.as_mut_slice(),
             self.fa.as_mut_slice(),
             self.sa.as_mut_slice(),
@@ -327,44 +312,47 @@ where
     }
 }
 
-/// The `k` rows of `M` for the `k x n` matrix `g` (column-major; the
-/// equalities: the inequalities' rows are built all at once in
-/// [`Factors::build`]): column
-/// `i` of `c` (`n x k`) is `L^-1 g_i'` scaled to unit length, found from the
-/// row's first nonzero column `first[i]` on (`n` for a zero row); `s[i]` is
-/// `1 / norm` (0 for a zero row, whose column stays zero).
+/// The `k` rows of `M` for the `k x n` matrix `g` (column-major), all at
+/// once: `cm` (`k x n` column-major) gets `g L'^-1` with each row scaled to
+/// unit length, `rm` the same rows each contiguous (row `i` at `i n`);
+/// `s[i]` is `1 / norm` (0 for a zero row, which stays zero) and
+/// `first[i]` the row's first nonzero column of `g` (`n` for a zero row).
+/// Each step of the triangular solve is an `axpy` down all `k` rows.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn rows_of_M(
     l: &[f64],
     g: &[f64],
     n: usize,
     k: usize,
-    c: &mut [f64],
+    cm: &mut [f64],
+    rm: &mut [f64],
     first: &mut [usize],
     s: &mut [f64],
 ) -> Result<(), FactorError> {
-    for i in 0..k {
-        let col = &mut c[i * n..(i + 1) * n];
-        let mut f = n;
-        for j in (0..n).rev() {
-            let v = g[i + j * k];
-            col[j] = v;
-            f = if v != 0.0 { j } else { f };
+    cm[..k * n].copy_from_slice(&g[..k * n]);
+    trsm_right_lower_t(l, n, n, cm, k, k);
+    s[..k].fill(0.0);
+    first[..k].fill(n);
+    for j in (0..n).rev() {
+        for i in 0..k {
+            let v = cm[i + j * k];
+            s[i] += v * v;
+            first[i] = if g[i + j * k] != 0.0 { j } else { first[i] };
         }
-        first[i] = f;
-        if f < n {
-            // L^-1 is lower triangular: only the trailing block acts.
-            trsv_lower(&l[f + f * n..], n, n - f, &mut col[f..]);
-        }
-        let nrm = nrm2(col);
-        if !nrm.is_finite() {
+    }
+    for v in s[..k].iter_mut() {
+        if !v.is_finite() {
             return Err(FactorError::NotFinite);
         }
-        let inv = if nrm > 0.0 { 1.0 / nrm } else { 0.0 };
-        for v in col.iter_mut() {
-            *v *= inv;
+        *v = if *v > 0.0 { 1.0 / v.sqrt() } else { 0.0 };
+    }
+    for j in 0..n {
+        for i in 0..k {
+            let v = cm[i + j * k] * s[i];
+            cm[i + j * k] = v;
+            rm[i * n + j] = v;
         }
-        s[i] = inv;
     }
     Ok(())
 }

@@ -666,6 +666,24 @@ where
             let (lam, dep) = (&self.lam, &self.dep);
             let (r, t) = self.ratio_test(|i| lam[i], |i| if dep[i] > tol { dep[i] } else { 0.0 });
             if r == NONE {
+                // A certificate only if the violation exceeds what the
+                // working set's own slack (each row holds to about
+                // `primal_tol`) can add up to along `c`: a round-off
+                // violation of a row that is a large combination of an
+                // ill-conditioned working set is not infeasibility (seen
+                // on generated QPs with redundant active rows: 2.4e-9
+                // against sum |c_i| = 1800).
+                let mut reach = 1.0;
+                for i in 0..k {
+                    reach += self.dep[i].abs();
+                }
+                if -worst <= s.primal_tol * reach {
+                    return if -worst <= s.polish_tol {
+                        self.check_redundant()
+                    } else {
+                        Status::NumericalError
+                    };
+                }
                 self.farkas(j, 1.0);
                 return Status::PrimalInfeasible;
             }

@@ -233,3 +233,81 @@ fn factors_of_constant_matrices_are_reused_and_reset_forgets_them() {
     let b = trust.solve(&p, Start::Warm);
     assert!(close(b.objective, c.objective, 1e-9));
 }
+
+/// Rows of `G` that change alone (the contour MPC's feed and contour rows
+/// turn with the path; its other rows stay): each tick turns a few rows,
+/// alternately ones in the working set (whose factors must then be
+/// rebuilt) and ones outside it (whose factors hold), once every row, once
+/// a row to zero and once to NaN and back. Every warm solve equals a fresh
+/// cold one.
+fn rows_sequence<N: Dim, M: Dim, P: Dim>(base: &DynProblem)
+where
+    DefaultAllocator: QpAllocator<N, M, P>,
+{
+    let mut prob = Problem::<N, M, P>::try_from_problem::<Dyn, Dyn, Dyn>(base).unwrap();
+    let (n, m, p) = prob.dims();
+    let mut warm = Box::new(ActiveSetSolver::<N, M, P>::new(n, m, p, Settings::default()).unwrap());
+    let mut g = Gen(0x2545_f491_4f6c_dd1d);
+    let turn = |prob: &mut Problem<N, M, P>, i: usize, g: &mut Gen| {
+        for j in 0..n {
+            prob.G[(i, j)] += 0.05 * g.next() * prob.G[(i, j)].abs().max(0.1);
+        }
+    };
+    for tick in 0..24 {
+        let ws: Vec<usize> = warm.working_set().collect();
+        match tick {
+            0 => {}
+            7 => (0..m).for_each(|i| turn(&mut prob, i, &mut g)),
+            11 => {
+                (0..n).for_each(|j| prob.G[(m - 1, j)] = 0.0);
+                prob.h[m - 1] = prob.h[m - 1].abs();
+            }
+            15 => prob.G[(m / 2, 0)] = f64::NAN,
+            16 => prob.G[(m / 2, 0)] = 0.5,
+            _ if tick % 2 == 0 && !ws.is_empty() => {
+                for &i in ws.iter().take(2) {
+                    turn(&mut prob, i, &mut g);
+                }
+            }
+            _ => {
+                let outside: Vec<usize> = (0..m).filter(|i| !ws.contains(i)).collect();
+                for _ in 0..3.min(outside.len()) {
+                    let pick = (g.next().abs() * outside.len() as f64) as usize;
+                    turn(&mut prob, outside[pick % outside.len()], &mut g);
+                }
+            }
+        }
+        for v in prob.h.iter_mut() {
+            *v *= 1.0 + 0.002 * g.next();
+        }
+        let w = warm.solve(&prob, Start::Warm);
+        let c = ActiveSetSolver::<N, M, P>::new(n, m, p, Settings::default())
+            .unwrap()
+            .solve(&prob, Start::Cold);
+        if tick == 15 {
+            assert_eq!(
+                (w.status, c.status),
+                (Status::InvalidInput, Status::InvalidInput)
+            );
+            continue;
+        }
+        assert_eq!(
+            (w.status, c.status),
+            (Status::Solved, Status::Solved),
+            "tick {tick}"
+        );
+        assert!(
+            close(w.objective, c.objective, 1e-9),
+            "tick {tick}: warm {} cold {}",
+            w.objective,
+            c.objective
+        );
+    }
+}
+
+#[test]
+fn rows_of_g_that_change_alone_are_refactored_alone() {
+    rows_sequence::<Dyn, Dyn, Dyn>(&load("WHLIPBAL1"));
+    rows_sequence::<Const<16>, Const<32>, Const<0>>(&load("LIPMWALK1"));
+    rows_sequence::<Dyn, Dyn, Dyn>(&load("HS53"));
+}

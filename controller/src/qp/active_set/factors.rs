@@ -15,7 +15,11 @@
 //! change (compared bit for bit with the last solve's copies, or promised
 //! constant by `Settings::constant_matrices`) and reused otherwise, so a
 //! tick whose only new data are `q`, `h`, `b` costs `O(n^2 + m n)` for
-//! `v` and `d` before the first iteration.
+//! `v` and `d` before the first iteration. When only some rows of `G`
+//! change (the contour MPC: its feed and contour rows turn with the path,
+//! its drive and velocity rows stay), only those rows of `M` are solved
+//! again, `O(k n^2)` for `k` rows instead of `O(m n^2)`, and the solver
+//! keeps the factors of a working set none of whose rows changed.
 
 #![allow(non_snake_case)]
 
@@ -41,6 +45,18 @@ pub(crate) enum FactorError {
     NonConvex,
     /// A non-finite number in `Q`, `G` or `A`, or a failed factorisation.
     NotFinite,
+}
+
+/// What [`Factors::update`] changed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Update {
+    /// Nothing: the matrices are those of the last solve.
+    Same,
+    /// Only the rows of `G` that [`Factors::changed`] reports (`L` and the
+    /// rows of `A` and of the other inequalities are as before).
+    Rows,
+    /// Everything was built anew.
+    All,
 }
 
 /// `L`, the normalised `M` of inequalities and equalities, and the copies
@@ -70,6 +86,14 @@ where
     /// build's workspace).
     Ma: OMatrix<f64, P, N>,
     Mac: OMatrix<f64, P, N>,
+    /// Row-wise update: which rows of `G` changed in the last update, their
+    /// indices, and their new rows of `M` (column-major, leading dimension
+    /// their count) with scales and first columns.
+    changed: OVector<bool, M>,
+    rows: OVector<usize, M>,
+    W: OMatrix<f64, M, N>,
+    ws: OVector<f64, M>,
+    wf: OVector<usize, M>,
     /// `1 / |row of G L'^-1|` (0 for a zero row of `G`).
     sg: OVector<f64, M>,
     /// First nonzero column of each row of `G`, `A` (`n`: a zero row).
@@ -111,6 +135,11 @@ where
             Mgc: OMatrix::zeros_generic(md, nd),
             Ma: OMatrix::zeros_generic(pd, nd),
             Mac: OMatrix::zeros_generic(pd, nd),
+            changed: OVector::from_element_generic(md, U1, false),
+            rows: OVector::from_element_generic(md, U1, 0),
+            W: OMatrix::zeros_generic(md, nd),
+            ws: OVector::zeros_generic(md, U1),
+            wf: OVector::from_element_generic(md, U1, 0),
             sg: OVector::zeros_generic(md, U1),
             sa: OVector::zeros_generic(pd, U1),
             fg: OVector::from_element_generic(md, U1, 0),
@@ -145,28 +174,98 @@ where
         self.rho
     }
 
-    /// Bring the factors up to date with `prob`'s matrices. Returns whether
-    /// they were rebuilt.
+    /// Bring the factors up to date with `prob`'s matrices.
     #[inline(always)]
     pub(crate) fn update(
         &mut self,
         prob: &Problem<N, M, P>,
         settings: &Settings,
-    ) -> Result<bool, FactorError> {
-        if self.generation > 0
-            && (settings.constant_matrices
-                || (same_bits(prob.Q.as_slice(), self.Q_seen.as_slice())
-                    && same_bits(prob.G.as_slice(), self.G_seen.as_slice())
-                    && same_bits(prob.A.as_slice(), self.A_seen.as_slice())))
+    ) -> Result<Update, FactorError> {
+        let built = self.generation > 0;
+        if built && settings.constant_matrices {
+            return self.state.map(|_| Update::Same);
+        }
+        let (n, m, _) = self.sizes();
+        if built
+            && same_bits(prob.Q.as_slice(), self.Q_seen.as_slice())
+            && same_bits(prob.A.as_slice(), self.A_seen.as_slice())
         {
-            return self.state.map(|_| false);
+            // Row by row: which rows of G differ from the last solve's.
+            let (g, seen) = (prob.G.as_slice(), self.G_seen.as_slice());
+            let changed = self.changed.as_mut_slice();
+            changed[..m].fill(false);
+            for j in 0..n {
+                for i in 0..m {
+                    changed[i] |= g[i + j * m].to_bits() != seen[i + j * m].to_bits();
+                }
+            }
+            let mut k = 0;
+            for i in 0..m {
+                if changed[i] {
+                    self.rows[k] = i;
+                    k += 1;
+                }
+            }
+            if k == 0 {
+                return self.state.map(|_| Update::Same);
+            }
+            if k < m && self.state.is_ok() {
+                self.G_seen.copy_from(&prob.G);
+                self.generation = self.generation.wrapping_add(1).max(1);
+                self.state = self.build_rows(g, k);
+                return self.state.map(|_| Update::Rows);
+            }
         }
         self.Q_seen.copy_from(&prob.Q);
         self.G_seen.copy_from(&prob.G);
         self.A_seen.copy_from(&prob.A);
         self.generation = self.generation.wrapping_add(1).max(1);
         self.state = self.build(prob, settings);
-        self.state.map(|_| true)
+        self.state.map(|_| Update::All)
+    }
+
+    /// Did row `i` of `G` change in the last [`Update::Rows`] update?
+    #[inline(always)]
+    pub(crate) fn changed(&self, i: usize) -> bool {
+        self.changed[i]
+    }
+
+    /// Rows `rows[..k]` of `M` anew from those of `g` (`m x n`
+    /// column-major), `L` unchanged.
+    #[inline(always)]
+    fn build_rows(&mut self, g: &[f64], k: usize) -> Result<(), FactorError> {
+        let (n, m, _) = self.sizes();
+        let (w, rows) = (self.W.as_mut_slice(), self.rows.as_slice());
+        for j in 0..n {
+            for t in 0..k {
+                w[t + j * k] = g[rows[t] + j * m];
+            }
+        }
+        if !all_finite(&w[..k * n]) {
+            return Err(FactorError::NotFinite);
+        }
+        rows_of_M(
+            self.L.as_slice(),
+            n,
+            k,
+            w,
+            self.ws.as_mut_slice(),
+            self.wf.as_mut_slice(),
+        )?;
+        let (mgc, mg) = (self.Mgc.as_mut_slice(), self.Mg.as_mut_slice());
+        for t in 0..k {
+            let i = rows[t];
+            self.sg[i] = self.ws[t];
+            self.fg[i] = self.wf[t];
+        }
+        for j in 0..n {
+            for t in 0..k {
+                let (i, v) = (rows[t], w[t + j * k]);
+                mgc[i + j * m] = v;
+                mg[i * n + j] = v;
+            }
+        }
+        Ok(())
     }
 
     #[inline(always)]
@@ -202,26 +301,14 @@ where
             }
         }
         let l = self.L.as_slice();
-        rows_of_M(
-            l,
-            prob.G.as_slice(),
-            n,
-            m,
-            self.Mgc.as_mut_slice(),
-            self.Mg.as_mut_slice(),
-            self.fg.as_mut_slice(),
-            self.sg.as_mut_slice(),
-        )?;
-        rows_of_M(
-            l,
-            prob.A.as_slice(),
-            n,
-            p,
-            self.Mac.as_mut_slice(),
-            self.Ma.as_mut_slice(),
-            self.fa.as_mut_slice(),
-            self.sa.as_mut_slice(),
-        )
+        let (mgc, mac) = (self.Mgc.as_mut_slice(), self.Mac.as_mut_slice());
+        mgc[..m * n].copy_from_slice(&prob.G.as_slice()[..m * n]);
+        mac[..p * n].copy_from_slice(&prob.A.as_slice()[..p * n]);
+        rows_of_M(l, n, m, mgc, self.sg.as_mut_slice(), self.fg.as_mut_slice())?;
+        rows_of_M(l, n, p, mac, self.sa.as_mut_slice(), self.fa.as_mut_slice())?;
+        transpose(mgc, m, n, self.Mg.as_mut_slice());
+        transpose(mac, p, n, self.Ma.as_mut_slice());
+        Ok(())
     }
 
     /// Normalised row `i` of `M` for inequality `i < m`, equality `i - m`
@@ -312,25 +399,22 @@ where
     }
 }
 
-/// The `k` rows of `M` for the `k x n` matrix `g` (column-major), all at
-/// once: `cm` (`k x n` column-major) gets `g L'^-1` with each row scaled to
-/// unit length, `rm` the same rows each contiguous (row `i` at `i n`);
-/// `s[i]` is `1 / norm` (0 for a zero row, which stays zero) and
-/// `first[i]` the row's first nonzero column of `g` (`n` for a zero row).
-/// Each step of the triangular solve is an `axpy` down all `k` rows.
-#[allow(clippy::too_many_arguments)]
+/// The `k` rows of `M` for the `k x n` matrix of rows of `G` or `A` in
+/// `cm` (column-major, leading dimension `k`), all at once and in place:
+/// `cm` becomes `g L'^-1` with each row scaled to unit length; `s[i]` is
+/// `1 / norm` (0 for a zero row, which stays zero) and `first[i]` the
+/// row's first nonzero column (`n` for a zero row; `L^-1` is lower
+/// triangular, so it is that of the row of `g`). Each step of the
+/// triangular solve is an `axpy` down all `k` rows.
 #[inline(always)]
 fn rows_of_M(
     l: &[f64],
-    g: &[f64],
     n: usize,
     k: usize,
     cm: &mut [f64],
-    rm: &mut [f64],
-    first: &mut [usize],
     s: &mut [f64],
+    first: &mut [usize],
 ) -> Result<(), FactorError> {
-    cm[..k * n].copy_from_slice(&g[..k * n]);
     trsm_right_lower_t(l, n, n, cm, k, k);
     s[..k].fill(0.0);
     first[..k].fill(n);
@@ -338,7 +422,7 @@ fn rows_of_M(
         for i in 0..k {
             let v = cm[i + j * k];
             s[i] += v * v;
-            first[i] = if g[i + j * k] != 0.0 { j } else { first[i] };
+            first[i] = if v != 0.0 { j } else { first[i] };
         }
     }
     for v in s[..k].iter_mut() {
@@ -349,10 +433,18 @@ fn rows_of_M(
     }
     for j in 0..n {
         for i in 0..k {
-            let v = cm[i + j * k] * s[i];
-            cm[i + j * k] = v;
-            rm[i * n + j] = v;
+            cm[i + j * k] *= s[i];
         }
     }
     Ok(())
+}
+
+/// `rm` (row `i` contiguous at `i n`) from the `k x n` column-major `cm`.
+#[inline(always)]
+fn transpose(cm: &[f64], k: usize, n: usize, rm: &mut [f64]) {
+    for j in 0..n {
+        for i in 0..k {
+            rm[i * n + j] = cm[i + j * k];
+        }
+    }
 }

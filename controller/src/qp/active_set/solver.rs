@@ -11,7 +11,7 @@
 #![allow(non_snake_case)]
 
 use super::Settings;
-use super::factors::{FactorError, Factors};
+use super::factors::{FactorError, Factors, Update};
 use super::ldl::Ldl;
 use super::shift::Shift;
 use crate::qp::linalg::{all_finite, amax, dot, gemv_n, gemv_t};
@@ -362,8 +362,9 @@ where
             self.warm = false;
             return Status::InvalidInput;
         }
-        match self.fac.update(prob, &self.settings) {
-            Ok(_) => {}
+        let gen_before = self.fac.generation();
+        let update = match self.fac.update(prob, &self.settings) {
+            Ok(u) => u,
             Err(FactorError::NonConvex) => {
                 self.warm = false;
                 return Status::NonConvex;
@@ -376,7 +377,7 @@ where
                     Status::InvalidInput
                 };
             }
-        }
+        };
         // A zero row is infeasible on its own or never binds.
         let tol = self.settings.primal_tol;
         for i in 0..m {
@@ -402,6 +403,15 @@ where
         let warm = start != Start::Cold && self.warm;
         if !warm {
             self.nws = 0;
+        }
+        // Only rows of G outside the working set changed: its factors hold.
+        if update == Update::Rows
+            && self.ldl_for == gen_before
+            && self.ws.as_slice()[..self.nws]
+                .iter()
+                .all(|&id| id >= m || !self.fac.changed(id))
+        {
+            self.ldl_for = self.fac.generation();
         }
         if !warm || self.ldl_for != self.fac.generation() {
             self.refactor();

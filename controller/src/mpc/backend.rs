@@ -676,17 +676,19 @@ pub enum Method {
 }
 
 impl Method {
-    /// The method `auto` stands for, for a problem of `shape`: the active
-    /// set when `Q` and `G` are constant (its factors are then computed
-    /// once, and a solve is a few working-set changes from the last tick's
-    /// set), the interior point otherwise (every tick refactors the
-    /// active set's `M = G L'^-1`, and the interior point's cost does not
-    /// grow with the number of active rows). Measured on the presets:
-    /// `docs/solver.md`.
+    /// The method `auto` stands for: the active set, for every shape.
+    /// Measured on the presets (`docs/solver.md`): the FF-MPC (constant
+    /// `Q`, `G`: factors once) 18 us against the interior point's 330 us
+    /// median; the contour MPC, whose feed and contour rows of `G` turn
+    /// every tick (only those rows of `M` are solved again), in the 1 kHz
+    /// loop on the `maps` preset tick compute p50 / p99 / p99.9 24 / 77 /
+    /// 94 us against 25 / 129 / 160 us, the same cycle (4.523 s against
+    /// 4.515 s), 0 fallbacks on both. `shape` is kept for a rule that
+    /// needs it.
     pub fn resolve(self, shape: Shape) -> Method {
+        let _ = shape;
         match self {
-            Method::Auto if shape.constant_matrices => Method::ActiveSet,
-            Method::Auto => Method::Ipm,
+            Method::Auto => Method::ActiveSet,
             m => m,
         }
     }

@@ -8,7 +8,7 @@
 
 use controller::qp::active_set::{ActiveSetSolver, DynActiveSetSolver, Settings, Shift};
 use controller::qp::problem_file;
-use controller::qp::{DynProblem, DynSolver, Problem, QpAllocator, Start, Status};
+use controller::qp::{DynProblem, DynSolver, Info, Problem, QpAllocator, Start, Status};
 use nalgebra::{Const, DefaultAllocator, Dim, Dyn};
 
 fn load(name: &str) -> DynProblem {
@@ -24,6 +24,22 @@ use xorshift::Gen;
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol * a.abs().max(b.abs()).max(1.0)
+}
+
+/// The warm solve `w` of a tick solved it as the fresh cold one `c` did
+/// (objective to 1e-9).
+fn assert_same_solution(tick: usize, w: &Info, c: &Info) {
+    assert_eq!(
+        (w.status, c.status),
+        (Status::Solved, Status::Solved),
+        "tick {tick}"
+    );
+    assert!(
+        close(w.objective, c.objective, 1e-9),
+        "tick {tick}: warm {} cold {}",
+        w.objective,
+        c.objective
+    );
 }
 
 /// 20 ticks, each `h` and `q` moved by up to 1 % from the previous
@@ -47,17 +63,7 @@ where
         let mut fresh =
             Box::new(ActiveSetSolver::<N, M, P>::new(n, m, p, Settings::default()).unwrap());
         let c = fresh.solve(&prob, Start::Cold);
-        assert_eq!(
-            (w.status, c.status),
-            (Status::Solved, Status::Solved),
-            "tick {tick}"
-        );
-        assert!(
-            close(w.objective, c.objective, 1e-9),
-            "tick {tick}: warm {} cold {}",
-            w.objective,
-            c.objective
-        );
+        assert_same_solution(tick, &w, &c);
         let dx = (warm.x() - fresh.x()).amax();
         assert!(
             dx <= 1e-6 * fresh.x().amax().max(1.0),
@@ -291,17 +297,7 @@ where
             );
             continue;
         }
-        assert_eq!(
-            (w.status, c.status),
-            (Status::Solved, Status::Solved),
-            "tick {tick}"
-        );
-        assert!(
-            close(w.objective, c.objective, 1e-9),
-            "tick {tick}: warm {} cold {}",
-            w.objective,
-            c.objective
-        );
+        assert_same_solution(tick, &w, &c);
     }
 }
 

@@ -683,10 +683,8 @@ impl Method {
     /// every tick (only those rows of `M` are solved again), in the 1 kHz
     /// loop on the `maps` preset tick compute p50 / p99 / p99.9 24 / 77 /
     /// 94 us against 25 / 129 / 160 us, the same cycle (4.523 s against
-    /// 4.515 s), 0 fallbacks on both. `shape` is kept for a rule that
-    /// needs it.
-    pub fn resolve(self, shape: Shape) -> Method {
-        let _ = shape;
+    /// 4.515 s), 0 fallbacks on both.
+    pub fn resolve(self) -> Method {
         match self {
             Method::Auto => Method::ActiveSet,
             m => m,
@@ -738,7 +736,7 @@ pub fn backend<D: SolverDefaults>(
 ) -> Result<Box<dyn QpBackend>, SettingsError> {
     let ipm = cfg.settings(Kkt::Reduced, deadlines);
     let start = cfg.start.start();
-    match cfg.method.resolve(shape) {
+    match cfg.method.resolve() {
         // The working set is shifted only where the factors change every
         // tick anyway: with `Q` and `G` constant the unshifted set keeps
         // its `L D L'` from the last tick (no refactor), and on the `fts`

@@ -24,7 +24,7 @@ use std::path::PathBuf;
 
 use controller::config::ControllerConfig;
 use controller::factory::fts_config;
-use controller::mpc::backend::{Method, Shape, SolverConfig};
+use controller::mpc::backend::{Method, SolverConfig};
 use controller::mpc::fts::ProfileSource;
 use controller::mpc::fts::settings::FfMpcSolver;
 use shared_msgs::plant::PlantDescription;
@@ -117,10 +117,7 @@ pub fn run(args: &Args) -> Result<(), Error> {
 /// The solver study's statistics.
 fn solver_times(study: &SolverStudy, solver: &SolverConfig<FfMpcSolver>) -> SolverTimes {
     let median = |v: &Option<report::SolveStats>| v.map_or(f64::NAN, |v| v.median as f64);
-    let method = solver.method.resolve(Shape {
-        horizon: None,
-        constant_matrices: true,
-    });
+    let method = solver.method.resolve();
     let mut t = SolverTimes {
         ours: metrics::stats(&study.ours),
         ours_unshifted: metrics::stats(&study.ours_unshifted),

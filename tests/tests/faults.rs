@@ -346,7 +346,8 @@ fn wait_driving(reader: &shared_msgs::ipc::CommandReader) {
 fn a_killed_plant_gives_zero_output_within_the_frame_timeout_and_stays_latched() {
     // Finding 3: ~50 ticks of stale driving, no SAFE_STOP, nothing reported.
     let mut times = Vec::new();
-    for _ in 0..trials() {
+    let mut attempts = 0;
+    while times.len() < trials() {
         let d = TestDomain::new("pkill");
         let csv = csv_path(&d);
         let cfg = plant_file("controller-maps.toml");
@@ -356,6 +357,23 @@ fn a_killed_plant_gives_zero_output_within_the_frame_timeout_and_stays_latched()
         let reader = bus.command_reader().unwrap();
         wait_driving(&reader);
         std::thread::sleep(Duration::from_millis(300));
+        attempts += 1;
+        if reader.read().safe_stop() {
+            // The premise, driving when the plant dies, does not hold: a
+            // fault latched before the kill (seen once in CI: a 2 s host
+            // stall latched `deadlines`). Say so and run the trial again.
+            kill(&p);
+            let _ = finish(p);
+            stop(&c);
+            let (_, out, err) = finish(c);
+            let r = report(&out, &err);
+            assert!(attempts < trials() + 3, "latched before every kill: {r}");
+            eprintln!(
+                "latched before the kill ({}): trial run again",
+                r["fault"]["name"]
+            );
+            continue;
+        }
         kill(&p);
         let zero = watch_command(&bus, &reader, Duration::from_secs(2), |c| {
             c.safe_stop() && c.voltage().iter().all(|v| *v == 0.0)

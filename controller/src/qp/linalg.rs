@@ -465,6 +465,12 @@ pub(crate) fn trsm_lower(l: &[f64], lda: usize, n: usize, b: &mut [f64], ldb: us
 /// its inverted diagonal. Every step is an `axpy` down `m` contiguous
 /// rows, so the `m` right-hand sides of `L X' = B'` vectorize together
 /// (one [`trsv_lower`] per row of `B` walks strided short rows instead).
+///
+/// `rows(j)` is how many leading rows of column `j` can be nonzero (`m`
+/// for a dense `B`; nondecreasing in `j`; the entries below are zero and
+/// stay zero): rows sorted by their first nonzero column then skip the
+/// zeros before it. Earlier columns are taken four at a time, so column
+/// `j` is read and written once per four instead of once per column.
 #[inline(always)]
 pub(crate) fn trsm_right_lower_t(
     l: &[f64],
@@ -472,15 +478,30 @@ pub(crate) fn trsm_right_lower_t(
     n: usize,
     b: &mut [f64],
     ldb: usize,
-    m: usize,
+    rows: impl Fn(usize) -> usize,
 ) {
     for j in 0..n {
         let (done, rest) = b.split_at_mut(j * ldb);
-        let col = &mut rest[..m];
-        for i in 0..j {
+        let col = &mut rest[..rows(j)];
+        let mut i = 0;
+        while i + 4 <= j {
+            let r = rows(i + 3);
+            if r > 0 {
+                let a = [0, 1, 2, 3].map(|d| l[j + (i + d) * lda]);
+                let c = [0, 1, 2, 3].map(|d| &done[(i + d) * ldb..(i + d) * ldb + r]);
+                for ((((x, &p0), &p1), &p2), &p3) in
+                    col[..r].iter_mut().zip(c[0]).zip(c[1]).zip(c[2]).zip(c[3])
+                {
+                    *x -= (a[0] * p0 + a[1] * p1) + (a[2] * p2 + a[3] * p3);
+                }
+            }
+            i += 4;
+        }
+        for i in i..j {
             let lji = l[j + i * lda];
-            if lji != 0.0 {
-                axpy(-lji, &done[i * ldb..i * ldb + m], col);
+            let r = rows(i);
+            if lji != 0.0 && r > 0 {
+                axpy(-lji, &done[i * ldb..i * ldb + r], &mut col[..r]);
             }
         }
         let d = l[j + j * lda];
@@ -745,7 +766,7 @@ mod tests {
         cholesky(l.as_mut_slice(), n, n, 0.0).unwrap();
         let b = DMatrix::from_fn(m, n, |i, j| ((i * 5 + j * 3) % 7) as f64 - 2.5);
         let mut got = b.clone();
-        trsm_right_lower_t(l.as_slice(), n, n, got.as_mut_slice(), m, m);
+        trsm_right_lower_t(l.as_slice(), n, n, got.as_mut_slice(), m, |_| m);
         for i in 0..m {
             let mut row: Vec<f64> = b.row(i).iter().copied().collect();
             trsv_lower(l.as_slice(), n, n, &mut row);

@@ -24,6 +24,7 @@
 #![allow(non_snake_case)]
 
 use super::Settings;
+use super::order::{Order, first_positions};
 use crate::qp::convexity::{PSD_TOL, is_semidefinite};
 use crate::qp::linalg::{
     all_finite, amax, axpy, cholesky_scaled, dot, gemv_n, trsm_right_lower_t, trsv_lower,
@@ -69,7 +70,10 @@ where
     n: usize,
     m: usize,
     p: usize,
-    /// Cholesky factor of `H` (lower, inverted diagonal: see `linalg::cholesky`).
+    /// The variables' order (see [`Order`]): everything below is in it.
+    order: Order<N, M, P>,
+    /// Cholesky factor of `P H P'` for the order's permutation `P`
+    /// (lower, inverted diagonal: see `linalg::cholesky`).
     L: OMatrix<f64, N, N>,
     /// Proximal weight (0: `Q` positive definite).
     rho: f64,
@@ -82,18 +86,22 @@ where
     /// faster on the FF-MPC's 287 x 47, and this product is most of a
     /// warm solve).
     Mgc: OMatrix<f64, M, N>,
-    /// Rows of `M` for `A`, likewise (the column-major copy is the
-    /// build's workspace).
+    /// Rows of `M` for `A`, row `i` contiguous.
     Ma: OMatrix<f64, P, N>,
-    Mac: OMatrix<f64, P, N>,
-    /// Row-wise update: which rows of `G` changed in the last update, their
-    /// indices, and their new rows of `M` (column-major, leading dimension
-    /// their count) with scales and first columns.
+    /// Which rows of `G` changed in the last update.
     changed: OVector<bool, M>,
+    /// Rows being built, for `G` and `A`: their indices, their rows of
+    /// `M` (column-major, leading dimension their count) and scales, and
+    /// how many of them can be nonzero in each column.
     rows: OVector<usize, M>,
     W: OMatrix<f64, M, N>,
     ws: OVector<f64, M>,
-    wf: OVector<usize, M>,
+    rows_a: OVector<usize, P>,
+    Wa: OMatrix<f64, P, N>,
+    wsa: OVector<f64, P>,
+    count: OVector<usize, N>,
+    /// `L'^-1 (u - v)` before it is put back in the problem's order.
+    xs: OVector<f64, N>,
     /// `1 / |row of G L'^-1|` (0 for a zero row of `G`).
     sg: OVector<f64, M>,
     /// First nonzero column of each row of `G`, `A` (`n`: a zero row).
@@ -129,17 +137,21 @@ where
             n: nd.value(),
             m: md.value(),
             p: pd.value(),
+            order: Order::new(nd, md, pd),
             L: OMatrix::zeros_generic(nd, nd),
             rho: 0.0,
             Mg: OMatrix::zeros_generic(md, nd),
             Mgc: OMatrix::zeros_generic(md, nd),
             Ma: OMatrix::zeros_generic(pd, nd),
-            Mac: OMatrix::zeros_generic(pd, nd),
             changed: OVector::from_element_generic(md, U1, false),
             rows: OVector::from_element_generic(md, U1, 0),
             W: OMatrix::zeros_generic(md, nd),
             ws: OVector::zeros_generic(md, U1),
-            wf: OVector::from_element_generic(md, U1, 0),
+            rows_a: OVector::from_element_generic(pd, U1, 0),
+            Wa: OMatrix::zeros_generic(pd, nd),
+            wsa: OVector::zeros_generic(pd, U1),
+            count: OVector::from_element_generic(nd, U1, 0),
+            xs: OVector::zeros_generic(nd, U1),
             sg: OVector::zeros_generic(md, U1),
             sa: OVector::zeros_generic(pd, U1),
             fg: OVector::from_element_generic(md, U1, 0),
@@ -190,14 +202,22 @@ where
             && same_bits(prob.Q.as_slice(), self.Q_seen.as_slice())
             && same_bits(prob.A.as_slice(), self.A_seen.as_slice())
         {
-            // Row by row: which rows of G differ from the last solve's.
-            let (g, seen) = (prob.G.as_slice(), self.G_seen.as_slice());
-            let changed = self.changed.as_mut_slice();
+            // Row by row: which rows of G differ from the last solve's;
+            // in the same pass the copy is brought up to date and each
+            // row's first column found (the same for a row that did not
+            // change).
+            let (g, seen) = (prob.G.as_slice(), self.G_seen.as_mut_slice());
+            let (changed, fg) = (self.changed.as_mut_slice(), self.fg.as_mut_slice());
             changed[..m].fill(false);
+            fg[..m].fill(n);
+            let pos = self.order.pos();
             for j in 0..n {
-                for i in 0..m {
-                    changed[i] |= g[i + j * m].to_bits() != seen[i + j * m].to_bits();
+                let (gj, sj) = (&g[j * m..(j + 1) * m], &mut seen[j * m..(j + 1) * m]);
+                for ((c, &x), y) in changed[..m].iter_mut().zip(gj).zip(sj) {
+                    *c |= x.to_bits() != y.to_bits();
+                    *y = x;
                 }
+                first_positions(gj, pos[j], &mut fg[..m]);
             }
             let mut k = 0;
             for i in 0..m {
@@ -206,13 +226,13 @@ where
                     k += 1;
                 }
             }
+
             if k == 0 {
                 return self.state.map(|_| Update::Same);
             }
             if k < m && self.state.is_ok() {
-                self.G_seen.copy_from(&prob.G);
                 self.generation = self.generation.wrapping_add(1).max(1);
-                self.state = self.build_rows(g, k);
+                self.state = self.build_rows(prob.G.as_slice(), k);
                 return self.state.map(|_| Update::Rows);
             }
         }
@@ -231,41 +251,26 @@ where
     }
 
     /// Rows `rows[..k]` of `M` anew from those of `g` (`m x n`
-    /// column-major), `L` unchanged.
+    /// column-major), `L` and the order unchanged.
     #[inline(always)]
     fn build_rows(&mut self, g: &[f64], k: usize) -> Result<(), FactorError> {
         let (n, m, _) = self.sizes();
-        let (w, rows) = (self.W.as_mut_slice(), self.rows.as_slice());
-        for j in 0..n {
-            for t in 0..k {
-                w[t + j * k] = g[rows[t] + j * m];
-            }
-        }
-        if !all_finite(&w[..k * n]) {
-            return Err(FactorError::NotFinite);
-        }
         rows_of_M(
-            self.L.as_slice(),
-            n,
-            k,
-            w,
-            self.ws.as_mut_slice(),
-            self.wf.as_mut_slice(),
-        )?;
-        let (mgc, mg) = (self.Mgc.as_mut_slice(), self.Mg.as_mut_slice());
-        for t in 0..k {
-            let i = rows[t];
-            self.sg[i] = self.ws[t];
-            self.fg[i] = self.wf[t];
-        }
-        for j in 0..n {
-            for t in 0..k {
-                let (i, v) = (rows[t], w[t + j * k]);
-                mgc[i + j * m] = v;
-                mg[i * n + j] = v;
-            }
-        }
-        Ok(())
+            (self.L.as_slice(), self.order.perm(), n),
+            (g, m),
+            (
+                &mut self.rows.as_mut_slice()[..k],
+                self.W.as_mut_slice(),
+                self.ws.as_mut_slice(),
+                self.count.as_mut_slice(),
+            ),
+            (
+                self.sg.as_mut_slice(),
+                self.fg.as_mut_slice(),
+                Some(self.Mgc.as_mut_slice()),
+                self.Mg.as_mut_slice(),
+            ),
+        )
     }
 
     #[inline(always)]
@@ -276,21 +281,30 @@ where
         if !(all_finite(q) & all_finite(prob.G.as_slice()) & all_finite(prob.A.as_slice())) {
             return Err(FactorError::NotFinite);
         }
+        self.order.choose(prob, n, m, p);
+        let perm = self.order.perm();
         let l = self.L.as_mut_slice();
+        let permuted = |l: &mut [f64]| {
+            for b in 0..n {
+                for a in 0..n {
+                    l[a + b * n] = q[perm[a] + perm[b] * n];
+                }
+            }
+        };
         // Plain Cholesky of Q first: positive definite is the common case.
-        l.copy_from_slice(q);
+        permuted(l);
         let bumped = cholesky_scaled(l, n, n, SINGULAR_PIVOT, f64::MIN_POSITIVE)
             .map_err(|_| FactorError::NotFinite)?;
         self.rho = 0.0;
         if bumped > 0 {
             // Singular or indefinite: only a semidefinite Q is convex.
-            l.copy_from_slice(q);
+            permuted(l);
             if !is_semidefinite(l, n, PSD_TOL * amax(q).max(f64::MIN_POSITIVE)) {
                 return Err(FactorError::NonConvex);
             }
             let dmax = (0..n).fold(0.0f64, |a, j| a.max(q[j + j * n]));
             self.rho = settings.prox_eps * if dmax > 0.0 { dmax } else { 1.0 };
-            l.copy_from_slice(q);
+            permuted(l);
             for j in 0..n {
                 l[j + j * n] += self.rho;
             }
@@ -300,15 +314,53 @@ where
                 return Err(FactorError::NotFinite);
             }
         }
-        let l = self.L.as_slice();
-        let (mgc, mac) = (self.Mgc.as_mut_slice(), self.Mac.as_mut_slice());
-        mgc[..m * n].copy_from_slice(&prob.G.as_slice()[..m * n]);
-        mac[..p * n].copy_from_slice(&prob.A.as_slice()[..p * n]);
-        rows_of_M(l, n, m, mgc, self.sg.as_mut_slice(), self.fg.as_mut_slice())?;
-        rows_of_M(l, n, p, mac, self.sa.as_mut_slice(), self.fa.as_mut_slice())?;
-        transpose(mgc, m, n, self.Mg.as_mut_slice());
-        transpose(mac, p, n, self.Ma.as_mut_slice());
-        Ok(())
+        let fac = (self.L.as_slice(), perm, n);
+        let pos = self.order.pos();
+        let (fg, fa) = (self.fg.as_mut_slice(), self.fa.as_mut_slice());
+        fg[..m].fill(n);
+        fa[..p].fill(n);
+        for j in 0..n {
+            first_positions(&prob.G.as_slice()[j * m..(j + 1) * m], pos[j], &mut fg[..m]);
+            first_positions(&prob.A.as_slice()[j * p..(j + 1) * p], pos[j], &mut fa[..p]);
+        }
+        for (t, r) in self.rows.as_mut_slice()[..m].iter_mut().enumerate() {
+            *r = t;
+        }
+        for (t, r) in self.rows_a.as_mut_slice()[..p].iter_mut().enumerate() {
+            *r = t;
+        }
+        rows_of_M(
+            fac,
+            (prob.G.as_slice(), m),
+            (
+                &mut self.rows.as_mut_slice()[..m],
+                self.W.as_mut_slice(),
+                self.ws.as_mut_slice(),
+                self.count.as_mut_slice(),
+            ),
+            (
+                self.sg.as_mut_slice(),
+                self.fg.as_mut_slice(),
+                Some(self.Mgc.as_mut_slice()),
+                self.Mg.as_mut_slice(),
+            ),
+        )?;
+        rows_of_M(
+            fac,
+            (prob.A.as_slice(), p),
+            (
+                &mut self.rows_a.as_mut_slice()[..p],
+                self.Wa.as_mut_slice(),
+                self.wsa.as_mut_slice(),
+                self.count.as_mut_slice(),
+            ),
+            (
+                self.sa.as_mut_slice(),
+                self.fa.as_mut_slice(),
+                None,
+                self.Ma.as_mut_slice(),
+            ),
+        )
     }
 
     /// Normalised row `i` of `M` for inequality `i < m`, equality `i - m`
@@ -342,7 +394,7 @@ where
         if i < m { self.sg[i] } else { self.sa[i - m] }
     }
 
-    /// For the linear term `f`: `v = L^-1 f`, `dg`, `da` the normalised
+    /// For the linear term `f`: `v = L^-1 P f`, `dg`, `da` the normalised
     /// right-hand sides `s (h + M_raw v)` of inequalities and equalities.
     #[inline(always)]
     pub(crate) fn linear(
@@ -355,7 +407,10 @@ where
         da: &mut [f64],
     ) {
         let (n, m, p) = self.sizes();
-        v[..n].copy_from_slice(&f[..n]);
+        let perm = self.order.perm();
+        for j in 0..n {
+            v[j] = f[perm[j]];
+        }
         trsv_lower(self.L.as_slice(), n, n, v);
         self.mul_g(v, dg);
         for i in 0..m {
@@ -374,14 +429,19 @@ where
         gemv_n(self.Mgc.as_slice(), m, m, n, u, out);
     }
 
-    /// `x = L'^-1 (u - v)`, the QP's point for the LDP's `u`.
+    /// `x = P' L'^-1 (u - v)`, the QP's point for the LDP's `u`.
     #[inline(always)]
-    pub(crate) fn to_x(&self, u: &[f64], v: &[f64], x: &mut [f64]) {
+    pub(crate) fn x_of(&mut self, u: &[f64], v: &[f64], x: &mut [f64]) {
         let n = size::<N>(self.n);
+        let xs = self.xs.as_mut_slice();
         for j in 0..n {
-            x[j] = u[j] - v[j];
+            xs[j] = u[j] - v[j];
         }
-        trsv_lower_t(self.L.as_slice(), n, n, x);
+        trsv_lower_t(self.L.as_slice(), n, n, xs);
+        let perm = self.order.perm();
+        for j in 0..n {
+            x[perm[j]] = xs[j];
+        }
     }
 
     /// Gram entry of constraints `i` and `j`.
@@ -399,52 +459,83 @@ where
     }
 }
 
-/// The `k` rows of `M` for the `k x n` matrix of rows of `G` or `A` in
-/// `cm` (column-major, leading dimension `k`), all at once and in place:
-/// `cm` becomes `g L'^-1` with each row scaled to unit length; `s[i]` is
-/// `1 / norm` (0 for a zero row, which stays zero) and `first[i]` the
-/// row's first nonzero column (`n` for a zero row; `L^-1` is lower
-/// triangular, so it is that of the row of `g`). Each step of the
-/// triangular solve is an `axpy` down all `k` rows.
+/// The rows `rows` of `M` for those of `a` (`r x n` column-major, `G`
+/// or `A`), with `L`, `perm` and `n` of the factors. `first[i]` holds
+/// each row's first nonzero column (in the order; `n` for a zero row);
+/// the rows, sorted by it, are gathered into `w`
+/// (column-major, leading dimension their count `k`) and solved all at
+/// once, `w := w L'^-1` (each step an `axpy` down the rows that have
+/// started, the zeros before a row's first column staying zero), scaled
+/// to unit length (`s[i]` is `1 / norm`, 0 for a zero row) and scattered
+/// into `cm` (column-major, leading dimension `r`) and `rm` (row `i`
+/// contiguous). `ws` and `count` are workspace.
+#[allow(clippy::type_complexity)]
 #[inline(always)]
 fn rows_of_M(
-    l: &[f64],
-    n: usize,
-    k: usize,
-    cm: &mut [f64],
-    s: &mut [f64],
-    first: &mut [usize],
+    (l, perm, n): (&[f64], &[usize], usize),
+    (a, r): (&[f64], usize),
+    (rows, w, ws, count): (&mut [usize], &mut [f64], &mut [f64], &mut [usize]),
+    (s, first, cm, rm): (&mut [f64], &mut [usize], Option<&mut [f64]>, &mut [f64]),
 ) -> Result<(), FactorError> {
-    trsm_right_lower_t(l, n, n, cm, k, k);
-    s[..k].fill(0.0);
-    first[..k].fill(n);
-    for j in (0..n).rev() {
-        for i in 0..k {
-            let v = cm[i + j * k];
-            s[i] += v * v;
-            first[i] = if v != 0.0 { j } else { first[i] };
+    let k = rows.len();
+    rows.sort_unstable_by_key(|&i| first[i]);
+    let mut c = 0;
+    for j in 0..n {
+        while c < k && first[rows[c]] <= j {
+            c += 1;
+        }
+        count[j] = c;
+    }
+
+    // The rows that have started; zeros below them.
+    for j in 0..n {
+        let (col, wj, c) = (&a[perm[j] * r..], &mut w[j * k..(j + 1) * k], count[j]);
+        for (x, &i) in wj[..c].iter_mut().zip(&rows[..c]) {
+            *x = col[i];
+        }
+        wj[c..].fill(0.0);
+    }
+    let w = &mut w[..k * n];
+    if !all_finite(w) {
+        return Err(FactorError::NotFinite);
+    }
+
+    trsm_right_lower_t(l, n, n, w, k, |j| count[j]);
+
+    let ws = &mut ws[..k];
+    ws.fill(0.0);
+    for j in 0..n {
+        for (x, &v) in ws.iter_mut().zip(&w[j * k..j * k + count[j]]) {
+            *x += v * v;
         }
     }
-    for v in s[..k].iter_mut() {
+    for v in ws.iter_mut() {
         if !v.is_finite() {
             return Err(FactorError::NotFinite);
         }
         *v = if *v > 0.0 { 1.0 / v.sqrt() } else { 0.0 };
     }
     for j in 0..n {
-        for i in 0..k {
-            cm[i + j * k] *= s[i];
+        for (v, &x) in w[j * k..j * k + count[j]].iter_mut().zip(ws.iter()) {
+            *v *= x;
         }
     }
-    Ok(())
-}
 
-/// `rm` (row `i` contiguous at `i n`) from the `k x n` column-major `cm`.
-#[inline(always)]
-fn transpose(cm: &[f64], k: usize, n: usize, rm: &mut [f64]) {
-    for j in 0..n {
-        for i in 0..k {
-            rm[i * n + j] = cm[i + j * k];
+    for (t, &i) in rows.iter().enumerate() {
+        s[i] = ws[t];
+        let (f, row) = (first[i], &mut rm[i * n..(i + 1) * n]);
+        row[..f].fill(0.0);
+        for (j, x) in row.iter_mut().enumerate().skip(f) {
+            *x = w[t + j * k];
         }
     }
+    if let Some(cm) = cm {
+        for j in 0..n {
+            for (&i, &v) in rows.iter().zip(&w[j * k..(j + 1) * k]) {
+                cm[i + j * r] = v;
+            }
+        }
+    }
+
+    Ok(())
 }

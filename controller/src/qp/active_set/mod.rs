@@ -99,6 +99,7 @@
 
 mod factors;
 mod ldl;
+mod order;
 mod settings;
 mod shift;
 mod solver;

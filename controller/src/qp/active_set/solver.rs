@@ -442,7 +442,7 @@ where
                 return status;
             }
             self.fac
-                .to_x(self.u.as_slice(), self.v.as_slice(), self.x.as_mut_slice());
+                .x_of(self.u.as_slice(), self.v.as_slice(), self.x.as_mut_slice());
             if rho == 0.0 {
                 return Status::Solved;
             }
@@ -823,7 +823,7 @@ where
             // The latest dual-feasible iterate.
             self.primal_u();
             self.fac
-                .to_x(self.u.as_slice(), self.v.as_slice(), self.x.as_mut_slice());
+                .x_of(self.u.as_slice(), self.v.as_slice(), self.x.as_mut_slice());
         }
         if !self.certificate {
             self.z.fill(0.0);

@@ -250,8 +250,8 @@ where
         self.changed[i]
     }
 
-    /// Rows `rows[..k]` of `M` anew from those of `g` (`m x n`
-    /// column-major), `L` and the order unchanged.
+    /// Rows `rows[..k]` of `M` from those of `g` (`m x n` column-major),
+    /// for the current `L` and order, their first columns in `fg`.
     #[inline(always)]
     fn build_rows(&mut self, g: &[f64], k: usize) -> Result<(), FactorError> {
         let (n, m, _) = self.sizes();
@@ -314,7 +314,6 @@ where
                 return Err(FactorError::NotFinite);
             }
         }
-        let fac = (self.L.as_slice(), perm, n);
         let pos = self.order.pos();
         let (fg, fa) = (self.fg.as_mut_slice(), self.fa.as_mut_slice());
         fg[..m].fill(n);
@@ -329,24 +328,9 @@ where
         for (t, r) in self.rows_a.as_mut_slice()[..p].iter_mut().enumerate() {
             *r = t;
         }
+        self.build_rows(prob.G.as_slice(), m)?;
         rows_of_M(
-            fac,
-            (prob.G.as_slice(), m),
-            (
-                &mut self.rows.as_mut_slice()[..m],
-                self.W.as_mut_slice(),
-                self.ws.as_mut_slice(),
-                self.count.as_mut_slice(),
-            ),
-            (
-                self.sg.as_mut_slice(),
-                self.fg.as_mut_slice(),
-                Some(self.Mgc.as_mut_slice()),
-                self.Mg.as_mut_slice(),
-            ),
-        )?;
-        rows_of_M(
-            fac,
+            (self.L.as_slice(), self.order.perm(), n),
             (prob.A.as_slice(), p),
             (
                 &mut self.rows_a.as_mut_slice()[..p],

@@ -226,7 +226,6 @@ where
                     k += 1;
                 }
             }
-
             if k == 0 {
                 return self.state.map(|_| Update::Same);
             }

@@ -12,8 +12,9 @@ impl<N: Dim, M: Dim, P: Dim> ActiveSetSolver<N, M, P>
 where
     DefaultAllocator: QpAllocator<N, M, P>,
 {
-    /// Inequality rows of the working set the next [`Start::Warm`](crate::qp::Start::Warm) starts
-    /// from (after a solve: the rows active at its solution).
+    /// Inequality rows of the working set the next
+    /// [`Start::Warm`](crate::qp::Start::Warm) starts from (after a solve:
+    /// the rows active at its solution).
     pub fn working_set(&self) -> impl Iterator<Item = usize> + '_ {
         let m = self.m;
         self.ws.as_slice()[..self.nws]
@@ -22,7 +23,8 @@ where
             .filter(move |&i| i < m)
     }
 
-    /// Supply the inequality rows the next [`Start::Warm`](crate::qp::Start::Warm) starts from
+    /// Supply the inequality rows the next
+    /// [`Start::Warm`](crate::qp::Start::Warm) starts from
     /// (e.g. a stored working set of a similar problem). Rows that turn out
     /// linearly dependent on the others are left out when the solve
     /// factors them. Allocates nothing.
@@ -55,8 +57,9 @@ where
     }
 
     /// Move the working set one stage along the horizon (see [`Shift`]):
-    /// the next [`Start::Warm`](crate::qp::Start::Warm) starts from the shifted set, with the
-    /// multipliers moved alike. A shift made for another `m` is refused.
+    /// the next [`Start::Warm`](crate::qp::Start::Warm) starts from the
+    /// shifted set, with the multipliers moved alike. A shift made for
+    /// another `m` is refused.
     pub fn shift_working_set(&mut self, shift: &Shift) -> Result<(), WorkingSetError> {
         let (n, m) = (self.n, self.m);
         if shift.rows() > m {

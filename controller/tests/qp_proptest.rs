@@ -195,3 +195,18 @@ proptest! {
         check(&qp)?;
     }
 }
+
+/// Mehrotra's corrector cycled on this QP (found by CI at 94c3d91): the
+/// gap went 6.4, 20.6, 7.6, 22.5, 6.4, ... with the residuals at zero, and
+/// the solve stopped at `MaxIterations` with gap 6.43. Its optimum is
+/// interior to every inequality. The merit guard of `step` breaks the
+/// cycle; the case stays named here, not only in the regressions file.
+#[test]
+fn the_cycling_4x10x1_qp_is_solved_well_inside_the_iteration_cap() {
+    let qp: ConstProblem<4, 10, 1> = random_qp(15507732990916938128, 4, 10, 1, 4);
+    check(&qp).unwrap();
+    let mut s = ConstSolver::<4, 10, 1>::new(4, 10, 1, Settings::default()).unwrap();
+    let info = s.solve(&qp, Start::Cold);
+    assert_eq!(info.status, Status::Solved, "{info:?}");
+    assert!(info.iterations <= 30, "{} iterations", info.iterations);
+}

@@ -21,6 +21,21 @@ use std::time::Instant;
 /// cold: the previous solution is then no nearer than CVXOPT's start.
 const WARM_FALLBACK: f64 = 1.0;
 
+/// Least decrease of the gap per unit step, `gap(a) <= (1 - GAP_DECREASE a) gap`
+/// (the sufficient-decrease condition of infeasible path-following).
+const GAP_DECREASE: f64 = 0.01;
+
+/// Steps in a row that did not improve the best merit after which every
+/// step must lower the merit (`Measures::falls`), until one improves it.
+/// Two, not one: Mehrotra's steps often raise the gap for a step and then
+/// gain more than they lost; on 108 random QPs, one cost 9 more iterations
+/// in all, two cost 2, three let a cycling QP run 24 steps before the guard.
+const STALLED: u32 = 2;
+
+/// A shortened corrector step shorter than this share of the full one is
+/// given up for the first-order direction.
+const SHORTEST_CAPPED: f64 = 0.25;
+
 /// Primal-dual interior-point QP solver with its whole workspace.
 ///
 /// `new()` allocates everything (for `Const` sizes the workspace is inline
@@ -98,6 +113,41 @@ struct Measures {
 }
 
 impl Measures {
+    /// Would a step `a` that leaves the gap at `gap_after` lower the merit
+    /// by at least `GAP_DECREASE a` of itself? The residuals fall by
+    /// `1 - a` along any Newton direction; the gap's term moves with it.
+    fn falls(&self, s: &Settings, a: f64, gap_after: f64) -> bool {
+        let res = (self.pres / s.feastol).max(self.dres / s.feastol);
+        let gap = (self.gap / s.abstol).min(self.relgap / s.reltol);
+        let after = (res * (1.0 - a)).max(gap * gap_after / self.gap);
+        after <= (1.0 - GAP_DECREASE * a) * res.max(gap)
+    }
+
+    /// The longest step that [`Measures::falls`] accepts along a direction
+    /// whose gap after a step `a` is `gap + a c1 + a^2 c2`; infinite if
+    /// every step is accepted, 0 if none is.
+    fn longest(&self, s: &Settings, c1: f64, c2: f64) -> f64 {
+        let res = (self.pres / s.feastol).max(self.dres / s.feastol);
+        let gap = (self.gap / s.abstol).min(self.relgap / s.reltol);
+        if !(gap > 0.0) {
+            return f64::INFINITY;
+        }
+        // gap(a) / gap <= (1 - GAP_DECREASE a) k with k = merit / gap term,
+        // i.e. c2 a^2 + b a + c <= 0 with c <= 0.
+        let k = res.max(gap) / gap;
+        let b = c1 + k * GAP_DECREASE * self.gap;
+        let c = (1.0 - k) * self.gap;
+        if c2 == 0.0 {
+            return if b > 0.0 { -c / b } else { f64::INFINITY };
+        }
+        let disc = b * b - 4.0 * c2 * c;
+        if c2 < 0.0 && (b <= 0.0 || disc < 0.0) {
+            return f64::INFINITY;
+        }
+        // The smaller nonnegative root for c2 < 0, the larger for c2 > 0.
+        ((-b + disc.max(0.0).sqrt()) / (2.0 * c2)).max(0.0)
+    }
+
     /// `<= 1` means converged; used to rank iterates.
     fn merit(&self, s: &Settings) -> f64 {
         let gap = (self.gap / s.abstol).min(self.relgap / s.reltol);
@@ -311,6 +361,7 @@ where
         let mut best = f64::INFINITY;
         let mut have_dir = false;
         let mut k: u32 = 0;
+        let mut best_k: u32 = 0;
         loop {
             let meas = self.residuals(prob);
             self.last = meas;
@@ -324,6 +375,7 @@ where
             let merit = meas.merit(&s);
             if merit < best {
                 best = merit;
+                best_k = k;
                 self.best.copy_from(&self.it);
             }
             self.info.iterations = k;
@@ -344,7 +396,7 @@ where
             {
                 return Status::Deadline;
             }
-            if self.step(prob, meas.gap).is_err() {
+            if self.step(prob, &meas, k >= best_k + STALLED).is_err() {
                 return Status::NumericalError;
             }
             have_dir = true;
@@ -474,9 +526,15 @@ where
 
     /// One Mehrotra predictor-corrector step.
     #[inline(always)]
-    fn step(&mut self, prob: &Problem<N, M, P>, gap: f64) -> Result<(), StepError> {
+    fn step(
+        &mut self,
+        prob: &Problem<N, M, P>,
+        meas: &Measures,
+        guard: bool,
+    ) -> Result<(), StepError> {
         let m = self.sizes().1;
         let s = self.settings;
+        let gap = meas.gap;
         for i in 0..m {
             self.inv_s[i] = 1.0 / self.it.s[i];
             self.inv_z[i] = 1.0 / self.it.z[i];
@@ -536,9 +594,63 @@ where
             &mut self.dir,
             steps,
         )?;
-        let alpha = (s.step_fraction * max_step(&self.inv_s, &self.inv_z, &self.dir)).min(1.0);
+        let mut alpha = (s.step_fraction * max_step(&self.inv_s, &self.inv_z, &self.dir)).min(1.0);
+        if guard && m > 0 && gap > 0.0 && !meas.falls(&s, alpha, self.gap_after(alpha)) {
+            // The corrector's second-order term raised the gap enough to
+            // raise the merit (Mehrotra's heuristic can cycle so on a QP,
+            // where ds'dz = dx'Q dx > 0). Shorten the step to where the
+            // merit still falls; if that is too short to be worth it, take
+            // the first-order centred direction instead, shortened alike.
+            let (c1, c2) = self.gap_slopes();
+            let cap = meas.longest(&s, c1, c2);
+            if cap >= SHORTEST_CAPPED * alpha {
+                alpha = cap;
+            } else {
+                for i in 0..m {
+                    self.rhs.s[i] = -self.it.s[i] * self.it.z[i] + sigma * mu;
+                }
+                let w = Scaling {
+                    s: &self.it.s,
+                    inv_s: &self.inv_s,
+                    z: &self.it.z,
+                };
+                self.refine.solve(
+                    &mut self.kkt,
+                    prob,
+                    &mut self.rows,
+                    &w,
+                    &self.rhs,
+                    &mut self.dir,
+                    steps,
+                )?;
+                let (c1, c2) = self.gap_slopes();
+                alpha = (s.step_fraction * max_step(&self.inv_s, &self.inv_z, &self.dir)).min(1.0);
+                // No step lowers the merit only if sigma ~ 1 (pure
+                // centring): take it whole rather than stand still.
+                let cap = meas.longest(&s, c1, c2);
+                if cap > 0.0 {
+                    alpha = alpha.min(cap);
+                }
+            }
+        }
         self.it.axpy(alpha, &self.dir);
         Ok(())
+    }
+
+    /// `(s'dz + z'ds, ds'dz)` of the direction in `dir`: the gap after a
+    /// step `a` is `gap + a c1 + a^2 c2`.
+    #[inline(always)]
+    fn gap_slopes(&self) -> (f64, f64) {
+        let (s, z) = (self.it.s.as_slice(), self.it.z.as_slice());
+        let (ds, dz) = (self.dir.s.as_slice(), self.dir.z.as_slice());
+        (dot(s, dz) + dot(z, ds), dot(ds, dz))
+    }
+
+    /// `s'z` after a step `a` along `dir`.
+    #[inline(always)]
+    fn gap_after(&self, a: f64) -> f64 {
+        let (c1, c2) = self.gap_slopes();
+        dot(self.it.s.as_slice(), self.it.z.as_slice()) + a * (c1 + a * c2)
     }
 
     /// `(y, z)` certifies primal infeasibility: `z >= 0`,

@@ -163,38 +163,43 @@ pub trait QpBackend: Send + std::fmt::Debug {
     fn reset(&mut self);
 }
 
-/// How a receding-horizon QP's variables and rows move one step on: the
-/// first `plan_blocks` blocks of `n` variables and the first `row_blocks`
-/// blocks of `n` inequality rows are time series over the horizon (what was
-/// planned for step `j + 1` becomes the guess for step `j`; the last step
-/// repeats); everything after them (slacks, their bounds) stays.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How a receding-horizon QP's variables and rows move one step on: what
+/// was planned (or active, or the multiplier) for stage `k + 1` becomes the
+/// guess for stage `k`, each series' last stage repeats, and everything in
+/// no series (slacks, their bounds) stays. Both backends shift their warm
+/// start with it: the interior point its `x`, `z`, `s`, the active set its
+/// working set and multipliers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Horizon {
-    /// Steps per block.
-    pub n: usize,
-    /// Time-series blocks at the start of the variables.
-    pub plan_blocks: usize,
-    /// Time-series blocks at the start of the rows of `G` (`z`, `s`).
-    pub row_blocks: usize,
+    /// Time series among the variables.
+    pub plan: Shift,
+    /// Time series among the rows of `G`.
+    pub rows: Shift,
 }
 
 impl Horizon {
-    /// The same layout as the active set's shift of its working set, for
-    /// `m` rows.
-    fn rows(self, m: usize) -> Result<Shift, SettingsError> {
-        Shift::new(self.row_blocks, self.n, m).map_err(|e| {
-            SettingsError::OutOfRange(crate::validate::Invalid::new(
-                "horizon",
-                format!("{} blocks of {} rows", self.row_blocks, self.n),
-                e.to_string(),
-            ))
-        })
+    /// Blocks of `n` stages, one entry per stage: the first `plan_blocks`
+    /// blocks of the variables and the first `row_blocks` blocks of the
+    /// rows.
+    pub fn blocks(n: usize, plan_blocks: usize, row_blocks: usize) -> Self {
+        Self {
+            plan: Shift::blocks(plan_blocks, n),
+            rows: Shift::blocks(row_blocks, n),
+        }
     }
 
-    fn shift(n: usize, blocks: usize, v: &mut [f64]) {
-        for b in 0..blocks {
-            v.copy_within(b * n + 1..(b + 1) * n, b * n);
+    /// Does it fit `n` variables and `m` rows?
+    fn check(&self, n: usize, m: usize) -> Result<(), SettingsError> {
+        for (what, shift, size) in [("variables", &self.plan, n), ("rows", &self.rows, m)] {
+            shift.check(size).map_err(|e| {
+                SettingsError::OutOfRange(crate::validate::Invalid::new(
+                    "horizon",
+                    format!("series over {} {what}", shift.rows()),
+                    e.to_string(),
+                ))
+            })?;
         }
+        Ok(())
     }
 }
 
@@ -235,6 +240,9 @@ where
         start: Start,
         horizon: Option<Horizon>,
     ) -> Result<Self, SettingsError> {
+        if let Some(hz) = &horizon {
+            hz.check(n, m)?;
+        }
         let problem = boxed_part(|| Problem::<N, M, U0>::zeros(n, m, 0).map_err(Into::into))?;
         let (x, y, z) = (problem.q.clone(), problem.b, problem.h.clone());
         Ok(Self {
@@ -287,9 +295,9 @@ where
             self.x.copy_from(self.solver.x());
             self.z.copy_from(self.solver.z());
             self.s.copy_from(self.solver.s());
-            Horizon::shift(hz.n, hz.plan_blocks, self.x.as_mut_slice());
-            Horizon::shift(hz.n, hz.row_blocks, self.z.as_mut_slice());
-            Horizon::shift(hz.n, hz.row_blocks, self.s.as_mut_slice());
+            hz.plan.apply(self.x.as_mut_slice());
+            hz.rows.apply(self.z.as_mut_slice());
+            hz.rows.apply(self.s.as_mut_slice());
             self.solver
                 .set_warm_start(&self.x, &self.y, &self.z, &self.s);
         }
@@ -367,7 +375,13 @@ where
             solver: boxed_part(|| ActiveSetSolver::new(n, m, 0, settings))?,
             fallback: boxed_part(|| Solver::new(n, m, 0, fallback))?,
             start,
-            shift: horizon.map(|h| h.rows(m)).transpose()?,
+            shift: match horizon {
+                Some(hz) => {
+                    hz.check(n, m)?;
+                    Some(hz.rows)
+                }
+                None => None,
+            },
             have_previous: false,
             used_fallback: false,
             fallbacks: 0,

@@ -161,8 +161,13 @@ pub fn build(
 ) -> Result<ContourMpc, ContourMpcError> {
     let planner = cfg.planner(plant, feedback, dt)?;
     let (n, m) = planner.qp().dims();
-    // The linearised contour rows of `G` change every tick.
-    let backend = backend(&cfg.solver, n, m, deadlines, Shape::default())
+    // The linearised contour rows of `G` change every tick; the rows move
+    // one point per tick when the points are consecutive samples.
+    let shape = Shape {
+        horizon: planner.qp().horizon(),
+        constant_matrices: false,
+    };
+    let backend = backend(&cfg.solver, n, m, deadlines, shape)
         .map_err(|e| ContourMpcError::from(e.under("solver")))?;
     Ok(ContourMpc::new(
         planner,

@@ -77,8 +77,10 @@
 use nalgebra::{DMatrix, DVector, Dim, Matrix, StorageMut, U1};
 
 use super::tighten::{self, Tightening};
+use crate::mpc::backend::Horizon;
 use crate::mpc::prediction::{ClosedLoop, ClosedLoopLifted, lift};
 use crate::path::{Linearised, Point, Spline};
+use crate::qp::active_set::{Series, Shift};
 use crate::validate::Invalid;
 
 /// Limits of section 4.5 (table 4.2 for the MAPS preset).
@@ -486,6 +488,44 @@ impl ContourQp {
             slack,
             total: slack + SLACKS,
         }
+    }
+
+    /// How the rows move one tick on, for shifted warm starts: when the
+    /// constraint points are consecutive samples (no down-sampling of the
+    /// points), the point `c + 1` of this tick constrains the sample the
+    /// point `c` constrains next tick, so each family's rows move up by
+    /// one point (feed, contour, velocity and drive rows; the `tau_max`
+    /// and slack rows stay). With points further apart a tick moves them
+    /// by a fraction of a point, and there is nothing to shift: `None`.
+    /// The variables are not shifted: their origin is the previous plan
+    /// as it was (see `ContourPlanner::begin`), so last tick's solution is
+    /// already this tick's guess.
+    pub fn horizon(&self) -> Option<Horizon> {
+        let np = self.points.len();
+        if np < 2 || self.points.windows(2).any(|w| w[1] != w[0] + 1) {
+            return None;
+        }
+        let lay = self.layout();
+        let series = |start, stride, stages| Series {
+            start,
+            stride,
+            stages,
+            blocks: 1,
+        };
+        let rows = Shift::of(
+            &[
+                series(lay.feed, 1, np - 1),
+                series(lay.contour, 2, np - 1),
+                series(lay.velocity, 4, np),
+                series(lay.drive, 2 * self.m_in, np),
+            ],
+            lay.total,
+        )
+        .ok()?;
+        Some(Horizon {
+            plan: Shift::default(),
+            rows,
+        })
     }
 
     /// Samples `n` and nodes `nd`.

@@ -206,6 +206,43 @@ fn sizes_and_row_layout() {
 }
 
 #[test]
+fn rows_shift_one_point_per_tick_only_when_the_points_are_consecutive() {
+    // Down-sampled: points 5 samples apart move a fifth of a point a tick.
+    assert_eq!(setup(5).qp.horizon(), None);
+    let full = setup(1);
+    let hz = full.qp.horizon().expect("consecutive points shift");
+    let (nz, m) = full.qp.dims();
+    let lay = full.qp.layout();
+    let np = full.qp.points().len();
+    let mut src: Vec<usize> = (0..m).collect();
+    hz.rows.apply(&mut src);
+    // Every family's row at point c takes the same row of point c + 1;
+    // the last point, the tau_max row and the slack rows keep their own.
+    for c in 0..np - 2 {
+        assert_eq!(src[lay.feed + c], lay.feed + c + 1);
+        assert_eq!(src[lay.contour + 2 * c + 1], lay.contour + 2 * (c + 1) + 1);
+    }
+    for (start, per) in [(lay.velocity, 4), (lay.drive, 4)] {
+        for c in 0..np {
+            for r in 0..per {
+                let row = start + per * c + r;
+                let next = if c + 1 < np { row + per } else { row };
+                assert_eq!(src[row], next, "row {row}");
+            }
+        }
+    }
+    assert_eq!(src[lay.feed + np - 2], lay.feed + np - 2);
+    assert_eq!(src[lay.feed + np - 1], lay.feed + np - 1, "tau_max row");
+    for k in lay.slack..m {
+        assert_eq!(src[k], k);
+    }
+    // The variables' origin is the previous plan as it was: not shifted.
+    let mut vars: Vec<usize> = (0..nz).collect();
+    hz.plan.apply(&mut vars);
+    assert!(vars.iter().enumerate().all(|(i, &v)| i == v));
+}
+
+#[test]
 fn tightening_factors_follow_eq_4_14() {
     let s = setup(5);
     let t = s.qp.tightening_factors();

@@ -459,11 +459,7 @@ impl FfMpc {
     /// two blocks (upper, lower) per constraint group; the slacks and their
     /// bounds follow.
     pub fn horizon_layout(&self) -> Horizon {
-        Horizon {
-            n: self.n,
-            plan_blocks: self.ns,
-            row_blocks: 2 * self.groups.len(),
-        }
+        Horizon::blocks(self.n, self.ns, 2 * self.groups.len())
     }
 
     /// The constraint groups, in QP order.

@@ -105,7 +105,7 @@ mod shift;
 mod solver;
 
 pub use settings::Settings;
-pub use shift::{Shift, ShiftError};
+pub use shift::{MAX_SERIES, Series, Shift, ShiftError};
 pub use solver::{ActiveSetSolver, WorkingSetError};
 
 use nalgebra::{Const, Dyn};

@@ -3,7 +3,7 @@
 //! with the constant-feed baseline, the `f_max` sweep (figures
 //! 4.11-4.12), the horizon sweep (figure 4.13) and Table 4.1 (section 4.7).
 
-use controller::mpc::backend::Method;
+use controller::mpc::backend::{Horizon, Method};
 use controller::mpc::contour::ContourMpcConfig;
 use controller::path::Point;
 use controller::qp::{DynProblem, Kkt, Start};
@@ -267,8 +267,13 @@ pub fn sweep_alpha(mpc: &ContourMpcConfig, horizon_s: f64, dt: f64) -> usize {
 struct Recorded {
     /// Every QP of the first seconds of the preset (down-sampled).
     down: Vec<DynProblem>,
+    /// How the down-sampled QPs' rows move from tick to tick (`None`: the
+    /// points are too far apart to shift).
+    down_horizon: Option<Horizon>,
     /// The full-horizon QPs around the first corner.
     full: Vec<DynProblem>,
+    /// How their rows move from tick to tick.
+    full_horizon: Option<Horizon>,
     /// The full-horizon run, for the on-line row.
     full_trace: Trace,
     /// Its summary.
@@ -282,7 +287,7 @@ fn record(cx: &Context<'_>) -> Result<Recorded, ExperimentError> {
     let w5 = if cx.quick { (300, 700) } else { (100, 2100) };
     let b = bar(cx.expect, "record QPs (alpha 5)");
     let max_s = w5.1 as f64 * setup.dt();
-    let (_, down) = run_recorded(setup, setup.mpc(), &cx.nominal, w5, max_s, &b)?;
+    let (_, down, down_horizon) = run_recorded(setup, setup.mpc(), &cx.nominal, w5, max_s, &b)?;
     b.finish();
     let mut full = setup.mpc().clone();
     full.downsample = 1;
@@ -297,13 +302,16 @@ fn record(cx: &Context<'_>) -> Result<Recorded, ExperimentError> {
         8.0 * setup.spline.length() / full.velocity_bound + 2.0
     };
     let b = bar((max_s / setup.dt()) as u64, "full horizon (alpha 1)");
-    let (mut full_trace, full_qps) = run_recorded(setup, &full, &cx.nominal, w1, max_s, &b)?;
+    let (mut full_trace, full_qps, full_horizon) =
+        run_recorded(setup, &full, &cx.nominal, w1, max_s, &b)?;
     b.finish();
     let shift = sim::start_shift(&cx.nominal, &setup.spline);
     let full_summary = cx.finish(&mut full_trace, shift, &full);
     Ok(Recorded {
         down,
+        down_horizon,
         full: full_qps,
+        full_horizon,
         full_trace,
         full_summary,
     })
@@ -337,25 +345,39 @@ fn offline_rows(cx: &Context<'_>, rec: &Recorded) -> Vec<OfflineRow> {
         (
             "primal-dual, full KKT, cold (50-step horizon)",
             0.0088,
-            time(&p1[..k_cold.min(p1.len())], st, Kkt::Full, Start::Cold, ipm),
+            time(
+                &p1[..k_cold.min(p1.len())],
+                st,
+                Kkt::Full,
+                Start::Cold,
+                ipm,
+                rec.full_horizon,
+            ),
             1,
         ),
         (
             "+ warm start (residual regulation)",
             0.088,
-            time(&p1[..k_warm.min(p1.len())], st, Kkt::Full, Start::Warm, ipm),
+            time(
+                &p1[..k_warm.min(p1.len())],
+                st,
+                Kkt::Full,
+                Start::Warm,
+                ipm,
+                rec.full_horizon,
+            ),
             1,
         ),
         (
             "+ analytic (reduced) inversion",
             1.0,
-            time(p1, st, Kkt::Reduced, Start::Warm, ipm),
+            time(p1, st, Kkt::Reduced, Start::Warm, ipm, rec.full_horizon),
             1,
         ),
         (
             "+ down-sampling (5 points)",
             1000.0,
-            time(p5, st, Kkt::Reduced, Start::Warm, ipm),
+            time(p5, st, Kkt::Reduced, Start::Warm, ipm, rec.down_horizon),
             alpha5,
         ),
         // Not in the dissertation: the dual active set warm-started from
@@ -363,13 +385,27 @@ fn offline_rows(cx: &Context<'_>, rec: &Recorded) -> Vec<OfflineRow> {
         (
             "dual active set (warm working set), 50-step horizon",
             1.0,
-            time(p1, st, Kkt::Reduced, Start::Warm, Method::ActiveSet),
+            time(
+                p1,
+                st,
+                Kkt::Reduced,
+                Start::Warm,
+                Method::ActiveSet,
+                rec.full_horizon,
+            ),
             1,
         ),
         (
             "dual active set (warm working set), down-sampling (5 points)",
             1000.0,
-            time(p5, st, Kkt::Reduced, Start::Warm, Method::ActiveSet),
+            time(
+                p5,
+                st,
+                Kkt::Reduced,
+                Start::Warm,
+                Method::ActiveSet,
+                rec.down_horizon,
+            ),
             alpha5,
         ),
         // The receding-horizon benchmark's cold rows: what the warm starts
@@ -377,25 +413,39 @@ fn offline_rows(cx: &Context<'_>, rec: &Recorded) -> Vec<OfflineRow> {
         (
             "interior point, reduced, cold, 50-step horizon",
             1.0,
-            time(p1, st, Kkt::Reduced, Start::Cold, ipm),
+            time(p1, st, Kkt::Reduced, Start::Cold, ipm, rec.full_horizon),
             1,
         ),
         (
             "interior point, reduced, cold, down-sampling (5 points)",
             1000.0,
-            time(p5, st, Kkt::Reduced, Start::Cold, ipm),
+            time(p5, st, Kkt::Reduced, Start::Cold, ipm, rec.down_horizon),
             alpha5,
         ),
         (
             "dual active set, cold, 50-step horizon",
             1.0,
-            time(p1, st, Kkt::Reduced, Start::Cold, Method::ActiveSet),
+            time(
+                p1,
+                st,
+                Kkt::Reduced,
+                Start::Cold,
+                Method::ActiveSet,
+                rec.full_horizon,
+            ),
             1,
         ),
         (
             "dual active set, cold, down-sampling (5 points)",
             1000.0,
-            time(p5, st, Kkt::Reduced, Start::Cold, Method::ActiveSet),
+            time(
+                p5,
+                st,
+                Kkt::Reduced,
+                Start::Cold,
+                Method::ActiveSet,
+                rec.down_horizon,
+            ),
             alpha5,
         ),
     ];

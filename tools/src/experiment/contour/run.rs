@@ -4,6 +4,7 @@
 //! its largest feasible feed.
 
 use controller::factory;
+use controller::mpc::backend::Horizon;
 use controller::mpc::contour::{ContourMpc, ContourMpcConfig};
 use controller::path::Point;
 use controller::qp::{DynProblem, Kkt};
@@ -70,7 +71,8 @@ pub fn run_mpc(
 }
 
 /// A contour-MPC run on the fixed-size solver (Dyn sizes) that records the
-/// QPs of ticks `[from, to)`.
+/// QPs of ticks `[from, to)`, with how their rows move from tick to tick
+/// (the planner's [`Horizon`], for shifted warm starts on replay).
 pub fn run_recorded(
     setup: &Setup,
     mpc: &ContourMpcConfig,
@@ -78,12 +80,14 @@ pub fn run_recorded(
     (from, to): (u64, u64),
     max_s: f64,
     bar: &ProgressBar,
-) -> Result<(Trace, Vec<DynProblem>), ExperimentError> {
+) -> Result<(Trace, Vec<DynProblem>, Option<Horizon>), ExperimentError> {
     let mut config = setup.config.clone();
     config.governor.contour_mpc = mpc.clone();
     let mut list = None;
+    let mut horizon = None;
     let parts = setup.parts(&config, |ctx| {
         let planner = setup.planner(ctx, mpc)?;
+        horizon = planner.qp().horizon();
         let settings = mpc.solver.settings(Kkt::Reduced, false);
         let (rec, l) =
             table41::Recorder::new(&planner, settings, mpc.solver.start.start(), from, to);
@@ -99,7 +103,7 @@ pub fn run_recorded(
     let problems = list
         .map(|l| std::mem::take(&mut *l.lock().expect("not poisoned")))
         .unwrap_or_default();
-    Ok((trace, problems))
+    Ok((trace, problems, horizon))
 }
 
 /// One constant-feed run at `feed` on `plant`, evaluated.

@@ -5,7 +5,9 @@
 
 use std::sync::{Arc, Mutex};
 
-use controller::mpc::backend::{Fixed, Method, QpBackend, QpView, SolveReport, active_set, fixed};
+use controller::mpc::backend::{
+    Fixed, Horizon, Method, QpBackend, QpView, SolveReport, active_set, fixed,
+};
 use controller::mpc::contour::ContourPlanner;
 use controller::qp::{DynProblem, Kkt, Settings, Start};
 use nalgebra::Dyn;
@@ -109,7 +111,8 @@ pub struct Timing {
 /// iteration cap of 100 and no deadline, on the backend of `method` the
 /// daemon builds for their size (`Const` sizes for a compiled size, such
 /// as the preset's; the active set with its default settings and the
-/// interior point as its fallback). Each problem is first copied into the backend's one
+/// interior point as its fallback), warm starts shifted along `horizon`.
+/// Each problem is first copied into the backend's one
 /// problem, as the governor builds its QP in place every tick: the solve
 /// then finds its data in cache as in the loop, not in a recording
 /// megabytes long.
@@ -119,6 +122,7 @@ pub fn time_sequence(
     kkt: Kkt,
     start: Start,
     method: Method,
+    horizon: Option<Horizon>,
 ) -> Timing {
     let (n, m, _) = problems[0].dims();
     let settings = Settings {
@@ -128,8 +132,8 @@ pub fn time_sequence(
         ..settings
     };
     let mut backend = match method {
-        Method::ActiveSet => active_set(n, m, Default::default(), settings, start, None),
-        _ => fixed(n, m, settings, start, None),
+        Method::ActiveSet => active_set(n, m, Default::default(), settings, start, horizon),
+        _ => fixed(n, m, settings, start, horizon),
     }
     .expect("valid settings");
     let mut ns = Vec::new();

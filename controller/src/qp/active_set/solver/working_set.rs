@@ -71,8 +71,7 @@ where
         if !self.warm {
             return Ok(());
         }
-        // Per-row activity and multiplier, shifted in place (the source of
-        // row i is i or i + 1, so an ascending pass reads before it writes).
+        // Per-row activity and multiplier, shifted in place.
         let lam_row = self.tm.as_mut_slice();
         lam_row.fill(0.0);
         let flags = self.active.as_mut_slice();
@@ -88,11 +87,8 @@ where
                 neq += 1;
             }
         }
-        for i in 0..shift.rows() {
-            let s = shift.source(i);
-            flags[i] = flags[s];
-            lam_row[i] = lam_row[s];
-        }
+        shift.apply(flags);
+        shift.apply(lam_row);
         // Equalities first, then the shifted rows in row order.
         self.ws.as_mut_slice()[..neq].copy_from_slice(&self.ws_old.as_slice()[..neq]);
         self.lam.as_mut_slice()[..neq].fill(0.0);

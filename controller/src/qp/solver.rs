@@ -102,6 +102,15 @@ impl Isa {
     }
 }
 
+/// Where `Solver::newton_solve` writes its step.
+#[derive(Clone, Copy)]
+enum Dest {
+    /// The predictor (affine-scaling) step.
+    Aff,
+    /// The step taken.
+    Dir,
+}
+
 /// Figures of the current iterate.
 #[derive(Clone, Copy, Debug, Default)]
 struct Measures {
@@ -432,20 +441,7 @@ where
         self.rhs.y.copy_from(&prob.b);
         self.rhs.z.copy_from(&prob.h);
         self.rhs.s.fill(0.0);
-        let w = Scaling {
-            s: &self.it.s,
-            inv_s: &self.inv_s,
-            z: &self.it.z,
-        };
-        self.refine.solve(
-            &mut self.kkt,
-            prob,
-            &mut self.rows,
-            &w,
-            &self.rhs,
-            &mut self.dir,
-            steps,
-        )?;
+        self.newton_solve(prob, steps, Dest::Dir)?;
         self.it.x.copy_from(&self.dir.x);
         self.it.y.copy_from(&self.dir.y);
         // G x - z = h  =>  s = h - G x = -z.
@@ -550,20 +546,7 @@ where
         for i in 0..m {
             self.rhs.s[i] = -self.it.s[i] * self.it.z[i];
         }
-        let w = Scaling {
-            s: &self.it.s,
-            inv_s: &self.inv_s,
-            z: &self.it.z,
-        };
-        self.refine.solve(
-            &mut self.kkt,
-            prob,
-            &mut self.rows,
-            &w,
-            &self.rhs,
-            &mut self.aff,
-            steps,
-        )?;
+        self.newton_solve(prob, steps, Dest::Aff)?;
         let mu = if m > 0 { gap / m as f64 } else { 0.0 };
         let a_aff = max_step(&self.inv_s, &self.inv_z, &self.aff).min(1.0);
         // sigma = ((s + a ds)'(z + a dz) / s'z)^3
@@ -580,20 +563,7 @@ where
             self.rhs.s[i] =
                 -self.it.s[i] * self.it.z[i] + sigma * mu - self.aff.s[i] * self.aff.z[i];
         }
-        let w = Scaling {
-            s: &self.it.s,
-            inv_s: &self.inv_s,
-            z: &self.it.z,
-        };
-        self.refine.solve(
-            &mut self.kkt,
-            prob,
-            &mut self.rows,
-            &w,
-            &self.rhs,
-            &mut self.dir,
-            steps,
-        )?;
+        self.newton_solve(prob, steps, Dest::Dir)?;
         let mut alpha = (s.step_fraction * max_step(&self.inv_s, &self.inv_z, &self.dir)).min(1.0);
         if guard && m > 0 && gap > 0.0 && !meas.falls(&s, alpha, self.gap_after(alpha)) {
             // The corrector's second-order term raised the gap enough to
@@ -609,20 +579,7 @@ where
                 for i in 0..m {
                     self.rhs.s[i] = -self.it.s[i] * self.it.z[i] + sigma * mu;
                 }
-                let w = Scaling {
-                    s: &self.it.s,
-                    inv_s: &self.inv_s,
-                    z: &self.it.z,
-                };
-                self.refine.solve(
-                    &mut self.kkt,
-                    prob,
-                    &mut self.rows,
-                    &w,
-                    &self.rhs,
-                    &mut self.dir,
-                    steps,
-                )?;
+                self.newton_solve(prob, steps, Dest::Dir)?;
                 let (c1, c2) = self.gap_slopes();
                 alpha = (s.step_fraction * max_step(&self.inv_s, &self.inv_z, &self.dir)).min(1.0);
                 // No step lowers the merit only if sigma ~ 1 (pure
@@ -635,6 +592,38 @@ where
         }
         self.it.axpy(alpha, &self.dir);
         Ok(())
+    }
+
+    /// Solve the factored step system for the right-hand side in `rhs`
+    /// at the current scaling, into `aff` or `dir` (the refinement's
+    /// residual is not needed here).
+    #[inline(always)]
+    fn newton_solve(
+        &mut self,
+        prob: &Problem<N, M, P>,
+        steps: u32,
+        into: Dest,
+    ) -> Result<(), StepError> {
+        let w = Scaling {
+            s: &self.it.s,
+            inv_s: &self.inv_s,
+            z: &self.it.z,
+        };
+        let out = match into {
+            Dest::Aff => &mut self.aff,
+            Dest::Dir => &mut self.dir,
+        };
+        self.refine
+            .solve(
+                &mut self.kkt,
+                prob,
+                &mut self.rows,
+                &w,
+                &self.rhs,
+                out,
+                steps,
+            )
+            .map(|_| ())
     }
 
     /// `(s'dz + z'ds, ds'dz)` of the direction in `dir`: the gap after a

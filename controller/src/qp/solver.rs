@@ -126,8 +126,7 @@ impl Measures {
     /// by at least `GAP_DECREASE a` of itself? The residuals fall by
     /// `1 - a` along any Newton direction; the gap's term moves with it.
     fn falls(&self, s: &Settings, a: f64, gap_after: f64) -> bool {
-        let res = (self.pres / s.feastol).max(self.dres / s.feastol);
-        let gap = (self.gap / s.abstol).min(self.relgap / s.reltol);
+        let (res, gap) = self.terms(s);
         let after = (res * (1.0 - a)).max(gap * gap_after / self.gap);
         after <= (1.0 - GAP_DECREASE * a) * res.max(gap)
     }
@@ -136,8 +135,7 @@ impl Measures {
     /// whose gap after a step `a` is `gap + a c1 + a^2 c2`; infinite if
     /// every step is accepted, 0 if none is.
     fn longest(&self, s: &Settings, c1: f64, c2: f64) -> f64 {
-        let res = (self.pres / s.feastol).max(self.dres / s.feastol);
-        let gap = (self.gap / s.abstol).min(self.relgap / s.reltol);
+        let (res, gap) = self.terms(s);
         if !(gap > 0.0) {
             return f64::INFINITY;
         }
@@ -159,8 +157,17 @@ impl Measures {
 
     /// `<= 1` means converged; used to rank iterates.
     fn merit(&self, s: &Settings) -> f64 {
-        let gap = (self.gap / s.abstol).min(self.relgap / s.reltol);
-        (self.pres / s.feastol).max(self.dres / s.feastol).max(gap)
+        let (res, gap) = self.terms(s);
+        res.max(gap)
+    }
+
+    /// The merit's two terms: the residuals over `feastol`, and the gap
+    /// over `abstol` or, relative, over `reltol` (the smaller).
+    fn terms(&self, s: &Settings) -> (f64, f64) {
+        (
+            (self.pres / s.feastol).max(self.dres / s.feastol),
+            (self.gap / s.abstol).min(self.relgap / s.reltol),
+        )
     }
 }
 
@@ -565,13 +572,13 @@ where
         }
         self.newton_solve(prob, steps, Dest::Dir)?;
         let mut alpha = (s.step_fraction * max_step(&self.inv_s, &self.inv_z, &self.dir)).min(1.0);
-        if guard && m > 0 && gap > 0.0 && !meas.falls(&s, alpha, self.gap_after(alpha)) {
+        let (c1, c2) = if guard { self.gap_slopes() } else { (0.0, 0.0) };
+        if guard && m > 0 && gap > 0.0 && !meas.falls(&s, alpha, gap + alpha * (c1 + alpha * c2)) {
             // The corrector's second-order term raised the gap enough to
             // raise the merit (Mehrotra's heuristic can cycle so on a QP,
             // where ds'dz = dx'Q dx > 0). Shorten the step to where the
             // merit still falls; if that is too short to be worth it, take
             // the first-order centred direction instead, shortened alike.
-            let (c1, c2) = self.gap_slopes();
             let cap = meas.longest(&s, c1, c2);
             if cap >= SHORTEST_CAPPED * alpha {
                 alpha = cap;
@@ -627,19 +634,12 @@ where
     }
 
     /// `(s'dz + z'ds, ds'dz)` of the direction in `dir`: the gap after a
-    /// step `a` is `gap + a c1 + a^2 c2`.
+    /// step `a` is `s'z + a c1 + a^2 c2`.
     #[inline(always)]
     fn gap_slopes(&self) -> (f64, f64) {
         let (s, z) = (self.it.s.as_slice(), self.it.z.as_slice());
         let (ds, dz) = (self.dir.s.as_slice(), self.dir.z.as_slice());
         (dot(s, dz) + dot(z, ds), dot(ds, dz))
-    }
-
-    /// `s'z` after a step `a` along `dir`.
-    #[inline(always)]
-    fn gap_after(&self, a: f64) -> f64 {
-        let (c1, c2) = self.gap_slopes();
-        dot(self.it.s.as_slice(), self.it.z.as_slice()) + a * (c1 + a * c2)
     }
 
     /// `(y, z)` certifies primal infeasibility: `z >= 0`,

@@ -213,6 +213,8 @@ pub struct ContourQp {
     pos_free: DVector<f64>,
     vel_free: DVector<f64>,
     drv_free: DVector<f64>,
+    /// `rbar` of this tick's input, `[x_0, y_0, x_1, ...]`.
+    rbar: DVector<f64>,
     /// `c_i = tau_bar_i + g_i . (P_i - S_i)`: the foot parameter of the free
     /// response at point `i`.
     c: Vec<f64>,
@@ -357,6 +359,7 @@ impl ContourQp {
             pos_free: DVector::zeros(2 * npts),
             vel_free: DVector::zeros(2 * npts),
             drv_free: DVector::zeros(m_in * npts),
+            rbar: DVector::zeros(2 * nd),
             c: vec![0.0; npts],
             s_max: Point::zeros(),
             spec,
@@ -692,19 +695,15 @@ impl ContourQp {
         self.vel_free.gemv(1.0, &self.xvel, x0, 1.0);
         self.drv_free.copy_from(&self.fix_drv);
         self.drv_free.gemv(1.0, &self.xdrv, x0, 1.0);
+        // The banks carry eps (they map z); rbar is a length.
+        self.rbar.fill(0.0);
         for (j, r) in input.reference.iter().enumerate() {
-            // The banks carry eps (they map z); rbar is a length.
-            let (a, b) = (2 * j, 2 * j + 1);
-            for (free, bank) in [
-                (&mut self.pos_free, &self.ypos),
-                (&mut self.vel_free, &self.yvel),
-                (&mut self.drv_free, &self.ydrv),
-            ] {
-                for row in 0..free.len() {
-                    free[row] += (bank[(row, a)] * r.x + bank[(row, b)] * r.y) / eps;
-                }
-            }
+            self.rbar[2 * j] = r.x;
+            self.rbar[2 * j + 1] = r.y;
         }
+        self.pos_free.gemv(1.0 / eps, &self.ypos, &self.rbar, 1.0);
+        self.vel_free.gemv(1.0 / eps, &self.yvel, &self.rbar, 1.0);
+        self.drv_free.gemv(1.0 / eps, &self.ydrv, &self.rbar, 1.0);
         for i in 0..np {
             self.lin[i] = self.linearise(input.nodal[i]);
             let l = &self.lin[i];

@@ -73,7 +73,12 @@
 //! are unchanged: zero iterations if the set is still optimal), from one
 //! given by [`ActiveSetSolver::set_working_set`], or from the previous one
 //! moved one stage along the horizon by
-//! [`ActiveSetSolver::shift_working_set`] ([`Shift`]).
+//! [`ActiveSetSolver::shift_working_set`] ([`Shift`]). A shifted set is a
+//! prediction: when its own subproblem gives rows negative multipliers,
+//! the rows violated at that subproblem's optimum enter first (with zero
+//! multipliers, so the dual loop stays correct), for at most two rounds,
+//! before the dual loop drops any row (on the full-horizon contour MPC it
+//! otherwise dropped every other row of a chain and added them back).
 //!
 //! # Example
 //!

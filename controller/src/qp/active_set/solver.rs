@@ -30,6 +30,11 @@ const NONE: usize = usize::MAX;
 /// many of its rows would leave (see `Settings::restart_share`).
 const RESTART_MIN_ROWS: usize = 3;
 
+/// Rounds of [`ActiveSetSolver::enter_violated`] at a warm start (on the
+/// full-horizon contour MPC, mean changes per tick in motion 23.4 with
+/// none, 16.9 with one, 14.1 with two, 14.1 with five).
+const WARM_ROUNDS: u32 = 2;
+
 /// A working set given to [`ActiveSetSolver::set_working_set`] that cannot
 /// be one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
@@ -108,6 +113,9 @@ where
     tp: OVector<f64, P>,
     /// `ws` and `lam` are a usable warm start.
     warm: bool,
+    /// ... moved along the horizon by `shift_working_set` since the last
+    /// solve (a prediction, not a set that was optimal).
+    shifted: bool,
     /// Generation of the factors the rows of `ldl` were built on (0: `ldl`
     /// does not describe `ws`).
     ldl_for: u64,
@@ -158,6 +166,7 @@ where
             tm: OVector::zeros_generic(md, U1),
             tp: OVector::zeros_generic(pd, U1),
             warm: false,
+            shifted: false,
             ldl_for: 0,
             certificate: false,
             info: Info::default(),
@@ -208,6 +217,7 @@ where
     /// `Settings::constant_matrices` set).
     pub fn reset(&mut self) {
         self.warm = false;
+        self.shifted = false;
         self.nws = 0;
         self.ldl_for = 0;
         self.fac.invalidate();
@@ -232,6 +242,7 @@ where
         };
         #[cfg(not(target_arch = "x86_64"))]
         let info = self.solve_body(problem, start, &t0);
+        self.shifted = false;
         self.info = info;
         info
     }
@@ -432,6 +443,11 @@ where
         let s = self.settings;
         // Changes made since the point first met `polish_tol`.
         let mut polishing = 0;
+        let mut warm_rounds = if restartable && self.shifted {
+            WARM_ROUNDS
+        } else {
+            0
+        };
         loop {
             if *iters >= s.max_iter {
                 return Status::MaxIterations;
@@ -452,6 +468,13 @@ where
                     self.refactor();
                     continue;
                 }
+            }
+            if warm_rounds > 0 {
+                warm_rounds -= 1;
+                if self.enter_violated(iters) {
+                    continue;
+                }
+                warm_rounds = 0;
             }
             // A negative lam*: step from lam towards lam* until the first
             // multiplier reaches zero, and drop its constraint.
@@ -537,6 +560,49 @@ where
             // says otherwise the next pass selects it again.
             self.try_add(j, t);
         }
+    }
+
+    /// A working set moved along the horizon is a prediction: it misses
+    /// what entered at the end of the horizon, and when its own subproblem
+    /// gives some rows a negative multiplier, the dual loop would step
+    /// towards `lam*` and drop one row at a time. Along a chain of coupled
+    /// rows `lam*` alternates in sign: on the full-horizon contour MPC
+    /// (velocity rows on consecutive samples of a low-pass loop) the loop
+    /// dropped every other row and added them back, 45-48 changes where
+    /// the optimal set differed from the shifted one by 3 rows. So the
+    /// rows violated at the subproblem's own optimum `u* = -M_W' lam*`
+    /// enter first (lowest rows first, as many as `lam*` has negative
+    /// entries, each counted as a change), with zero multipliers: `lam`
+    /// stays dual feasible and the dual loop goes on from a larger set.
+    /// Only for shifted sets: the FF-MPC's unshifted set (last tick's own
+    /// optimum) needed 2520 changes on its test sequence with it, 315
+    /// without. Returns whether a row entered.
+    #[inline(never)]
+    fn enter_violated(&mut self, iters: &mut u32) -> bool {
+        let (_, m, _) = self.sizes();
+        let k = self.ldl.len();
+        let tol = self.settings.dual_tol;
+        let leaving = (0..k).filter(|&i| self.lam_star[i] < -tol).count();
+        if leaving == 0 {
+            return false;
+        }
+        let u = self.u.as_mut_slice();
+        u.fill(0.0);
+        for i in 0..k {
+            self.fac.axpy_row(-self.lam_star[i], self.ws[i], u);
+        }
+        self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
+        let mut entered = 0;
+        for i in 0..m {
+            if entered >= leaving || *iters >= self.settings.max_iter {
+                break;
+            }
+            if !self.active[i] && self.dg[i] - self.mu[i] < -self.settings.primal_tol {
+                *iters += 1;
+                entered += usize::from(self.try_add(i, 0.0));
+            }
+        }
+        entered > 0
     }
 
     /// Would most of a warm working set leave? More than

@@ -52,6 +52,7 @@ where
         self.lam.as_mut_slice()[..rows.len()].fill(0.0);
         self.nws = rows.len();
         self.warm = true;
+        self.shifted = false;
         self.ldl_for = 0;
         Ok(())
     }
@@ -102,6 +103,7 @@ where
         }
         self.nws = k;
         self.ldl_for = 0;
+        self.shifted = true;
         Ok(())
     }
 

@@ -16,10 +16,27 @@ fn controller(args: &[&str]) -> (Option<i32>, String) {
     )
 }
 
-fn temp(name: &str, text: &str) -> String {
+/// A file in the temporary directory, removed when dropped (a failing
+/// test too leaves nothing behind).
+struct Temp(String);
+
+impl std::ops::Deref for Temp {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl Drop for Temp {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+fn temp(name: &str, text: &str) -> Temp {
     let p = std::env::temp_dir().join(format!("controller-cli-{}-{name}", std::process::id()));
     std::fs::write(&p, text).unwrap();
-    p.display().to_string()
+    Temp(p.display().to_string())
 }
 
 #[test]

@@ -3,10 +3,27 @@
 
 use motion_tests::{TestDomain, bins, launch};
 
-fn temp(name: &str, text: &str) -> std::path::PathBuf {
+/// A file in the temporary directory, removed when dropped (a failing
+/// test too leaves nothing behind).
+struct Temp(std::path::PathBuf);
+
+impl std::ops::Deref for Temp {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Temp {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+fn temp(name: &str, text: &str) -> Temp {
     let p = std::env::temp_dir().join(format!("motion-err-{}-{name}", std::process::id()));
     std::fs::write(&p, text).unwrap();
-    p
+    Temp(p)
 }
 
 #[test]

@@ -6,7 +6,7 @@
 
 #![allow(non_snake_case)]
 
-use controller::qp::active_set::{ActiveSetSolver, DynActiveSetSolver, Settings, Shift};
+use controller::qp::active_set::{ActiveSetSolver, DynActiveSetSolver, Series, Settings, Shift};
 use controller::qp::problem_file;
 use controller::qp::{DynProblem, DynSolver, Info, Problem, QpAllocator, Start, Status};
 use nalgebra::{Const, DefaultAllocator, Dim, Dyn};
@@ -306,4 +306,101 @@ fn rows_of_g_that_change_alone_are_refactored_alone() {
     rows_sequence::<Dyn, Dyn, Dyn>(&load("WHLIPBAL1"));
     rows_sequence::<Const<16>, Const<32>, Const<0>>(&load("LIPMWALK1"));
     rows_sequence::<Dyn, Dyn, Dyn>(&load("HS53"));
+}
+
+/// A chain like the full-horizon contour MPC's: positions `y = F z` of a
+/// first-order low-pass loop driven by the plan `z` (`T` stages), the
+/// velocity bound `|y_t+1 - y_t| <= v` on every step (rows `2t`, `2t + 1`),
+/// and an end target that moves back and forth, so the bound is active
+/// along part of the chain and its multipliers are coupled from stage to
+/// stage. (Measured: shifted warm 42 changes over 39 ticks, cold 749. This
+/// chain is milder than the contour's: the entering rule of
+/// `enter_violated` gives 42 with it and without it. The contour's
+/// figures are in `docs/solver.md`.)
+fn chain(T: usize, tick: usize) -> DynProblem {
+    let (a, v) = (0.6f64, 1.0f64);
+    let mut f = nalgebra::DMatrix::zeros(T, T);
+    for t in 0..T {
+        for k in 0..=t {
+            f[(t, k)] = (1.0 - a) * a.powi((t - k) as i32);
+        }
+    }
+    let mut p = DynProblem::zeros(T, 2 * (T - 1), 0).unwrap();
+    let target = 0.8 * v * T as f64 + 4.0 * (0.3 * tick as f64).sin();
+    let last = f.row(T - 1).transpose();
+    // 10 (y_T-1 - target)^2 + 1e-3 |z|^2 + 1e-2 sum (z_t+1 - z_t)^2.
+    p.Q.copy_from(&(&last * last.transpose() * 20.0));
+    p.q.copy_from(&(&last * (-20.0 * target)));
+    for t in 0..T {
+        p.Q[(t, t)] += 2e-3;
+        if t + 1 < T {
+            for (i, j, w) in [
+                (t, t, 1.0),
+                (t + 1, t + 1, 1.0),
+                (t, t + 1, -1.0),
+                (t + 1, t, -1.0),
+            ] {
+                p.Q[(i, j)] += 2e-2 * w;
+            }
+        }
+    }
+    for t in 0..T - 1 {
+        let d = f.row(t + 1) - f.row(t);
+        for c in 0..T {
+            p.G[(2 * t, c)] = d[c];
+            p.G[(2 * t + 1, c)] = -d[c];
+        }
+        p.h[2 * t] = v;
+        p.h[2 * t + 1] = v;
+    }
+    p
+}
+
+#[test]
+fn a_shifted_working_set_on_a_coupled_chain_is_solved_in_few_changes() {
+    let T = 30;
+    let m = 2 * (T - 1);
+    let shift = Shift::of(
+        &[Series {
+            start: 0,
+            stride: 2,
+            stages: T - 1,
+            blocks: 1,
+        }],
+        m,
+    )
+    .unwrap();
+    let mut warm = DynActiveSetSolver::new(T, m, 0, Settings::default()).unwrap();
+    let (mut it_warm, mut it_cold, mut active) = (0, 0, 0);
+    for tick in 0..40 {
+        let p = chain(T, tick);
+        if tick > 0 {
+            warm.shift_working_set(&shift).unwrap();
+        }
+        let a = warm.solve(&p, if tick == 0 { Start::Cold } else { Start::Warm });
+        let c = DynActiveSetSolver::new(T, m, 0, Settings::default())
+            .unwrap()
+            .solve(&p, Start::Cold);
+        assert_eq!(a.status, Status::Solved, "tick {tick}: {a:?}");
+        assert_eq!(c.status, Status::Solved, "tick {tick}: {c:?}");
+        assert!(
+            close(a.objective, c.objective, 1e-9),
+            "tick {tick}: {} vs {}",
+            a.objective,
+            c.objective
+        );
+        if tick > 0 {
+            it_warm += a.iterations;
+            it_cold += c.iterations;
+            active += warm.working_set().count();
+        }
+    }
+    println!(
+        "chain: shifted warm {it_warm}, cold {it_cold} changes, {active} active rows over 39 ticks"
+    );
+    assert!(
+        active > 39 * T / 2,
+        "the bound was active on {active} rows only"
+    );
+    assert!(3 * it_warm <= it_cold, "warm {it_warm} vs cold {it_cold}");
 }

@@ -403,14 +403,16 @@ where
         if id < m { self.dg[id] } else { self.da[id - m] }
     }
 
-    /// `u = -M_W' lam`: the LDP point of the current multipliers.
+    /// `u = -M_W' lam`: the LDP point of the current multipliers (of the
+    /// working set's own optimum `lam*` when `star`).
     #[inline(always)]
-    fn primal_u(&mut self) {
+    fn primal_u(&mut self, star: bool) {
         let k = self.ldl.len();
+        let lam = if star { &self.lam_star } else { &self.lam };
         let u = self.u.as_mut_slice();
         u.fill(0.0);
         for i in 0..k {
-            self.fac.axpy_row(-self.lam[i], self.ws[i], u);
+            self.fac.axpy_row(-lam[i], self.ws[i], u);
         }
     }
 
@@ -500,7 +502,7 @@ where
             self.lam
                 .as_mut_slice()
                 .copy_from_slice(self.lam_star.as_slice());
-            self.primal_u();
+            self.primal_u(false);
             // Most violated inactive constraint (ties to the lowest row).
             self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
             let (mut j, mut worst) = (NONE, -s.primal_tol);
@@ -572,25 +574,19 @@ where
     /// the optimal set differed from the shifted one by 3 rows. So the
     /// rows violated at the subproblem's own optimum `u* = -M_W' lam*`
     /// enter first (lowest rows first, as many as `lam*` has negative
-    /// entries, each counted as a change), with zero multipliers: `lam`
+    /// inequality entries, each counted as a change), with zero multipliers: `lam`
     /// stays dual feasible and the dual loop goes on from a larger set.
     /// Only for shifted sets: the FF-MPC's unshifted set (last tick's own
     /// optimum) needed 2520 changes on its test sequence with it, 315
     /// without. Returns whether a row entered.
     #[inline(never)]
     fn enter_violated(&mut self, iters: &mut u32) -> bool {
-        let (_, m, _) = self.sizes();
-        let k = self.ldl.len();
-        let tol = self.settings.dual_tol;
-        let leaving = (0..k).filter(|&i| self.lam_star[i] < -tol).count();
+        let m = size::<M>(self.m);
+        let (_, leaving) = self.leaving();
         if leaving == 0 {
             return false;
         }
-        let u = self.u.as_mut_slice();
-        u.fill(0.0);
-        for i in 0..k {
-            self.fac.axpy_row(-self.lam_star[i], self.ws[i], u);
-        }
+        self.primal_u(true);
         self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
         let mut entered = 0;
         for i in 0..m {
@@ -613,6 +609,14 @@ where
     /// solve needs 0-2), so a cold start is cheaper.
     #[inline(always)]
     fn warm_set_is_poor(&self) -> bool {
+        let (rows, leaving) = self.leaving();
+        leaving >= RESTART_MIN_ROWS && leaving as f64 > self.settings.restart_share * rows as f64
+    }
+
+    /// `(rows, leaving)`: the working set's inequality rows, and those of
+    /// them with a negative `lam*` (equality multipliers are free).
+    #[inline(always)]
+    fn leaving(&self) -> (usize, usize) {
         let m = size::<M>(self.m);
         let (mut rows, mut leaving) = (0usize, 0usize);
         for i in 0..self.ldl.len() {
@@ -621,7 +625,7 @@ where
                 leaving += usize::from(self.lam_star[i] < -self.settings.dual_tol);
             }
         }
-        leaving >= RESTART_MIN_ROWS && leaving as f64 > self.settings.restart_share * rows as f64
+        (rows, leaving)
     }
 
     /// At an optimum of the working set: every redundant equality must
@@ -719,7 +723,7 @@ where
         }
         if !matches!(status, Status::Solved | Status::DualInfeasible) {
             // The latest dual-feasible iterate.
-            self.primal_u();
+            self.primal_u(false);
             self.fac
                 .x_of(self.u.as_slice(), self.v.as_slice(), self.x.as_mut_slice());
         }

@@ -143,6 +143,47 @@ impl Drop for TestDomain {
     }
 }
 
+/// A fresh directory of one test, `motion-<tag>-<pid>` in the temporary
+/// directory, removed on drop when the test passes (kept for a look when it
+/// fails).
+#[derive(Debug)]
+pub struct WorkDir(PathBuf);
+
+impl WorkDir {
+    /// Create it empty.
+    pub fn new(tag: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("motion-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("a test directory in the temporary directory");
+        Self(d)
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+
+    /// A path inside it.
+    pub fn join(&self, p: impl AsRef<Path>) -> PathBuf {
+        self.0.join(p)
+    }
+
+    /// Write `text` to the file `name` inside it; its path.
+    pub fn file(&self, name: &str, text: &str) -> PathBuf {
+        let p = self.join(name);
+        std::fs::write(&p, text).expect("a file in the test directory");
+        p
+    }
+}
+
+impl Drop for WorkDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
 /// A finished `tools launch`.
 #[derive(Debug)]
 pub struct Launch {

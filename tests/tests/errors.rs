@@ -1,36 +1,14 @@
 //! Bad configuration and bad flags stop a launch with an error that names
 //! what is wrong and what is allowed.
 
-use motion_tests::{TestDomain, bins, launch};
-
-/// A file in the temporary directory, removed when dropped (a failing
-/// test too leaves nothing behind).
-struct Temp(std::path::PathBuf);
-
-impl std::ops::Deref for Temp {
-    type Target = std::path::Path;
-    fn deref(&self) -> &std::path::Path {
-        &self.0
-    }
-}
-
-impl Drop for Temp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
-    }
-}
-
-fn temp(name: &str, text: &str) -> Temp {
-    let p = std::env::temp_dir().join(format!("motion-err-{}-{name}", std::process::id()));
-    std::fs::write(&p, text).unwrap();
-    Temp(p)
-}
+use motion_tests::{TestDomain, WorkDir, bins, launch};
 
 #[test]
 fn a_bad_controller_key_is_named_with_value_and_range() {
     let d = TestDomain::new("badkey");
+    let w = WorkDir::new("err-badkey");
     let base = std::fs::read_to_string(bins().root.join("config/controller-maps.toml")).unwrap();
-    let bad = temp(
+    let bad = w.file(
         "rate.toml",
         &base.replace("rate-hz = 1000.0", "rate-hz = 0.0"),
     );
@@ -46,7 +24,7 @@ fn a_bad_controller_key_is_named_with_value_and_range() {
         "{}",
         l.stderr
     );
-    let unknown = temp(
+    let unknown = w.file(
         "unknown.toml",
         &format!("{base}\n[governor.demo-path.extra]\nx = 1\n"),
     );
@@ -66,7 +44,8 @@ fn a_controller_that_does_not_fit_the_plant_fails_in_the_controller_and_the_laun
     // tell (the launcher checks the file alone), so its exit code and message
     // must come through.
     let d = TestDomain::new("fit");
-    let one_axis = temp("one-axis.toml", "[[feedback.axis]]\nkp = 1.0\n");
+    let w = WorkDir::new("err-fit");
+    let one_axis = w.file("one-axis.toml", "[[feedback.axis]]\nkp = 1.0\n");
     let l = launch(
         &d,
         "lockstep",
@@ -90,6 +69,7 @@ fn a_controller_that_does_not_fit_the_plant_fails_in_the_controller_and_the_laun
 #[test]
 fn bad_flags_name_the_flag_and_what_is_allowed() {
     let d = TestDomain::new("flags");
+    let w = WorkDir::new("err-flags");
     let l = launch(&d, "lockstep", -2.0, &[]);
     assert_ne!(l.code, Some(0));
     assert!(
@@ -106,7 +86,7 @@ fn bad_flags_name_the_flag_and_what_is_allowed() {
         "{}",
         l.stderr
     );
-    let bad_plant = temp("plant.toml", "name = \"x\"\n");
+    let bad_plant = w.file("plant.toml", "name = \"x\"\n");
     let l = launch(
         &d,
         "lockstep",

@@ -6,34 +6,9 @@
 
 use std::path::{Path, PathBuf};
 
-use motion_tests::{TestDomain, launch, tools};
+use motion_tests::{TestDomain, WorkDir, launch, tools};
 use nalgebra::{Complex, DMatrix};
 use shared_msgs::plant::PlantDescription;
-
-/// A fresh directory of this test, removed when the test passes (kept for
-/// a look when it fails).
-struct Work(PathBuf);
-
-impl Work {
-    fn join(&self, p: impl AsRef<Path>) -> PathBuf {
-        self.0.join(p)
-    }
-}
-
-impl Drop for Work {
-    fn drop(&mut self) {
-        if !std::thread::panicking() {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-}
-
-fn dir(tag: &str) -> Work {
-    let d = std::env::temp_dir().join(format!("motion-identify-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Work(d)
-}
 
 fn response(a: &DMatrix<f64>, b: &DMatrix<f64>, c: &DMatrix<f64>, f: f64) -> DMatrix<Complex<f64>> {
     let n = a.nrows();
@@ -69,12 +44,12 @@ struct Identified {
     report: serde_json::Value,
     model: PlantDescription,
     out: PathBuf,
-    _work: Work,
+    _work: WorkDir,
 }
 
 fn identify(tag: &str, plant: &Path, extra: &[&str]) -> Identified {
     let d = TestDomain::new(tag);
-    let work = dir(tag);
+    let work = WorkDir::new(&format!("identify-{tag}"));
     let out = work.join(format!("{tag}.toml"));
     let json = work.join("report.json");
     let plots = work.join("plots");
@@ -349,9 +324,9 @@ fn generated_stage(seed: u64, dir: &Path) -> PathBuf {
 
 #[test]
 fn generated_stages_are_identified_within_5_percent_and_their_gains_hold_them() {
-    let work = dir("idgen");
+    let work = WorkDir::new("identify-idgen");
     for seed in [11u64, 12] {
-        let truth_path = generated_stage(seed, &work.0);
+        let truth_path = generated_stage(seed, work.path());
         let truth = PlantDescription::from_file(&truth_path).unwrap();
         // A user's first try: 10 % of the limits, a 1 cm window.
         let tag = format!("idgen{seed}");
@@ -375,7 +350,7 @@ fn generated_stages_are_identified_within_5_percent_and_their_gains_hold_them() 
 fn bad_flags_are_named_and_a_stage_that_leaves_its_window_aborts() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let pilm = root.join("config/pilm.toml");
-    let work = dir("idbad");
+    let work = WorkDir::new("identify-idbad");
     let out = work.join("x.toml");
     let p = pilm.to_str().unwrap();
     let o = out.to_str().unwrap();

@@ -244,8 +244,10 @@ fn factors_of_constant_matrices_are_reused_and_reset_forgets_them() {
 /// turn with the path; its other rows stay): each tick turns a few rows,
 /// alternately ones in the working set (whose factors must then be
 /// rebuilt) and ones outside it (whose factors hold), once every row, once
-/// a row to zero and once to NaN and back. Every warm solve equals a fresh
-/// cold one.
+/// a row to zero and once to NaN and back, and twice a row's nonzeros move
+/// (filled in: it may start earlier than the place of the solver's sorted
+/// copy of `M`, which is then sorted anew; half emptied: it starts later).
+/// Every warm solve equals a fresh cold one.
 fn rows_sequence<N: Dim, M: Dim, P: Dim>(base: &DynProblem)
 where
     DefaultAllocator: QpAllocator<N, M, P>,
@@ -270,6 +272,8 @@ where
             }
             15 => prob.G[(m / 2, 0)] = f64::NAN,
             16 => prob.G[(m / 2, 0)] = 0.5,
+            19 => (0..n).for_each(|j| prob.G[(m / 3, j)] += 0.1 + 0.01 * j as f64),
+            21 => (0..n / 2).for_each(|j| prob.G[(m / 3, j)] = 0.0),
             _ if tick % 2 == 0 && !ws.is_empty() => {
                 for &i in ws.iter().take(2) {
                     turn(&mut prob, i, &mut g);
@@ -403,4 +407,36 @@ fn a_shifted_working_set_on_a_coupled_chain_is_solved_in_few_changes() {
         "the bound was active on {active} rows only"
     );
     assert!(3 * it_warm <= it_cold, "warm {it_warm} vs cold {it_cold}");
+}
+
+/// A warm solve that ends at the deadline before its first change keeps
+/// its set (one such tick is often a pre-emption); two in a row, and the
+/// next solve starts cold (a set whose own factors take the whole deadline
+/// would never change again).
+#[test]
+fn a_warm_set_that_stalls_at_the_deadline_twice_gives_way_to_a_cold_start() {
+    let p = load("LIPMWALK1");
+    let (n, m, k) = p.dims();
+    let mut s = DynActiveSetSolver::new(n, m, k, Settings::default()).unwrap();
+    let cold = s.solve(&p, Start::Cold);
+    assert_eq!(cold.status, Status::Solved);
+    assert!(cold.iterations > 0, "LIPMWALK1 has active rows");
+    let late = Settings {
+        deadline_ns: Some(1),
+        ..Settings::default()
+    };
+    let stall = |s: &mut DynActiveSetSolver| {
+        s.update_settings(late).unwrap();
+        let d = s.solve(&p, Start::Warm);
+        assert_eq!((d.status, d.iterations), (Status::Deadline, 0));
+        s.update_settings(Settings::default()).unwrap();
+    };
+    stall(&mut s);
+    let kept = s.solve(&p, Start::Warm);
+    assert_eq!((kept.status, kept.iterations), (Status::Solved, 0));
+    stall(&mut s);
+    stall(&mut s);
+    let again = s.solve(&p, Start::Warm);
+    assert_eq!(again.status, Status::Solved);
+    assert_eq!(again.iterations, cold.iterations, "started cold");
 }

@@ -27,8 +27,7 @@ use super::Settings;
 use super::order::{Order, first_positions};
 use crate::qp::convexity::{PSD_TOL, is_semidefinite};
 use crate::qp::linalg::{
-    all_finite, amax, axpy, cholesky_scaled, dot, gemv_n, trsm_right_lower_t, trsv_lower,
-    trsv_lower_t,
+    all_finite, amax, axpy, cholesky_scaled, dot, trsm_right_lower_t, trsv_lower, trsv_lower_t,
 };
 use crate::qp::problem::size;
 use crate::qp::{Problem, QpAllocator};
@@ -80,12 +79,28 @@ where
     /// Rows of `M` for `G`, row `i` contiguous (`n x m` column-major in
     /// an `m x n` buffer, so no further allocator bound is needed).
     Mg: OMatrix<f64, M, N>,
-    /// The same rows column-major (entry `(i, j)` at `i + j m`), for
-    /// `M_g u`: `n` contiguous `axpy`s over all `m` rows vectorize, where
-    /// `m` dot products of length `n` each end in a horizontal sum (3x
-    /// faster on the FF-MPC's 287 x 47, and this product is most of a
-    /// warm solve).
+    /// The same rows column-major and sorted by their first column
+    /// (entry `(srt[t], j)` at `t + j m`), for `M_g u`: `n` contiguous
+    /// `axpy`s vectorize, where `m` dot products of length `n` each end
+    /// in a horizontal sum (3x faster on the FF-MPC's 287 x 47), and
+    /// column `j` is read only down the `cnt[j]` rows that have started.
+    /// This product is most of a warm solve, and its cost is memory: the
+    /// full-horizon contour MPC's 562 x 105 `M` is 472 KB, more than a
+    /// core's L2 cache, and the rows of a condensed MPC start late (they
+    /// are lower block triangular), so much of it is zeros never read.
     Mgc: OMatrix<f64, M, N>,
+    /// Row of `G` at each sorted place, the place of each row, the first
+    /// column each place was sorted by (never after the row's own first
+    /// column, so the entries skipped are zeros), and how many places
+    /// have started by each column.
+    srt: OVector<usize, M>,
+    /// Changed rows whose first column is still to be found.
+    todo: OVector<usize, M>,
+    place: OVector<usize, M>,
+    key: OVector<usize, M>,
+    cnt: OVector<usize, N>,
+    /// `M_g u` in the sorted order.
+    mus: OVector<f64, M>,
     /// Rows of `M` for `A`, row `i` contiguous.
     Ma: OMatrix<f64, P, N>,
     /// Which rows of `G` changed in the last update.
@@ -142,6 +157,12 @@ where
             rho: 0.0,
             Mg: OMatrix::zeros_generic(md, nd),
             Mgc: OMatrix::zeros_generic(md, nd),
+            srt: OVector::from_element_generic(md, U1, 0),
+            todo: OVector::from_element_generic(md, U1, 0),
+            place: OVector::from_element_generic(md, U1, 0),
+            key: OVector::from_element_generic(md, U1, 0),
+            cnt: OVector::from_element_generic(nd, U1, 0),
+            mus: OVector::zeros_generic(md, U1),
             Ma: OMatrix::zeros_generic(pd, nd),
             changed: OVector::from_element_generic(md, U1, false),
             rows: OVector::from_element_generic(md, U1, 0),
@@ -202,32 +223,65 @@ where
             && same_bits(prob.Q.as_slice(), self.Q_seen.as_slice())
             && same_bits(prob.A.as_slice(), self.A_seen.as_slice())
         {
-            // Row by row: which rows of G differ from the last solve's;
-            // in the same pass the copy is brought up to date and each
-            // row's first column found (the same for a row that did not
-            // change).
-            let (g, seen) = (prob.G.as_slice(), self.G_seen.as_mut_slice());
-            let (changed, fg) = (self.changed.as_mut_slice(), self.fg.as_mut_slice());
+            // Row by row: which rows of G differ from the last solve's
+            // (reads only: most rows do not, and need no copy).
+            let g = prob.G.as_slice();
+            let changed = self.changed.as_mut_slice();
             changed[..m].fill(false);
-            fg[..m].fill(n);
-            let pos = self.order.pos();
             for j in 0..n {
-                let (gj, sj) = (&g[j * m..(j + 1) * m], &mut seen[j * m..(j + 1) * m]);
-                for ((c, &x), y) in changed[..m].iter_mut().zip(gj).zip(sj) {
+                let (gj, sj) = (
+                    &g[j * m..(j + 1) * m],
+                    &self.G_seen.as_slice()[j * m..(j + 1) * m],
+                );
+                for ((c, &x), &y) in changed[..m].iter_mut().zip(gj).zip(sj) {
                     *c |= x.to_bits() != y.to_bits();
-                    *y = x;
                 }
-                first_positions(gj, pos[j], &mut fg[..m]);
             }
             let mut k = 0;
             for i in 0..m {
                 if changed[i] {
                     self.rows[k] = i;
+                    self.todo[k] = i;
                     k += 1;
                 }
             }
             if k == 0 {
                 return self.state.map(|_| Update::Same);
+            }
+            // The changed rows' copies and first columns (the others keep
+            // theirs): down the columns in the order, each row leaving the
+            // list at its first nonzero.
+            let (seen, rows) = (self.G_seen.as_mut_slice(), &self.rows.as_slice()[..k]);
+            for j in 0..n {
+                for &i in rows {
+                    seen[i + j * m] = g[i + j * m];
+                }
+            }
+            let (fg, todo, perm) = (
+                self.fg.as_mut_slice(),
+                self.todo.as_mut_slice(),
+                self.order.perm(),
+            );
+            let mut left = k;
+            for &i in rows {
+                fg[i] = n;
+            }
+            for (a, &c) in perm[..n].iter().enumerate() {
+                let col = &g[c * m..(c + 1) * m];
+                let mut t = 0;
+                while t < left {
+                    let i = todo[t];
+                    if col[i] != 0.0 {
+                        fg[i] = a;
+                        left -= 1;
+                        todo[t] = todo[left];
+                    } else {
+                        t += 1;
+                    }
+                }
+                if left == 0 {
+                    break;
+                }
             }
             if k < m && self.state.is_ok() {
                 self.generation = self.generation.wrapping_add(1).max(1);
@@ -250,7 +304,9 @@ where
     }
 
     /// Rows `rows[..k]` of `M` from those of `g` (`m x n` column-major),
-    /// for the current `L` and order, their first columns in `fg`.
+    /// for the current `L` and order, their first columns in `fg`; then
+    /// their entries of the sorted copy (all of it, sorted anew, when a
+    /// row now starts before the place it was sorted to).
     #[inline(always)]
     fn build_rows(&mut self, g: &[f64], k: usize) -> Result<(), FactorError> {
         let (n, m, _) = self.sizes();
@@ -266,10 +322,51 @@ where
             (
                 self.sg.as_mut_slice(),
                 self.fg.as_mut_slice(),
-                Some(self.Mgc.as_mut_slice()),
                 self.Mg.as_mut_slice(),
             ),
-        )
+        )?;
+        let (rows, fg) = (&self.rows.as_slice()[..k], self.fg.as_slice());
+        if k == m || rows.iter().any(|&i| fg[i] < self.key[self.place[i]]) {
+            self.sort_rows();
+            return Ok(());
+        }
+        let (mgc, mg) = (self.Mgc.as_mut_slice(), self.Mg.as_slice());
+        for &i in &self.rows.as_slice()[..k] {
+            let t = self.place[i];
+            for j in self.key[t]..n {
+                mgc[t + j * m] = mg[i * n + j];
+            }
+        }
+        Ok(())
+    }
+
+    /// Sort the rows of `M_g` by their first columns (ties by row) into
+    /// the column-major copy.
+    #[inline(always)]
+    fn sort_rows(&mut self) {
+        let (n, m, _) = self.sizes();
+        let (srt, fg) = (&mut self.srt.as_mut_slice()[..m], self.fg.as_slice());
+        for (t, r) in srt.iter_mut().enumerate() {
+            *r = t;
+        }
+        srt.sort_unstable_by_key(|&i| (fg[i], i));
+        let mut c = 0;
+        for (t, &i) in srt.iter().enumerate() {
+            self.place[i] = t;
+            self.key[t] = fg[i];
+        }
+        for j in 0..n {
+            while c < m && self.key[c] <= j {
+                c += 1;
+            }
+            self.cnt[j] = c;
+        }
+        let (mgc, mg) = (self.Mgc.as_mut_slice(), self.Mg.as_slice());
+        for j in 0..n {
+            for (t, &i) in srt[..self.cnt[j]].iter().enumerate() {
+                mgc[t + j * m] = mg[i * n + j];
+            }
+        }
     }
 
     #[inline(always)]
@@ -340,7 +437,6 @@ where
             (
                 self.sa.as_mut_slice(),
                 self.fa.as_mut_slice(),
-                None,
                 self.Ma.as_mut_slice(),
             ),
         )
@@ -381,7 +477,7 @@ where
     /// right-hand sides `s (h + M_raw v)` of inequalities and equalities.
     #[inline(always)]
     pub(crate) fn linear(
-        &self,
+        &mut self,
         f: &[f64],
         h: &[f64],
         b: &[f64],
@@ -406,10 +502,24 @@ where
 
     /// `out = M_g u` (every inequality row).
     #[inline(always)]
-    pub(crate) fn mul_g(&self, u: &[f64], out: &mut [f64]) {
+    pub(crate) fn mul_g(&mut self, u: &[f64], out: &mut [f64]) {
         let (n, m, _) = self.sizes();
-        out[..m].fill(0.0);
-        gemv_n(self.Mgc.as_slice(), m, m, n, u, out);
+        let (mgc, cnt, mus) = (
+            self.Mgc.as_slice(),
+            self.cnt.as_slice(),
+            self.mus.as_mut_slice(),
+        );
+        let started = if n > 0 { cnt[n - 1] } else { 0 };
+        mus[..started].fill(0.0);
+        for j in 0..n {
+            let (c, uj) = (cnt[j], u[j]);
+            if uj != 0.0 && c > 0 {
+                axpy(uj, &mgc[j * m..j * m + c], &mut mus[..c]);
+            }
+        }
+        for (t, &i) in self.srt.as_slice()[..m].iter().enumerate() {
+            out[i] = if t < started { mus[t] } else { 0.0 };
+        }
     }
 
     /// `x = P' L'^-1 (u - v)`, the QP's point for the LDP's `u`.
@@ -450,15 +560,14 @@ where
 /// once, `w := w L'^-1` (each step an `axpy` down the rows that have
 /// started, the zeros before a row's first column staying zero), scaled
 /// to unit length (`s[i]` is `1 / norm`, 0 for a zero row) and scattered
-/// into `cm` (column-major, leading dimension `r`) and `rm` (row `i`
-/// contiguous). `ws` and `count` are workspace.
+/// into `rm` (row `i` contiguous). `ws` and `count` are workspace.
 #[allow(clippy::type_complexity)]
 #[inline(always)]
 fn rows_of_M(
     (l, perm, n): (&[f64], &[usize], usize),
     (a, r): (&[f64], usize),
     (rows, w, ws, count): (&mut [usize], &mut [f64], &mut [f64], &mut [usize]),
-    (s, first, cm, rm): (&mut [f64], &mut [usize], Option<&mut [f64]>, &mut [f64]),
+    (s, first, rm): (&mut [f64], &mut [usize], &mut [f64]),
 ) -> Result<(), FactorError> {
     let k = rows.len();
     rows.sort_unstable_by_key(|&i| first[i]);
@@ -512,13 +621,5 @@ fn rows_of_M(
             *x = w[t + j * k];
         }
     }
-    if let Some(cm) = cm {
-        for j in 0..n {
-            for (&i, &v) in rows.iter().zip(&w[j * k..(j + 1) * k]) {
-                cm[i + j * r] = v;
-            }
-        }
-    }
-
     Ok(())
 }

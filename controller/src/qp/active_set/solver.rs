@@ -35,6 +35,16 @@ const RESTART_MIN_ROWS: usize = 3;
 /// none, 16.9 with one, 14.1 with two, 14.1 with five).
 const WARM_ROUNDS: u32 = 2;
 
+/// Warm solves in a row that end at the deadline before their first
+/// change, after which the next solve starts cold. A warm set whose own
+/// factors and subproblem take the whole deadline never changes again: on
+/// an overloaded machine (the full-horizon contour MPC at 2-3x its usual
+/// solve times) the set grew to 85-97 rows through interrupted solves,
+/// then every tick ended at the deadline with no change until the
+/// governor latched `qp_exhausted`. One such tick alone is often a
+/// pre-emption, and the set is worth keeping.
+const STALL_LIMIT: u8 = 2;
+
 /// A working set given to [`ActiveSetSolver::set_working_set`] that cannot
 /// be one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
@@ -116,6 +126,9 @@ where
     /// ... moved along the horizon by `shift_working_set` since the last
     /// solve (a prediction, not a set that was optimal).
     shifted: bool,
+    /// Solves in a row that ended at the deadline with no change (see
+    /// [`STALL_LIMIT`]).
+    stalls: u8,
     /// Generation of the factors the rows of `ldl` were built on (0: `ldl`
     /// does not describe `ws`).
     ldl_for: u64,
@@ -167,6 +180,7 @@ where
             tp: OVector::zeros_generic(pd, U1),
             warm: false,
             shifted: false,
+            stalls: 0,
             ldl_for: 0,
             certificate: false,
             info: Info::default(),
@@ -218,6 +232,7 @@ where
     pub fn reset(&mut self) {
         self.warm = false;
         self.shifted = false;
+        self.stalls = 0;
         self.nws = 0;
         self.ldl_for = 0;
         self.fac.invalidate();
@@ -798,10 +813,16 @@ where
         gemv_t(prob.A.as_slice(), p, p, n, self.y.as_slice(), t);
         info.dual_residual = amax(t);
         info.objective = 0.5 * xqx + dot(prob.q.as_slice(), x) + prob.r;
+        let stalled = status == Status::Deadline && iters == 0;
+        self.stalls = if stalled {
+            self.stalls.saturating_add(1)
+        } else {
+            0
+        };
         self.warm = matches!(
             status,
             Status::Solved | Status::MaxIterations | Status::Deadline
-        );
+        ) && self.stalls < STALL_LIMIT;
         info.solve_ns = t0.elapsed().as_nanos() as u64;
         info
     }

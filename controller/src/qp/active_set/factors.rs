@@ -94,11 +94,11 @@ where
     /// column, so the entries skipped are zeros), and how many places
     /// have started by each column.
     srt: OVector<usize, M>,
-    /// Changed rows whose first column is still to be found.
-    todo: OVector<usize, M>,
     place: OVector<usize, M>,
     key: OVector<usize, M>,
     cnt: OVector<usize, N>,
+    /// Changed rows whose first column is still to be found.
+    todo: OVector<usize, M>,
     /// `M_g u` in the sorted order.
     mus: OVector<f64, M>,
     /// Rows of `M` for `A`, row `i` contiguous.
@@ -158,10 +158,10 @@ where
             Mg: OMatrix::zeros_generic(md, nd),
             Mgc: OMatrix::zeros_generic(md, nd),
             srt: OVector::from_element_generic(md, U1, 0),
-            todo: OVector::from_element_generic(md, U1, 0),
             place: OVector::from_element_generic(md, U1, 0),
             key: OVector::from_element_generic(md, U1, 0),
             cnt: OVector::from_element_generic(nd, U1, 0),
+            todo: OVector::from_element_generic(md, U1, 0),
             mus: OVector::zeros_generic(md, U1),
             Ma: OMatrix::zeros_generic(pd, nd),
             changed: OVector::from_element_generic(md, U1, false),
@@ -350,11 +350,11 @@ where
             *r = t;
         }
         srt.sort_unstable_by_key(|&i| (fg[i], i));
-        let mut c = 0;
         for (t, &i) in srt.iter().enumerate() {
             self.place[i] = t;
             self.key[t] = fg[i];
         }
+        let mut c = 0;
         for j in 0..n {
             while c < m && self.key[c] <= j {
                 c += 1;

@@ -589,8 +589,9 @@ where
     /// the optimal set differed from the shifted one by 3 rows. So the
     /// rows violated at the subproblem's own optimum `u* = -M_W' lam*`
     /// enter first (lowest rows first, as many as `lam*` has negative
-    /// inequality entries, each counted as a change), with zero multipliers: `lam`
-    /// stays dual feasible and the dual loop goes on from a larger set.
+    /// inequality entries, each counted as a change), with zero
+    /// multipliers: `lam` stays dual feasible and the dual loop goes on
+    /// from a larger set.
     /// Only for shifted sets: the FF-MPC's unshifted set (last tick's own
     /// optimum) needed 2520 changes on its test sequence with it, 315
     /// without. Returns whether a row entered.

@@ -6,7 +6,9 @@
 
 #![allow(non_snake_case)]
 
-use controller::qp::active_set::{ActiveSetSolver, DynActiveSetSolver, Series, Settings, Shift};
+use controller::qp::active_set::{
+    ActiveSetSolver, Combinations, DynActiveSetSolver, Series, Settings, Shift,
+};
 use controller::qp::problem_file;
 use controller::qp::{DynProblem, DynSolver, Info, Problem, QpAllocator, Start, Status};
 use nalgebra::{Const, DefaultAllocator, Dim, Dyn};
@@ -439,4 +441,123 @@ fn a_warm_set_that_stalls_at_the_deadline_twice_gives_way_to_a_cold_start() {
     let again = s.solve(&p, Start::Warm);
     assert_eq!(again.status, Status::Solved);
     assert_eq!(again.iterations, cold.iterations, "started cold");
+}
+
+/// Rows of `G` given as combinations of constant rows (as the contour MPC
+/// gives its feed and contour rows): on a chain whose upper velocity rows
+/// turn with coefficients that change every tick (some ticks not at all,
+/// one with a row turned to zero, and near the end a row refused, which
+/// turns the combinations off), the solver
+/// taking the combinations solves every tick as one reading `G` and as a
+/// fresh cold one.
+fn combinations_sequence<N: Dim, M: Dim>(T: usize)
+where
+    DefaultAllocator: QpAllocator<N, M, Const<0>>,
+{
+    let m = 2 * (T - 1);
+    let f = {
+        let base = chain(T, 0);
+        // `chain`'s rows are F_t+1 - F_t: recover F from their sums.
+        let mut f = nalgebra::DMatrix::<f64>::zeros(T, T);
+        let a = 0.6f64;
+        for t in 0..T {
+            for k in 0..=t {
+                f[(t, k)] = (1.0 - a) * a.powi((t - k) as i32);
+            }
+        }
+        assert!((base.G.row(0) - (f.row(1) - f.row(0))).amax() < 1e-15);
+        f
+    };
+    let rows: Vec<usize> = (0..T - 1).map(|t| 2 * t).collect();
+    let combos = Combinations::new(f.clone(), rows.clone(), 2).unwrap();
+    let settings = Settings::default();
+    let mut with = ActiveSetSolver::<N, M, Const<0>>::new(T, m, 0, settings).unwrap();
+    with.set_combinations(combos).unwrap();
+    let mut without = ActiveSetSolver::<N, M, Const<0>>::new(T, m, 0, settings).unwrap();
+    let mut g = Gen(0x9e37_79b9_7f4a_7c15);
+    let mut coef: Vec<(f64, f64)> = vec![(1.0, 1.0); T - 1];
+    for tick in 0..30 {
+        let base = chain(T, tick);
+        match tick {
+            10 | 11 => {}
+            18 => coef[4] = (0.0, 0.0),
+            _ => {
+                for _ in 0..3 {
+                    let t = (g.next().abs() * (T - 1) as f64) as usize % (T - 1);
+                    coef[t] = (1.0 + 0.2 * g.next(), 1.0 + 0.2 * g.next());
+                }
+            }
+        }
+        let mut prob = Problem::<N, M, Const<0>>::try_from_problem::<Dyn, Dyn, Dyn>(&base).unwrap();
+        let terms = with.combinations_mut().expect("installed");
+        for (k, &(a, b)) in coef.iter().enumerate() {
+            for c in 0..T {
+                prob.G[(2 * k, c)] = a * f[(k + 1, c)] - b * f[(k, c)];
+            }
+            assert!(terms.set(k, &[(k + 1, a), (k, -b)]));
+        }
+        if tick == 26 {
+            // Refused (a basis row that does not exist, three terms):
+            // nothing written, and from now on the solves read `G`.
+            assert!(!terms.refused());
+            assert!(!terms.set(3, &[(T, 1.0)]));
+            assert!(
+                !terms.set(3, &[(1, 1.0), (2, 1.0), (3, 1.0)]),
+                "three terms"
+            );
+            assert!(terms.refused());
+        }
+        let a = with.solve(&prob, Start::Warm);
+        let b = without.solve(&prob, Start::Warm);
+        let c = ActiveSetSolver::<N, M, Const<0>>::new(T, m, 0, settings)
+            .unwrap()
+            .solve(&prob, Start::Cold);
+        assert_same_solution(tick, &a, &c);
+        assert_same_solution(tick, &b, &c);
+        let dx = (with.x() - without.x()).amax();
+        assert!(dx < 1e-7, "tick {tick}: |x - x reading G| = {dx:e}");
+        if tick == 18 {
+            assert!(with.working_set().all(|i| i != 8), "a zero row never binds");
+        }
+    }
+}
+
+#[test]
+fn rows_given_as_combinations_of_constant_rows_solve_as_rows_read_from_g() {
+    combinations_sequence::<Dyn, Dyn>(30);
+    combinations_sequence::<Const<20>, Const<38>>(20);
+}
+
+#[test]
+fn combinations_that_do_not_fit_are_refused_with_what_fits() {
+    let basis = nalgebra::DMatrix::<f64>::identity(4, 4);
+    let e = Combinations::new(basis.clone(), vec![3, 1], 2)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("combinations.rows") && e.contains("ascending"),
+        "{e}"
+    );
+    let e = Combinations::new(basis.clone(), vec![1], 0)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("combinations.terms") && e.contains("at least 1"),
+        "{e}"
+    );
+    let mut s = DynActiveSetSolver::new(5, 6, 0, Settings::default()).unwrap();
+    let c = Combinations::new(basis.clone(), vec![1, 2], 2).unwrap();
+    let e = s.set_combinations(c).unwrap_err().to_string();
+    assert!(
+        e.contains("combinations.basis") && e.contains("5 columns"),
+        "{e}"
+    );
+    let mut s = DynActiveSetSolver::new(4, 6, 0, Settings::default()).unwrap();
+    let c = Combinations::new(basis, vec![1, 6], 2).unwrap();
+    let e = s.set_combinations(c).unwrap_err().to_string();
+    assert!(
+        e.contains("combinations.rows") && e.contains("below 6"),
+        "{e}"
+    );
+    assert!(s.combinations_mut().is_none());
 }

@@ -48,7 +48,7 @@ use nalgebra::{Const, DMatrixViewMut, DVectorViewMut, DefaultAllocator, Dim, Dyn
 use serde::Deserialize;
 
 use crate::governor::QpStats;
-use crate::qp::active_set::{self, ActiveSetSolver, Shift};
+use crate::qp::active_set::{self, ActiveSetSolver, Combinations, Shift};
 use crate::qp::{Kkt, Problem, QpAllocator, Settings, SettingsError, Solver, Start, Status};
 use crate::validate::{Checked, in_range, positive};
 
@@ -118,6 +118,10 @@ pub struct QpView<'a> {
     pub G: DMatrixViewMut<'a, f64>,
     /// Right-hand side `h` (m).
     pub h: DVectorViewMut<'a, f64>,
+    /// Rows of `G` the backend takes as combinations of constant rows
+    /// (see [`QpBackend::set_combinations`]), to be written along with `G`
+    /// (`None`: it reads `G` alone).
+    pub combinations: Option<&'a mut Combinations>,
 }
 
 #[allow(non_snake_case)]
@@ -142,6 +146,7 @@ impl<'a> QpView<'a> {
             q: DVectorViewMut::from_slice(q.as_mut_slice(), n),
             G: DMatrixViewMut::from_slice(G.as_mut_slice(), m, n),
             h: DVectorViewMut::from_slice(h.as_mut_slice(), m),
+            combinations: None,
         }
     }
 }
@@ -161,6 +166,15 @@ pub trait QpBackend: Send + std::fmt::Debug {
     fn solution(&self) -> &[f64];
     /// Forget any previous solution (the next solve starts cold).
     fn reset(&mut self);
+    /// Take the rows `c.rows()` of `G` as combinations of constant rows
+    /// from now on, with the promises of [`Combinations`]; the governor
+    /// then writes their terms into [`QpView::combinations`] along with
+    /// `G` every tick. `Ok(false)`: this backend reads `G` alone (the
+    /// default), and the view has no combinations. At set-up only.
+    fn set_combinations(&mut self, c: Combinations) -> Result<bool, SettingsError> {
+        let _ = c;
+        Ok(false)
+    }
 }
 
 /// How a receding-horizon QP's variables and rows move one step on: what
@@ -411,7 +425,15 @@ where
     }
 
     fn data(&mut self) -> QpView<'_> {
-        view(&mut self.problem)
+        QpView {
+            combinations: self.solver.combinations_mut(),
+            ..view(&mut self.problem)
+        }
+    }
+
+    fn set_combinations(&mut self, c: Combinations) -> Result<bool, SettingsError> {
+        self.solver.set_combinations(c)?;
+        Ok(true)
     }
 
     fn solve(&mut self) -> SolveReport {

@@ -53,6 +53,10 @@ impl ContourMpc {
         let d = backend.data();
         let (mut Q, mut G) = (d.Q, d.G);
         planner.qp().fill_constant(&mut Q, &mut G);
+        // The combinations fit the QP they come from by construction; a
+        // backend that refused them would still solve, from `G` alone.
+        let taken = backend.set_combinations(planner.qp().combinations());
+        debug_assert!(taken.is_ok(), "combinations refused: {taken:?}");
         let p = planner.outputs();
         Self {
             planner,
@@ -119,7 +123,8 @@ impl Governor for ContourMpc {
         self.y[..p].copy_from_slice(&estimate.position[..p]);
         let d = self.backend.data();
         let (mut q, mut G, mut h) = (d.q, d.G, d.h);
-        self.planner.begin(&self.y[..p], &mut q, &mut G, &mut h);
+        self.planner
+            .begin(&self.y[..p], &mut q, &mut G, &mut h, d.combinations);
         let report = if self.planner.is_done() {
             // Finished: the plan holds the end point; nothing to optimise.
             SolveReport::default()

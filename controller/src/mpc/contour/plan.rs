@@ -27,6 +27,7 @@ use nalgebra::{DMatrix, DVector, Dim, Matrix, StorageMut, U1};
 use super::observer::LoopObserver;
 use super::qp::{ContourQp, TickInput};
 use crate::path::Point;
+use crate::qp::active_set::Combinations;
 
 /// Observer design noise levels (standard deviations).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -266,6 +267,7 @@ impl ContourPlanner {
         q: &mut Matrix<f64, N, U1, Sq>,
         G: &mut Matrix<f64, M, N, SG>,
         h: &mut Matrix<f64, M, U1, Sh>,
+        combos: Option<&mut Combinations>,
     ) where
         Sq: StorageMut<f64, N, U1>,
         SG: StorageMut<f64, M, N>,
@@ -343,7 +345,7 @@ impl ContourPlanner {
         for j in 0..self.input.reference.len() {
             self.input.reference[j] = self.plan_r_at(self.offset - 1 + j * alpha);
         }
-        self.qp.fill_tick(&self.x0, &self.input, q, G, h);
+        self.qp.fill_tick(&self.x0, &self.input, q, G, h, combos);
     }
 
     /// End of a tick: accept the solution `z` of this tick's QP (or `None`
@@ -507,7 +509,7 @@ mod tests {
         let mut prev_y = cp * &xp;
         for k in 0..ticks {
             let y = cp * &xp;
-            pl.begin(y.as_slice(), &mut q, &mut G, &mut h);
+            pl.begin(y.as_slice(), &mut q, &mut G, &mut h, None);
             let (status, z) = clarabel_solve(&Q, &q, &G, &h);
             let ok = status == clarabel::solver::SolverStatus::Solved;
             let out = pl.finish(if ok { Some(&z) } else { None });

@@ -80,7 +80,7 @@ use super::tighten::{self, Tightening};
 use crate::mpc::backend::Horizon;
 use crate::mpc::prediction::{ClosedLoop, ClosedLoopLifted, lift};
 use crate::path::{Linearised, Point, Spline};
-use crate::qp::active_set::{Series, Shift};
+use crate::qp::active_set::{Combinations, Series, Shift};
 use crate::validate::Invalid;
 
 /// Limits of section 4.5 (table 4.2 for the MAPS preset).
@@ -148,6 +148,10 @@ pub struct ContourQpSpec {
 
 /// The three slack variables.
 pub const SLACKS: usize = 3;
+
+/// Terms of a feed row as a combination (see [`ContourQp::combinations`]):
+/// two nodes' positions on two axes, and the slack. Its slot is its row.
+const COMBINATION_TERMS: usize = 5;
 
 /// The data of one tick that the QP depends on.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -665,9 +669,30 @@ impl ContourQp {
         }
     }
 
-    /// Write this tick's `q`, the feed and contour rows of `G`, and `h`,
-    /// for loop state `x0` and `input` (one nodal point per constraint
-    /// point). Allocates nothing.
+    /// The feed and contour rows of `G` (rows `0 .. layout().velocity`)
+    /// as combinations of the position prediction's rows, for a backend
+    /// that takes them ([`Combinations`]): the basis is `Ypos` (row `2 i
+    /// + a`: axis `a` of point `i`) and then one unit row per slack,
+    /// [`Self::fill_tick`] writes the terms. Allocates.
+    pub fn combinations(&self) -> Combinations {
+        let (nz, _) = self.dims();
+        let np = self.points.len();
+        let s0 = self.slack0();
+        let mut basis = DMatrix::zeros(2 * np + SLACKS, nz);
+        basis
+            .view_mut((0, 0), (2 * np, 2 * self.nd))
+            .copy_from(&self.ypos);
+        for k in 0..SLACKS {
+            basis[(2 * np + k, s0 + k)] = 1.0;
+        }
+        let rows = (0..self.layout().velocity).collect();
+        Combinations::new(basis, rows, COMBINATION_TERMS).expect("a finite basis, ascending rows")
+    }
+
+    /// Write this tick's `q`, the feed and contour rows of `G` (and their
+    /// terms into `combos`, if given: see [`Self::combinations`]), and
+    /// `h`, for loop state `x0` and `input` (one nodal point per
+    /// constraint point). Allocates nothing.
     pub fn fill_tick<N: Dim, M: Dim, Sq, SG, Sh>(
         &mut self,
         x0: &DVector<f64>,
@@ -675,6 +700,7 @@ impl ContourQp {
         q: &mut Matrix<f64, N, U1, Sq>,
         G: &mut Matrix<f64, M, N, SG>,
         h: &mut Matrix<f64, M, U1, Sh>,
+        mut combos: Option<&mut Combinations>,
     ) where
         Sq: StorageMut<f64, N, U1>,
         SG: StorageMut<f64, M, N>,
@@ -757,6 +783,21 @@ impl ContourQp {
             }
             G[(row, s0)] = -1.0;
             h[row] = sigma * (self.c[i] - self.c[i - 1]);
+            if let Some(c) = combos.as_deref_mut() {
+                let (g0, g1) = (self.lin[i - 1].g, self.lin[i].g);
+                let y = |i: usize| (2 * i, 2 * i + 1);
+                let ((a0, a1), (b0, b1)) = (y(i - 1), y(i));
+                c.set(
+                    row,
+                    &[
+                        (a0, sigma * g0.x),
+                        (a1, sigma * g0.y),
+                        (b0, -sigma * g1.x),
+                        (b1, -sigma * g1.y),
+                        (2 * np, -1.0),
+                    ],
+                );
+            }
         }
         {
             let i = np - 1;
@@ -769,6 +810,16 @@ impl ContourQp {
             }
             G[(row, s0)] = -1.0;
             h[row] = sigma * (input.tau_max - self.c[i]);
+            if let Some(c) = combos.as_deref_mut() {
+                c.set(
+                    row,
+                    &[
+                        (2 * i, sigma * g.x),
+                        (2 * i + 1, sigma * g.y),
+                        (2 * np, -1.0),
+                    ],
+                );
+            }
         }
         // Contour rows: eps_i = n_i . (S_i - P_i) - n_i' Ypos_i z.
         for i in 1..np {
@@ -787,6 +838,12 @@ impl ContourQp {
             G[(row + 1, s0 + 1)] = -eps / cb;
             h[row] = 1.0 - e0 / cb;
             h[row + 1] = 1.0 + e0 / cb;
+            if let Some(c) = combos.as_deref_mut() {
+                let (nx, ny, s) = (l.normal.x / cb, l.normal.y / cb, -eps / cb);
+                let slack = (2 * np + 1, s);
+                c.set(row, &[(2 * i, -nx), (2 * i + 1, -ny), slack]);
+                c.set(row + 1, &[(2 * i, nx), (2 * i + 1, ny), slack]);
+            }
         }
         // Velocity and drive rows: constant G; h = 1 -/+ free / bound.
         let mut row = lay.velocity;

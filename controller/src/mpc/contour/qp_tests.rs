@@ -278,7 +278,7 @@ fn clarabel_plan_keeps_every_bound_in_direct_simulation() {
                 .map(|j| spline.point(0.0) + Point::new(1e-9 * j as f64, -2e-9))
                 .collect(),
         };
-        s.qp.fill_tick(&x0, &input, &mut s.q, &mut s.G, &mut s.h);
+        s.qp.fill_tick(&x0, &input, &mut s.q, &mut s.G, &mut s.h, None);
         let (status, z) = clarabel_solve(&s.Q, &s.q, &s.G, &s.h);
         assert_eq!(status, SolverStatus::Solved, "alpha {alpha}");
         let viol = (&s.G * &z - &s.h).max();
@@ -345,5 +345,80 @@ fn clarabel_plan_keeps_every_bound_in_direct_simulation() {
             tau_end > 0.005 && tau_end <= 0.05 + 1e-9,
             "tau at the end {tau_end}"
         );
+    }
+}
+
+/// The feed and contour rows `fill_tick` writes are the combinations it
+/// writes with them, every other row is the constant one, and an active
+/// set taking the combinations solves a sequence of ticks as one reading
+/// `G` does.
+#[test]
+fn the_turning_rows_are_the_combinations_fill_tick_writes() {
+    use crate::qp::active_set::{DynActiveSetSolver, Settings};
+    use crate::qp::{DynProblem, Start, Status};
+    for alpha in [5, 1] {
+        let mut s = setup(alpha);
+        let (nz, m) = s.qp.dims();
+        let lay = s.qp.layout();
+        let constant = s.G.clone();
+        let combos = s.qp.combinations();
+        assert_eq!(combos.rows(), (0..lay.velocity).collect::<Vec<_>>());
+        let spline = s.qp.spline().clone();
+        let nd = s.qp.samples_and_nodes().1;
+        let mut with = DynActiveSetSolver::new(nz, m, 0, Settings::default()).unwrap();
+        with.set_combinations(combos).unwrap();
+        let mut without = DynActiveSetSolver::new(nz, m, 0, Settings::default()).unwrap();
+        let mut prob = DynProblem::zeros(nz, m, 0).unwrap();
+        prob.Q.copy_from(&s.Q);
+        for tick in 0..12 {
+            // Nodal points that move on along the first corner, and a
+            // stage a little off the contour.
+            let at = 0.002 * tick as f64;
+            let x0 = at_rest(spline.point(at) + Point::new(2e-9, -1e-9 * tick as f64));
+            let input = TickInput {
+                nodal: s
+                    .qp
+                    .points()
+                    .iter()
+                    .map(|&k| at + 0.0015 * k as f64)
+                    .collect(),
+                tau_max: at + 0.08,
+                r_hint: spline.point(at),
+                reference: (0..nd)
+                    .map(|j| spline.point(at + 0.0015 * (alpha * j) as f64))
+                    .collect(),
+            };
+            let combos = with.combinations_mut();
+            s.qp.fill_tick(&x0, &input, &mut s.q, &mut s.G, &mut s.h, combos);
+            let worst = with.combinations_mut().unwrap().mismatch(s.G.as_slice(), m);
+            assert!(
+                worst < 1e-13,
+                "alpha {alpha} tick {tick}: mismatch {worst:e}"
+            );
+            let moved = (lay.velocity..m).find(|&r| s.G.row(r) != constant.row(r));
+            assert_eq!(
+                moved, None,
+                "alpha {alpha} tick {tick}: a constant row moved"
+            );
+            prob.q.copy_from(&s.q);
+            prob.G.copy_from(&s.G);
+            prob.h.copy_from(&s.h);
+            let a = with.solve(&prob, Start::Warm);
+            let b = without.solve(&prob, Start::Warm);
+            assert_eq!(a.status, Status::Solved, "alpha {alpha} tick {tick}: {a:?}");
+            assert_eq!(b.status, Status::Solved, "alpha {alpha} tick {tick}: {b:?}");
+            let rel = (a.objective - b.objective).abs() / b.objective.abs().max(1.0);
+            assert!(
+                rel < 1e-9,
+                "alpha {alpha} tick {tick}: {} vs {}",
+                a.objective,
+                b.objective
+            );
+            let dx = (with.x() - without.x()).amax();
+            assert!(
+                dx < 1e-6 * without.x().amax().max(1.0),
+                "alpha {alpha} tick {tick}: |dx| {dx:e}"
+            );
+        }
     }
 }

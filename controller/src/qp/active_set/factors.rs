@@ -24,6 +24,7 @@
 #![allow(non_snake_case)]
 
 use super::Settings;
+use super::combos::{Combinations, Combined};
 use super::order::{Order, first_positions};
 use crate::qp::convexity::{PSD_TOL, is_semidefinite};
 use crate::qp::linalg::{
@@ -128,6 +129,11 @@ where
     Q_seen: OMatrix<f64, N, N>,
     G_seen: OMatrix<f64, M, N>,
     A_seen: OMatrix<f64, P, N>,
+    /// Rows of `G` given as combinations of constant rows, if installed,
+    /// and whether the factors were built with them (then `G_seen` is
+    /// stale in their rows).
+    comb: Option<Box<Combined>>,
+    comb_live: bool,
     /// Bumped at every rebuild (0: never built).
     generation: u64,
     /// Outcome of the last build, returned again while the matrices stay.
@@ -180,6 +186,8 @@ where
             Q_seen: OMatrix::zeros_generic(nd, nd),
             G_seen: OMatrix::zeros_generic(md, nd),
             A_seen: OMatrix::zeros_generic(pd, nd),
+            comb: None,
+            comb_live: false,
             generation: 0,
             state: Err(FactorError::NotFinite),
         }
@@ -201,6 +209,19 @@ where
         self.generation = 0;
     }
 
+    /// Take rows of `G` as `c` says from now on (see `combos.rs`); the
+    /// next update rebuilds everything. Allocates.
+    pub(crate) fn set_combinations(&mut self, c: Combinations) {
+        self.comb = Some(Box::new(Combined::new(c)));
+        self.comb_live = false;
+        self.invalidate();
+    }
+
+    /// The installed combinations, to write this tick's terms.
+    pub(crate) fn combinations_mut(&mut self) -> Option<&mut Combinations> {
+        self.comb.as_deref_mut().map(|c| &mut c.c)
+    }
+
     /// Proximal weight in use (0 when `Q` is positive definite).
     #[inline(always)]
     pub(crate) fn rho(&self) -> f64 {
@@ -214,12 +235,32 @@ where
         prob: &Problem<N, M, P>,
         settings: &Settings,
     ) -> Result<Update, FactorError> {
-        let built = self.generation > 0;
+        let mut built = self.generation > 0;
         if built && settings.constant_matrices {
             return self.state.map(|_| Update::Same);
         }
         let (n, m, _) = self.sizes();
-        if built
+        // Combinations turned off by a refused row: their terms may be
+        // stale, so may be the rows of `M` they gave, and `G_seen`, which
+        // they do not keep; everything is rebuilt, then `G` is compared.
+        let live = self.comb.as_deref().is_some_and(|c| !c.c.refused());
+        if self.comb_live && !live {
+            built = false;
+        }
+        if live && built && self.state.is_ok() {
+            #[cfg(debug_assertions)]
+            self.check_promise(prob);
+            let cb = self.comb.as_deref_mut().expect("installed");
+            let k = cb.changed(self.rows.as_mut_slice(), self.changed.as_mut_slice());
+            if k == 0 {
+                return Ok(Update::Same);
+            }
+            self.generation = self.generation.wrapping_add(1).max(1);
+            self.state = self.combine_rows(k);
+            return self.state.map(|_| Update::Rows);
+        }
+        if !live
+            && built
             && same_bits(prob.Q.as_slice(), self.Q_seen.as_slice())
             && same_bits(prob.A.as_slice(), self.A_seen.as_slice())
         {
@@ -293,8 +334,97 @@ where
         self.G_seen.copy_from(&prob.G);
         self.A_seen.copy_from(&prob.A);
         self.generation = self.generation.wrapping_add(1).max(1);
-        self.state = self.build(prob, settings);
+        self.comb_live = live;
+        self.state = self.build(prob, settings).and_then(|_| self.build_basis());
         self.state.map(|_| Update::All)
+    }
+
+    /// The rows of `M` of the combinations' basis (if they are on), for
+    /// the current `L` and order; their terms marked seen.
+    fn build_basis(&mut self) -> Result<(), FactorError> {
+        let Some(cb) = self.comb.as_deref_mut().filter(|_| self.comb_live) else {
+            return Ok(());
+        };
+        let n = size::<N>(self.n);
+        let (basis, pos) = (cb.c.basis().as_slice(), self.order.pos());
+        let b = cb.first.len();
+        cb.first.fill(n);
+        for j in 0..n {
+            first_positions(&basis[j * b..(j + 1) * b], pos[j], &mut cb.first);
+        }
+        for (t, r) in cb.brows.iter_mut().enumerate() {
+            *r = t;
+        }
+        rows_of_M(
+            (self.L.as_slice(), self.order.perm(), n),
+            (basis, b),
+            (&mut cb.brows, &mut cb.w, &mut cb.ws, &mut cb.count),
+            (&mut cb.scale, &mut cb.first, &mut cb.bm),
+        )?;
+        for (x, &s) in cb.norm.iter_mut().zip(&cb.scale) {
+            *x = if s > 0.0 { 1.0 / s } else { 0.0 };
+        }
+        cb.mark_seen();
+        Ok(())
+    }
+
+    /// The rows of `M` of the `k` combinations [`Combined::changed`] found
+    /// (rows `rows[..k]`): combined, normalised, placed.
+    #[inline(always)]
+    fn combine_rows(&mut self, k: usize) -> Result<(), FactorError> {
+        let (n, _, _) = self.sizes();
+        let cb = self.comb.as_deref().expect("installed");
+        let (mg, sg, fg) = (
+            self.Mg.as_mut_slice(),
+            self.sg.as_mut_slice(),
+            self.fg.as_mut_slice(),
+        );
+        for t in 0..k {
+            let i = self.rows[t];
+            let row = &mut mg[i * n..(i + 1) * n];
+            let f = cb.combine(cb.slot(t), row);
+            let ss = dot(&row[f..], &row[f..]);
+            if !ss.is_finite() {
+                return Err(FactorError::NotFinite);
+            }
+            let s = if ss > 0.0 { 1.0 / ss.sqrt() } else { 0.0 };
+            for x in &mut row[f..] {
+                *x *= s;
+            }
+            sg[i] = s;
+            fg[i] = if s > 0.0 { f } else { n };
+        }
+        self.place_rows(k);
+        Ok(())
+    }
+
+    /// Debug builds: what installed combinations promise (see
+    /// `combos.rs`): `Q`, `A` and the other rows of `G` as at the last
+    /// build, the combined rows equal to theirs of `G`.
+    #[cfg(debug_assertions)]
+    fn check_promise(&self, prob: &Problem<N, M, P>) {
+        let (n, m, _) = self.sizes();
+        let cb = self.comb.as_deref().expect("installed");
+        assert!(
+            same_bits(prob.Q.as_slice(), self.Q_seen.as_slice())
+                && same_bits(prob.A.as_slice(), self.A_seen.as_slice()),
+            "Q or A changed with combinations installed (reset the solver after changing them)"
+        );
+        let (g, seen) = (prob.G.as_slice(), self.G_seen.as_slice());
+        let mut combined = cb.c.rows().iter().peekable();
+        for i in 0..m {
+            if combined.next_if_eq(&&i).is_none() {
+                assert!(
+                    (0..n).all(|j| g[i + j * m].to_bits() == seen[i + j * m].to_bits()),
+                    "row {i} of G changed, but it is not a combination"
+                );
+            }
+        }
+        let worst = cb.c.mismatch(g, m);
+        assert!(
+            worst <= 1e-12,
+            "a combination differs from its row of G by {worst:e}"
+        );
     }
 
     /// Did row `i` of `G` change in the last [`Update::Rows`] update?
@@ -325,10 +455,19 @@ where
                 self.Mg.as_mut_slice(),
             ),
         )?;
+        self.place_rows(k);
+        Ok(())
+    }
+
+    /// Rows `rows[..k]` of `M_g` into the sorted copy (all of it, sorted
+    /// anew, when a row now starts before the place it was sorted to).
+    #[inline(always)]
+    fn place_rows(&mut self, k: usize) {
+        let (n, m, _) = self.sizes();
         let (rows, fg) = (&self.rows.as_slice()[..k], self.fg.as_slice());
         if k == m || rows.iter().any(|&i| fg[i] < self.key[self.place[i]]) {
             self.sort_rows();
-            return Ok(());
+            return;
         }
         let (mgc, mg) = (self.Mgc.as_mut_slice(), self.Mg.as_slice());
         for &i in &self.rows.as_slice()[..k] {
@@ -337,7 +476,6 @@ where
                 mgc[t + j * m] = mg[i * n + j];
             }
         }
-        Ok(())
     }
 
     /// Sort the rows of `M_g` by their first columns (ties by row) into

@@ -102,6 +102,7 @@
 //! assert_eq!(solver.solve(&qp, Start::Warm).iterations, 0);
 //! ```
 
+mod combos;
 mod factors;
 mod ldl;
 mod order;
@@ -109,6 +110,7 @@ mod settings;
 mod shift;
 mod solver;
 
+pub use combos::Combinations;
 pub use settings::Settings;
 pub use shift::{MAX_SERIES, Series, Shift, ShiftError};
 pub use solver::{ActiveSetSolver, WorkingSetError};

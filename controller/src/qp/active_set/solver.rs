@@ -10,9 +10,9 @@
 
 #![allow(non_snake_case)]
 
-use super::Settings;
 use super::factors::{FactorError, Factors, Update};
 use super::ldl::Ldl;
+use super::{Combinations, Settings};
 use crate::qp::linalg::{all_finite, amax, dot, gemv_n, gemv_t};
 use crate::qp::problem::{dim, size};
 use crate::qp::solver::Isa;
@@ -224,6 +224,41 @@ where
     /// Figures of the last solve.
     pub fn info(&self) -> &Info {
         &self.info
+    }
+
+    /// Take the rows `c.rows()` of `G` as combinations of `c.basis()` from
+    /// now on (see [`Combinations`]): a changed row of `M` then costs
+    /// `O(terms n)`, and `G` is not compared. The caller then promises
+    /// that `Q`, `A` and the other rows of `G` stay as they are at the
+    /// next solve until [`Self::reset`] (debug builds check it), and
+    /// writes each tick's terms with [`Self::combinations_mut`] along with
+    /// `G`. Refused if the basis does not have `n` columns or a row is
+    /// not below `m`. Call it at set-up: it allocates, and the next solve
+    /// refactors.
+    pub fn set_combinations(&mut self, c: Combinations) -> Result<(), SettingsError> {
+        let (n, m) = (self.n, self.m);
+        crate::validate::check(
+            c.basis().ncols() == n,
+            "combinations.basis",
+            format!("{} columns", c.basis().ncols()),
+            &format!("{n} columns, one per variable"),
+        )?;
+        let last = c.rows().last().copied();
+        crate::validate::check(
+            last.is_none_or(|r| r < m),
+            "combinations.rows",
+            format!("row {}", last.unwrap_or(0)),
+            &format!("rows below {m}"),
+        )?;
+        self.fac.set_combinations(c);
+        self.ldl_for = 0;
+        Ok(())
+    }
+
+    /// The installed combinations, to write this tick's terms (`None`
+    /// without [`Self::set_combinations`]).
+    pub fn combinations_mut(&mut self) -> Option<&mut Combinations> {
+        self.fac.combinations_mut()
     }
 
     /// Forget the previous working set and the factors: the next solve is

@@ -153,6 +153,9 @@ pub const SLACKS: usize = 3;
 /// two nodes' positions on two axes, and the slack. Its slot is its row.
 const COMBINATION_TERMS: usize = 5;
 
+/// One row's terms: `(basis row, coefficient)`, unused ones `(0, 0.0)`.
+type Terms = [(usize, f64); COMBINATION_TERMS];
+
 /// The data of one tick that the QP depends on.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TickInput {
@@ -219,6 +222,11 @@ pub struct ContourQp {
     drv_free: DVector<f64>,
     /// `rbar` of this tick's input, `[x_0, y_0, x_1, ...]`.
     rbar: DVector<f64>,
+    /// The feed and contour rows of `G` as combinations: the basis (`Ypos`,
+    /// then a unit row per slack; see [`ContourQp::combinations`]) and
+    /// each row's terms this tick.
+    basis: DMatrix<f64>,
+    terms: Vec<Terms>,
     /// `c_i = tau_bar_i + g_i . (P_i - S_i)`: the foot parameter of the free
     /// response at point `i`.
     c: Vec<f64>,
@@ -364,10 +372,22 @@ impl ContourQp {
             vel_free: DVector::zeros(2 * npts),
             drv_free: DVector::zeros(m_in * npts),
             rbar: DVector::zeros(2 * nd),
+            basis: DMatrix::zeros(0, 0),
+            terms: Vec::new(),
             c: vec![0.0; npts],
             s_max: Point::zeros(),
             spec,
         };
+        let (nz, _) = qp.dims();
+        let mut basis = DMatrix::zeros(2 * npts + SLACKS, nz);
+        basis
+            .view_mut((0, 0), (2 * npts, 2 * nd))
+            .copy_from(&qp.ypos);
+        for k in 0..SLACKS {
+            basis[(2 * npts + k, qp.slack0() + k)] = 1.0;
+        }
+        qp.basis = basis;
+        qp.terms = vec![[(0, 0.0); COMBINATION_TERMS]; qp.layout().velocity];
         let zero = [0.0; shared_msgs::MAX_AXES];
         qp.set_held(&zero[..p]);
         Ok(qp)
@@ -675,18 +695,9 @@ impl ContourQp {
     /// + a`: axis `a` of point `i`) and then one unit row per slack,
     /// [`Self::fill_tick`] writes the terms. Allocates.
     pub fn combinations(&self) -> Combinations {
-        let (nz, _) = self.dims();
-        let np = self.points.len();
-        let s0 = self.slack0();
-        let mut basis = DMatrix::zeros(2 * np + SLACKS, nz);
-        basis
-            .view_mut((0, 0), (2 * np, 2 * self.nd))
-            .copy_from(&self.ypos);
-        for k in 0..SLACKS {
-            basis[(2 * np + k, s0 + k)] = 1.0;
-        }
         let rows = (0..self.layout().velocity).collect();
-        Combinations::new(basis, rows, COMBINATION_TERMS).expect("a finite basis, ascending rows")
+        Combinations::new(self.basis.clone(), rows, COMBINATION_TERMS)
+            .expect("a finite basis, ascending rows")
     }
 
     /// Write this tick's `q`, the feed and contour rows of `G` (and their
@@ -700,7 +711,7 @@ impl ContourQp {
         q: &mut Matrix<f64, N, U1, Sq>,
         G: &mut Matrix<f64, M, N, SG>,
         h: &mut Matrix<f64, M, U1, Sh>,
-        mut combos: Option<&mut Combinations>,
+        combos: Option<&mut Combinations>,
     ) where
         Sq: StorageMut<f64, N, U1>,
         SG: StorageMut<f64, M, N>,
@@ -765,84 +776,63 @@ impl ContourQp {
             q[s0 + k] = w.slack_linear;
         }
 
-        // Feed rows: sigma_i (tau_(i-1) - tau_i) - s_f <= 0, tau_i = c_i + g_i' Ypos_i z.
-        for r in lay.feed..lay.velocity {
-            for c in 0..nz {
-                G[(r, c)] = 0.0;
-            }
-        }
+        // Feed rows: sigma_i (tau_(i-1) - tau_i) - s_f <= 0, tau_i = c_i + g_i' Ypos_i z;
+        // contour rows: eps_i = n_i . (S_i - P_i) - n_i' Ypos_i z. Their
+        // terms first (basis rows: 2 i + axis for point i, 2 np + k for
+        // slack k), then G column by column, where it and the basis are
+        // contiguous (row by row, this was most of the tick's compute).
+        let (pos, slack) = (|i: usize| (2 * i, 2 * i + 1), |k: usize| 2 * np + k);
         for i in 1..np {
             let sigma = self.lin[i].ds.norm() / eps;
             let row = lay.feed + i - 1;
-            for (ii, sign) in [(i - 1, sigma), (i, -sigma)] {
-                let g = self.lin[ii].g;
-                for c in 0..2 * nd {
-                    G[(row, c)] +=
-                        sign * (g.x * self.ypos[(2 * ii, c)] + g.y * self.ypos[(2 * ii + 1, c)]);
-                }
-            }
-            G[(row, s0)] = -1.0;
+            let (g0, g1) = (self.lin[i - 1].g, self.lin[i].g);
+            let ((a0, a1), (b0, b1)) = (pos(i - 1), pos(i));
+            self.terms[row] = [
+                (a0, sigma * g0.x),
+                (a1, sigma * g0.y),
+                (b0, -sigma * g1.x),
+                (b1, -sigma * g1.y),
+                (slack(0), -1.0),
+            ];
             h[row] = sigma * (self.c[i] - self.c[i - 1]);
-            if let Some(c) = combos.as_deref_mut() {
-                let (g0, g1) = (self.lin[i - 1].g, self.lin[i].g);
-                let y = |i: usize| (2 * i, 2 * i + 1);
-                let ((a0, a1), (b0, b1)) = (y(i - 1), y(i));
-                c.set(
-                    row,
-                    &[
-                        (a0, sigma * g0.x),
-                        (a1, sigma * g0.y),
-                        (b0, -sigma * g1.x),
-                        (b1, -sigma * g1.y),
-                        (2 * np, -1.0),
-                    ],
-                );
-            }
         }
         {
             let i = np - 1;
             let sigma = self.lin[i].ds.norm() / eps;
             let row = lay.feed + np - 1;
-            let g = self.lin[i].g;
-            for c in 0..2 * nd {
-                G[(row, c)] =
-                    sigma * (g.x * self.ypos[(2 * i, c)] + g.y * self.ypos[(2 * i + 1, c)]);
-            }
-            G[(row, s0)] = -1.0;
+            let (g, (a0, a1)) = (self.lin[i].g, pos(i));
+            let none = (0, 0.0);
+            self.terms[row] = [
+                (a0, sigma * g.x),
+                (a1, sigma * g.y),
+                (slack(0), -1.0),
+                none,
+                none,
+            ];
             h[row] = sigma * (input.tau_max - self.c[i]);
-            if let Some(c) = combos.as_deref_mut() {
-                c.set(
-                    row,
-                    &[
-                        (2 * i, sigma * g.x),
-                        (2 * i + 1, sigma * g.y),
-                        (2 * np, -1.0),
-                    ],
-                );
-            }
         }
-        // Contour rows: eps_i = n_i . (S_i - P_i) - n_i' Ypos_i z.
         for i in 1..np {
             let cb = eps / self.factor(i, self.tightening.contour);
             let l = &self.lin[i];
             let pi = Point::new(self.pos_free[2 * i], self.pos_free[2 * i + 1]);
             let e0 = l.error(&pi);
             let row = lay.contour + 2 * (i - 1);
-            for c in 0..2 * nd {
-                let nv =
-                    l.normal.x * self.ypos[(2 * i, c)] + l.normal.y * self.ypos[(2 * i + 1, c)];
-                G[(row, c)] = -nv / cb;
-                G[(row + 1, c)] = nv / cb;
-            }
-            G[(row, s0 + 1)] = -eps / cb;
-            G[(row + 1, s0 + 1)] = -eps / cb;
+            let (nx, ny, (a0, a1)) = (l.normal.x / cb, l.normal.y / cb, pos(i));
+            let (s, none) = ((slack(1), -eps / cb), (0, 0.0));
+            self.terms[row] = [(a0, -nx), (a1, -ny), s, none, none];
+            self.terms[row + 1] = [(a0, nx), (a1, ny), s, none, none];
             h[row] = 1.0 - e0 / cb;
             h[row + 1] = 1.0 + e0 / cb;
-            if let Some(c) = combos.as_deref_mut() {
-                let (nx, ny, s) = (l.normal.x / cb, l.normal.y / cb, -eps / cb);
-                let slack = (2 * np + 1, s);
-                c.set(row, &[(2 * i, -nx), (2 * i + 1, -ny), slack]);
-                c.set(row + 1, &[(2 * i, nx), (2 * i + 1, ny), slack]);
+        }
+        for c in 0..nz {
+            let b = self.basis.column(c);
+            for (r, t) in self.terms.iter().enumerate() {
+                G[(lay.feed + r, c)] = t.iter().fold(0.0, |acc, &(k, a)| acc + a * b[k]);
+            }
+        }
+        if let Some(cmb) = combos {
+            for (r, t) in self.terms.iter().enumerate() {
+                cmb.set(r, t);
             }
         }
         // Velocity and drive rows: constant G; h = 1 -/+ free / bound.

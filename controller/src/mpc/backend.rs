@@ -169,7 +169,9 @@ pub trait QpBackend: Send + std::fmt::Debug {
     /// Take the rows `c.rows()` of `G` as combinations of constant rows
     /// from now on, with the promises of [`Combinations`]; the governor
     /// then writes their terms into [`QpView::combinations`] along with
-    /// `G` every tick. `Ok(false)`: this backend reads `G` alone (the
+    /// `G` every tick, and `Q` and the other rows of `G` stay as they are
+    /// for the backend's life (so [`QpBackend::reset`] may keep what it
+    /// built from them). `Ok(false)`: this backend reads `G` alone (the
     /// default), and the view has no combinations. At set-up only.
     fn set_combinations(&mut self, c: Combinations) -> Result<bool, SettingsError> {
         let _ = c;
@@ -368,6 +370,9 @@ where
     have_previous: bool,
     used_fallback: bool,
     fallbacks: u64,
+    /// Combinations are installed: `Q` and the other rows of `G` are
+    /// constant for the backend's life, so a reset keeps the factors.
+    keep_factors: bool,
 }
 
 impl<N: Dim, M: Dim> ActiveSet<N, M>
@@ -399,6 +404,7 @@ where
             have_previous: false,
             used_fallback: false,
             fallbacks: 0,
+            keep_factors: false,
         })
     }
 
@@ -433,6 +439,7 @@ where
 
     fn set_combinations(&mut self, c: Combinations) -> Result<bool, SettingsError> {
         self.solver.set_combinations(c)?;
+        self.keep_factors = true;
         Ok(true)
     }
 
@@ -470,7 +477,11 @@ where
     }
 
     fn reset(&mut self) {
-        self.solver.reset();
+        if self.keep_factors {
+            self.solver.forget_start();
+        } else {
+            self.solver.reset();
+        }
         self.fallback.reset();
         self.have_previous = false;
         self.used_fallback = false;

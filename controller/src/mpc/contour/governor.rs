@@ -57,6 +57,14 @@ impl ContourMpc {
         // backend that refused them would still solve, from `G` alone.
         let taken = backend.set_combinations(planner.qp().combinations());
         debug_assert!(taken.is_ok(), "combinations refused: {taken:?}");
+        if let Ok(true) = taken {
+            // Factor `Q`, the constant rows and the basis now, not in the
+            // first tick (on the full horizon that build alone overran the
+            // solve's deadline): a solve of the constant part (`q`, `h`
+            // and the turning rows zero, so `z = 0`), kept through resets.
+            backend.solve();
+            backend.reset();
+        }
         let p = planner.outputs();
         Self {
             planner,

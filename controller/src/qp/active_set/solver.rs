@@ -265,12 +265,19 @@ where
     /// cold and refactors `Q`, `G`, `A` (e.g. after changing them with
     /// `Settings::constant_matrices` set).
     pub fn reset(&mut self) {
+        self.forget_start();
+        self.fac.invalidate();
+    }
+
+    /// Forget the previous working set only: the next solve is cold, on
+    /// the factors it has (for matrices that did not change, e.g. those
+    /// promised with [`Self::set_combinations`]).
+    pub fn forget_start(&mut self) {
         self.warm = false;
         self.shifted = false;
         self.stalls = 0;
         self.nws = 0;
         self.ldl_for = 0;
-        self.fac.invalidate();
     }
 
     /// Solve `problem` from `start`: [`Start::Cold`] from the empty working

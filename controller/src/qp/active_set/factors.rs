@@ -214,6 +214,9 @@ where
     pub(crate) fn set_combinations(&mut self, c: Combinations) {
         self.comb = Some(Box::new(Combined::new(c)));
         self.comb_live = false;
+        // Flags left by comparisons of `G` would mark rows the
+        // combinations never report again.
+        self.changed.fill(false);
         self.invalidate();
     }
 

@@ -780,7 +780,7 @@ impl ContourQp {
         // contour rows: eps_i = n_i . (S_i - P_i) - n_i' Ypos_i z. Their
         // terms first (basis rows: 2 i + axis for point i, 2 np + k for
         // slack k), then G column by column, where it and the basis are
-        // contiguous (row by row, this was most of the tick's compute).
+        // contiguous.
         let (pos, slack) = (|i: usize| (2 * i, 2 * i + 1), |k: usize| 2 * np + k);
         for i in 1..np {
             let sigma = self.lin[i].ds.norm() / eps;

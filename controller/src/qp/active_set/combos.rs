@@ -160,14 +160,14 @@ pub(crate) struct Combined {
     pub(crate) c: Combinations,
     index_seen: Vec<usize>,
     coef_seen: Vec<f64>,
-    /// Basis row `k`'s row of `M` at `k n .. (k + 1) n`, unit length.
+    /// Basis row `k`'s row of `M` at `k n .. (k + 1) n`, unit length,
+    /// the norm it had (0: a zero row) and its first column.
     pub(crate) bm: Vec<f64>,
     pub(crate) norm: Vec<f64>,
     pub(crate) first: Vec<usize>,
     /// Workspace for solving the basis rows (see `factors::rows_of_M`).
     pub(crate) w: Vec<f64>,
     pub(crate) ws: Vec<f64>,
-    pub(crate) scale: Vec<f64>,
     pub(crate) count: Vec<usize>,
     pub(crate) brows: Vec<usize>,
     /// The combinations whose terms changed in the last update.
@@ -185,7 +185,6 @@ impl Combined {
             first: vec![n; b],
             w: vec![0.0; b * n],
             ws: vec![0.0; b],
-            scale: vec![0.0; b],
             count: vec![0; n],
             brows: (0..b).collect(),
             slots: vec![0; c.rows.len()],
@@ -237,18 +236,13 @@ impl Combined {
     pub(crate) fn combine(&self, slot: usize, row: &mut [f64]) -> usize {
         let n = row.len();
         let (idx, coef) = self.c.terms_of(slot);
-        let first = idx
-            .iter()
-            .zip(coef)
-            .filter(|&(&b, &c)| c * self.norm[b] != 0.0)
-            .map(|(&b, _)| self.first[b])
-            .min()
-            .unwrap_or(n);
+        let mut first = n;
         row.fill(0.0);
         for (&b, &c) in idx.iter().zip(coef) {
-            let a = c * self.norm[b];
-            let f = self.first[b];
-            if a != 0.0 && f < n {
+            // A zero basis row has norm 0 (and first column `n`).
+            let (a, f) = (c * self.norm[b], self.first[b]);
+            if a != 0.0 {
+                first = first.min(f);
                 crate::qp::linalg::axpy(a, &self.bm[b * n + f..(b + 1) * n], &mut row[f..]);
             }
         }

@@ -362,10 +362,11 @@ where
             (self.L.as_slice(), self.order.perm(), n),
             (basis, b),
             (&mut cb.brows, &mut cb.w, &mut cb.ws, &mut cb.count),
-            (&mut cb.scale, &mut cb.first, &mut cb.bm),
+            (&mut cb.norm, &mut cb.first, &mut cb.bm),
         )?;
-        for (x, &s) in cb.norm.iter_mut().zip(&cb.scale) {
-            *x = if s > 0.0 { 1.0 / s } else { 0.0 };
+        // `rows_of_M` gave the scales `1 / norm`.
+        for x in &mut cb.norm {
+            *x = if *x > 0.0 { 1.0 / *x } else { 0.0 };
         }
         cb.mark_seen();
         Ok(())

@@ -679,6 +679,21 @@ where
         }
     }
 
+    /// Entries of `M_g` that [`Self::mul_g`] reads (those of the rows that
+    /// have started, from their first columns).
+    #[inline(always)]
+    pub(crate) fn work_g(&self) -> usize {
+        let n = size::<N>(self.n);
+        self.cnt.as_slice()[..n].iter().sum()
+    }
+
+    /// `M_i u` for constraint `i` (as [`Self::row`]).
+    #[inline(always)]
+    pub(crate) fn dot_row(&self, i: usize, u: &[f64]) -> f64 {
+        let f = self.first(i);
+        dot(&self.row(i)[f..], &u[f..])
+    }
+
     /// Gram entry of constraints `i` and `j`.
     #[inline(always)]
     pub(crate) fn gram(&self, i: usize, j: usize) -> f64 {

@@ -45,6 +45,12 @@ const WARM_ROUNDS: u32 = 2;
 /// pre-emption, and the set is worth keeping.
 const STALL_LIMIT: u8 = 2;
 
+/// Relative round-off allowed for in the screening of
+/// [`ActiveSetSolver::most_violated`]: `M_g u` and a row's own dot product
+/// each round to about `n eps |u|` (the rows are unit length), far below
+/// this for any `n` a dense solver meets.
+const SCREEN_ROUNDING: f64 = 1e-12;
+
 /// A working set given to [`ActiveSetSolver::set_working_set`] that cannot
 /// be one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
@@ -112,6 +118,17 @@ where
     dg: OVector<f64, M>,
     da: OVector<f64, P>,
     mu: OVector<f64, M>,
+    /// `mu` is `M_g u` for the current `u` in every row (not only the rows
+    /// a screened pass evaluated).
+    mu_fresh: bool,
+    /// The screening's reference (see [`ActiveSetSolver::most_violated`]):
+    /// the point `uref` and every row's slack `d - M_g uref` there, valid
+    /// while `screen` holds (the rows of `M` and `d` are those of the
+    /// current pass of the dual loop). `cand` holds the rows to evaluate.
+    uref: OVector<f64, N>,
+    sref: OVector<f64, M>,
+    cand: OVector<usize, M>,
+    screen: bool,
     /// Solution (a ray for `DualInfeasible`), its multipliers, and the
     /// proximal centre.
     x: OVector<f64, N>,
@@ -171,6 +188,11 @@ where
             dg: OVector::zeros_generic(md, U1),
             da: OVector::zeros_generic(pd, U1),
             mu: OVector::zeros_generic(md, U1),
+            mu_fresh: false,
+            uref: zn(),
+            sref: OVector::zeros_generic(md, U1),
+            cand: OVector::from_element_generic(md, U1, 0),
+            screen: false,
             x: zn(),
             z: OVector::zeros_generic(md, U1),
             y: OVector::zeros_generic(pd, U1),
@@ -498,7 +520,6 @@ where
     /// and dual-feasible multipliers. `Solved`: `u` (and `lam`) optimal.
     #[inline(always)]
     fn dual_loop(&mut self, iters: &mut u32, t0: &Instant, mut restartable: bool) -> Status {
-        let (_, m, _) = self.sizes();
         let s = self.settings;
         // Changes made since the point first met `polish_tol`.
         let mut polishing = 0;
@@ -507,6 +528,9 @@ where
         } else {
             0
         };
+        // `d` is new (a new tick or proximal step).
+        self.screen = false;
+        self.mu_fresh = false;
         loop {
             if *iters >= s.max_iter {
                 return Status::MaxIterations;
@@ -560,15 +584,7 @@ where
                 .as_mut_slice()
                 .copy_from_slice(self.lam_star.as_slice());
             self.primal_u(false);
-            // Most violated inactive constraint (ties to the lowest row).
-            self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
-            let (mut j, mut worst) = (NONE, -s.primal_tol);
-            for i in 0..m {
-                let slack = self.dg[i] - self.mu[i];
-                if !self.active[i] && slack < worst {
-                    (j, worst) = (i, slack);
-                }
-            }
+            let (j, worst) = self.most_violated();
             if j == NONE {
                 return self.check_redundant();
             }
@@ -621,6 +637,87 @@ where
         }
     }
 
+    /// The most violated inactive constraint at `u`, ties to the lowest
+    /// row: `(row, slack)`, `(NONE, -primal_tol)` when every row holds to
+    /// `primal_tol`.
+    ///
+    /// Screened: the rows of `M` are unit length, so from the reference
+    /// point `uref` to `u` no row's slack falls by more than
+    /// `|u - uref|`. A row whose slack at `uref` exceeds that by
+    /// `primal_tol` cannot be violated at `u` and is not evaluated; the
+    /// others are, one dot product each. Only when those would read half
+    /// of what `M_g u` reads is the full product formed, and `u` becomes
+    /// the reference. The choice is the unscreened one (up to the rounding
+    /// of a dot product against the full product's): a step of the dual
+    /// loop moves `u` a short way next to the distance of most rows (the
+    /// full-horizon contour MPC: 562 rows, 40-76 changes on a hard tick,
+    /// each an `M_g u` of 240 KB before), so most changes read a few rows.
+    #[inline(always)]
+    fn most_violated(&mut self) -> (usize, f64) {
+        let (n, m, _) = self.sizes();
+        let tol = self.settings.primal_tol;
+        if self.screen {
+            let (u, ur) = (self.u.as_slice(), self.uref.as_slice());
+            let (mut moved, mut size) = (0.0, 0.0);
+            for j in 0..n {
+                let e = u[j] - ur[j];
+                moved += e * e;
+                size += u[j] * u[j] + ur[j] * ur[j];
+            }
+            // A row can be violated only if its slack at `uref` is below
+            // `reach - tol`.
+            let reach =
+                moved.sqrt() * (1.0 + SCREEN_ROUNDING) + SCREEN_ROUNDING * (1.0 + size.sqrt());
+            let (lim, budget) = (reach - tol, self.fac.work_g() / 2);
+            let (mut k, mut work, mut few) = (0, 0, true);
+            for i in 0..m {
+                if !self.active[i] && self.sref[i] < lim {
+                    self.cand[k] = i;
+                    k += 1;
+                    work += n - self.fac.first(i);
+                    if work > budget {
+                        few = false;
+                        break;
+                    }
+                }
+            }
+            if few {
+                self.mu_fresh = false;
+                let (mut j, mut worst) = (NONE, -tol);
+                for &i in &self.cand.as_slice()[..k] {
+                    let slack = self.dg[i] - self.fac.dot_row(i, u);
+                    if slack < worst {
+                        (j, worst) = (i, slack);
+                    }
+                }
+                return (j, worst);
+            }
+        }
+        self.full_slacks();
+        self.mu_fresh = true;
+        let (mut j, mut worst) = (NONE, -tol);
+        for i in 0..m {
+            if !self.active[i] && self.sref[i] < worst {
+                (j, worst) = (i, self.sref[i]);
+            }
+        }
+        (j, worst)
+    }
+
+    /// `mu = M_g u` and every row's slack `d - mu` into `sref`, with `u`
+    /// as the screening's reference point.
+    #[inline(always)]
+    fn full_slacks(&mut self) {
+        let m = size::<M>(self.m);
+        self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
+        for i in 0..m {
+            self.sref[i] = self.dg[i] - self.mu[i];
+        }
+        self.uref.copy_from(&self.u);
+        self.screen = true;
+        self.mu_fresh = false;
+    }
+
     /// A working set moved along the horizon is a prediction: it misses
     /// what entered at the end of the horizon, and when its own subproblem
     /// gives some rows a negative multiplier, the dual loop would step
@@ -645,13 +742,13 @@ where
             return false;
         }
         self.primal_u(true);
-        self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
+        self.full_slacks();
         let mut entered = 0;
         for i in 0..m {
             if entered >= leaving || *iters >= self.settings.max_iter {
                 break;
             }
-            if !self.active[i] && self.dg[i] - self.mu[i] < -self.settings.primal_tol {
+            if !self.active[i] && self.sref[i] < -self.settings.primal_tol {
                 *iters += 1;
                 entered += usize::from(self.try_add(i, 0.0));
             }
@@ -801,6 +898,9 @@ where
         let x = self.x.as_slice();
         // Residuals on the QP's own data: Gx - h, Ax - b, and
         // Qx + q + G'z + A'y.
+        if status == Status::Solved && !self.mu_fresh {
+            self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
+        }
         let tm = self.tm.as_mut_slice();
         if status == Status::Solved {
             // The last pass of the dual loop left `mu = M_g u` for this

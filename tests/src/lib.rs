@@ -113,17 +113,36 @@ pub fn bins() -> &'static Bins {
     })
 }
 
-/// A domain of its own for one test; its files are removed on drop.
+/// A domain of its own for one test, and a directory of its own for the
+/// test's files (recordings, configs, reports, fault traces: see
+/// [`Self::work`]); the domain's files are removed on drop, and so is the
+/// directory when the test passes.
 #[derive(Debug)]
-pub struct TestDomain(Domain);
+pub struct TestDomain(Domain, WorkDir);
 
 impl TestDomain {
-    /// `t-<tag>-<pid>-<n>`.
+    /// `t-<tag>-<pid>-<n>`, with the directory `motion-t-<tag>-<n>-<pid>`.
     pub fn new(tag: &str) -> Self {
         static N: AtomicU32 = AtomicU32::new(0);
         let n = N.fetch_add(1, Ordering::Relaxed);
         let name = format!("t-{tag}-{}-{n}", std::process::id());
-        Self(Domain::new(&name).expect("test domain names are valid"))
+        let dir = WorkDir::new(&format!("t-{tag}-{n}"));
+        Self(
+            Domain::new(&name).expect("test domain names are valid"),
+            dir,
+        )
+    }
+
+    /// The test's directory.
+    pub fn work(&self) -> &WorkDir {
+        &self.1
+    }
+
+    /// Where the controller of this test writes its fault traces (pass it
+    /// as `--trace-dir`): inside [`Self::work`], not the user's default
+    /// `motion-traces-UID`.
+    pub fn trace_dir(&self) -> PathBuf {
+        self.1.join("traces")
     }
 
     /// The domain.
@@ -218,9 +237,10 @@ pub fn tools(args: &[&str]) -> Output {
 pub fn launch(domain: &TestDomain, mode: &str, duration: f64, extra: &[&str]) -> Launch {
     // `--duration=X`, so a negative value reaches the launcher's own check.
     let d = format!("--duration={duration}");
-    let report = std::env::temp_dir().join(format!("motion-report-{}.json", domain.name()));
+    let report = domain.work().join("report.json");
     let _ = std::fs::remove_file(&report);
     let r = report.display().to_string();
+    let traces = domain.trace_dir().display().to_string();
     let mut args = vec![
         "launch",
         "--domain",
@@ -231,6 +251,9 @@ pub fn launch(domain: &TestDomain, mode: &str, duration: f64, extra: &[&str]) ->
         "--json",
         &r,
     ];
+    if !extra.contains(&"--trace-dir") {
+        args.extend_from_slice(&["--trace-dir", &traces]);
+    }
     args.extend_from_slice(extra);
     let out = tools(&args);
     let text = std::fs::read_to_string(&report).unwrap_or_default();

@@ -10,20 +10,17 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use motion_tests::{TestDomain, bins, column_name};
+use motion_tests::{TestDomain, WorkDir, bins, column_name};
 use shared_msgs::ipc::Bus;
 use shared_msgs::{fault_codes, status_bits};
 
 /// A controller config: the preset `name` with `extra` keys added to its
-/// `[loop]` table, written to a temp file.
-fn controller_config(name: &str, tag: &str, extra: &str) -> PathBuf {
+/// `[loop]` table, written into `dir`.
+fn controller_config(name: &str, dir: &WorkDir, extra: &str) -> PathBuf {
     let text = std::fs::read_to_string(bins().root.join("config").join(name)).unwrap();
     assert!(text.contains("[loop]\n"), "{name} has a [loop] table");
     let text = text.replacen("[loop]\n", &format!("[loop]\n{extra}\n"), 1);
-    let path =
-        std::env::temp_dir().join(format!("motion-faults-{tag}-{}.toml", std::process::id()));
-    std::fs::write(&path, text).unwrap();
-    path
+    dir.file("controller.toml", &text)
 }
 
 fn plant_file(name: &str) -> PathBuf {
@@ -46,6 +43,8 @@ fn controller(
         .arg(plant)
         .arg("--telemetry-out")
         .arg(csv)
+        .arg("--trace-dir")
+        .arg(d.trace_dir())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
     if let Some(n) = ticks {
@@ -119,8 +118,6 @@ impl Csv {
         let rows = lines
             .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
             .collect();
-        let _ = std::fs::remove_file(path);
-        let _ = std::fs::remove_file(path.with_extension("csv.meta.json"));
         Self { names, rows }
     }
 
@@ -153,8 +150,9 @@ impl Csv {
     }
 }
 
+/// The telemetry recording, in the test's directory (removed with it).
 fn csv_path(d: &TestDomain) -> PathBuf {
-    std::env::temp_dir().join(format!("motion-faults-{}.csv", d.name()))
+    d.work().join("telemetry.csv")
 }
 
 /// Lockstep run of `ticks` on the `preset` (`pilm`, `maps`) with the
@@ -167,7 +165,7 @@ fn lockstep(
     ticks: u64,
 ) -> (Option<i32>, serde_json::Value, Csv) {
     let d = TestDomain::new(tag);
-    let cfg = controller_config(&format!("controller-{preset}.toml"), tag, extra);
+    let cfg = controller_config(&format!("controller-{preset}.toml"), d.work(), extra);
     let csv = csv_path(&d);
     let plant_toml = plant_file(&format!("{preset}.toml"));
     let c = controller(&d, "lockstep", &cfg, &plant_toml, Some(ticks), &csv);
@@ -175,7 +173,6 @@ fn lockstep(
     let (code, out, err) = finish(c);
     stop(&p);
     let _ = finish(p);
-    let _ = std::fs::remove_file(&cfg);
     let r = report(&out, &err);
     eprintln!(
         "{tag}: exit {code:?}, fault {}, {}",
@@ -465,9 +462,10 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
     // without any watchdog. The controller's budgets are widened for this
     // test, and a trial whose controller stopped driving before the kill is
     // run again (at most three times).
+    let dir = WorkDir::new("faults-ckill");
     let cfg = controller_config(
         "controller-pilm.toml",
-        "ckill",
+        &dir,
         "frame-timeout-ms = 500.0\nmax-missed-share = 1.0\nmax-missed-consecutive = 1000000",
     );
     let mut times = Vec::new();
@@ -490,8 +488,6 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
             let _ = finish(c);
             stop(&p);
             let _ = finish(p);
-            let _ = std::fs::remove_file(&csv);
-            let _ = std::fs::remove_file(csv.with_extension("csv.meta.json"));
             retries += 1;
             assert!(
                 retries <= 3,
@@ -529,15 +525,12 @@ fn a_killed_controller_leaves_the_plant_at_zero_by_its_watchdog() {
             "{stats}"
         );
         times.push(zero.as_secs_f64() * 1e3);
-        let _ = std::fs::remove_file(&csv);
-        let _ = std::fs::remove_file(csv.with_extension("csv.meta.json"));
     }
     let (p50, max) = p50_max(times.clone());
     eprintln!(
         "controller kill -> plant input zero (watchdog): p50 {p50:.1} ms, max {max:.1} ms over {} trials",
         times.len()
     );
-    let _ = std::fs::remove_file(&cfg);
 }
 
 #[test]
@@ -562,8 +555,7 @@ fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
         "frame-timeout-ms = 2000.0\nmax-missed-consecutive = 500\nfollowing-error = 1.0",
         1,
     );
-    let cfg = std::env::temp_dir().join(format!("motion-faults-slow-{}.toml", std::process::id()));
-    std::fs::write(&cfg, text).unwrap();
+    let cfg = d.work().file("controller.toml", &text);
     let c = controller(&d, "realtime", &cfg, &plant_file("fts.toml"), None, &csv);
     let p = plant(&d, "realtime", &plant_file("fts.toml"), &[]);
     let bus = Bus::new(d.domain(), "test-watch").unwrap();
@@ -578,7 +570,6 @@ fn a_loop_that_cannot_keep_its_period_faults_and_stops_driving() {
     let (code, out, err) = finish(c);
     stop(&p);
     let _ = finish(p);
-    let _ = std::fs::remove_file(&cfg);
     let r = report(&out, &err);
     assert!(latched.is_some(), "never stopped driving: {r}");
     eprintln!(

@@ -11,8 +11,7 @@ use motion_tests::{TestDomain, bins, column_name, launch};
 /// returns the report and the telemetry recording.
 fn run(tag: &str, controller: &str, seconds: f64) -> (serde_json::Value, String) {
     let d = TestDomain::new(tag);
-    let csv =
-        std::env::temp_dir().join(format!("motion-subcount-{tag}-{}.csv", std::process::id()));
+    let csv = d.work().join("telemetry.csv");
     let csv_s = csv.display().to_string();
     let l = launch(
         &d,
@@ -35,7 +34,6 @@ fn run(tag: &str, controller: &str, seconds: f64) -> (serde_json::Value, String)
     assert_eq!(r["messages"]["invalid"], 0);
     assert_eq!(r["messages"]["edges_lost"], 0);
     let text = std::fs::read_to_string(&csv).unwrap();
-    let _ = std::fs::remove_file(&csv);
     (r, text)
 }
 
@@ -87,10 +85,12 @@ fn the_daemon_runs_the_selected_estimator_and_it_beats_the_count_as_feedback() {
     let text = std::fs::read_to_string(bins().root.join(est)).unwrap();
     let line = "kind = \"continuity_pos_vel\"";
     assert!(text.contains(line));
-    let q = std::env::temp_dir().join(format!("motion-subcount-q-{}.toml", std::process::id()));
-    std::fs::write(&q, text.replace(line, "kind = \"quantized\"")).unwrap();
+    let dir = motion_tests::WorkDir::new("subcount-q");
+    let q = dir.file(
+        "controller.toml",
+        &text.replace(line, "kind = \"quantized\""),
+    );
     let (rq, csv_q) = run("sc-q", &q.display().to_string(), 2.0);
-    let _ = std::fs::remove_file(&q);
     assert_eq!(rq["controller"]["estimator"], "quantized");
     let pos_q = column(&csv_q, "position_0");
     assert!(

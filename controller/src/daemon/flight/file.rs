@@ -417,6 +417,8 @@ mod tests {
         let b = std::fs::read(&path).unwrap();
         assert_eq!(b.len() as u64, s.bytes);
         let _ = std::fs::remove_file(&path);
+        // Other tests of this process may still write theirs.
+        let _ = std::fs::remove_dir(&dir);
         b
     }
 

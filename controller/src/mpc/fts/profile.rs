@@ -280,5 +280,6 @@ mod tests {
         std::fs::write(&f, "1e-6\nabc\n").unwrap();
         let e = read_profile(&f, 1e-4).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("abc"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

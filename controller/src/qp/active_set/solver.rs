@@ -898,15 +898,16 @@ where
         let x = self.x.as_slice();
         // Residuals on the QP's own data: Gx - h, Ax - b, and
         // Qx + q + G'z + A'y.
-        if status == Status::Solved && !self.mu_fresh {
-            self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
-        }
         let tm = self.tm.as_mut_slice();
         if status == Status::Solved {
-            // The last pass of the dual loop left `mu = M_g u` for this
-            // very `u`, and `G_i x - h_i = (mu_i - d_i) / s_i` (the rows of
-            // `M` are `s_i G_i L'^-1`, `x = L'^-1 (u - v)`): no product
-            // with `G` again.
+            // `mu = M_g u` for this very `u`: left by the last pass of the
+            // dual loop when it was a full one, formed here after a
+            // screened one. Then `G_i x - h_i = (mu_i - d_i) / s_i` (the
+            // rows of `M` are `s_i G_i L'^-1`, `x = L'^-1 (u - v)`): no
+            // product with `G` again.
+            if !self.mu_fresh {
+                self.fac.mul_g(self.u.as_slice(), self.mu.as_mut_slice());
+            }
             for i in 0..m {
                 let s = self.fac.scale(i);
                 tm[i] = if s > 0.0 {
